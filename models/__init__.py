@@ -1,0 +1,1 @@
+"""What the world is: the symbolic truck, its parameters and data."""
