@@ -333,3 +333,28 @@ def build_fmu(
 
 def default_fmu_path(params: TruckParameters) -> Path:
     return BUILD_DIR / f"truck_{params.name}.fmu"
+
+
+def fmu_guid(path: Path) -> str | None:
+    """The GUID in an existing .fmu's modelDescription, or None if unreadable."""
+    import re
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            head = zf.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
+    except (OSError, KeyError, zipfile.BadZipFile):
+        return None
+    m = re.search(r'guid="([^"]+)"', head)
+    return m.group(1) if m else None
+
+
+def ensure_fmu(params: TruckParameters, out: Path | None = None, options: FmuOptions | None = None) -> BuildResult:
+    """Build unless `out` already holds the FMU of exactly this model, parameter set and runtime."""
+    from models.variables import rename
+
+    options = options or FmuOptions()
+    out = out or default_fmu_path(params)
+    guid = compute_guid(params, rename(truck_variables(params), options.renames), options)
+    if out.exists() and fmu_guid(out) == guid:
+        return BuildResult(path=out, guid=guid, sha256=hashlib.sha256(out.read_bytes()).hexdigest())
+    return build_fmu(params, out, options)

@@ -2,11 +2,12 @@
 
 The VECTO fuel map is scattered (146 points on 12 speed lines, each from motoring torque to full
 load). All curves go onto one regular speed grid (exact for the VECTO curves, whose points lie on
-multiples of 100 rpm), so that lookups need no search. We resample it in two passes, both linear so that every measured point is reproduced where
-it lies on the grid: first along each speed line onto a regular torque grid, then across speed
-lines onto a regular speed grid. Below the motoring curve the fuel is zero (fuel cut); above a
-line's last measured torque it is extrapolated with that line's last slope (such points lie beyond
-full load and are reached only as corners of a bilinear cell).
+multiples of 100 rpm), so that lookups need no search. The map is resampled in two passes, both
+linear so that every measured point is reproduced where it lies on the grid: first along each
+speed line onto a regular torque grid, then across speed lines onto the speed grid. Below the
+motoring curve the fuel is zero (fuel cut); above a line's last measured torque it is extrapolated
+with that line's last slope (such points lie beyond full load and are reached only as corners of
+a bilinear cell).
 """
 
 from __future__ import annotations

@@ -111,7 +111,10 @@ def rename(variables: list[Variable], renames: dict[str, tuple[str, str | None, 
     for v in variables:
         if v.name in renames:
             new_name, unit, scale, offset = renames[v.name]
-            conv = (lambda x: x * scale + offset) if v.type == "Real" else (lambda x: x)
+
+            def conv(x, scale=scale, offset=offset, real=v.type == "Real"):
+                return x * scale + offset if real else x
+
             result.append(
                 replace(
                     v,

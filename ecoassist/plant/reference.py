@@ -1,0 +1,122 @@
+"""A CasADi reference simulation of the symbolic truck: the same `ode` the FMU's C is generated
+from, integrated by CVODES (variable step, tight tolerances) between communication points, with the
+AMT state machine mirrored in Python. It is the yardstick for "the FMU matches the model"."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ecoassist.plant.base import PlantInfo
+from models.parameters import TruckParameters
+from models.truck import PARAM_NAMES, TruckModel, param_values
+
+
+@dataclass
+class ReferenceOutputs:
+    vehicle_speed: float = 0.0
+    vehicle_acceleration: float = 0.0
+    distance: float = 0.0
+    engine_speed: float = 0.0
+    engine_torque: float = 0.0
+    engine_max_torque: float = 0.0
+    fuel_rate: float = 0.0
+    fuel_mass: float = 0.0
+    wheel_torque: float = 0.0
+    gear: int = 1
+    shift_in_progress: bool = False
+    gear_refused: bool = False
+
+
+class ReferencePlant:
+    """`Plant` over the symbolic model (slow: one CVODES call per step; for tests and reports)."""
+
+    def __init__(self, params: TruckParameters, step_size: float = 0.1, rtol: float = 1e-10) -> None:
+        self.model = TruckModel.from_parameters(params)
+        self.params = params
+        self.step_size = step_size
+        h_int = params.simulation.integration_step_s
+        self._shift_steps = int(math.floor(params.transmission.shift_time_s / h_int + 0.5))
+        self._h_int = h_int
+        self._rtol = rtol
+        self._integrators: dict[float, ca.Function] = {}
+        self._ratios = self.model.total_ratios()
+        self.info = PlantInfo(name="CasADi reference", n_gears=params.n_gears, step_size_s=step_size)
+        self.outputs = ReferenceOutputs()
+        self.reset()
+
+    @property
+    def time(self) -> float:
+        return self._steps * self.step_size
+
+    def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> ReferenceOutputs:
+        self._p = param_values(self.params, vehicle_mass)
+        self._x = np.zeros(3)
+        self._gear = 1
+        self._shift_left = 0  # in integration steps, as in the FMU runtime
+        self._refused = False
+        self._steps = 0
+        self._update_outputs(0.0, road_grade, 0.0)
+        return self.outputs
+
+    def _handle_gear_request(self, request: int) -> None:
+        if self._shift_left > 0:
+            return
+        if request == self._gear:
+            self._refused = False
+            return
+        over, lug = self.model.gear_check(
+            self._x[0], self._ratios[self._gear - 1], self._ratios[request - 1], self._p[5]
+        )
+        if float(over) or float(lug):
+            self._refused = True
+            return
+        self._refused = False
+        self._gear = request
+        self._shift_left = self._shift_steps
+
+    def step(self, wheel_torque_request: float, gear_request: int, road_grade: float = 0.0) -> ReferenceOutputs:
+        self._handle_gear_request(gear_request)
+        n = int(round(self.step_size / self._h_int))
+        v0 = self._x[0]
+        # shifts start at a communication point and last a whole number of integration steps;
+        # integrate piecewise where `engaged` changes inside the communication step
+        remaining = n
+        while remaining > 0:
+            engaged = 0.0 if self._shift_left > 0 else 1.0
+            chunk = min(remaining, self._shift_left) if self._shift_left > 0 else remaining
+            u = [wheel_torque_request, road_grade, self._ratios[self._gear - 1], engaged]
+            self._x = self._integrate(u, chunk * self._h_int)
+            self._x[0] = max(self._x[0], 0.0)
+            self._shift_left = max(0, self._shift_left - chunk)
+            remaining -= chunk
+        self._steps += 1
+        self._update_outputs(wheel_torque_request, road_grade, (self._x[0] - v0) / self.step_size)
+        return self.outputs
+
+    def _integrate(self, u: list[float], duration: float) -> np.ndarray:
+        """CVODES over `duration` with the inputs held (one integrator per distinct duration)."""
+        key = round(duration, 12)
+        if key not in self._integrators:
+            x = ca.MX.sym("x", 3)
+            up = ca.MX.sym("up", 4 + len(PARAM_NAMES))
+            dae = {"x": x, "p": up, "ode": self.model.ode(x, up[:4], up[4:])}
+            opts = {"abstol": 1e-12, "reltol": self._rtol, "max_num_steps": 100000}
+            self._integrators[key] = ca.integrator("reference", "cvodes", dae, 0.0, duration, opts)
+        p = np.concatenate([u, self._p])
+        return np.array(self._integrators[key](x0=self._x, p=p)["xf"]).ravel()
+
+    def _update_outputs(self, torque: float, grade: float, accel: float) -> None:
+        u = [torque, grade, self._ratios[self._gear - 1], 0.0 if self._shift_left > 0 else 1.0]
+        y = np.array(self.model.outputs(self._x, u, self._p)).ravel()
+        o = self.outputs
+        o.vehicle_speed, o.distance, o.fuel_mass = float(self._x[0]), float(self._x[1]), float(self._x[2])
+        o.vehicle_acceleration = float(accel)
+        o.engine_speed, o.engine_torque, o.engine_max_torque, o.fuel_rate, o.wheel_torque = map(float, y[1:])
+        o.gear, o.shift_in_progress, o.gear_refused = self._gear, self._shift_left > 0, self._refused
+
+    def close(self) -> None:
+        pass

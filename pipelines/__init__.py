@@ -1,0 +1,1 @@
+"""How EcoAssist is used: the `ecoassist` command and its experiment configs."""
