@@ -48,6 +48,11 @@ class PlantOutputs(Protocol):
     @property
     def gear_refused(self) -> bool: ...
 
+    def snapshot(self) -> tuple:
+        """(speed, acceleration, distance, engine speed, engine torque, engine max torque, fuel rate,
+        fuel mass, wheel torque, gear, shift_in_progress, gear_refused) in one call (the hot path)."""
+        ...
+
 
 @runtime_checkable
 class Plant(Protocol):

@@ -48,6 +48,7 @@ _REAL_OUT = (
     "wheel_torque",
 )
 _BOOL_OUT = ("shift_in_progress", "gear_refused")
+SNAPSHOT = _REAL_OUT + ("gear",) + _BOOL_OUT
 NAN = float("nan")
 
 
@@ -58,17 +59,29 @@ def _vr_array(vrs: list[int]):
 class FmuOutputs:
     """Live view on the last step's outputs in canonical SI units (read lazily)."""
 
-    __slots__ = ("_real", "_int", "_bool", "_where")
+    __slots__ = ("_real", "_int", "_bool", "_where", "_dense")
 
     def __init__(self, real, integer, boolean, where: dict[str, tuple[str, int, float, float]]):
         self._real, self._int, self._bool = real, integer, boolean
         self._where = where  # signal -> (buffer kind, index, factor, offset)
+        # every real output mapped, in order, without conversion: the buffer is the snapshot
+        self._dense = all(
+            where.get(n, ("", -1, 0.0, 0.0))[1:] == (k, 1.0, 0.0) for k, n in enumerate(_REAL_OUT)
+        )
 
     def _get(self, name: str) -> float:
         w = self._where.get(name)
         if w is None:
             return NAN
         return self._real[w[1]] * w[2] + w[3]
+
+    def snapshot(self) -> tuple:
+        """All outputs at once, in SNAPSHOT order (canonical SI; NaN for unmapped signals)."""
+        if self._dense:
+            r = tuple(self._real)
+        else:
+            r = tuple(self._get(n) for n in _REAL_OUT)
+        return r + (int(self._int[0]), self.shift_in_progress, self.gear_refused)
 
     def as_dict(self) -> dict[str, float]:
         out: dict[str, float] = {name: self._get(name) for name in _REAL_OUT}

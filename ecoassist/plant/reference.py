@@ -30,6 +30,11 @@ class ReferenceOutputs:
     shift_in_progress: bool = False
     gear_refused: bool = False
 
+    def snapshot(self) -> tuple:
+        return (self.vehicle_speed, self.vehicle_acceleration, self.distance, self.engine_speed, self.engine_torque,
+                self.engine_max_torque, self.fuel_rate, self.fuel_mass, self.wheel_torque, self.gear,
+                self.shift_in_progress, self.gear_refused)
+
 
 class ReferencePlant:
     """`Plant` over the symbolic model (slow: one CVODES call per step; for tests and reports)."""

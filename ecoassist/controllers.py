@@ -1,0 +1,138 @@
+"""Controllers: the one interface shared by the baseline and the agents, and the model-based
+baseline of the paper's section 4 ("IDM only")."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from ecoassist.vehicle import VehicleSpec
+from ecoassist.world import WorldState
+
+
+@dataclass(frozen=True)
+class Command:
+    torque_nm: float  # requested wheel torque (before any safety filter)
+    gear: int  # requested absolute gear
+
+
+class Controller(Protocol):
+    name: str
+
+    def reset(self, state: WorldState) -> None: ...
+
+    def act(self, state: WorldState) -> Command: ...
+
+
+class BaselineController:
+    """Inverse-model torque that delivers the driver's a_des, and each step the feasible gear with
+    the lowest fuel rate from the engine map (the scheme of Yoon et al. 2020), with full knowledge
+    of the vehicle and map.
+
+    A gear is feasible when the FMU would accept it (no over-speed, no lugging upshift) and its
+    full load can deliver the torque; ties keep the current gear. When no gear can deliver the
+    torque, the one with the most traction is taken. `min_dwell_s` > 0 holds each gear at least that
+    long after a shift (the anti-chatter variant); 0 is the literal per-step scheme.
+    """
+
+    def __init__(self, spec: VehicleSpec, min_dwell_s: float = 0.0, step_s: float = 0.1) -> None:
+        self.spec = spec
+        self._ratios = tuple(spec.total_ratio(g) for g in range(1, spec.n_gears + 1))
+        self.min_dwell_steps = int(math.ceil(min_dwell_s / step_s - 1e-9))
+        self.name = "baseline" if min_dwell_s == 0 else f"baseline_dwell{min_dwell_s:g}s"
+        self._since_shift = 10**9
+        self._last_gear = 1
+
+    def reset(self, state: WorldState) -> None:
+        self._since_shift = 10**9
+        self._last_gear = state.gear
+
+    def best_gear(self, v: float, current: int, torque: float) -> int:
+        spec = self.spec
+        idle, gov, eta = spec.idle_speed_radps, spec.governor_speed_radps, spec.efficiency
+        full_load, motoring, fuel_map = spec.full_load, spec.motoring, spec.fuel_map
+        best, best_fuel, best_traction, most = current, math.inf, -math.inf, current
+        for g, ratio in enumerate(self._ratios, start=1):
+            omega_sync = v / spec.wheel_radius_m * ratio
+            if g != current and (omega_sync > gov or (g > current and omega_sync < idle)):
+                continue  # the FMU would refuse it (over-speed, or an upshift that lugs)
+            locked = omega_sync >= idle
+            omega = omega_sync if locked else idle
+            t_full = full_load(omega)
+            traction = t_full * ratio * eta
+            if traction > best_traction:
+                best_traction, most = traction, g
+            if torque > traction:
+                continue
+            t_e = torque / (ratio * eta) if torque >= 0 else torque * eta / ratio
+            t_low = motoring(omega) if locked else 0.0
+            if t_e <= t_low:
+                t_e = t_low
+            fuel = 0.0 if locked and t_e <= t_low else max(fuel_map(omega, t_e), 0.0)
+            if fuel < best_fuel - 1e-12 or (abs(fuel - best_fuel) <= 1e-12 and g == current):
+                best, best_fuel = g, fuel
+        return best if best_fuel < math.inf else most
+
+    def act(self, state: WorldState) -> Command: ...
+
+
+class BaselineController:
+    """Inverse-model torque that delivers the driver's a_des, and each step the feasible gear with
+    the lowest fuel rate from the engine map (the scheme of Yoon et al. 2020), with full knowledge
+    of the vehicle and map.
+
+    A gear is feasible when the FMU would accept it (no over-speed, no lugging upshift) and its
+    full load can deliver the torque; ties keep the current gear. When no gear can deliver the
+    torque, the one with the most traction is taken. `min_dwell_s` > 0 holds each gear at least that
+    long after a shift (the anti-chatter variant); 0 is the literal per-step scheme.
+    """
+
+    def __init__(self, spec: VehicleSpec, min_dwell_s: float = 0.0, step_s: float = 0.1) -> None:
+        self.spec = spec
+        self._ratios = tuple(spec.total_ratio(g) for g in range(1, spec.n_gears + 1))
+        self.min_dwell_steps = int(math.ceil(min_dwell_s / step_s - 1e-9))
+        self.name = "baseline" if min_dwell_s == 0 else f"baseline_dwell{min_dwell_s:g}s"
+        self._since_shift = 10**9
+        self._last_gear = 1
+
+    def reset(self, state: WorldState) -> None:
+        self._since_shift = 10**9
+        self._last_gear = state.gear
+
+    def best_gear(self, v: float, current: int, torque: float) -> int:
+        spec = self.spec
+        best, best_fuel, best_traction, most = current, math.inf, -math.inf, current
+        for g in range(1, spec.n_gears + 1):
+            if g != current and not spec.gear_allowed(v, current, g):
+                continue
+            ratio = spec.total_ratio(g)
+            omega_sync = v / spec.wheel_radius_m * ratio
+            omega = max(omega_sync, spec.idle_speed_radps)
+            t_full = spec.full_load(omega)
+            traction = t_full * ratio * spec.efficiency
+            if traction > best_traction:
+                best_traction, most = traction, g
+            if torque > traction:
+                continue
+            omega, t_e = spec.engine_operating_point(v, g, torque)
+            fuel = spec.fuel_rate(omega, t_e, omega_sync >= spec.idle_speed_radps)
+            if fuel < best_fuel - 1e-12 or (abs(fuel - best_fuel) <= 1e-12 and g == current):
+                best, best_fuel = g, fuel
+        return best if best_fuel < math.inf else most
+
+    def act(self, s: WorldState) -> Command:
+        spec = self.spec
+        torque = spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)
+        if s.gear != self._last_gear:
+            self._since_shift = 0
+            self._last_gear = s.gear
+        else:
+            self._since_shift += 1
+        if s.shift_in_progress or self._since_shift < self.min_dwell_steps:
+            gear = s.gear
+        else:
+            gear = self.best_gear(s.speed, s.gear, torque)
+        lo = -spec.brake_limit_nm(s.mass)
+        hi = spec.max_traction_nm(s.speed, gear)
+        return Command(min(max(torque, lo), hi), gear)

@@ -1,0 +1,53 @@
+"""Episode metrics, computed from a recorded trace (pure functions of arrays)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+GALLON_L = 3.785411784  # US gallon
+MILE_M = 1609.344
+
+
+def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kgpl: float) -> dict[str, float]:
+    """MPG, L/100 km, a_rms, gaps, time-to-collision, shifts, filter interventions, jerk."""
+    n = len(trace["time_s"])
+    if n == 0:
+        raise ValueError("empty trace")
+    dist_m = float(trace["distance"][-1])
+    fuel_g = float(trace["fuel_mass"][-1])
+    litres = fuel_g / 1000.0 / fuel_density_kgpl
+    visible = trace["lead_visible"].astype(bool)
+    gap = trace["gap"]
+    closing = trace["speed"] - trace["lead_speed"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ttc = np.where((closing > 1e-9) & visible, gap / closing, np.inf)
+    accel_err = trace["accel"] - trace["a_des"]
+    jerk = np.diff(trace["accel"]) / step_s if n > 1 else np.zeros(1)
+    shifts = int(np.count_nonzero(np.diff(trace["gear"])))
+    intervened = trace["intervened"].astype(bool)
+    delta_t = np.abs(trace["torque_proposed"] - trace["torque_applied"])
+    km = dist_m / 1000.0
+    return {
+        "steps": n,
+        "duration_s": n * step_s,
+        "distance_km": km,
+        "fuel_g": fuel_g,
+        "fuel_l": litres,
+        "l_per_100km": litres / km * 100.0 if km > 0 else math.nan,
+        "mpg": (dist_m / MILE_M) / (litres / GALLON_L) if litres > 0 else math.nan,
+        "a_rms": float(np.sqrt(np.mean(accel_err**2))),
+        "z_mean": float(np.mean(gap[visible])) if visible.any() else math.nan,
+        "z_min": float(np.min(gap)),
+        "collisions": int(np.any(gap <= 0.0)),
+        "min_ttc_s": float(np.min(ttc)) if ttc.size else math.inf,
+        "shifts": shifts,
+        "shifts_per_km": shifts / km if km > 0 else math.nan,
+        "interventions": int(np.count_nonzero(intervened)),
+        "intervention_share": float(np.mean(intervened)),
+        "intervention_mean_abs_dT": float(np.mean(delta_t[intervened])) if intervened.any() else 0.0,
+        "infeasible_steps": int(np.count_nonzero(trace["infeasible"])),
+        "jerk_rms": float(np.sqrt(np.mean(jerk**2))),
+        "reward_mean": float(np.mean(trace["reward"])),
+    }

@@ -1,0 +1,204 @@
+"""The car-following world at the plant step: lead vehicle, radar, driver, optional safety filter,
+plant and reward. The gymnasium env and the episode runner are thin layers over it.
+
+Order within a step: the controller has seen the state (including the driver's demand a_des);
+the filter projects its torque; the plant advances one step; the lead advances; the reward compares
+the acceleration achieved over the step with the demand it answered; the driver forms the next
+demand from the new radar picture.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from ecoassist.driver import idm_acceleration
+from ecoassist.plant.base import Plant
+from ecoassist.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
+from ecoassist.scenario import LeadTrajectory, ScenarioConfig, lead_trajectory
+from ecoassist.vehicle import VehicleSpec
+
+
+@dataclass
+class FilterOutcome:
+    torque_nm: float  # applied (safe) torque
+    h: float = math.nan  # barrier value z - z0
+    bound: float = math.nan  # ECBF constraint's right-hand side (-K_alpha eta_b)
+    intervened: bool = False
+    infeasible: bool = False
+    slack: float = 0.0
+
+
+class SafetyFilter(Protocol):
+    def project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
+        """The torque closest to `torque_nm` that keeps the barrier's constraint (or the braking limit)."""
+        ...
+
+
+@dataclass
+class WorldState:
+    """What the controller may see at the start of a step (SI units)."""
+
+    step: int = 0
+    time_s: float = 0.0
+    speed: float = 0.0
+    accel: float = 0.0
+    gear: int = 1
+    shift_in_progress: bool = False
+    mass: float = 7500.0
+    grade: float = 0.0
+    distance: float = 0.0
+    lead_visible: bool = True
+    gap: float = 0.0  # true gap (scenario); the radar reports it when lead_visible
+    lead_speed: float = 0.0
+    lead_accel_est: float = 0.0  # radar-based estimate (filtered difference of the lead's speed)
+    a_des: float = 0.0
+    fuel_rate: float = 0.0
+    fuel_mass: float = 0.0
+    engine_speed: float = 0.0
+    engine_torque: float = 0.0
+    engine_max_torque: float = 0.0
+    wheel_torque: float = 0.0
+    last_applied_torque: float = 0.0
+    collided: bool = False
+
+    @property
+    def v_rel(self) -> float:
+        """Radar relative speed v_lead - v (0 without a lead in range)."""
+        return self.lead_speed - self.speed if self.lead_visible else 0.0
+
+
+@dataclass
+class StepOutcome:
+    terms: RewardTerms
+    proposed_torque: float
+    applied_torque: float
+    gear_request: int
+    filter: FilterOutcome | None
+    collision: bool
+    end_of_cycle: bool
+    a_des_answered: float
+    p_res: float = 0.0
+    p_req: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+class CarFollowingWorld:
+    """One truck behind one lead vehicle, stepped at the plant's communication step."""
+
+    def __init__(
+        self,
+        plant: Plant,
+        spec: VehicleSpec,
+        reward: RewardConfig | None = None,
+        safety_filter: SafetyFilter | None = None,
+        power_reserve: PowerReserveModel | None = None,
+        lead_accel_filter_s: float = 0.5,
+        refit_every: int = 5000,
+    ) -> None:
+        self.plant = plant
+        self.spec = spec
+        self.reward_cfg = reward or RewardConfig()
+        self.safety_filter = safety_filter
+        self.power_reserve = power_reserve or PowerReserveModel(quantile=self.reward_cfg.quantile)
+        self.fuel_norm = self.reward_cfg.fuel_norm_gps or spec.max_fuel_rate_gps
+        self.torque_norm = self.reward_cfg.torque_norm_nm or spec.max_traction_nm(0.0, 1)
+        self._lead_tau = lead_accel_filter_s
+        self._refit_every = refit_every
+        self._since_refit = 0
+        self.state = WorldState()
+        self.cfg: ScenarioConfig | None = None
+        self.lead: LeadTrajectory | None = None
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    def reset(self, cfg: ScenarioConfig) -> WorldState:
+        if abs(cfg.step_s - self.plant.info.step_size_s) > 1e-12:
+            from ecoassist.errors import ConfigError
+
+            raise ConfigError(f"scenario step {cfg.step_s} s differs from the plant step {self.plant.info.step_size_s} s")
+        self.cfg = cfg
+        if self.lead is None or self._lead_key != (cfg.cycle, cfg.step_s, cfg.initial_gap_m, cfg.lead_noise_mps,
+                                                   cfg.lead_noise_time_s, cfg.seed):
+            self.lead = lead_trajectory(cfg)
+            self._lead_key = (cfg.cycle, cfg.step_s, cfg.initial_gap_m, cfg.lead_noise_mps, cfg.lead_noise_time_s,
+                              cfg.seed)
+        grade = cfg.grade_at(0.0)
+        o = self.plant.reset(vehicle_mass=cfg.mass_kg, road_grade=grade)
+        s = WorldState(mass=cfg.mass_kg, grade=grade)
+        self._read_plant(s, o)
+        self._update_lead(s, 0, initial=True)
+        s.a_des = idm_acceleration(cfg.driver, s.speed, s.v_rel, s.gap, s.lead_visible)
+        self.state = s
+        return s
+
+    @property
+    def n_steps(self) -> int:
+        assert self.lead is not None
+        return self.lead.n_steps
+
+    # -- stepping -----------------------------------------------------------------------------
+
+    def step(self, torque_request: float, gear_request: int) -> StepOutcome:
+        s, cfg, spec = self.state, self.cfg, self.spec
+        assert cfg is not None, "call reset() first"
+        proposed = applied = torque_request
+        outcome = None
+        if self.safety_filter is not None:
+            t_min = -spec.brake_limit_nm(s.mass)
+            t_max = spec.max_traction_nm(s.speed, s.gear)
+            outcome = self.safety_filter.project(s, proposed, t_min, t_max)
+            applied = outcome.torque_nm
+        a_des = s.a_des
+        gear_before = s.gear
+        torque_before = s.last_applied_torque
+        o = self.plant.step(applied, gear_request, s.grade)
+        self._read_plant(s, o)
+        s.step += 1
+        s.time_s = s.step * cfg.step_s
+        s.grade = cfg.grade_at(s.distance)
+        collision = self._update_lead(s, s.step)
+        s.last_applied_torque = applied
+        # power reserve at the new operating point
+        p_res = max(s.engine_max_torque - s.engine_torque, 0.0) * s.engine_speed
+        p_req = s.mass * s.speed * max(self.power_reserve.a_req(s.speed), 0.0)
+        terms = reward_terms(
+            self.reward_cfg, self.fuel_norm, self.torque_norm, s.accel, a_des, s.fuel_rate,
+            applied - torque_before, s.gear - gear_before, p_res, p_req,
+        )
+        s.a_des = idm_acceleration(cfg.driver, s.speed, s.v_rel, s.gap, s.lead_visible)
+        self.power_reserve.observe(s.speed, s.a_des)
+        self._since_refit += 1
+        if self._since_refit >= self._refit_every:
+            self.power_reserve.refit()
+            self._since_refit = 0
+        return StepOutcome(
+            terms=terms, proposed_torque=proposed, applied_torque=applied, gear_request=gear_request,
+            filter=outcome, collision=collision, end_of_cycle=s.step >= self.n_steps, a_des_answered=a_des,
+            p_res=p_res, p_req=p_req,
+        )
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    @staticmethod
+    def _read_plant(s: WorldState, o) -> None:
+        (s.speed, s.accel, s.distance, s.engine_speed, s.engine_torque, s.engine_max_torque, s.fuel_rate,
+         s.fuel_mass, s.wheel_torque, s.gear, s.shift_in_progress, _) = o.snapshot()
+
+    def _update_lead(self, s: WorldState, k: int, initial: bool = False) -> bool:
+        lead = self.lead
+        assert lead is not None and self.cfg is not None
+        k = min(k, lead.n_steps)
+        v_prev = s.lead_speed
+        s.gap = float(lead.position_m[k]) - s.distance
+        s.lead_speed = float(lead.speed_mps[k])
+        s.lead_visible = s.gap <= self.cfg.radar_range_m
+        if initial or not s.lead_visible:
+            s.lead_accel_est = 0.0
+        else:  # first-order low-pass of the radar's speed difference
+            alpha = self.cfg.step_s / (self._lead_tau + self.cfg.step_s)
+            s.lead_accel_est += alpha * ((s.lead_speed - v_prev) / self.cfg.step_s - s.lead_accel_est)
+        if s.gap <= 0.0:
+            s.collided = True
+        return s.collided
