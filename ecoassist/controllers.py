@@ -74,53 +74,6 @@ class BaselineController:
                 best, best_fuel = g, fuel
         return best if best_fuel < math.inf else most
 
-    def act(self, state: WorldState) -> Command: ...
-
-
-class BaselineController:
-    """Inverse-model torque that delivers the driver's a_des, and each step the feasible gear with
-    the lowest fuel rate from the engine map (the scheme of Yoon et al. 2020), with full knowledge
-    of the vehicle and map.
-
-    A gear is feasible when the FMU would accept it (no over-speed, no lugging upshift) and its
-    full load can deliver the torque; ties keep the current gear. When no gear can deliver the
-    torque, the one with the most traction is taken. `min_dwell_s` > 0 holds each gear at least that
-    long after a shift (the anti-chatter variant); 0 is the literal per-step scheme.
-    """
-
-    def __init__(self, spec: VehicleSpec, min_dwell_s: float = 0.0, step_s: float = 0.1) -> None:
-        self.spec = spec
-        self._ratios = tuple(spec.total_ratio(g) for g in range(1, spec.n_gears + 1))
-        self.min_dwell_steps = int(math.ceil(min_dwell_s / step_s - 1e-9))
-        self.name = "baseline" if min_dwell_s == 0 else f"baseline_dwell{min_dwell_s:g}s"
-        self._since_shift = 10**9
-        self._last_gear = 1
-
-    def reset(self, state: WorldState) -> None:
-        self._since_shift = 10**9
-        self._last_gear = state.gear
-
-    def best_gear(self, v: float, current: int, torque: float) -> int:
-        spec = self.spec
-        best, best_fuel, best_traction, most = current, math.inf, -math.inf, current
-        for g in range(1, spec.n_gears + 1):
-            if g != current and not spec.gear_allowed(v, current, g):
-                continue
-            ratio = spec.total_ratio(g)
-            omega_sync = v / spec.wheel_radius_m * ratio
-            omega = max(omega_sync, spec.idle_speed_radps)
-            t_full = spec.full_load(omega)
-            traction = t_full * ratio * spec.efficiency
-            if traction > best_traction:
-                best_traction, most = traction, g
-            if torque > traction:
-                continue
-            omega, t_e = spec.engine_operating_point(v, g, torque)
-            fuel = spec.fuel_rate(omega, t_e, omega_sync >= spec.idle_speed_radps)
-            if fuel < best_fuel - 1e-12 or (abs(fuel - best_fuel) <= 1e-12 and g == current):
-                best, best_fuel = g, fuel
-        return best if best_fuel < math.inf else most
-
     def act(self, s: WorldState) -> Command:
         spec = self.spec
         torque = spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)

@@ -137,7 +137,7 @@ class EcoAssistEnv(gym.Env):
         terminated = truncated = False
         fuel_g = 0.0
         k = 0
-        for k in range(1, self.agent_period + 1):
+        for k in range(1, self.agent_period + 1):  # noqa: B007 (k counts the plant steps taken)
             fuel0 = s.fuel_mass
             out = self.world.step(cmd.torque_nm, cmd.gear)
             t = out.terms

@@ -117,7 +117,9 @@ class CarFollowingWorld:
         if abs(cfg.step_s - self.plant.info.step_size_s) > 1e-12:
             from ecoassist.errors import ConfigError
 
-            raise ConfigError(f"scenario step {cfg.step_s} s differs from the plant step {self.plant.info.step_size_s} s")
+            raise ConfigError(
+                f"scenario step {cfg.step_s} s differs from the plant step {self.plant.info.step_size_s} s"
+            )
         self.cfg = cfg
         if self.lead is None or self._lead_key != (cfg.cycle, cfg.step_s, cfg.initial_gap_m, cfg.lead_noise_mps,
                                                    cfg.lead_noise_time_s, cfg.seed):
