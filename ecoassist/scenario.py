@@ -9,7 +9,6 @@ reaches the driver, the agent or the filter.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,7 +36,7 @@ class ScenarioConfig(_Strict):
         None, description="(distance m, grade rad) points, linearly interpolated; overrides grade_rad"
     )
     lead_noise_mps: float = Field(0.0, ge=0, le=5, description="bound of the lead-speed noise")
-    lead_noise_time_s: float = Field(5.0, gt=0, le=120, description="correlation time of the noise")
+    lead_noise_time_s: float = Field(10.0, gt=0, le=120, description="shortest period of the noise")
     driver: DriverParams = Field(default_factory=lambda: driver_preset("conscientious"))
     driver_name: str = "conscientious"
     seed: int = 0
@@ -139,18 +138,18 @@ class LeadTrajectory:
         return len(self.speed_mps) - 1
 
 
-def smooth_bounded_noise(rng: np.random.Generator, n: int, dt: float, bound: float, tau: float) -> np.ndarray:
-    """Ornstein-Uhlenbeck noise with correlation time tau, squashed into (-bound, bound) by tanh."""
+def smooth_bounded_noise(rng: np.random.Generator, n: int, dt: float, bound: float, period_s: float) -> np.ndarray:
+    """A sum of random sinusoids with periods from period_s to 6 period_s: bounded by `bound`
+    by construction and smooth (|dn/dt| <= 2 pi bound / period_s)."""
     if bound == 0.0:
         return np.zeros(n)
-    phi = math.exp(-dt / tau)
-    sigma = 0.5 * bound
-    x = np.empty(n)
-    x[0] = 0.0
-    kicks = rng.standard_normal(n) * sigma * math.sqrt(1 - phi * phi)
-    for k in range(1, n):
-        x[k] = phi * x[k - 1] + kicks[k]
-    return bound * np.tanh(x / bound)
+    t = np.arange(n) * dt
+    k = 6
+    periods = rng.uniform(period_s, 6 * period_s, k)
+    weights = rng.uniform(0.2, 1.0, k)
+    phases = rng.uniform(0, 2 * np.pi, k)
+    x = (weights[:, None] * np.sin(2 * np.pi * t[None, :] / periods[:, None] + phases[:, None])).sum(axis=0)
+    return bound * x / weights.sum()
 
 
 def lead_trajectory(cfg: ScenarioConfig) -> LeadTrajectory:

@@ -1,0 +1,61 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecoassist.reward import (
+    PowerReserveModel,
+    RewardConfig,
+    fit_logistic,
+    logistic_a_req,
+    power_reserve_reward,
+    reward_terms,
+)
+
+
+def test_reward_terms_on_constructed_values():
+    cfg = RewardConfig()
+    t = reward_terms(cfg, fuel_norm=10.0, torque_norm=40000.0, accel=0.5, accel_demand=1.0, fuel_rate=5.0,
+                     torque_change=4000.0, gear_change=1, p_res=50e3, p_req=100e3)
+    assert t.accel == pytest.approx(0.65 * 0.1**0.5)
+    assert t.fuel == pytest.approx(0.2 * 0.1**0.5)
+    assert t.torque == pytest.approx(0.05 * 0.1**0.1)
+    assert t.gear == pytest.approx(0.05 * 0.1)
+    assert t.power_reserve == pytest.approx(0.05 * 0.1**0.5)
+    assert t.total == pytest.approx(t.accel + t.fuel + t.torque + t.gear + t.power_reserve)
+    perfect = reward_terms(cfg, 10.0, 40000.0, 1.0, 1.0, 0.0, 0.0, 0, 1.0, 1.0)
+    assert perfect.total == pytest.approx(1.0)  # the weights sum to one
+
+
+def test_power_reserve_cases():
+    assert power_reserve_reward(0.05, 2.0, 1.0) == 0.05
+    assert power_reserve_reward(0.05, 0.0, 0.0) == 0.05  # standstill: nothing required
+    assert power_reserve_reward(0.05, 0.0, 1.0) == pytest.approx(0.005)
+
+
+def test_logistic_fit_recovers_parameters():
+    v = np.linspace(0.5, 25, 25)
+    k = (1.6, 0.3, 0.85)
+    a = logistic_a_req(v, *k)
+    fit = fit_logistic(v, a)
+    assert np.allclose(logistic_a_req(v, *fit), a, atol=1e-6)
+
+
+def test_power_reserve_model_fits_the_90_percent_quantile():
+    rng = np.random.default_rng(0)
+    model = PowerReserveModel(quantile=0.9, min_count=50)
+    true = (1.2, 0.2, 0.9)
+    for _ in range(60000):
+        v = rng.uniform(0, 25)
+        # demands uniform in [-1, 2 q90(v) + 1]... constructed so the 90 % quantile is a_req(v)
+        q = float(logistic_a_req(v, *true))
+        lo = q - 0.9 * 2.0
+        model.observe(v, lo + rng.uniform(0, 2.0))
+    speeds, q = model.bin_quantiles()
+    assert np.allclose(q, logistic_a_req(speeds, *true), atol=0.05)
+    model.refit()
+    assert np.allclose([model.a_req(s) for s in speeds], logistic_a_req(speeds, *true), atol=0.05)
+    state = model.state_dict()
+    other = PowerReserveModel()
+    other.load_state_dict(state)
+    assert other.k == model.k and (other.counts == model.counts).all()
