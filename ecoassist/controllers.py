@@ -89,3 +89,36 @@ class BaselineController:
         lo = -spec.brake_limit_nm(s.mass)
         hi = spec.max_traction_nm(s.speed, gear)
         return Command(min(max(torque, lo), hi), gear)
+
+
+class Policy(Protocol):
+    def act(self, obs, deterministic: bool = False, action_mask=None): ...
+
+
+class PolicyController:
+    """A trained policy (e.g. an MPOAgent) as a controller: the env's observation and action
+    mapping, acting every `agent_period` plant steps and holding the command in between."""
+
+    def __init__(self, policy: Policy, spec: VehicleSpec, radar_range_m: float = 350.0, agent_period: int = 1,
+                 name: str = "rl") -> None:
+        self.policy, self.spec, self.radar_range = policy, spec, radar_range_m
+        self.agent_period, self.name = agent_period, name
+        self._k = 0
+        self._cmd: Command | None = None
+
+    def reset(self, state: WorldState) -> None:
+        self._k = 0
+        self._cmd = None
+
+    def act(self, s: WorldState) -> Command:
+        from ecoassist.env import command_from_action, gear_mask, observation
+
+        if self._cmd is None or self._k % self.agent_period == 0:
+            mask = gear_mask(s, self.spec)
+            action = self.policy.act(observation(s, self.spec, self.radar_range), deterministic=True,
+                                     action_mask=mask)
+            torque, gear_index = action if not isinstance(action, dict) else (action["torque"], action["gear"])
+            u = float(torque[0] if hasattr(torque, "__len__") else torque)
+            self._cmd, _ = command_from_action(u, int(gear_index), s, self.spec, mask)
+        self._k += 1  # in between, the command is held (the env does the same)
+        return self._cmd

@@ -67,9 +67,13 @@ def _kind(v: Variable) -> int:
 def compute_guid(params: TruckParameters, variables: list[Variable], options: FmuOptions) -> str:
     h = hashlib.sha256()
     h.update(params.digest().encode())
-    h.update(Path(truck_module.__file__).read_bytes())
+    # everything that shapes the FMU: the model package, the builder and the runtime
+    models_dir = Path(truck_module.__file__).parent
+    for path in sorted(models_dir.glob("*.py")) + [Path(__file__)]:
+        h.update(path.read_bytes())
     for name in RUNTIME_SOURCES + RUNTIME_HEADERS:
         h.update((RUNTIME_DIR / name).read_bytes())
+    h.update(ca.__version__.encode())
     h.update(repr([v.__dict__ for v in variables]).encode())
     h.update(repr(options).encode())
     d = h.hexdigest()
@@ -111,6 +115,7 @@ def model_config_header(
         f"#define N_BOOLEAN {len(bools)}",
         f"#define N_GEARS {params.n_gears}",
         f"#define N_MODEL_PARAMS {len(PARAM_NAMES)}",
+        f"#define N_STATES {len(TruckModel.from_parameters(params).state_names)}",
         f"#define INTEGRATION_STEP {params.simulation.integration_step_s!r}",
         f"#define CAN_GET_SET_STATE {int(options.can_get_and_set_state)}",
     ]
@@ -358,3 +363,20 @@ def ensure_fmu(params: TruckParameters, out: Path | None = None, options: FmuOpt
     if out.exists() and fmu_guid(out) == guid:
         return BuildResult(path=out, guid=guid, sha256=hashlib.sha256(out.read_bytes()).hexdigest())
     return build_fmu(params, out, options)
+
+
+def variant_options(name: str) -> tuple[TruckParameters, FmuOptions]:
+    """Parameter set and FMU options of a variant in models/variants.py."""
+    from models.parameters import load_parameters
+    from models.variants import VARIANTS
+
+    if name not in VARIANTS:
+        raise BuildError(f"unknown variant {name!r}; variants: {', '.join(VARIANTS)}")
+    v = VARIANTS[name]
+    return load_parameters(v.params), FmuOptions(
+        model_identifier=v.model_identifier,
+        model_name=v.model_name,
+        description=v.description,
+        can_get_and_set_state=v.can_get_and_set_state,
+        renames=v.renames,
+    )

@@ -58,6 +58,7 @@ class EngineParams(_Strict):
     governor_speed_rpm: Positive = 2600.0
     grid_speed_step_rpm: Positive = 100.0
     grid_torque_step_nm: Positive = 20.0
+    torque_lag_s: float = Field(0.0, ge=0, le=5, description="first-order engine-torque lag (0: none)")
 
 
 class TransmissionParams(_Strict):

@@ -34,6 +34,7 @@ PARAM_NAMES: tuple[str, ...] = (
     "brake_max_deceleration",
 )
 STATE_NAMES: tuple[str, ...] = ("vehicle_speed", "distance", "fuel_mass")
+LAG_STATE = "engine_torque_lagged"  # a fourth state when the engine torque has a first-order lag
 INPUT_NAMES: tuple[str, ...] = ("wheel_torque_request", "road_grade", "ratio", "engaged")
 OUTPUT_NAMES: tuple[str, ...] = (
     "vehicle_acceleration",
@@ -143,14 +144,24 @@ class TruckModel:
 
     # -- powertrain ----------------------------------------------------------------------------------
 
-    def powertrain(self, v, torque_request, ratio, engaged, p: dict) -> dict:
+    @property
+    def torque_lag_s(self) -> float:
+        return self.params.engine.torque_lag_s
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return STATE_NAMES + ((LAG_STATE,) if self.torque_lag_s > 0 else ())
+
+    def powertrain(self, v, torque_request, ratio, engaged, p: dict, lagged_torque=None) -> dict:
         """Engine operating point, delivered wheel torque and fuel rate for a held torque request.
 
         Traction: engine torque = request / (ratio·η), bounded by full load at the engine speed.
         Braking: the engine motors down to its drag curve (fuel cut) when the clutch is locked; the
         service brakes supply the rest, up to m·a_brake,max·r_w. Below the clutch-lock speed the
         engine is held at idle (slipping clutch) and does not brake. During a shift (engaged = 0)
-        there is no engine torque at the wheels; the brakes still act.
+        there is no engine torque at the wheels; the brakes still act. With a torque lag the engine
+        delivers `lagged_torque` (bounded by the same curves) and `engine_torque_command` is what
+        the lag state follows.
         """
         idle = self.maps.idle_speed_radps
         eta = p["driveline_efficiency"]
@@ -161,7 +172,8 @@ class TruckModel:
         t_drag = self.motoring_torque(omega)
         t_cmd = ca.if_else(torque_request >= 0, torque_request / (ratio * eta), torque_request * eta / ratio)
         t_low = ca.if_else(locked, t_drag, 0.0)
-        t_engine = engaged * ca.fmin(ca.fmax(t_cmd, t_low), t_max)
+        t_command = engaged * ca.fmin(ca.fmax(t_cmd, t_low), t_max)
+        t_engine = t_command if lagged_torque is None else engaged * ca.fmin(ca.fmax(lagged_torque, t_low), t_max)
         t_from_engine = ca.if_else(t_engine >= 0, t_engine * ratio * eta, t_engine * ratio / eta)
         brake_limit = p["vehicle_mass"] * p["brake_max_deceleration"] * p["wheel_radius"]
         t_brake = ca.fmax(ca.fmin(torque_request - t_from_engine, 0.0), -brake_limit)
@@ -173,10 +185,11 @@ class TruckModel:
             "engine_max_torque": t_max,
             "wheel_torque": t_from_engine + t_brake,
             "fuel_rate": fuel,
+            "engine_torque_command": t_command,
         }
 
     def _symbols(self):
-        x = ca.SX.sym("x", len(STATE_NAMES))
+        x = ca.SX.sym("x", len(self.state_names))
         u = ca.SX.sym("u", len(INPUT_NAMES))
         pv = ca.SX.sym("p", len(PARAM_NAMES))
         p = {name: pv[i] for i, name in enumerate(PARAM_NAMES)}
@@ -185,14 +198,18 @@ class TruckModel:
     def _rates(self, x, u, p):
         v = x[0]
         torque_request, grade, ratio, engaged = u[0], u[1], u[2], u[3]
-        pt = self.powertrain(v, torque_request, ratio, engaged, p)
+        lag = self.torque_lag_s
+        pt = self.powertrain(v, torque_request, ratio, engaged, p, x[3] if lag > 0 else None)
         a = vehicle_acceleration(v, pt["wheel_torque"], p["vehicle_mass"], grade, p)
         a = ca.if_else(v <= 0, ca.fmax(a, 0.0), a)  # no rolling backwards at standstill
-        return ca.vertcat(a, v, pt["fuel_rate"]), pt, a
+        rates = [a, v, pt["fuel_rate"]]
+        if lag > 0:
+            rates.append((pt["engine_torque_command"] - x[3]) / lag)
+        return ca.vertcat(*rates), pt, a
 
     @cached_property
     def ode(self) -> ca.Function:
-        """dx/dt = ode(x, u, p), x = (v, distance, fuel mass)."""
+        """dx/dt = ode(x, u, p), x = (v, distance, fuel mass[, lagged engine torque])."""
         x, u, pv, p = self._symbols()
         rates, _, _ = self._rates(x, u, p)
         return ca.Function("truck_ode", [x, u, pv], [rates], ["x", "u", "p"], ["xdot"])
@@ -219,7 +236,7 @@ class TruckModel:
         k3 = f(x + 0.5 * h * k2)
         k4 = f(x + h * k3)
         xn = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        xn = ca.cse(ca.vertcat(ca.fmax(xn[0], 0.0), xn[1], xn[2]))
+        xn = ca.cse(ca.vertcat(ca.fmax(xn[0], 0.0), xn[1:]))
         return ca.Function("truck_rk4", [x, u, pv], [xn], ["x", "u", "p"], ["x_next"])
 
     @cached_property

@@ -1,6 +1,9 @@
 """Units the project knows: SI base-unit exponents and the affine map to the SI unit of the same
 dimension (si = factor * value + offset). Used for the FMU's UnitDefinitions and to check that a
-signal map's conversion agrees with the units it claims."""
+signal map's conversion agrees with the units it claims.
+
+Angles are dimensionless, as in SI (rad = 1), so a road grade may be given in % (of a radian:
+100·θ, which is the usual percent grade 100·tan θ to within 0.03 % up to 3 % grade)."""
 
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ class Unit:
         return tuple(sorted(self.exponents))
 
 
-_KG, _M, _S, _RAD = ("kg", 1), ("m", 1), ("s", 1), ("rad", 1)
+_KG, _M, _S = ("kg", 1), ("m", 1), ("s", 1)
 UNITS: dict[str, Unit] = {
     "1": Unit(()),
     "%": Unit((), 0.01),
@@ -41,11 +44,11 @@ UNITS: dict[str, Unit] = {
     "kN.m": Unit((_KG, ("m", 2), ("s", -2)), 1000.0),
     "W": Unit((_KG, ("m", 2), ("s", -3))),
     "kW": Unit((_KG, ("m", 2), ("s", -3)), 1000.0),
-    "rad": Unit((_RAD,)),
-    "deg": Unit((_RAD,), math.pi / 180.0),
-    "rad/s": Unit((_RAD, ("s", -1))),
-    "rpm": Unit((_RAD, ("s", -1)), math.pi / 30.0),
-    "1/min": Unit((_RAD, ("s", -1)), math.pi / 30.0),
+    "rad": Unit(()),
+    "deg": Unit((), math.pi / 180.0),
+    "rad/s": Unit((("s", -1),)),
+    "rpm": Unit((("s", -1),), math.pi / 30.0),
+    "1/min": Unit((("s", -1),), math.pi / 30.0),
     "g/s": Unit((_KG, ("s", -1)), 1e-3),
     "g/h": Unit((_KG, ("s", -1)), 1e-3 / 3600.0),
     "kg/h": Unit((_KG, ("s", -1)), 1 / 3600.0),

@@ -5,22 +5,40 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from ecoassist.errors import EcoAssistError
 from models.parameters import ParameterError
 
-Handler = Callable[[argparse.Namespace], int]
+DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
+
+
+def _experiment(args: argparse.Namespace):
+    """The experiment config with the command line's plant options applied."""
+    from pipelines.config import load_experiment
+
+    cfg = load_experiment(getattr(args, "config", None) or DEFAULT_CONFIG)
+    plant = {k: v for k, v in (("fmu", getattr(args, "fmu", None)), ("map", getattr(args, "map", None)),
+                               ("vehicle", getattr(args, "vehicle", None))) if v is not None}
+    if getattr(args, "params", None):
+        plant["params"] = args.params
+    if plant:
+        cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(update=plant)})
+    return cfg
 
 
 def _cmd_build_fmu(args: argparse.Namespace) -> int:
-    from fmu.builder import build_fmu, default_fmu_path
+    from fmu.builder import BUILD_DIR, build_fmu, default_fmu_path, variant_options
     from models.parameters import load_parameters
 
-    params = load_parameters(args.params)
-    out = Path(args.output) if args.output else default_fmu_path(params)
-    result = build_fmu(params, out)
+    if args.variant:
+        params, options = variant_options(args.variant)
+        out = Path(args.output) if args.output else BUILD_DIR / f"{args.variant}.fmu"
+    else:
+        params, options = load_parameters(args.params or "paper"), None
+        out = Path(args.output) if args.output else default_fmu_path(params)
+    result = build_fmu(params, out, options)
     print(f"built {result.path}\n  parameter set: {params.name}\n  GUID: {result.guid}\n  sha256: {result.sha256}")
     return 0
 
@@ -36,11 +54,52 @@ def _cmd_check_fmu(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from pipelines.demo import run_demo
+def _cmd_codegen_ecbf(args: argparse.Namespace) -> int:
+    from ecoassist.safety.codegen import codegen_ecbf_cli
 
-    run_demo(params_name=args.params, out_dir=Path(args.out))
+    return codegen_ecbf_cli(args.params or "paper", args.output)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from pipelines.train import train
+
+    cfg = _experiment(args)
+    run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
+    seeds = args.seeds if args.seeds else [cfg.training.seed]
+    for seed in seeds:
+        train(cfg, run_dir, seed=seed, total_steps=args.steps, resume=args.resume)
     return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from pipelines.config import load_campaign
+    from pipelines.evaluate import evaluate
+
+    cfg = _experiment(args)
+    campaign = load_campaign(args.campaign) if args.campaign else None
+    records = evaluate(cfg, Path(args.run), campaign, workers=args.workers)
+    failed = [r for r in records if r["status"] != "ok"]
+    print(f"{len(records)} episodes evaluated, {len(failed)} failed; results in {Path(args.run) / 'eval'}")
+    return 1 if failed else 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from ecoassist.reporting import report_cli
+
+    return report_cli(args.run, args.out)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from pipelines.run import run_main
+
+    return run_main(_experiment(args), train=args.train, out=Path(args.out) if args.out else None)
+
+
+def _plant_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("plant (a foreign FMU instead of the built-in truck)")
+    g.add_argument("--fmu", help="FMI 2.0 co-simulation FMU")
+    g.add_argument("--map", help="signal map YAML (canonical signal -> FMU variable)")
+    g.add_argument("--vehicle", help="vehicle spec YAML: the nominal model the ECBF and baseline use")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build-fmu", help="generate, compile and package the truck as an FMI 2.0 co-simulation FMU")
     p.add_argument("--params", default="paper", help="parameter set name (paper, realistic) or YAML file")
+    p.add_argument("--variant", help="a variant FMU of models/variants.py instead (e.g. oem_demo)")
     p.add_argument("-o", "--output", help="output .fmu (default fmu/build/truck_<params>.fmu)")
     p.set_defaults(handler=_cmd_build_fmu)
 
@@ -61,9 +121,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="where to write the JSON report (default: beside the FMU)")
     p.set_defaults(handler=_cmd_check_fmu)
 
-    p = sub.add_parser("run", help="the main job on the embedded default: build and check the FMU, demo episode")
+    p = sub.add_parser("codegen-ecbf", help="generate the ECBF safety filter as standalone C (ecbf.c/.h, test harness)")
     p.add_argument("--params", default="paper", help="parameter set name or YAML file")
-    p.add_argument("--out", default="reports/demo", help="output directory")
+    p.add_argument("-o", "--output", required=True, help="output directory")
+    p.set_defaults(handler=_cmd_codegen_ecbf)
+
+    p = sub.add_parser("train", help="train the MPO agent with the ECBF filter on (FTP-75, randomized)")
+    p.add_argument("--config", help=f"experiment config (default {DEFAULT_CONFIG.name})")
+    p.add_argument("--out", help="run directory (default runs/<config name>)")
+    p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default: the config's)")
+    p.add_argument("--steps", type=int, help="agent steps (default: the config's)")
+    p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    _plant_options(p)
+    p.set_defaults(handler=_cmd_train)
+
+    p = sub.add_parser("evaluate", help="run an evaluation campaign (resumable; per-episode metrics and traces)")
+    p.add_argument("--run", required=True, help="run directory (holds policies/; results go to <run>/eval)")
+    p.add_argument("--config", help="experiment config (default: paper.yaml)")
+    p.add_argument("--campaign", help="campaign YAML (default: the config's campaign section)")
+    p.add_argument("--workers", type=int, help="worker processes (default: the campaign's)")
+    _plant_options(p)
+    p.set_defaults(handler=_cmd_evaluate)
+
+    p = sub.add_parser("report", help="write the validation report (HTML, PDF, junit.xml) of a run")
+    p.add_argument("--run", required=True, help="run directory")
+    p.add_argument("--out", help="output directory (default reports/<run name>)")
+    p.set_defaults(handler=_cmd_report)
+
+    p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
+    p.add_argument("--config", help="experiment config (default: paper.yaml)")
+    p.add_argument("--train", action="store_true", help="retrain the policies from scratch instead of the shipped ones")
+    p.add_argument("--out", help="run directory (default runs/<config name>)")
+    _plant_options(p)
     p.set_defaults(handler=_cmd_run)
     return parser
 

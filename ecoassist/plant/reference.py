@@ -59,7 +59,7 @@ class ReferencePlant:
 
     def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> ReferenceOutputs:
         self._p = param_values(self.params, vehicle_mass)
-        self._x = np.zeros(3)
+        self._x = np.zeros(len(self.model.state_names))
         self._gear = 1
         self._shift_left = 0  # in integration steps, as in the FMU runtime
         self._refused = False
@@ -106,7 +106,7 @@ class ReferencePlant:
         """CVODES over `duration` with the inputs held (one integrator per distinct duration)."""
         key = round(duration, 12)
         if key not in self._integrators:
-            x = ca.MX.sym("x", 3)
+            x = ca.MX.sym("x", len(self.model.state_names))
             up = ca.MX.sym("up", 4 + len(PARAM_NAMES))
             dae = {"x": x, "p": up, "ode": self.model.ode(x, up[:4], up[4:])}
             opts = {"abstol": 1e-12, "reltol": self._rtol, "max_num_steps": 100000}

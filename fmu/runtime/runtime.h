@@ -13,8 +13,7 @@ typedef struct {
     long long steps;       /* integration steps since initialization: time = start + steps * h */
     int gear;              /* engaged gear; the target gear while shifting */
     int shift_steps_left;  /* integration steps of traction interruption still to come */
-    double x[3];           /* speed, distance, fuel mass */
-    double engine_torque_lagged; /* state of the optional engine-torque lag */
+    double x[N_STATES];    /* speed, distance, fuel mass[, lagged engine torque] */
 } ModelState;
 
 /* Set every variable to its start value. */

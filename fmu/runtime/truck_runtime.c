@@ -63,8 +63,7 @@ int model_initialize(ModelState *s, char *msg, int msg_len) {
     s->shift_steps_left = 0;
     s->steps = 0;
     s->x[0] = s->r[R_initial_speed];
-    s->x[1] = 0.0;
-    s->x[2] = 0.0;
+    for (int k = 1; k < N_STATES; k++) s->x[k] = 0.0;
     s->r[R_vehicle_acceleration] = 0.0;
     s->b[B_gear_refused] = 0;
     model_params(s, p);
@@ -98,7 +97,7 @@ static void handle_gear_request(ModelState *s) {
 }
 
 int model_do_step(ModelState *s, long long n, char *msg, int msg_len) {
-    double u[4], p[N_MODEL_PARAMS], xn[3];
+    double u[4], p[N_MODEL_PARAMS], xn[N_STATES];
     const double *arg[WORK_SIZE] = {s->x, u, p};
     double *res[WORK_SIZE] = {xn};
     casadi_int iw[WORK_SIZE];
@@ -122,7 +121,7 @@ int model_do_step(ModelState *s, long long n, char *msg, int msg_len) {
     current_inputs(s, u);
     eval_outputs(s, u, p);
     s->r[R_vehicle_acceleration] = (s->x[0] - v0) / ((double)n * INTEGRATION_STEP);
-    for (int k = 0; k < 3; k++) {
+    for (int k = 0; k < N_STATES; k++) {
         if (!isfinite(s->x[k])) {
             snprintf(msg, msg_len, "the state became non-finite (speed=%g, distance=%g, fuel=%g)",
                      s->x[0], s->x[1], s->x[2]);
