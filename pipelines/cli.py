@@ -89,6 +89,19 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return report_cli(args.run, args.out)
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from pipelines.identify import identify_fmu
+
+    r = identify_fmu(Path(args.fmu), Path(args.map) if args.map else None, Path(args.output), args.mass,
+                     tuple(args.mass_range) if args.mass_range else None)
+    for k, f in r.fits.items():
+        print(f"  {k:<30} {f.value:12.6g} {f.unit:<5} (residual rms {f.residual_rms:.3g}, n={f.n})")
+    print(f"  gear ratios (total)            {', '.join(f'{x:.4g}' for x in r.spec.gear_ratios)}")
+    print(f"  robust ECBF margin             {r.margin_mps2:.3f} m/s2 (99.5 % of |a - a_nominal|)")
+    print(f"wrote {args.output}, its maps, .fit.json and .fit.png")
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from pipelines.run import run_main
 
@@ -147,6 +160,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", required=True, help="run directory")
     p.add_argument("--out", help="output directory (default reports/<run name>)")
     p.set_defaults(handler=_cmd_report)
+
+    p = sub.add_parser("identify", help="fit the nominal vehicle model (spec + fuel map) of a black-box FMU")
+    p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")
+    p.add_argument("--map", help="signal map YAML")
+    p.add_argument("-o", "--output", required=True, help="vehicle spec YAML to write")
+    p.add_argument("--mass", type=float, default=7500.0, help="vehicle mass during the experiments [kg]")
+    p.add_argument("--mass-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="mass range of the spec [kg]")
+    p.set_defaults(handler=_cmd_identify)
 
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
     p.add_argument("--config", help="experiment config (default: paper.yaml)")

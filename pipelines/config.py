@@ -1,0 +1,129 @@
+"""Experiment configuration: one validated YAML file per experiment (pipelines/configs/paper.yaml).
+Unknown keys and out-of-range values are errors naming the key and the file. Each run saves its
+resolved config beside its results."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ecoassist.errors import ConfigError
+from ecoassist.reward import RewardConfig
+from ecoassist.scenario import Randomization
+from models.parameters import format_validation_error
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PlantSection(_Strict):
+    params: str = Field("paper", description="parameter set of the built-in truck (name or YAML)")
+    fmu: str | None = Field(None, description="a foreign FMU instead of the built-in truck")
+    map: str | None = Field(None, description="signal map of the foreign FMU")
+    vehicle: str | None = Field(None, description="vehicle spec (nominal model) of the foreign FMU")
+    step_s: float = Field(0.1, gt=0, le=1.0)
+
+
+class EcbfSection(_Strict):
+    enabled: bool = True
+    gains: tuple[float, float] = (0.8, 2.0)
+    z0_m: float = Field(2.0, ge=0, le=50)
+    lead_accel: Literal["radar", "worst_case"] = "radar"
+    worst_case_lead_decel_mps2: float = Field(5.0, gt=0, le=15)
+    margin_mps2: float = Field(0.0, ge=0, le=5, description="robust margin for model mismatch (foreign FMUs)")
+
+
+class TrainingSection(_Strict):
+    cycle: str = "ftp75"
+    total_steps: int = Field(200_000, ge=1, description="agent steps")
+    agent_period: int = Field(1, ge=1, le=100, description="plant steps per agent action")
+    seed: int = 0
+    checkpoint_every: int = Field(20_000, ge=1)
+    randomization: Randomization = Randomization()
+    initial_gap_m: float = Field(20.0, gt=0)
+
+
+class CampaignDriver(_Strict):
+    name: str
+    initial_gap_m: float = Field(gt=0, le=2000)
+
+
+class CampaignSection(_Strict):
+    cycles: list[str] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
+    masses_kg: list[float] = Field(default_factory=lambda: [7500.0], min_length=1)
+    grades_rad: list[float] = Field(default_factory=lambda: [0.0], min_length=1)
+    drivers: list[CampaignDriver] = Field(
+        default_factory=lambda: [
+            CampaignDriver(name="conscientious", initial_gap_m=20.0),
+            CampaignDriver(name="distracted", initial_gap_m=350.0),
+        ],
+        min_length=1,
+    )
+    controllers: list[Literal["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"]] = Field(
+        default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1
+    )
+    seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
+    baseline_dwell_s: float = Field(2.0, ge=0, le=10)
+    workers: int = Field(2, ge=1, le=64)
+
+
+class ExperimentConfig(_Strict):
+    name: str = "paper"
+    description: str = ""
+    plant: PlantSection = PlantSection()
+    reward: RewardConfig = RewardConfig()
+    ecbf: EcbfSection = EcbfSection()
+    agent: dict[str, Any] = Field(default_factory=dict, description="MPO hyperparameters (MPOConfig fields)")
+    training: TrainingSection = TrainingSection()
+    campaign: CampaignSection = CampaignSection()
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()
+
+
+def _load_yaml(path: Path, what: str) -> dict:
+    if not path.exists():
+        raise ConfigError(f"{path}: {what} file not found")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return raw
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    path = Path(path)
+    if not path.suffix and not path.exists():
+        path = CONFIG_DIR / f"{path}.yaml"
+    raw = _load_yaml(path, "config")
+    try:
+        return ExperimentConfig.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+
+
+def load_campaign(path: str | Path) -> CampaignSection:
+    path = Path(path)
+    raw = _load_yaml(path, "campaign")
+    if not raw:
+        raise ConfigError(f"{path}: empty campaign")
+    try:
+        return CampaignSection.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+
+
+def dump_config(cfg: ExperimentConfig) -> str:
+    return yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False)

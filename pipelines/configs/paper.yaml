@@ -1,0 +1,49 @@
+# The paper's experiment (Hailemichael et al., sections 4-5): train on FTP-75 with randomization and
+# the ECBF on, evaluate on ARTEMIS Urban with a conscientious and a distracted driver.
+name: paper
+description: "Paper Table 1 truck, reward weights and MPO hyperparameters; training randomization as in section 4"
+plant:
+  params: paper            # Table 1 exactly (C_d 0.08 as printed); `realistic` for C_d 0.63
+  step_s: 0.1
+reward:                    # eq. 1 weights [w_a, w_f, w_T, w_g, w_pr]
+  w_a: 0.65
+  w_f: 0.2
+  w_T: 0.05
+  w_g: 0.05
+  w_pr: 0.05
+  accel_norm_mps2: 1.0
+  gear_norm: 1.0
+  quantile: 0.9            # a_req(v): 90 % quantile of the driver's demand per speed bin
+ecbf:
+  enabled: true
+  gains: [0.8, 2.0]        # K_alpha
+  z0_m: 2.0
+  lead_accel: radar
+agent: {}                  # MPO hyperparameters: see ecoassist/agents/mpo/config.py (paper preset there)
+training:
+  cycle: ftp75
+  total_steps: 200000
+  agent_period: 1
+  seed: 0
+  checkpoint_every: 20000
+  initial_gap_m: 20.0
+  randomization:
+    mass_kg: [5000, 10000]
+    initial_gap_m: [10, 350]
+    grade_rad: [-0.03, 0.03]
+    grade_profile_probability: 0.5
+    lead_noise_mps: [0.0, 1.5]
+    drivers: [conscientious, distracted]
+    tau_s: [1.0, 2.5]
+    a_max_mps2: [0.8, 1.5]
+campaign:
+  cycles: [artemis_urban]
+  masses_kg: [7500]
+  grades_rad: [0.0]
+  drivers:
+    - {name: conscientious, initial_gap_m: 20}
+    - {name: distracted, initial_gap_m: 350}
+  controllers: [baseline, baseline_dwell, baseline_ecbf, rl_ecbf, rl]
+  seeds: [0, 1, 2]
+  baseline_dwell_s: 2.0
+  workers: 2

@@ -1,0 +1,67 @@
+"""`ecoassist identify`: fit the nominal vehicle model of a black-box FMU and write its spec."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from ecoassist.identify import IdentificationResult, identify
+from ecoassist.io import write_bytes_atomic, write_json_atomic
+from ecoassist.plant import FmuPlant
+from ecoassist.vehicle_spec import save_vehicle_spec
+
+
+def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float,
+                 mass_range_kg: tuple[float, float] | None = None) -> IdentificationResult:
+    with FmuPlant(fmu, signal_map) as plant:
+        result = identify(plant, mass_kg, name=f"{fmu.stem} (identified)")
+    spec = result.spec
+    if mass_range_kg:
+        from dataclasses import replace
+
+        spec = replace(spec, mass_min_kg=mass_range_kg[0], mass_max_kg=mass_range_kg[1])
+        result.spec = spec
+    summary = result.summary() | {"fmu": str(fmu), "signal_map": str(signal_map) if signal_map else None,
+                                  "mass_kg": mass_kg}
+    save_vehicle_spec(spec, out, result.grids, {"identified from": str(fmu), "robust ECBF margin m/s2":
+                                                 round(result.margin_mps2, 4)})
+    write_json_atomic(out.with_suffix(".fit.json"), summary)
+    write_bytes_atomic(out.with_suffix(".fit.png"), _figure(result))
+    return result
+
+
+def _figure(r: IdentificationResult) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 4, figsize=(16, 3.8))
+    c = r.experiments["coast_down"]
+    spec = r.spec
+    v = np.linspace(0, c["v"].max(), 50)
+    ax[0].plot(c["v"], -c["a"], ".", ms=2, label="measured")
+    ax[0].plot(v, [spec.resistance(x, spec.mass_kg, 0.0) / spec.mass_kg for x in v], label="fit")
+    ax[0].set(title="coast-down: F_r / m", xlabel="speed [m/s]", ylabel="deceleration [m/s²]")
+    ax[0].legend()
+    t = r.experiments["traction"]
+    ax[1].plot(t["torque"], t["force"], ".", ms=2)
+    tt = np.linspace(0, t["torque"].max(), 10)
+    ax[1].plot(tt, tt / spec.wheel_radius_m)
+    ax[1].set(title=f"traction: r_w = {spec.wheel_radius_m:.4f} m", xlabel="wheel torque [N·m]",
+              ylabel="m a + F_r [N]")
+    f = r.experiments["fuel_points"]
+    sc = ax[2].scatter(f["w"] * 30 / np.pi, f["t"], c=f["fuel"], s=3)
+    fig.colorbar(sc, ax=ax[2], label="fuel [g/s]")
+    ax[2].set(title="fuel map sweep", xlabel="engine speed [rpm]", ylabel="engine torque [N·m]")
+    ax[3].hist(r.experiments["validation"]["residual"], bins=60)
+    ax[3].axvline(r.margin_mps2, color="r")
+    ax[3].axvline(-r.margin_mps2, color="r")
+    ax[3].set(title=f"nominal-model residual; margin {r.margin_mps2:.2f} m/s²", xlabel="a_meas - a_nominal [m/s²]")
+    fig.tight_layout()
+    out = io.BytesIO()
+    fig.savefig(out, format="png", dpi=100)
+    plt.close(fig)
+    return out.getvalue()

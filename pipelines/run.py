@@ -1,0 +1,95 @@
+"""`ecoassist run` (`make run`): the main job on the embedded default. Build and check the FMU,
+generate and verify the ECBF C code, draw its feasibility map, evaluate the shipped trained
+policies (or retrain with --train) against the baselines on ARTEMIS Urban for the conscientious
+and the distracted driver, and write the validation report."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+from ecoassist.io import write_json_atomic
+from pipelines.config import ExperimentConfig
+from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
+from pipelines.setup import manifest, plant_setup, sha256_file
+
+SHIPPED = Path(__file__).resolve().parent / "policies"
+
+
+def shipped_dir(cfg: ExperimentConfig) -> Path:
+    return SHIPPED / cfg.name
+
+
+def _stage(title: str) -> float:
+    print(f"\n== {title}", flush=True)
+    return time.perf_counter()
+
+
+def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
+    """Copy the shipped policies and their training logs into the run; returns the seeds found."""
+    src = shipped_dir(cfg)
+    seeds = []
+    for seed in cfg.campaign.seeds:
+        pol = src / f"seed{seed}.pt"
+        if not pol.exists():
+            continue
+        dst = policy_path(run_dir, seed)
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(pol, dst)
+        log_src = src / "train" / f"seed{seed}"
+        if log_src.is_dir():
+            shutil.copytree(log_src, run_dir / "train" / f"seed{seed}", dirs_exist_ok=True)
+        seeds.append(seed)
+    return seeds
+
+
+def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None) -> int:
+    from ecoassist.plant.check import check_fmu
+    from ecoassist.reporting import write_report
+    from pipelines.ecbf_stage import ecbf_artifacts
+
+    t_start = time.perf_counter()
+    run_dir = out or Path("runs") / cfg.name
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+    _stage("FMU: build and check")
+    setup = plant_setup(cfg)
+    check = check_fmu(setup.fmu_path, setup.map_path)
+    print(check.summary())
+    write_json_atomic(run_dir / "fmu_check.json", check.to_json())
+
+    _stage("ECBF: derive, generate C, verify back-to-back, feasibility map")
+    ecbf = ecbf_artifacts(cfg, setup, run_dir / "ecbf")
+
+    if train:
+        from pipelines.train import train as train_run
+
+        _stage("training from scratch")
+        seeds = list(cfg.campaign.seeds)
+        for seed in seeds:
+            train_run(cfg, run_dir, seed=seed)
+    else:
+        _stage("policies: the shipped ones")
+        seeds = install_shipped_policies(cfg, run_dir)
+        print(f"shipped policies for seeds {seeds} from {shipped_dir(cfg)}" if seeds else
+              f"no shipped policies in {shipped_dir(cfg)}: evaluating the baselines only (RL rows MISSING)")
+    campaign = cfg.campaign
+    if not seeds:
+        campaign = campaign.model_copy(update={"controllers": [c for c in campaign.controllers
+                                                               if c not in RL_CONTROLLERS]})
+    else:
+        campaign = campaign.model_copy(update={"seeds": seeds})
+
+    _stage("evaluation campaign")
+    evaluate(cfg, run_dir, campaign)
+
+    checkpoints = {f"seed{s}": {"path": str(policy_path(run_dir, s)), "sha256": sha256_file(policy_path(run_dir, s))}
+                   for s in seeds}
+    write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name, "ecbf": ecbf,
+                                                                      "checkpoints": checkpoints}))
+    _stage("report")
+    result = write_report(run_dir, Path("reports") / run_dir.name)
+    print(f"\nreport: {result.html}\n        {result.pdf}\n        {result.junit}")
+    print(f"done in {time.perf_counter() - t_start:.0f} s")
+    return 0

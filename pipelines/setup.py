@@ -1,0 +1,146 @@
+"""Assembling a run from its config: the plant (built-in truck FMU or a foreign FMU through its
+signal map), the nominal vehicle spec, the ECBF filter and the env. Every command that runs a plant
+goes through here, so all of them accept the same plant options."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import subprocess
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+from ecoassist.env import EcoAssistEnv
+from ecoassist.plant import FmuPlant
+from ecoassist.scenario import ScenarioConfig, scenario
+from ecoassist.vehicle import VehicleSpec
+from models.parameters import TruckParameters, load_parameters
+from pipelines.config import EcbfSection, ExperimentConfig
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@dataclass
+class PlantSetup:
+    fmu_path: Path
+    map_path: Path | None
+    spec: VehicleSpec
+    params: TruckParameters | None  # None for a foreign FMU
+    step_s: float
+
+    def open(self, instance_name: str = "plant") -> FmuPlant:
+        return FmuPlant(self.fmu_path, self.map_path, step_size=self.step_s, instance_name=instance_name)
+
+
+def plant_setup(cfg: ExperimentConfig) -> PlantSetup:
+    p = cfg.plant
+    if p.fmu is None:
+        from fmu.builder import ensure_fmu
+
+        params = load_parameters(p.params)
+        built = ensure_fmu(params)
+        return PlantSetup(built.path, None, VehicleSpec.from_parameters(params), params, p.step_s)
+    from ecoassist.vehicle_spec import load_vehicle_spec
+
+    if p.vehicle is None:
+        from ecoassist.errors import ConfigError
+
+        raise ConfigError("plant.fmu is set but plant.vehicle (the nominal vehicle spec) is missing")
+    return PlantSetup(Path(p.fmu), Path(p.map) if p.map else None, load_vehicle_spec(p.vehicle), None, p.step_s)
+
+
+def make_filter(ecbf: EcbfSection, spec: VehicleSpec):
+    if not ecbf.enabled:
+        return None
+    from ecoassist.safety import EcbfFilter
+
+    return EcbfFilter(
+        spec,
+        gains=ecbf.gains,
+        z0=ecbf.z0_m,
+        lead_accel=ecbf.lead_accel,
+        worst_case_lead_decel=ecbf.worst_case_lead_decel_mps2,
+        margin=ecbf.margin_mps2,
+    )
+
+
+def training_scenario(cfg: ExperimentConfig) -> ScenarioConfig:
+    t = cfg.training
+    return scenario("conscientious", cycle=t.cycle, step_s=cfg.plant.step_s, initial_gap_m=t.initial_gap_m)
+
+
+def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_filter, train: bool = True):
+    return EcoAssistEnv(
+        plant,
+        spec,
+        scenario=training_scenario(cfg),
+        randomization=cfg.training.randomization if train else None,
+        reward=cfg.reward,
+        safety_filter=safety_filter,
+        agent_period=cfg.training.agent_period,
+    )
+
+
+def sha256_file(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "") if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+
+
+def versions() -> dict[str, str]:
+    import casadi
+    import fmpy
+    import gymnasium
+    import numpy
+
+    import ecoassist
+
+    out = {"python": platform.python_version(), "ecoassist": ecoassist.__version__, "casadi": casadi.__version__,
+           "fmpy": fmpy.__version__, "numpy": numpy.__version__, "gymnasium": gymnasium.__version__}
+    try:
+        import torch
+
+        out["torch"] = torch.__version__
+    except ImportError:  # pragma: no cover
+        pass
+    return out
+
+
+def manifest(cfg: ExperimentConfig, setup: PlantSetup, extra: dict | None = None) -> dict:
+    from fmpy import read_model_description
+
+    md = read_model_description(str(setup.fmu_path))
+    out = {
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "git_commit": git_commit(),
+        "versions": versions(),
+        "config_name": cfg.name,
+        "config_sha256": cfg.digest(),
+        "parameter_set": setup.params.name if setup.params else None,
+        "fmu": {
+            "path": str(setup.fmu_path),
+            "guid": md.guid,
+            "sha256": sha256_file(setup.fmu_path),
+            "model_name": md.modelName,
+            "generation_tool": md.generationTool,
+            "signal_map": str(setup.map_path) if setup.map_path else None,
+        },
+    }
+    out.update(extra or {})
+    return out
+
+
+def read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None

@@ -1,0 +1,127 @@
+"""`ecoassist train`: MPO on the FMU plant with the paper's randomization (FTP-75, mass 5-10 t,
+lead-speed noise, initial gap, grade, conscientious and distracted drivers) and the ECBF filter on.
+Every training episode is logged (collisions, MPG, reward, filter interventions) as it ends;
+checkpoints are written atomically and `--resume` continues from the last one."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import gymnasium as gym
+
+from ecoassist.io import write_json_atomic, write_text_atomic
+from ecoassist.metrics import GALLON_L, MILE_M
+from pipelines.config import ExperimentConfig, dump_config
+from pipelines.setup import make_env, make_filter, manifest, plant_setup, sha256_file
+
+EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "return", "reward_mean", "collision",
+                   "distance_km", "fuel_g", "mpg", "interventions", "infeasible", "driver", "mass_kg",
+                   "initial_gap_m", "wall_s")
+
+
+class TrainingLog(gym.Wrapper):
+    """Appends one CSV row per finished training episode (whole lines, flushed)."""
+
+    def __init__(self, env, path: Path) -> None:
+        super().__init__(env)
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        new = not path.exists() or path.stat().st_size == 0
+        self._fh = path.open("a", newline="")
+        self._csv = csv.writer(self._fh)
+        if new:
+            self._csv.writerow(EPISODE_COLUMNS)
+            self._fh.flush()
+        self.episodes = self._count_existing()
+        self.collisions = 0
+        self._reset_stats()
+
+    def _count_existing(self) -> int:
+        with self.path.open() as fh:
+            return max(0, sum(1 for _ in fh) - 1)
+
+    def _reset_stats(self) -> None:
+        self._ret, self._steps, self._interv, self._infeas, self._t0 = 0.0, 0, 0, 0, time.perf_counter()
+
+    def reset(self, **kwargs):
+        self._reset_stats()
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self._ret += r
+        self._steps += 1
+        f = info.get("filter") or {}
+        self._interv += f.get("interventions", 0)
+        self._infeas += f.get("infeasible", 0)
+        if term or trunc:
+            self._write(info)
+        return obs, r, term, trunc, info
+
+    def _write(self, info) -> None:
+        world = self.env.unwrapped.world
+        s, sc = world.state, self.env.unwrapped.scenario
+        km = s.distance / 1000.0
+        litres = s.fuel_mass / 1000.0 / world.spec.fuel_density_kgpl
+        mpg = (s.distance / MILE_M) / (litres / GALLON_L) if litres > 0 else math.nan
+        self.episodes += 1
+        self.collisions += int(s.collided)
+        self._csv.writerow((self.episodes, self._steps, s.step, round(s.time_s, 3), self._ret,
+                            self._ret / max(self._steps, 1), int(s.collided), km, s.fuel_mass, mpg, self._interv,
+                            self._infeas, sc.driver_name, sc.mass_kg, sc.initial_gap_m,
+                            time.perf_counter() - self._t0))
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+        super().close()
+
+
+def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_steps: int | None = None,
+          resume: bool = False, progress: bool = True) -> dict:
+    from ecoassist.agents.mpo import MPOAgent, MPOConfig
+
+    seed = cfg.training.seed if seed is None else seed
+    total = cfg.training.total_steps if total_steps is None else total_steps
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
+    setup = plant_setup(cfg)
+    plant = setup.open(instance_name=f"train-seed{seed}")
+    env = TrainingLog(make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec)),
+                      run_dir / "train" / f"seed{seed}" / "episodes.csv")
+    ckpt = run_dir / "checkpoints" / f"seed{seed}.pt"
+    if resume and ckpt.exists():
+        agent = MPOAgent.load(ckpt)
+        print(f"resuming from {ckpt} at step {agent.total_steps}")
+    else:
+        agent = MPOAgent(env.observation_space, env.action_space,
+                         MPOConfig(**{**cfg.agent, "seed": seed}))
+    t0 = time.perf_counter()
+    chunk = cfg.training.checkpoint_every
+    while agent.total_steps < total:
+        agent.learn(env, min(chunk, total - agent.total_steps), progress=progress,
+                    log_dir=str(run_dir / "tb" / f"seed{seed}"))
+        agent.save(ckpt)
+    wall = time.perf_counter() - t0
+    policy = run_dir / "policies" / f"seed{seed}.pt"
+    agent.save(policy)
+    env.close()
+    plant.close()
+    summary = {
+        "seed": seed,
+        "total_steps": agent.total_steps,
+        "agent_period": cfg.training.agent_period,
+        "wall_time_s": wall,
+        "episodes": env.episodes,
+        "collisions": env.collisions,
+        "policy": str(policy),
+        "policy_sha256": sha256_file(policy),
+    }
+    write_json_atomic(run_dir / "train" / f"seed{seed}" / "summary.json", summary)
+    write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name}))
+    print(json.dumps(summary, indent=2))
+    return summary
