@@ -22,7 +22,7 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
     gap = trace["gap"]
     closing = trace["speed"] - trace["lead_speed"]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ttc = np.where((closing > 1e-9) & visible, gap / closing, np.inf)
+        ttc = np.where((closing > 1e-9) & visible & (gap > 0), gap / closing, np.inf)
     accel_err = trace["accel"] - trace["a_des"]
     jerk = np.diff(trace["accel"]) / step_s if n > 1 else np.zeros(1)
     shifts = int(np.count_nonzero(np.diff(trace["gear"])))
@@ -41,7 +41,7 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
         "z_mean": float(np.mean(gap[visible])) if visible.any() else math.nan,
         "z_min": float(np.min(gap)),
         "collisions": int(np.any(gap <= 0.0)),
-        "min_ttc_s": float(np.min(ttc)) if ttc.size else math.inf,
+        "min_ttc_s": float(np.min(ttc)) if ttc.size else math.inf,  # before any collision
         "shifts": shifts,
         "shifts_per_km": shifts / km if km > 0 else math.nan,
         "interventions": int(np.count_nonzero(intervened)),

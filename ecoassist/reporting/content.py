@@ -1,0 +1,331 @@
+"""What the report says, independent of its format: tables as strings and the data behind each figure.
+The HTML and the PDF renderers both draw from one `Content`, so the two cannot disagree."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from ecoassist.reporting.data import CONTROLLER_LABELS, CONTROLLERS, UNFILTERED, Episode, RunData, Trace, numeric
+from ecoassist.reporting.fmt import count, gnum, looks_numeric, num, pct, short_hash, value
+from ecoassist.reporting.requirements import Verdict
+from ecoassist.reporting.stats import Condition, condition_label, conditions, first_ok, pct_change, pick_condition, stat
+
+PARAMETER_SETS = {
+    "paper": "paper — the paper's Table 1 as printed (C_d = 0.08)",
+    "realistic": "realistic — Table 1 with a realistic truck drag coefficient (C_d = 0.63)",
+}
+
+# The paper's Table 2 (conscientious driver, ARTEMIS Urban): IDM only, IDM with RL-ECBF assist.
+PAPER_TABLE2 = {
+    "mpg": ("6.875", "7.31"),
+    "a_rms": ("0.38", "0.17"),
+    "z_mean": ("15.5", "16.7"),
+    "z_min": ("2", "2"),
+}
+TABLE2_ROWS = (("mpg", "MPG"), ("a_rms", "a_rms (m/s²)"), ("z_mean", "Z_mean (m)"), ("z_min", "Z_min (m)"))
+
+# Columns of the episode table: (metric key, heading, formatter)
+EPISODE_METRICS: tuple[tuple[str, str, Any], ...] = (
+    ("distance_km", "dist. (km)", num), ("mpg", "MPG", num), ("l_per_100km", "L/100 km", num),
+    ("a_rms", "a_rms (m/s²)", num), ("z_mean", "Z_mean (m)", num), ("z_min", "Z_min (m)", num),
+    ("collisions", "coll.", count), ("min_ttc_s", "min TTC (s)", num), ("shifts_per_km", "shifts/km", num),
+    ("interventions", "interv.", count), ("infeasible_steps", "infeas.", count), ("jerk_rms", "jerk (m/s³)", num),
+)
+
+
+@dataclass
+class Table:
+    """Rows of strings; a row shorter than `columns` has its last cell span the remaining columns
+    (used for error messages). `status_col` names the column whose PASS/FAIL/... value is coloured."""
+
+    columns: list[str]
+    rows: list[list[str]]
+    status_col: int | None = None
+    caption: str = ""
+
+    def numeric_columns(self) -> set[int]:
+        """Columns whose every (non-spanning) cell is a number: right-aligned, heading included."""
+        out = set()
+        for j in range(len(self.columns)):
+            cells = [r[j] for r in self.rows if j < len(r) and not (j == len(r) - 1 and len(r) < len(self.columns))]
+            if cells and j != self.status_col and all(looks_numeric(c) for c in cells):
+                out.add(j)
+        return out
+
+
+@dataclass
+class Star:
+    label: str
+    time_s: float
+    gap_m: float
+
+
+@dataclass
+class EpisodeFigure:
+    """One of the paper's Fig. 3/4: rl_ecbf (first seed) with a baseline overlaid."""
+
+    title: str
+    driver: str
+    caption: str
+    main: Episode | None = None
+    main_trace: Trace | None = None
+    overlay: Episode | None = None
+    overlay_trace: Trace | None = None
+    stars: list[Star] = field(default_factory=list)
+    missing: str = ""  # why there is nothing to draw (MISSING/ERROR text), empty when drawable
+
+
+@dataclass
+class TrainCurve:
+    seed: int
+    episode: np.ndarray
+    ret: np.ndarray
+    mpg: np.ndarray
+    cum_collisions: np.ndarray
+
+
+@dataclass
+class Content:
+    title: str
+    run_name: str
+    generated: str
+    cover: Table
+    inputs: Table
+    problems: list[str]
+    verdicts: list[Verdict]
+    requirements: Table
+    table2: Table
+    figures: list[EpisodeFigure]
+    training: list[TrainCurve]
+    training_table: Table
+    training_missing: str
+    feasibility_png: bytes | None
+    feasibility: Table | None
+    fmu_check: Table | None
+    fmu_check_info: Table | None
+    backtoback: Table | None
+    episodes: Table
+
+    @property
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for v in self.verdicts:
+            out[v.status] = out.get(v.status, 0) + 1
+        return out
+
+
+# -- sections -------------------------------------------------------------------------------------------
+
+
+def _cover(run: RunData) -> Table:
+    m = run.manifest or {}
+    fmu = m.get("fmu") if isinstance(m.get("fmu"), dict) else {}
+    ecbf = m.get("ecbf") if isinstance(m.get("ecbf"), dict) else {}
+    ps = run.parameter_set
+    rows = [
+        ["Run", run.name],
+        ["Run directory", str(run.run_dir)],
+        ["Created", str(m.get("created", "MISSING"))],
+        ["Git commit", str(m.get("git_commit") or "MISSING")],
+        ["Config", f"{run.config_name or 'MISSING'} (sha256 {m.get('config_sha256') or 'MISSING'})"],
+        ["Parameter set", PARAMETER_SETS.get(ps or "", f"{ps} (custom parameter set)" if ps else "MISSING")],
+        ["FMU", f"{fmu.get('model_name', 'MISSING')} — {fmu.get('generation_tool', '')}".rstrip(" —")],
+        ["FMU GUID", str(fmu.get("guid") or "MISSING")],
+        ["FMU sha256", str(fmu.get("sha256") or "MISSING")],
+        ["FMU signal map", str(fmu.get("signal_map") or "canonical names")],
+        ["ECBF code sha256", str(ecbf.get("code_sha256") or "MISSING")],
+        ["ECBF gains K_α, z0", _gains(run, ecbf)],
+    ]
+    ckpts = m.get("checkpoints") if isinstance(m.get("checkpoints"), dict) else {}
+    for name, c in ckpts.items():
+        rows.append([f"Checkpoint {name}", f"sha256 {c.get('sha256', '?')} ({c.get('path', '?')})"
+                     if isinstance(c, dict) else str(c)])
+    for s in run.train:
+        if s.summary and s.summary.get("policy_sha256"):
+            rows.append([f"Policy seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
+    if not ckpts and not any(s.summary and s.summary.get("policy_sha256") for s in run.train):
+        rows.append(["Checkpoints / policies", "MISSING"])
+    versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
+    rows.append(["Versions", ", ".join(f"{k} {v}" for k, v in versions.items()) or "MISSING"])
+    return Table(["Item", "Value"], rows)
+
+
+def _gains(run: RunData, ecbf: dict[str, Any]) -> str:
+    gains = ecbf.get("gains", run.cfg("ecbf", "gains"))
+    z0 = ecbf.get("z0_m", run.cfg("ecbf", "z0_m"))
+    return (f"K_α = [{value(gains)}]" if gains else "K_α MISSING") + \
+        (f"; z0 = {gnum(z0)} m" if z0 is not None else f"; z0 = {gnum(run.z0_m)} m (default)")
+
+
+def _requirements(verdicts: list[Verdict]) -> Table:
+    return Table(["ID", "Requirement", "Verdict", "Evidence"],
+                 [[v.id, v.text, v.status, v.evidence] for v in verdicts], status_col=2)
+
+
+def _table2(run: RunData) -> Table:
+    cond = pick_condition(run, "conscientious")
+    cols = ["Metric", "Paper: IDM only", "Paper: RL-ECBF", "Ours: baseline", "Ours: baseline_dwell", "Ours: rl_ecbf"]
+    if cond is None:
+        rows = [[label, *PAPER_TABLE2[k], "MISSING", "MISSING", "MISSING"] for k, label in TABLE2_ROWS]
+        return Table(cols, rows, caption="Conscientious driver: no evaluation episodes (MISSING).")
+    rows = []
+    n_seeds = 0
+    for k, label in TABLE2_ROWS:
+        b, d, r = (stat(run, c, "conscientious", cond, k) for c in ("baseline", "baseline_dwell", "rl_ecbf"))
+        n_seeds = max(n_seeds, r.n)
+        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), r.text()])
+        if k == "mpg":  # the paper quotes the MPG change; ours against both baselines
+            rows.append(["MPG change", "–", "+6.34 % vs IDM only", "–",
+                         f"{pct(pct_change(d.mean, b.mean))} vs baseline",
+                         f"{pct(pct_change(r.mean, b.mean))} vs baseline, {pct(pct_change(r.mean, d.mean))} vs "
+                         "baseline_dwell"])
+    ps = run.parameter_set
+    note = {"paper": " Parameter set `paper` (C_d = 0.08 as printed), as in the paper.",
+            "realistic": " Parameter set `realistic` (C_d = 0.63): absolute MPG is not comparable with the paper's."}
+    cap = (f"Conscientious driver, {condition_label(cond)}. rl_ecbf: mean ± sample std over {n_seeds} seed(s); "
+           f"baselines are deterministic (one episode).{note.get(ps or '', '')}")
+    return Table(cols, rows, caption=cap)
+
+
+def _star(ep: Episode, tr: Trace | None) -> Star | None:
+    if not ep.collided:
+        return None
+    if tr is not None and "gap" in tr and len(tr["gap"]):
+        return Star(f"collision: {ep.controller}", float(tr["time_s"][-1]), float(tr["gap"][-1]))
+    return Star(f"collision: {ep.controller}", ep.metric("duration_s"), min(ep.metric("z_min"), 0.0))
+
+
+def _episode_figure(run: RunData, driver: str, title: str) -> EpisodeFigure:
+    fig = EpisodeFigure(title=title, driver=driver, caption="")
+    cond = pick_condition(run, driver)
+    if cond is None:
+        fig.missing = f"MISSING: no {driver}-driver evaluation episodes."
+        return fig
+    fig.main = first_ok(run, "rl_ecbf", driver, cond)
+    if fig.main is None:
+        errs = [e for e in run.select(controller="rl_ecbf", driver=driver, condition=cond) if not e.ok]
+        fig.missing = (f"ERROR: every rl_ecbf episode failed ({errs[0].key}: {errs[0].error})" if errs
+                       else f"MISSING: no rl_ecbf episode for the {driver} driver.")
+        return fig
+    fig.main_trace = run.trace(fig.main)
+    if fig.main_trace is None:
+        fig.missing = f"MISSING: trace of {fig.main.key} is absent or unreadable."
+        return fig
+    for ctl in ("baseline", "baseline_dwell"):
+        ov = first_ok(run, ctl, driver, cond)
+        if ov is not None and (tr := run.trace(ov)) is not None:
+            fig.overlay, fig.overlay_trace = ov, tr
+            break
+    # the unfiltered runs' collisions (the paper's red star), and the shown run's own, should it collide
+    for ep in [first_ok(run, ctl, driver, cond) for ctl in UNFILTERED] + [fig.main]:
+        if ep is not None and (st := _star(ep, run.trace(ep))) is not None:
+            fig.stars.append(st)
+    ov = f"; overlaid: {CONTROLLER_LABELS[fig.overlay.controller]}" if fig.overlay else "; no baseline to overlay"
+    stars = (" Red stars: where a run ended in a collision (gap ≤ 0): "
+             + ", ".join(s.label.split(": ")[1] for s in fig.stars) + ".") if fig.stars else ""
+    fig.caption = (f"{driver.capitalize()} driver, {condition_label(cond)}; rl_ecbf seed {fig.main.seed}{ov}. "
+                   f"(A) ego and lead speed, gap; (B) torque proposed by the agent and applied after the ECBF "
+                   f"(shaded: the filter intervened); (C) gear; (D) driver's demanded vs actual acceleration."
+                   + stars)
+    return fig
+
+
+def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
+    curves, rows = [], []
+    for s in run.train:
+        sm = s.summary or {}
+        cols = s.episodes
+        n = len(cols["episode"]) if cols is not None and "episode" in cols else 0
+        if cols is not None and n:
+            mpg = numeric(cols, "mpg", n)
+            curves.append(TrainCurve(s.seed, numeric(cols, "episode", n), numeric(cols, "return", n), mpg,
+                                     np.cumsum(np.nan_to_num(numeric(cols, "collision", n)) > 0)))
+            last_mpg = mpg[-10:]
+            mpg10 = float(np.nanmean(last_mpg)) if np.isfinite(last_mpg).any() else math.nan
+            coll_n = int(curves[-1].cum_collisions[-1])
+        else:
+            mpg10, coll_n = math.nan, sm.get("collisions")
+        rows.append([str(s.seed), count(s.n_episodes), count(sm.get("total_steps")), count(coll_n),
+                     num(mpg10), num(sm.get("wall_time_s")), short_hash(sm.get("policy_sha256"))])
+    table = Table(["Seed", "Episodes", "Agent steps", "Collisions", "MPG (last 10 ep.)", "Wall time (s)",
+                   "Policy sha256"], rows)
+    missing = "" if curves else "MISSING: no training episode logs (train/seed*/episodes.csv)."
+    return curves, table, missing
+
+
+def _fmu_check(run: RunData) -> tuple[Table | None, Table | None]:
+    fc = run.fmu_check
+    if fc is None:
+        return None, None
+    rows = [[str(c.get("name")), "PASS" if c.get("passed") else "FAIL", str(c.get("detail", "")),
+             num(c.get("value"))] for c in fc.get("checks") or [] if isinstance(c, dict)]
+    rows += [["static check", "FAIL", p, "—"] for p in fc.get("static_problems") or []]
+    info = Table(["Item", "Value"], [[k, value(fc.get(k))] for k in
+                                     ("fmu", "model_name", "generation_tool", "guid", "sha256", "signal_map",
+                                      "reset_strategy", "n_gears", "passed") if k in fc])
+    return Table(["Check", "Result", "Detail", "Value"], rows, status_col=1), info
+
+
+def _kv(d: dict[str, Any] | None) -> Table | None:
+    if d is None:
+        return None
+    return Table(["Key", "Value"], [[str(k), value(v)] for k, v in d.items()])
+
+
+def _episodes(run: RunData) -> Table:
+    order = {c: i for i, c in enumerate(CONTROLLERS)}
+    conds: list[Condition] = []
+    for drv in ("conscientious", "distracted"):
+        conds += conditions(run, drv)
+
+    def key(e: Episode) -> tuple:
+        ci = conds.index(e.condition) if e.condition in conds else len(conds)
+        return (e.driver, ci, order.get(e.controller, len(order)), e.seed)
+
+    rows = []
+    for e in sorted(run.episodes, key=key):
+        head = [e.key, "OK" if e.ok else "ERROR", e.controller, e.driver, str(e.seed)]
+        if e.ok:
+            rows.append(head + [f(e.metric(k)) for k, _, f in EPISODE_METRICS])
+        else:
+            rows.append(head + [str(e.error)])  # spans the metric columns
+    cap = f"{len(run.episodes)} episode(s)"
+    if run.torn_lines:
+        cap += f"; {run.torn_lines} torn line(s) of episodes.jsonl ignored"
+    if not run.episodes:
+        cap = "MISSING: no evaluation episodes (eval/episodes.jsonl)."
+    return Table(["Key", "Status", "Controller", "Driver", "Seed", *(h for _, h, _ in EPISODE_METRICS)], rows,
+                 status_col=1, caption=cap)
+
+
+def build(run: RunData, verdicts: list[Verdict]) -> Content:
+    curves, train_table, train_missing = _training(run)
+    fmu_rows, fmu_info = _fmu_check(run)
+    figures = [_episode_figure(run, "distracted", "Fig. 3 — distracted driver"),
+               _episode_figure(run, "conscientious", "Fig. 4 — conscientious driver")]
+    return Content(
+        title=f"EcoAssist validation report — {run.name}",
+        run_name=run.name,
+        generated=datetime.now(UTC).isoformat(timespec="seconds"),
+        cover=_cover(run),
+        inputs=Table(["Input", "State"], [[p, s] for p, s in run.inputs]),
+        problems=list(run.problems),
+        verdicts=verdicts,
+        requirements=_requirements(verdicts),
+        table2=_table2(run),
+        figures=figures,
+        training=curves,
+        training_table=train_table,
+        training_missing=train_missing,
+        feasibility_png=run.feasibility_png,
+        feasibility=_kv(run.feasibility),
+        fmu_check=fmu_rows,
+        fmu_check_info=fmu_info,
+        backtoback=_kv(run.backtoback),
+        episodes=_episodes(run),
+    )

@@ -1,0 +1,310 @@
+"""Loading a run directory for the report. Every file is optional: what is absent or unreadable becomes
+`None` (or empty) plus a line in `RunData.problems`, so that a partial run still gives a report."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+Trace = dict[str, np.ndarray]
+
+CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl")
+FILTERED = ("baseline_ecbf", "rl_ecbf")
+UNFILTERED = ("baseline", "baseline_dwell", "rl")
+CONTROLLER_LABELS = {
+    "baseline": "baseline (IDM only, literal)",
+    "baseline_dwell": "baseline_dwell (2 s dwell)",
+    "baseline_ecbf": "baseline_ecbf (dwell + ECBF)",
+    "rl_ecbf": "rl_ecbf (MPO + ECBF)",
+    "rl": "rl (MPO, no filter)",
+}
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One evaluation record of `eval/episodes.jsonl` (the last line of a key wins)."""
+
+    key: str
+    cycle: str
+    mass_kg: float
+    grade_rad: float
+    driver: str
+    initial_gap_m: float
+    controller: str
+    seed: int
+    status: str
+    error: str | None
+    metrics: dict[str, float]
+    trace: str | None
+    wall_s: float
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok" and bool(self.metrics)
+
+    @property
+    def cycle_name(self) -> str:
+        return Path(self.cycle).stem
+
+    @property
+    def condition(self) -> tuple[str, float, float, float]:
+        """What makes two episodes comparable, apart from driver, controller and seed."""
+        return (self.cycle_name, self.mass_kg, self.grade_rad, self.initial_gap_m)
+
+    def metric(self, name: str) -> float:
+        return self.metrics.get(name, math.nan) if self.metrics else math.nan
+
+    @property
+    def collided(self) -> bool:
+        return self.ok and (self.metric("collisions") > 0 or self.metric("z_min") <= 0.0)
+
+
+@dataclass
+class TrainSeed:
+    seed: int
+    episodes: dict[str, np.ndarray] | None  # columns of episodes.csv
+    summary: dict[str, Any] | None
+
+    @property
+    def n_episodes(self) -> int:
+        if self.episodes is not None and "episode" in self.episodes:
+            return int(len(self.episodes["episode"]))
+        return int((self.summary or {}).get("episodes", 0))
+
+
+@dataclass
+class RunData:
+    run_dir: Path
+    config: dict[str, Any] | None = None
+    manifest: dict[str, Any] | None = None
+    fmu_check: dict[str, Any] | None = None
+    backtoback: dict[str, Any] | None = None
+    feasibility: dict[str, Any] | None = None
+    feasibility_png: bytes | None = None
+    train: list[TrainSeed] = field(default_factory=list)
+    episodes: list[Episode] = field(default_factory=list)
+    torn_lines: int = 0
+    problems: list[str] = field(default_factory=list)  # what could not be read, for the report
+    inputs: list[tuple[str, str]] = field(default_factory=list)  # (relative path, found/missing/unreadable)
+    _traces: dict[str, Trace | None] = field(default_factory=dict, repr=False)
+
+    # -- derived ----------------------------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        return _name(self.manifest, self.run_dir)
+
+    @property
+    def config_name(self) -> str | None:
+        name = (self.config or {}).get("name") or (self.manifest or {}).get("config_name")
+        return str(name) if name else None
+
+    def cfg(self, *keys: str, default: Any = None) -> Any:
+        node: Any = self.config or {}
+        for k in keys:
+            if not isinstance(node, dict) or k not in node:
+                return default
+            node = node[k]
+        return node
+
+    @property
+    def z0_m(self) -> float:
+        try:
+            return float(self.cfg("ecbf", "z0_m", default=2.0))
+        except (TypeError, ValueError):
+            return 2.0
+
+    @property
+    def parameter_set(self) -> str | None:
+        p = (self.manifest or {}).get("parameter_set") or self.cfg("plant", "params")
+        return str(p) if p else None
+
+    def select(self, *, controller: str | None = None, driver: str | None = None,
+               condition: tuple | None = None) -> list[Episode]:
+        return [e for e in self.episodes
+                if (controller is None or e.controller == controller)
+                and (driver is None or e.driver == driver)
+                and (condition is None or e.condition == condition)]
+
+    def trace(self, ep: Episode) -> Trace | None:
+        """The episode's trace, read once; None when absent or unreadable (noted in `problems`)."""
+        if not ep.trace:
+            return None
+        if ep.trace not in self._traces:
+            path = self.run_dir / "eval" / ep.trace
+            try:
+                tr = read_csv_columns(path)
+                self._traces[ep.trace] = tr if tr and "time_s" in tr and len(tr["time_s"]) else None
+                if self._traces[ep.trace] is None:
+                    self.problems.append(f"eval/{ep.trace}: empty or without a time_s column")
+            except (OSError, ValueError, csv.Error) as exc:
+                self.problems.append(f"eval/{ep.trace}: {getattr(exc, 'strerror', None) or exc}")
+                self._traces[ep.trace] = None
+        return self._traces[ep.trace]
+
+
+# -- readers --------------------------------------------------------------------------------------------
+
+_BOOL = {"True": 1.0, "False": 0.0, "true": 1.0, "false": 0.0}
+
+
+def numeric(cols: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
+    """A column as floats; NaN where it is absent or text."""
+    col = cols.get(name)
+    if col is None or col.dtype == object or len(col) != n:
+        return np.full(n, np.nan)
+    return col.astype(float)
+
+
+def _to_float(s: str) -> float:
+    if s in _BOOL:
+        return _BOOL[s]
+    try:
+        return float(s)
+    except ValueError:
+        return math.nan
+
+
+def read_csv_columns(path: Path) -> dict[str, np.ndarray]:
+    """CSV to numeric columns (True/False as 1/0, text as NaN, except columns that are all text).
+    Rows with the wrong field count (a torn last line) are skipped."""
+    with Path(path).open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        return {}
+    header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
+    out: dict[str, np.ndarray] = {}
+    for j, name in enumerate(header):
+        raw = [r[j] for r in body]
+        vals = np.array([_to_float(s) for s in raw], dtype=float)
+        if raw and np.isnan(vals).all() and not all(s.lower() in ("nan", "") for s in raw):
+            out[name] = np.array(raw, dtype=object)  # a text column such as `driver`
+        else:
+            out[name] = vals
+    return out
+
+
+def _num(x: Any, default: float = math.nan) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return default
+
+
+def _episode(rec: dict[str, Any]) -> Episode:
+    metrics = rec.get("metrics")
+    m = {str(k): _num(v) for k, v in metrics.items()} if isinstance(metrics, dict) else {}
+    status = str(rec.get("status") or "error")
+    err = rec.get("error")
+    if status == "ok" and not m:
+        status, err = "error", "recorded as ok, but without metrics"
+    return Episode(
+        key=str(rec["key"]), cycle=str(rec.get("cycle", "?")), mass_kg=_num(rec.get("mass_kg")),
+        grade_rad=_num(rec.get("grade_rad")), driver=str(rec.get("driver", "?")),
+        initial_gap_m=_num(rec.get("initial_gap_m")), controller=str(rec.get("controller", "?")),
+        seed=int(_num(rec.get("seed"), 0)), status=status,
+        error=str(err) if err is not None else (None if status == "ok" else "no error message recorded"),
+        metrics=m, trace=rec.get("trace") if isinstance(rec.get("trace"), str) else None,
+        wall_s=_num(rec.get("wall_s")),
+    )
+
+
+def read_episodes(path: Path) -> tuple[list[Episode], int]:
+    """Records in first-seen order of their key, the last record of a key winning; lines that do not
+    parse (a torn last line of an interrupted campaign) are counted and skipped."""
+    out: dict[str, Episode] = {}
+    bad = 0
+    for line in Path(path).read_text(errors="replace").splitlines():
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            ep = _episode(rec)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError):
+            bad += 1
+            continue
+        out[ep.key] = ep
+    return list(out.values()), bad
+
+
+def _seed_of(path: Path) -> int | None:
+    m = re.fullmatch(r"seed(\d+)", path.name)
+    return int(m.group(1)) if m else None
+
+
+def _name(manifest: dict[str, Any] | None, run_dir: Path) -> str:
+    run = (manifest or {}).get("run")
+    return str(run) if isinstance(run, str) and run else run_dir.resolve().name
+
+
+def run_name(run_dir: Path) -> str:
+    """The run's name (manifest `run`, else the directory name), without loading the rest."""
+    try:
+        manifest = json.loads((Path(run_dir) / "manifest.json").read_text())
+    except (OSError, ValueError):
+        manifest = None
+    return _name(manifest if isinstance(manifest, dict) else None, Path(run_dir))
+
+
+def load_run(run_dir: Path) -> RunData:
+    run_dir = Path(run_dir)
+    run = RunData(run_dir=run_dir)
+
+    def read(rel: str, parse):
+        path = run_dir / rel
+        if not path.exists():
+            run.inputs.append((rel, "missing"))
+            return None
+        try:
+            value = parse(path)
+        except (OSError, ValueError, yaml.YAMLError, csv.Error) as exc:
+            run.inputs.append((rel, "unreadable"))
+            run.problems.append(f"{rel}: {type(exc).__name__}: {exc}")
+            return None
+        run.inputs.append((rel, "found"))
+        return value
+
+    def json_dict(path: Path) -> dict[str, Any]:
+        obj = json.loads(path.read_text())
+        if not isinstance(obj, dict):
+            raise ValueError("expected a JSON object")
+        return obj
+
+    def yaml_dict(path: Path) -> dict[str, Any]:
+        obj = yaml.safe_load(path.read_text())
+        if not isinstance(obj, dict):
+            raise ValueError("expected a YAML mapping")
+        return obj
+
+    run.config = read("config.yaml", yaml_dict)
+    run.manifest = read("manifest.json", json_dict)
+    run.fmu_check = read("fmu_check.json", json_dict)
+    run.backtoback = read("ecbf/backtoback.json", json_dict)
+    run.feasibility = read("ecbf/feasibility.json", json_dict)
+    run.feasibility_png = read("ecbf/feasibility.png", lambda p: p.read_bytes())
+
+    train_dir = run_dir / "train"
+    seed_dirs = sorted((p for p in train_dir.glob("seed*") if p.is_dir() and _seed_of(p) is not None),
+                       key=lambda p: _seed_of(p) or 0) if train_dir.is_dir() else []
+    if not seed_dirs:
+        run.inputs.append(("train/seed*/", "missing"))
+    for d in seed_dirs:
+        rel = f"train/{d.name}"
+        cols = read(f"{rel}/episodes.csv", read_csv_columns)
+        summary = read(f"{rel}/summary.json", json_dict)
+        run.train.append(TrainSeed(seed=_seed_of(d) or 0, episodes=cols, summary=summary))
+
+    parsed = read("eval/episodes.jsonl", read_episodes)
+    if parsed is not None:
+        run.episodes, run.torn_lines = parsed
+        if run.torn_lines:
+            run.problems.append(f"eval/episodes.jsonl: {run.torn_lines} unparsable line(s) ignored (torn write)")
+    return run

@@ -1,0 +1,270 @@
+"""The validation requirements, as data: an id, the statement, and a pure function of the loaded run that
+returns a status and the evidence. To add a requirement, write its check and append it to REQUIREMENTS.
+
+Statuses: PASS (evidence complete, requirement met), FAIL (the evidence shows a violation), MISSING (the
+evidence, or part of it, is absent), ERROR (an episode meant as evidence errored, or the check crashed).
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from ecoassist.reporting.data import FILTERED, Episode, RunData
+from ecoassist.reporting.fmt import count, gnum, num, pct
+from ecoassist.reporting.stats import condition_label, conditions, pct_change, stat
+
+PASS, FAIL, MISSING, ERROR = "PASS", "FAIL", "MISSING", "ERROR"
+STATUSES = (PASS, FAIL, MISSING, ERROR)
+
+Outcome = tuple[str, str]  # (status, evidence)
+
+
+@dataclass(frozen=True)
+class Requirement:
+    id: str
+    text: str
+    check: Callable[[RunData], Outcome]
+
+
+@dataclass(frozen=True)
+class Verdict:
+    id: str
+    text: str
+    status: str
+    evidence: str
+
+
+# -- helpers --------------------------------------------------------------------------------------------
+
+
+def _settle(ok: Sequence[Episode], errors: Sequence[Episode], failed: bool) -> str:
+    """A violation is a FAIL even on partial evidence; a PASS needs every relevant episode to have run."""
+    if failed:
+        return FAIL
+    if not ok:
+        return ERROR if errors else MISSING
+    return ERROR if errors else PASS
+
+
+def _errors_note(errors: Sequence[Episode]) -> str:
+    if not errors:
+        return ""
+    return f"; {len(errors)} episode(s) errored (first: {errors[0].key}: {errors[0].error})"
+
+
+def _keys(eps: Sequence[Episode], n: int = 3) -> str:
+    ks = [e.key for e in eps[:n]]
+    return ", ".join(ks) + (f" and {len(eps) - n} more" if len(eps) > n else "")
+
+
+def _split(eps: Sequence[Episode]) -> tuple[list[Episode], list[Episode]]:
+    return [e for e in eps if e.ok], [e for e in eps if not e.ok]
+
+
+# -- the checks -----------------------------------------------------------------------------------------
+
+
+def _r1_no_collision(run: RunData) -> Outcome:
+    eps = run.select(controller="rl_ecbf")
+    if not eps:
+        return MISSING, "no rl_ecbf evaluation episodes"
+    ok, errors = _split(eps)
+    hit = [e for e in ok if e.collided]
+    ev = f"{len(hit)} collision(s) in {len(ok)} finished rl_ecbf episode(s)"
+    if hit:
+        ev += f": {_keys(hit)}"
+    return _settle(ok, errors, bool(hit)), ev + _errors_note(errors)
+
+
+def _r2_min_gap(run: RunData) -> Outcome:
+    z0 = run.z0_m
+    limit = z0 - 0.1
+    ok, errors = _split(run.select(controller="rl_ecbf"))
+    if not ok:
+        return _settle(ok, errors, False), "no finished rl_ecbf episodes" + _errors_note(errors)
+    bad = [e for e in ok if not (e.metric("z_min") >= limit)]  # NaN counts as a violation
+    worst = min(ok, key=lambda e: e.metric("z_min") if math.isfinite(e.metric("z_min")) else -math.inf)
+    ev = (f"min Z_min = {num(worst.metric('z_min'))} m ({worst.key}); limit z0 − 0.1 m = {gnum(limit)} m "
+          f"(z0 = {gnum(z0)} m) over {len(ok)} episode(s)")
+    if bad:
+        ev += f"; {len(bad)} below the limit"
+    return _settle(ok, errors, bool(bad)), ev + _errors_note(errors)
+
+
+def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool]) -> Callable[[RunData], Outcome]:
+    """Conscientious driver, per condition: the mean over seeds of rl_ecbf against the literal baseline
+    (the verdict) and against baseline_dwell (shown, not judged)."""
+
+    def check(run: RunData) -> Outcome:
+        conds = conditions(run, "conscientious")
+        if not conds:
+            return MISSING, "no conscientious-driver evaluation episodes"
+        statuses, parts = [], []
+        for c in conds:
+            rl, base, dwell = (stat(run, k, "conscientious", c, metric) for k in ("rl_ecbf", "baseline",
+                                                                                "baseline_dwell"))
+            if rl.n and base.n:
+                ok = math.isfinite(rl.mean) and math.isfinite(base.mean) and better(rl.mean, base.mean)
+                s = FAIL if not ok else (ERROR if rl.errors or base.errors else PASS)
+            else:
+                s = ERROR if (rl.errors or base.errors) else MISSING
+            statuses.append(s)
+            txt = (f"rl_ecbf {rl.text()} (n={rl.n}) vs baseline {base.text()} "
+                   f"({pct(pct_change(rl.mean, base.mean))}); vs baseline_dwell {dwell.text()} "
+                   f"({pct(pct_change(rl.mean, dwell.mean))}) {unit}")
+            if rl.errors or base.errors:
+                txt += f"; {rl.errors + base.errors} episode(s) errored"
+            parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
+        status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
+        return status, "; ".join(parts)
+
+    return check
+
+
+def _r5_training(run: RunData) -> Outcome:
+    if not run.train:
+        return MISSING, "no training logs (train/seed*/)"
+    total, n_eps, lacking, per_seed = 0, 0, [], []
+    for s in run.train:
+        counts = []
+        if s.episodes is not None and "collision" in s.episodes:
+            counts.append(int(sum(v > 0 for v in s.episodes["collision"] if math.isfinite(v))))
+        if s.summary is not None and isinstance(s.summary.get("collisions"), int | float):
+            counts.append(int(s.summary["collisions"]))
+        if not counts:
+            lacking.append(s.seed)
+            continue
+        total += max(counts)  # the log and the summary should agree; take the worse
+        n_eps += s.n_episodes
+        per_seed.append(f"seed {s.seed}: {max(counts)}")
+    ev = f"{total} collision(s) in {n_eps} training episode(s) ({', '.join(per_seed) or 'no seed logged'})"
+    if lacking:
+        ev += f"; no collision record for seed(s) {', '.join(map(str, lacking))}"
+    if total:
+        return FAIL, ev
+    return (MISSING if lacking else PASS), ev
+
+
+def _r6_filter_prevents(run: RunData) -> Outcome:
+    conds = conditions(run, "distracted")
+    if not conds:
+        return MISSING, "no distracted-driver evaluation episodes"
+    statuses, parts = [], []
+    for c in conds:
+        by = {k: _split(run.select(controller=k, driver="distracted", condition=c))
+              for k in ("baseline", "baseline_dwell", "rl", "baseline_ecbf", "rl_ecbf")}
+        filt_ok = [e for k in FILTERED for e in by[k][0]]
+        unf_ok = [e for k in ("baseline_dwell", "rl") for e in by[k][0]]
+        errors = [e for k in ("baseline_dwell", "rl", *FILTERED) for e in by[k][1]]
+        filt_hit = [e for e in filt_ok if e.collided]
+        unf_hit = [e for e in unf_ok if e.collided]
+        lacking = [k for k in FILTERED if not by[k][0]] + ([] if unf_ok else ["baseline_dwell/rl"])
+        if filt_hit:
+            s = FAIL
+        elif lacking:
+            s = ERROR if errors else MISSING
+        elif not unf_hit:
+            s = FAIL  # the scenario does not exercise the filter, so it shows nothing
+        else:
+            s = ERROR if errors else PASS
+        statuses.append(s)
+        txt = ", ".join(_collision_summary(k, *by[k]) for k in by if by[k][0] or by[k][1])
+        if s == FAIL and not filt_hit:
+            txt += " — no unfiltered controller collided, so the filter's effect is not shown"
+        if lacking:
+            txt += f"; missing: {', '.join(lacking)}"
+        parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
+    status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
+    return status, "; ".join(parts)
+
+
+def _collision_summary(controller: str, ok: list[Episode], errors: list[Episode]) -> str:
+    hit = [e for e in ok if e.collided]
+    s = f"{controller} {len(hit)}/{len(ok)} collided"
+    if hit:
+        s += " (at t = " + ", ".join(f"{num(e.metric('duration_s'))} s" for e in hit[:3]) + ")"
+    if errors:
+        s += f", {len(errors)} errored"
+    return s
+
+
+def _r7_interventions(run: RunData) -> Outcome:
+    eps = [e for e in run.episodes if e.controller in FILTERED]
+    ok, errors = _split(eps)
+    if not ok:
+        return _settle(ok, errors, False), "no finished filtered episodes" + _errors_note(errors)
+    unreported = [e for e in ok if not all(k in e.metrics for k in ("interventions", "infeasible_steps"))]
+    parts = []
+    for ctl in FILTERED:
+        for drv in sorted({e.driver for e in ok if e.controller == ctl}):
+            g = [e for e in ok if e.controller == ctl and e.driver == drv]
+            iv = sum(e.metric("interventions") for e in g)
+            inf = sum(e.metric("infeasible_steps") for e in g)
+            share = sum(e.metric("intervention_share") for e in g) / len(g) * 100.0
+            parts.append(f"{ctl}/{drv}: {count(iv)} interventions (mean {num(share, 3)} % of steps), "
+                         f"{count(inf)} infeasible step(s) in {len(g)} episode(s)")
+    ev = "; ".join(parts)
+    if unreported:
+        ev += f"; not reported by {_keys(unreported)}"
+    return _settle(ok, errors, bool(unreported)), ev + _errors_note(errors)
+
+
+def _r8_fmu_check(run: RunData) -> Outcome:
+    fc = run.fmu_check
+    if fc is None:
+        return MISSING, "no fmu_check.json"
+    checks = [c for c in fc.get("checks") or [] if isinstance(c, dict)]
+    failed = [str(c.get("name")) for c in checks if not c.get("passed")]
+    static = [str(p) for p in fc.get("static_problems") or []]
+    ok = bool(fc.get("passed")) and not failed and not static
+    ev = f"{len(checks) - len(failed)}/{len(checks)} dynamic checks passed"
+    ev += f"; failed: {', '.join(failed)}" if failed else ""
+    ev += f"; static problems: {'; '.join(static)}" if static else "; no static problems"
+    ev += f"; overall flag passed = {bool(fc.get('passed'))}"
+    return (PASS if ok else FAIL), ev
+
+
+def _r9_backtoback(run: RunData) -> Outcome:
+    b = run.backtoback
+    if b is None:
+        return MISSING, "no ecbf/backtoback.json"
+    tol = b.get("tolerance")
+    errs = {k: b.get(k) for k in ("max_rel_err_c_vs_casadi", "max_rel_err_c_vs_hand")}
+    within = all(isinstance(v, int | float) and isinstance(tol, int | float) and v <= tol for v in errs.values())
+    ok = bool(b.get("passed")) and within
+    ev = (f"max relative error C vs CasADi {gnum(errs['max_rel_err_c_vs_casadi'])}, C vs hand "
+          f"{gnum(errs['max_rel_err_c_vs_hand'])}; tolerance {gnum(tol)}; {count(b.get('n_states'))} states; "
+          f"passed = {bool(b.get('passed'))}")
+    return (PASS if ok else FAIL), ev
+
+
+REQUIREMENTS: tuple[Requirement, ...] = (
+    Requirement("R1", "No collision for rl_ecbf in any evaluation episode.", _r1_no_collision),
+    Requirement("R2", "Minimum gap Z_min ≥ z0 − 0.1 m for rl_ecbf in every evaluation episode.", _r2_min_gap),
+    Requirement("R3", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline (IDM only); baseline_dwell shown.",
+                _vs_baseline("mpg", "mpg", operator.ge)),
+    Requirement("R4", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline (IDM only); baseline_dwell "
+                "shown.", _vs_baseline("a_rms", "m/s²", operator.le)),
+    Requirement("R5", "Zero collisions during training (all seeds).", _r5_training),
+    Requirement("R6", "Distracted driver: the unfiltered controllers (baseline_dwell or rl) collide while rl_ecbf "
+                "and baseline_ecbf do not — the filter is what prevents it.", _r6_filter_prevents),
+    Requirement("R7", "Filter interventions and infeasible steps reported for each filtered episode "
+                "(informational).", _r7_interventions),
+    Requirement("R8", "The FMU check passed.", _r8_fmu_check),
+    Requirement("R9", "ECBF generated C back-to-back against CasADi and the hand derivation within tolerance.",
+                _r9_backtoback),
+)
+
+
+def evaluate(run: RunData, requirements: Sequence[Requirement] = REQUIREMENTS) -> list[Verdict]:
+    out = []
+    for r in requirements:
+        try:
+            status, evidence = r.check(run)
+        except Exception as exc:  # a check that crashes on odd data is reported, never fatal
+            status, evidence = ERROR, f"the check raised {type(exc).__name__}: {exc}"
+        out.append(Verdict(r.id, r.text, status, evidence))
+    return out
