@@ -153,6 +153,9 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     t0 = time.perf_counter()
     bar = tqdm(total=len(episodes), initial=len(episodes) - len(todo), desc="episodes", disable=not progress)
     with jsonl.open("a") as log:
+        if jsonl.stat().st_size and not jsonl.read_bytes().endswith(b"\n"):
+            log.write("\n")  # end a line torn by an interruption, so it stays a separate (ignored) line
+
         def finish(rec: dict) -> None:
             log.write(json.dumps(rec) + "\n")  # one whole line per episode, flushed as it finishes
             log.flush()

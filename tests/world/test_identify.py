@@ -1,0 +1,68 @@
+"""Identification of the oem_demo variant FMU (other names, units, 6 gears, torque lag, no FMU
+state) through its signal map recovers the variant's true parameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ecoassist.identify import identify
+from ecoassist.plant import FmuPlant
+from ecoassist.vehicle import VehicleSpec
+from ecoassist.vehicle_spec import load_vehicle_spec, save_vehicle_spec
+from fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from models.signal_maps import OEM_DEMO_MAP
+
+
+@pytest.fixture(scope="module")
+def oem_fmu():
+    params, options = variant_options("oem_demo")
+    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path, VehicleSpec.from_parameters(params)
+
+
+@pytest.fixture(scope="module")
+def result(oem_fmu):
+    with FmuPlant(oem_fmu[0], OEM_DEMO_MAP) as plant:
+        assert plant.info.n_gears == 6 and plant.info.reset_strategy == "reset"
+        return identify(plant, 7500.0)
+
+
+def test_identification_recovers_the_true_parameters(result, oem_fmu):
+    true, spec = oem_fmu[1], result.spec
+    assert spec.rolling_resistance == pytest.approx(true.rolling_resistance, rel=0.01)
+    assert spec.frontal_area_m2 * spec.drag_coefficient == pytest.approx(
+        true.frontal_area_m2 * true.drag_coefficient, rel=0.01)
+    assert spec.wheel_radius_m == pytest.approx(true.wheel_radius_m, rel=0.01)
+    totals = np.array([true.total_ratio(g) for g in range(1, 7)])
+    assert np.allclose(np.array(spec.gear_ratios), totals, rtol=0.01)
+    assert spec.efficiency == pytest.approx(true.efficiency, abs=0.01)
+    assert spec.brake_max_deceleration_mps2 == pytest.approx(true.brake_max_deceleration_mps2, rel=0.02)
+    assert spec.shift_time_s == pytest.approx(true.shift_time_s, abs=0.1)
+    assert spec.idle_speed_radps == pytest.approx(true.idle_speed_radps, rel=1e-6)
+    assert spec.governor_speed_radps == pytest.approx(true.governor_speed_radps, rel=0.01)
+    w = np.linspace(1.1 * true.idle_speed_radps, 0.95 * true.governor_speed_radps, 30)
+    full_err = max(abs(spec.full_load(x) - true.full_load(x)) for x in w)
+    assert full_err < 0.03 * 956  # within 3 % of the peak torque
+    rng = np.random.default_rng(0)
+    pts = [(x, rng.uniform(0.1, 0.9) * true.full_load(x)) for x in rng.uniform(80, 240, 300)]
+    fuel_err = np.sqrt(np.mean([(spec.fuel_map(x, t) - true.fuel_map(x, t)) ** 2 for x, t in pts]))
+    assert fuel_err < 0.2  # g/s RMS over the part-load region (max fuel 9.7 g/s)
+    assert 0 < result.margin_mps2 < 3.0
+
+
+def test_spec_round_trips_through_yaml(result, tmp_path):
+    out = tmp_path / "oem.yaml"
+    save_vehicle_spec(result.spec, out, result.grids, {"note": "test"})
+    back = load_vehicle_spec(out)
+    assert back.gear_ratios == pytest.approx(result.spec.gear_ratios)
+    assert back.fuel_map(150.0, 300.0) == pytest.approx(result.spec.fuel_map(150.0, 300.0))
+    assert (tmp_path / "oem_maps.json").exists()
+
+
+def test_bad_vehicle_spec_names_key(tmp_path):
+    from ecoassist.errors import ConfigError
+
+    p = tmp_path / "bad.yaml"
+    p.write_text("name: x\nmass_kg: 7500\nmass_range_kg: [5000, 10000]\nwheel_radius_m: -1\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: .*wheel_radius_m"):
+        load_vehicle_spec(p)
