@@ -1,0 +1,196 @@
+"""The filter's QP as CasADi Functions: T* = argmin ½(T − T_a)² s.t. the barrier rows and T_min ≤ T ≤ T_max.
+
+Two Functions with the same inputs and outputs (the layout of the generated C, see IN_NAMES/OUT_NAMES):
+
+- `closed_form`: one input, one row a·T ≥ c. Exact: T* = clip(T_a, lo, hi) with [lo, hi] the row's
+  half-line intersected with [T_min, T_max]; a T_a that already satisfies everything is returned
+  bitwise (fmax/fmin return their argument).
+- `qp`: the general path (several rows, e.g. the optional braking-distance barrier; several inputs),
+  solved by CasADi's qrqp, whose generated C has no dependencies. The torque is scaled to
+  acceleration units (T / (m r_w)) so that the rows and the bounds are O(1). A T_a that satisfies
+  everything is the QP's solution, returned bitwise without the solver's rounding.
+
+When no torque satisfies the rows within the bounds, both command the braking limit T_min and flag
+the step infeasible. That is the exact-penalty (L1 slack) solution of the relaxed problem for rows
+that bound T from above, and its slack — the rows' violation at T_min, in the rows' units (m/s² for
+the ECBF row) — is reported.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+
+from ecoassist.safety.derivation import (
+    DEFAULT_GAINS,
+    DEFAULT_Z0_M,
+    ControlSystem,
+    Ecbf,
+    SafetyError,
+    braking_barrier,
+    car_following_system,
+    derive_ecbf,
+    gap_barrier,
+    vehicle_constants,
+)
+
+IN_NAMES: tuple[str, ...] = (
+    "gap_m", "speed_mps", "lead_speed_mps", "lead_accel_mps2", "mass_kg", "grade_rad",
+    "torque_nm", "torque_min_nm", "torque_max_nm",
+)
+OUT_NAMES: tuple[str, ...] = ("torque_nm", "h_m", "bound_mps2", "infeasible", "slack")
+N_IN, N_OUT = len(IN_NAMES), len(OUT_NAMES)
+# qrqp's answer is accepted when it violates no row or bound by more than this (scaled units, m/s²).
+QP_FEASIBILITY_TOL = 1e-7
+QRQP_OPTIONS = {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False}
+
+
+def filter_inputs(system: ControlSystem) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(input vector [x; d; w; u_a; u_min; u_max], u_a, u_min, u_max) as SX symbols."""
+    m = system.u.numel()
+    ua, umin, umax = ca.SX.sym("u_a", m), ca.SX.sym("u_min", m), ca.SX.sym("u_max", m)
+    return ca.vertcat(system.x, system.d, system.w, ua, umin, umax), ua, umin, umax
+
+
+def _row(r: Ecbf) -> tuple[ca.SX, ca.SX]:
+    """(a, c) with the row written a·u ≥ c: a = L_g L_f^(r−1) h, c = −K_α η_b + margin − L_f^r h."""
+    return r.lglf, r.bound - r.drift
+
+
+def closed_form_function(row: Ecbf, name: str = "ecbf_closed_form") -> ca.Function:
+    s = row.system
+    if s.u.numel() != 1:
+        raise SafetyError(f"the closed form covers one input; the system has {s.u.numel()} (use the QP)")
+    inp, ua, umin, umax = filter_inputs(s)
+    a, c = _row(row)
+    inf = ca.inf
+    lo = ca.fmax(umin, ca.if_else(a > 0, c / a, -inf))
+    hi = ca.fmin(umax, ca.if_else(a < 0, c / a, inf))
+    ok = ca.logic_and(lo <= hi, ca.logic_or(a != 0, c <= 0))
+    torque = ca.if_else(ok, ca.fmin(ca.fmax(ua, lo), hi), umin)
+    slack = ca.if_else(ok, 0.0, ca.fmax(c - a * umin, 0.0))
+    out = ca.vertcat(torque, row.h, row.bound, 1 - ok, slack)
+    return ca.Function(name, [inp], [out], ["in"], ["out"])
+
+
+def fallback_function(rows: Sequence[Ecbf], name: str = "ecbf_fallback") -> ca.Function:
+    """The infeasible step's outputs: T_min, the first row's h and bound, flag 1, the rows' largest violation."""
+    s = rows[0].system
+    inp, _, umin, _ = filter_inputs(s)
+    viol = ca.vertcat(*(ca.fmax(c - ca.mtimes(a, umin), 0.0) for a, c in map(_row, rows)))
+    out = ca.vertcat(umin, rows[0].h, rows[0].bound, 1.0, ca.mmax(viol))
+    return ca.Function(name, [inp], [out], ["in"], ["out"])
+
+
+def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca.Function:
+    """The general path through qrqp; `scale` (an SX expression of w) converts u to O(1) units."""
+    s = rows[0].system
+    m, k = s.u.numel(), len(rows)
+    inp_sx, ua, umin, umax = filter_inputs(s)
+    a_rows = ca.vertcat(*(a for a, _ in map(_row, rows))) * scale  # rows in the scaled input
+    c_rows = ca.vertcat(*(c for _, c in map(_row, rows)))
+    problem = ca.Function("ecbf_qp_data", [inp_sx], [a_rows, c_rows, ua, ua / scale, umin / scale, umax / scale, scale])
+    fallback = fallback_function(rows, name + "_fallback")
+
+    inp = ca.MX.sym("in", inp_sx.numel())
+    a, c, u_a, ua_s, lo_s, hi_s, sc = problem(inp)
+    # a row that the input cannot move and that holds anyway is dropped (qrqp fails on such rows)
+    movable = ca.sum2(ca.fabs(a))
+    lba = ca.if_else(ca.logic_and(movable == 0, c <= 0), -ca.inf, c)
+    solver = ca.conic(name + "_qrqp", "qrqp", {"h": ca.Sparsity.dense(m, m), "a": ca.Sparsity.dense(k, m)},
+                      QRQP_OPTIONS)
+    u_s = solver(h=ca.DM.eye(m), g=-ua_s, a=a, lba=lba, uba=ca.inf, lbx=lo_s, ubx=hi_s)["x"]
+
+    def violation(u):
+        return ca.mmax(ca.vertcat(0.0, c - ca.mtimes(a, u), lo_s - u, u - hi_s))
+
+    torque = ca.if_else(violation(ua_s) <= 0, u_a, u_s * sc)  # a feasible T_a is the solution: pass it bitwise
+    first = fallback(inp)  # the first row's h and bound, the same in both branches
+    solved = ca.vertcat(torque, first[m], first[m + 1], 0.0, 0.0)
+    out = ca.if_else(violation(u_s) <= QP_FEASIBILITY_TOL, solved, first)
+    return ca.Function(name, [inp], [out], ["in"], ["out"])
+
+
+# --- the truck's filter design ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FilterDesign:
+    """Everything that fixes the filter's equations; the generated C embeds these numbers."""
+
+    vehicle: tuple[tuple[str, float], ...]
+    z0: float = DEFAULT_Z0_M
+    gains: tuple[float, ...] | None = DEFAULT_GAINS
+    poles: tuple[float, ...] | None = None
+    margin_mps2: float = 0.0
+    braking_row: bool = False
+    braking_decel_mps2: float = 5.0
+    braking_gain: float = 1.0
+
+    @classmethod
+    def of(cls, spec_or_params, **kwargs) -> FilterDesign:
+        v = spec_or_params if isinstance(spec_or_params, Mapping) else vehicle_constants(spec_or_params)
+        if kwargs.get("poles") is not None:
+            kwargs.setdefault("gains", None)
+        for key in ("gains", "poles"):
+            if kwargs.get(key) is not None:
+                kwargs[key] = tuple(float(x) for x in kwargs[key])
+        return cls(vehicle=tuple(sorted((k, float(x)) for k, x in v.items())), **kwargs)
+
+    @property
+    def vehicle_dict(self) -> dict[str, float]:
+        return dict(self.vehicle)
+
+    @cached_property
+    def system(self) -> ControlSystem:
+        return car_following_system(self.vehicle_dict)
+
+    @cached_property
+    def ecbf(self) -> Ecbf:
+        if self.z0 < 0:
+            raise SafetyError(f"z0 = {self.z0} m: the minimum gap cannot be negative")
+        return derive_ecbf(self.system, gap_barrier(self.system, self.z0), self.gains, self.poles, self.margin_mps2)
+
+    @cached_property
+    def rows(self) -> tuple[Ecbf, ...]:
+        if not self.braking_row:
+            return (self.ecbf,)
+        if self.braking_decel_mps2 <= 0 or self.braking_gain <= 0:
+            raise SafetyError("the braking-distance row needs a positive deceleration and gain")
+        hb = braking_barrier(self.system, self.z0, self.braking_decel_mps2)
+        return self.ecbf, derive_ecbf(self.system, hb, (self.braking_gain,))
+
+    @cached_property
+    def closed_form(self) -> ca.Function:
+        """The exact one-row solution (the ECBF row only)."""
+        return closed_form_function(self.ecbf)
+
+    @cached_property
+    def qp(self) -> ca.Function:
+        """The qrqp path over all rows."""
+        return qp_function(self.rows, self.system.w[0] * self.vehicle_dict["wheel_radius"])
+
+    @cached_property
+    def fallback(self) -> ca.Function:
+        return fallback_function(self.rows, "ecbf_qp_fallback")
+
+    @property
+    def default_function(self) -> ca.Function:
+        """What the filter runs: the closed form for one row, the QP otherwise."""
+        return self.qp if self.braking_row else self.closed_form
+
+    def as_dict(self) -> dict:
+        return {
+            "vehicle": self.vehicle_dict, "z0_m": self.z0, "gains": list(self.ecbf.gains),
+            "poles": [-p for p in self.ecbf.poles], "margin_mps2": self.margin_mps2, "braking_row": self.braking_row,
+            "braking_decel_mps2": self.braking_decel_mps2, "braking_gain": self.braking_gain,
+            "relative_degree": self.ecbf.relative_degree,
+        }
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
