@@ -95,17 +95,14 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                       run_dir / "train" / f"seed{seed}" / "episodes.csv")
     ckpt = run_dir / "checkpoints" / f"seed{seed}.pt"
     if resume and ckpt.exists():
-        agent = MPOAgent.load(ckpt)
-        print(f"resuming from {ckpt} at step {agent.total_steps}")
+        agent = MPOAgent.load(ckpt)  # networks, optimizers, duals, counters, RNG states; replay is refilled
+        print(f"resuming from {ckpt} at step {agent.env_steps}")
     else:
-        agent = MPOAgent(env.observation_space, env.action_space,
-                         MPOConfig(**{**cfg.agent, "seed": seed}))
+        agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(**{**cfg.agent, "seed": seed}))
     t0 = time.perf_counter()
-    chunk = cfg.training.checkpoint_every
-    while agent.total_steps < total:
-        agent.learn(env, min(chunk, total - agent.total_steps), progress=progress,
-                    log_dir=str(run_dir / "tb" / f"seed{seed}"))
-        agent.save(ckpt)
+    if agent.env_steps < total:
+        agent.learn(env, total - agent.env_steps, progress=progress, log_dir=run_dir / "tb" / f"seed{seed}",
+                    checkpoint_path=ckpt, checkpoint_interval=cfg.training.checkpoint_every)
     wall = time.perf_counter() - t0
     policy = run_dir / "policies" / f"seed{seed}.pt"
     agent.save(policy)
@@ -113,7 +110,8 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     plant.close()
     summary = {
         "seed": seed,
-        "total_steps": agent.total_steps,
+        "total_steps": agent.env_steps,
+        "learner_steps": agent.learner_steps,
         "agent_period": cfg.training.agent_period,
         "wall_time_s": wall,
         "episodes": env.episodes,
