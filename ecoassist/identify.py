@@ -22,7 +22,7 @@ so a first-order torque lag does not bias the fits.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import griddata
@@ -294,6 +294,7 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
     fits["governor_speed_rpm"] = Fit(governor / RPM_TO_RADPS, 0.0, 1, "rpm")
     fits["shift_time_s"] = Fit(shift_time, float(np.std(shift_steps)) * dt, len(shift_steps), "s")
     margin, resid = validation_residual(rec, spec, validation_speeds)
+    spec = replace(spec, acceleration_residual_mps2=margin)
     exp["validation"] = {"residual": resid}
     grids = {"speed_radps": speed_grid, "torque_nm": torque_grid, "fuel_gps": fuel, "full_load_nm": full_curve,
              "motoring_nm": drag_curve}

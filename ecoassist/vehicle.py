@@ -96,6 +96,9 @@ class VehicleSpec:
     motoring: Grid1D
     fuel_map: Grid2D  # g/s over (engine speed rad/s, engine torque N·m)
     max_fuel_rate_gps: float
+    # bound on |a_plant - a_nominal| (0 for the built-in truck, whose plant is this model; from
+    # identification for a foreign FMU): the robust ECBF margin
+    acceleration_residual_mps2: float = 0.0
 
     @classmethod
     def from_parameters(cls, params: TruckParameters, maps: EngineMaps | None = None) -> VehicleSpec:

@@ -53,6 +53,7 @@ class VehicleSpecFile(BaseModel):
     idle_speed_rpm: float = Field(gt=0)
     governor_speed_rpm: float = Field(gt=0)
     fuel_density_kgpl: float = Field(0.85, gt=0.7, lt=1.0)
+    acceleration_residual_mps2: float = Field(0.0, ge=0, le=5, description="robust ECBF margin (identified)")
     engine_maps: str
 
     @model_validator(mode="after")
@@ -115,6 +116,7 @@ def load_vehicle_spec(path: str | Path) -> VehicleSpec:
         fuel_density_kgpl=f.fuel_density_kgpl, full_load=Grid1D.of(speed, full), motoring=Grid1D.of(speed, drag),
         fuel_map=Grid2D.of(speed, torque, fuel),
         max_fuel_rate_gps=max(float(np.interp(full[i], torque, fuel[i])) for i in range(speed.size)),
+        acceleration_residual_mps2=f.acceleration_residual_mps2,
     )
 
 
@@ -140,6 +142,7 @@ def save_vehicle_spec(spec: VehicleSpec, path: Path, grids: dict[str, np.ndarray
         "idle_speed_rpm": spec.idle_speed_radps / RPM_TO_RADPS,
         "governor_speed_rpm": spec.governor_speed_radps / RPM_TO_RADPS,
         "fuel_density_kgpl": spec.fuel_density_kgpl,
+        "acceleration_residual_mps2": spec.acceleration_residual_mps2,
         "engine_maps": maps_name,
     }
     body = {k: (float(v) if isinstance(v, float | np.floating) else [float(x) for x in v] if isinstance(v, list) else v)

@@ -38,7 +38,10 @@ class EcbfSection(_Strict):
     z0_m: float = Field(2.0, ge=0, le=50)
     lead_accel: Literal["radar", "worst_case"] = "radar"
     worst_case_lead_decel_mps2: float = Field(5.0, gt=0, le=15)
-    margin_mps2: float = Field(0.0, ge=0, le=5, description="robust margin for model mismatch (foreign FMUs)")
+    margin_mps2: float | None = Field(
+        None, ge=0, le=5, description="robust margin for model mismatch; default: the vehicle spec's identified "
+        "acceleration residual (0 for the built-in truck)"
+    )
 
 
 class TrainingSection(_Strict):
@@ -71,7 +74,9 @@ class CampaignSection(_Strict):
         default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1
     )
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
-    baseline_dwell_s: float = Field(2.0, ge=0, le=10)
+    baseline_dwell_s: float | None = Field(
+        None, ge=0, le=20, description="minimum dwell of the anti-chatter baseline; default max(2 s, 2 x shift time)"
+    )
     workers: int = Field(2, ge=1, le=64)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from ecoassist.io import write_json_atomic
 from pipelines.config import ExperimentConfig
-from pipelines.setup import PlantSetup, make_filter
+from pipelines.setup import PlantSetup, ecbf_margin, make_filter
 
 TOLERANCE = 1e-9  # relative to max(|T|, 1 N·m): the same arithmetic in C and CasADi, up to rounding
 
@@ -33,14 +33,14 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
 
     e = cfg.ecbf
     spec = setup.spec
-    kw = {"gains": e.gains, "z0": e.z0_m, "margin": e.margin_mps2}
-    package = write_ecbf_package(setup.params or spec, out_dir / "c", gains=e.gains, z0=e.z0_m,
-                                 margin_mps2=e.margin_mps2)
+    margin = ecbf_margin(e, spec)
+    kw = {"gains": e.gains, "z0": e.z0_m, "margin": margin}
+    package = write_ecbf_package(setup.params or spec, out_dir / "c", gains=e.gains, z0=e.z0_m, margin_mps2=margin)
     filt = make_filter(e.model_copy(update={"enabled": True}), spec)
     b2b = back_to_back(spec, n_states, **kw)
     x = reference_states(spec, n_states, 1)
     c_torque = filt.evaluate_inputs(x)[:, 0]
-    hand = hand_derivation(x, spec, e.gains, e.z0_m, e.margin_mps2)
+    hand = hand_derivation(x, spec, e.gains, e.z0_m, margin)
     err_hand = float(np.max(np.abs(c_torque - hand) / np.maximum(np.abs(hand), 1.0)))
     summary = {
         "n_states": n_states,
@@ -60,7 +60,7 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     write_json_atomic(out_dir / "backtoback.json", summary)
     print(f"  C vs CasADi {summary['max_rel_err_c_vs_casadi']:.2e}, C vs hand eq. 13-16 {err_hand:.2e} "
           f"on {n_states} states (tolerance {TOLERANCE:g}): {'PASS' if summary['passed'] else 'FAIL'}")
-    feas = feasibility_map(spec, out_dir, gains=e.gains, z0=e.z0_m, margin=e.margin_mps2)
+    feas = feasibility_map(spec, out_dir, gains=e.gains, z0=e.z0_m, margin=margin)
     print(f"  C package in {out_dir / 'c'}; feasibility map in {out_dir}")
     return filt.manifest() | {"package": {k: str(v) for k, v in package.get("files", {}).items()},
                               "feasibility": feas.get("summary", {})}

@@ -71,7 +71,7 @@ def done_keys(jsonl: Path) -> set[str]:
 _WORKER: dict = {}
 
 
-def _init_worker(cfg_json: str, run_dir: str) -> None:
+def _init_worker(cfg_json: str, run_dir: str, campaign_json: str) -> None:
     import torch
 
     from pipelines.setup import make_filter, plant_setup
@@ -81,6 +81,7 @@ def _init_worker(cfg_json: str, run_dir: str) -> None:
     setup = plant_setup(cfg)
     plant = setup.open(instance_name=f"eval-{os.getpid()}")
     _WORKER.update(cfg=cfg, setup=setup, plant=plant, run_dir=Path(run_dir), policies={},
+                   campaign=CampaignSection.model_validate_json(campaign_json),
                    filter=make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec))
 
 
@@ -89,12 +90,14 @@ def _controller(ep: EpisodeSpec):
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
     step = cfg.plant.step_s
+    dwell = _WORKER["campaign"].baseline_dwell_s
+    dwell = max(2.0, 2.0 * spec.shift_time_s) if dwell is None else dwell
     if ep.controller == "baseline":
         return BaselineController(spec, 0.0, step), False
     if ep.controller == "baseline_dwell":
-        return BaselineController(spec, cfg.campaign.baseline_dwell_s, step), False
+        return BaselineController(spec, dwell, step), False
     if ep.controller == "baseline_ecbf":
-        return BaselineController(spec, cfg.campaign.baseline_dwell_s, step), True
+        return BaselineController(spec, dwell, step), True
     path = policy_path(_WORKER["run_dir"], ep.seed)
     if path not in _WORKER["policies"]:
         if not path.exists():
@@ -164,13 +167,13 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
             if rec["status"] != "ok":
                 tqdm.write(f"episode {rec['key']} failed: {rec['error']}")
 
+        init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json())
         if n_workers == 1:
-            _init_worker(cfg.model_dump_json(), str(run_dir))
+            _init_worker(*init_args)
             for ep in todo:
                 finish(run_one(ep))
         elif todo:
-            with ProcessPoolExecutor(n_workers, initializer=_init_worker,
-                                     initargs=(cfg.model_dump_json(), str(run_dir))) as pool:
+            with ProcessPoolExecutor(n_workers, initializer=_init_worker, initargs=init_args) as pool:
                 for fut in as_completed([pool.submit(run_one, ep) for ep in todo]):
                     finish(fut.result())
     bar.close()

@@ -62,8 +62,12 @@ def make_filter(ecbf: EcbfSection, spec: VehicleSpec):
         z0=ecbf.z0_m,
         lead_accel=ecbf.lead_accel,
         worst_case_lead_decel=ecbf.worst_case_lead_decel_mps2,
-        margin=ecbf.margin_mps2,
+        margin=ecbf_margin(ecbf, spec),
     )
+
+
+def ecbf_margin(ecbf: EcbfSection, spec: VehicleSpec) -> float:
+    return spec.acceleration_residual_mps2 if ecbf.margin_mps2 is None else ecbf.margin_mps2
 
 
 def training_scenario(cfg: ExperimentConfig) -> ScenarioConfig:

@@ -19,6 +19,7 @@ ecbf:
   gains: [0.8, 2.0]        # K_alpha
   z0_m: 2.0
   lead_accel: radar
+  margin_mps2: null         # robust margin: the vehicle spec's identified residual (0 for our truck)
 agent: {}                  # MPO hyperparameters: see ecoassist/agents/mpo/config.py (paper preset there)
 training:
   cycle: ftp75
@@ -45,5 +46,5 @@ campaign:
     - {name: distracted, initial_gap_m: 350}
   controllers: [baseline, baseline_dwell, baseline_ecbf, rl_ecbf, rl]
   seeds: [0, 1, 2]
-  baseline_dwell_s: 2.0
+  baseline_dwell_s: null     # anti-chatter baseline: max(2 s, 2 x shift time) = 2 s here
   workers: 2
