@@ -105,7 +105,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pipelines.run import run_main
 
-    return run_main(_experiment(args), train=args.train, out=Path(args.out) if args.out else None)
+    return run_main(_experiment(args), train=args.train, out=Path(args.out) if args.out else None,
+                    report_dir=Path(args.report) if args.report else None)
 
 
 def _plant_options(p: argparse.ArgumentParser) -> None:
@@ -173,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
     p.add_argument("--train", action="store_true", help="retrain the policies from scratch instead of the shipped ones")
     p.add_argument("--out", help="run directory (default runs/<config name>)")
+    p.add_argument("--report", help="report directory (default reports/<run name>)")
     _plant_options(p)
     p.set_defaults(handler=_cmd_run)
     return parser

@@ -12,7 +12,7 @@ from pathlib import Path
 from ecoassist.io import write_json_atomic
 from pipelines.config import ExperimentConfig
 from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
-from pipelines.setup import manifest, plant_setup, sha256_file
+from pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
 
 SHIPPED = Path(__file__).resolve().parent / "policies"
 
@@ -44,7 +44,8 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
     return seeds
 
 
-def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None) -> int:
+def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None,
+             report_dir: Path | None = None) -> int:
     from ecoassist.plant.check import check_fmu
     from ecoassist.reporting import write_report
     from pipelines.ecbf_stage import ecbf_artifacts
@@ -58,6 +59,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     check = check_fmu(setup.fmu_path, setup.map_path)
     print(check.summary())
     write_json_atomic(run_dir / "fmu_check.json", check.to_json())
+    write_foreign_plant_record(cfg, setup, run_dir, check.reset_strategy)
 
     _stage("ECBF: derive, generate C, verify back-to-back, feasibility map")
     ecbf = ecbf_artifacts(cfg, setup, run_dir / "ecbf")
@@ -70,10 +72,14 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         for seed in seeds:
             train_run(cfg, run_dir, seed=seed)
     else:
-        _stage("policies: the shipped ones")
-        seeds = install_shipped_policies(cfg, run_dir)
-        print(f"shipped policies for seeds {seeds} from {shipped_dir(cfg)}" if seeds else
-              f"no shipped policies in {shipped_dir(cfg)}: evaluating the baselines only (RL rows MISSING)")
+        _stage("policies")
+        seeds = [s for s in cfg.campaign.seeds if policy_path(run_dir, s).exists()]
+        if seeds:
+            print(f"the run's own policies for seeds {seeds} ({run_dir / 'policies'})")
+        else:
+            seeds = install_shipped_policies(cfg, run_dir)
+            print(f"shipped policies for seeds {seeds} from {shipped_dir(cfg)}" if seeds else
+                  f"no shipped policies in {shipped_dir(cfg)}: evaluating the baselines only (RL rows MISSING)")
     campaign = cfg.campaign
     if not seeds:
         campaign = campaign.model_copy(update={"controllers": [c for c in campaign.controllers
@@ -89,7 +95,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name, "ecbf": ecbf,
                                                                       "checkpoints": checkpoints}))
     _stage("report")
-    result = write_report(run_dir, Path("reports") / run_dir.name)
+    result = write_report(run_dir, report_dir or Path("reports") / run_dir.name)
     print(f"\nreport: {result.html}\n        {result.pdf}\n        {result.junit}")
     print(f"done in {time.perf_counter() - t_start:.0f} s")
     return 0

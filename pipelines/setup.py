@@ -148,3 +148,42 @@ def read_json(path: Path) -> dict | None:
         return json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError):
         return None
+
+
+def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, reset_strategy: str) -> None:
+    """plant/foreign.json (+ identification.png) for the report's foreign-FMU section."""
+    import shutil
+
+    from fmpy import read_model_description
+
+    from ecoassist.io import write_json_atomic
+    from ecoassist.plant.signal_map import SignalMap
+
+    if setup.params is not None:
+        return  # the built-in truck
+    md = read_model_description(str(setup.fmu_path))
+    smap = SignalMap.load(setup.map_path) if setup.map_path else SignalMap.identity(md)
+    variables = smap.resolve(md, setup.fmu_path)
+    rows = []
+    for name, var in variables.items():
+        m = smap.entries[name]
+        rows.append({"signal": name, "variable": var.name, "unit": m.unit or "", "declared_unit": var.unit or "",
+                     "factor": m.factor, "offset": m.offset, "causality": var.causality, "type": var.type})
+    spec_path = Path(cfg.plant.vehicle) if cfg.plant.vehicle else None
+    fit = read_json(spec_path.with_suffix(".fit.json")) if spec_path else None
+    if spec_path and spec_path.with_suffix(".fit.png").exists():
+        (run_dir / "plant").mkdir(parents=True, exist_ok=True)
+        shutil.copy(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
+    margin = ecbf_margin(cfg.ecbf, setup.spec)
+    write_json_atomic(run_dir / "plant" / "foreign.json", {
+        "identity": {"path": str(setup.fmu_path), "model_name": md.modelName, "fmi_version": md.fmiVersion,
+                     "guid": md.guid, "sha256": sha256_file(setup.fmu_path), "generation_tool": md.generationTool,
+                     "gears": len(setup.spec.gear_ratios)},
+        "signal_map": rows,
+        "reset_strategy": reset_strategy,
+        "vehicle_spec": str(spec_path) if spec_path else None,
+        "identification": fit,
+        "margin_mps2": margin,
+        "margin_source": "config ecbf.margin_mps2" if cfg.ecbf.margin_mps2 is not None else
+        "the vehicle spec's acceleration residual (identification: 99.5 % quantile of |a_FMU - a_nominal|)",
+    })

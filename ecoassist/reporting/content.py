@@ -110,6 +110,8 @@ class Content:
     fmu_check_info: Table | None
     backtoback: Table | None
     episodes: Table
+    foreign: list[tuple[str, Table]] = field(default_factory=list)  # (subheading, table) for a foreign FMU
+    identification_png: bytes | None = None
 
     @property
     def counts(self) -> dict[str, int]:
@@ -303,6 +305,29 @@ def _episodes(run: RunData) -> Table:
                  status_col=1, caption=cap)
 
 
+def _foreign(run: RunData) -> list[tuple[str, Table]]:
+    """A foreign FMU: its identity, the signal map, the identification fits and the robust margin."""
+    fr = run.foreign
+    if not fr:
+        return []
+    out = [("Identity", Table(["Item", "Value"], [[k, value(v)] for k, v in (fr.get("identity") or {}).items()]))]
+    rows = [[str(r.get(k, "")) if k not in ("factor", "offset") else num(r.get(k)) for k in
+             ("signal", "variable", "unit", "declared_unit", "factor", "offset", "causality", "type")]
+            for r in fr.get("signal_map") or [] if isinstance(r, dict)]
+    out.append(("Signal map", Table(["Canonical signal", "FMU variable", "Map unit", "FMU unit", "Factor", "Offset",
+                                     "Causality", "Type"], rows)))
+    fits = fr.get("identification") or {}
+    fit_rows = [[k, num(v.get("value")), str(v.get("unit", "")), num(v.get("residual_rms")), value(v.get("n"))]
+                for k, v in (fits.get("fits") or {}).items() if isinstance(v, dict)]
+    if fit_rows:
+        out.append(("Identification fits", Table(["Parameter", "Value", "Unit", "Residual RMS", "Samples"],
+                                                 fit_rows)))
+    out.append(("Robust ECBF", Table(["Item", "Value"], [[k, value(fr.get(k))] for k in
+                                                         ("reset_strategy", "vehicle_spec", "margin_mps2",
+                                                          "margin_source") if k in fr])))
+    return out
+
+
 def build(run: RunData, verdicts: list[Verdict]) -> Content:
     curves, train_table, train_missing = _training(run)
     fmu_rows, fmu_info = _fmu_check(run)
@@ -328,4 +353,6 @@ def build(run: RunData, verdicts: list[Verdict]) -> Content:
         fmu_check_info=fmu_info,
         backtoback=_kv(run.backtoback),
         episodes=_episodes(run),
+        foreign=_foreign(run),
+        identification_png=run.identification_png,
     )

@@ -89,6 +89,8 @@ class RunData:
     backtoback: dict[str, Any] | None = None
     feasibility: dict[str, Any] | None = None
     feasibility_png: bytes | None = None
+    foreign: dict[str, Any] | None = None  # plant/foreign.json: only for a foreign (OEM) FMU
+    identification_png: bytes | None = None
     train: list[TrainSeed] = field(default_factory=list)
     episodes: list[Episode] = field(default_factory=list)
     torn_lines: int = 0
@@ -290,6 +292,10 @@ def load_run(run_dir: Path) -> RunData:
     run.backtoback = read("ecbf/backtoback.json", json_dict)
     run.feasibility = read("ecbf/feasibility.json", json_dict)
     run.feasibility_png = read("ecbf/feasibility.png", lambda p: p.read_bytes())
+    if (run_dir / "plant" / "foreign.json").exists():  # the built-in truck has no such section
+        run.foreign = read("plant/foreign.json", json_dict)
+        if (run_dir / "plant" / "identification.png").exists():
+            run.identification_png = read("plant/identification.png", lambda p: p.read_bytes())
 
     train_dir = run_dir / "train"
     seed_dirs = sorted((p for p in train_dir.glob("seed*") if p.is_dir() and _seed_of(p) is not None),

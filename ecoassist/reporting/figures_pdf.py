@@ -132,3 +132,11 @@ def image_axes(fig: Figure, png: bytes, rect: tuple[float, float, float, float])
     ax.imshow(mpimg.imread(io.BytesIO(png), format="png"))
     ax.set_anchor("NW")  # top-left, beside the summary table, whatever the aspect ratio
     ax.set_axis_off()
+
+
+def image_figure(png: bytes, title: str) -> Figure:
+    """A page-sized figure holding one PNG (e.g. the identification fits)."""
+    fig = Figure(figsize=(11.69, 8.27))
+    fig.suptitle(title, x=0.06, ha="left", fontsize=12, fontweight="bold")
+    image_axes(fig, png, (0.05, 0.08, 0.9, 0.82))
+    return fig

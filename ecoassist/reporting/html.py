@@ -18,6 +18,7 @@ from ecoassist.reporting.style import CSS, STATUS_COLORS
 SECTIONS = (("cover", "Provenance"), ("requirements", "Requirements"), ("table2", "Table 2"),
             ("fig3", "Fig. 3"), ("fig4", "Fig. 4"), ("training", "Training"), ("ecbf", "ECBF"),
             ("fmu", "FMU check"), ("episodes", "Episodes"), ("inputs", "Inputs"))
+FOREIGN = ("foreign", "Foreign FMU")
 
 
 def badge(status: str) -> str:
@@ -119,6 +120,15 @@ def _fmu(c: Content) -> str:
     return info + "<h3>Checks</h3>" + table(c.fmu_check)
 
 
+def _foreign(c: Content) -> str:
+    parts = [f"<h3>{escape(head)}</h3>" + (kv_table(t) if t.columns == ["Item", "Value"] else table(t))
+             for head, t in c.foreign]
+    if c.identification_png:
+        parts.append('<h3>Identification experiments</h3><img class="figure" alt="identification fits" '
+                     f'src="data:image/png;base64,{base64.b64encode(c.identification_png).decode()}">')
+    return "".join(parts)
+
+
 def _inputs(c: Content) -> str:
     rows = "".join(f"<tr><td class='mono'>{escape(p)}</td><td>{badge('OK' if s == 'found' else 'MISSING')}"
                    f" {escape(s)}</td></tr>" for p, s in c.inputs.rows)
@@ -128,7 +138,7 @@ def _inputs(c: Content) -> str:
 
 
 def render(c: Content) -> str:
-    nav = "".join(f'<a href="#{sid}">{escape(t)}</a>' for sid, t in SECTIONS)
+    nav = "".join(f'<a href="#{sid}">{escape(t)}</a>' for sid, t in SECTIONS + ((FOREIGN,) if c.foreign else ()))
     sections = [
         _section("cover", "1. Provenance", _summary(c) + kv_table(c.cover)),
         _section("requirements", "2. Requirements", table(c.requirements, "requirements")),
@@ -138,6 +148,8 @@ def render(c: Content) -> str:
         _section("training", "5. Training", _training(c)),
         _section("ecbf", "6. ECBF safety filter", _ecbf(c)),
         _section("fmu", "7. FMU check", _fmu(c)),
+        *([_section("foreign", "7b. Foreign FMU: signal map, identification, robust margin", _foreign(c))]
+          if c.foreign else []),
         _section("episodes", "8. Evaluation episodes",
                  f'<div class="scroll">{table(c.episodes, "episodes", mono_cols=(0,))}</div>' if c.episodes.rows
                  else missing(c.episodes.caption)),

@@ -289,6 +289,17 @@ def render(c: Content) -> bytes:
                 f.table(c.fmu_check_info, [1.4, 6], kv=True)
             f.table(c.fmu_check, [1.6, 0.6, 5.5, 0.9])
 
+        if c.foreign:
+            f.new_page()
+            f.heading("Foreign FMU: signal map, identification, robust margin")
+            for head, t in c.foreign:
+                f.para(head, size=9, weight="bold")
+                kv = t.columns == ["Item", "Value"]
+                f.table(t, [1.6, 6] if kv else [1.0] * len(t.columns), kv=kv)
+            if c.identification_png:
+                _figure_page(f, "Identification experiments",
+                             lambda: figures_pdf.image_figure(c.identification_png, "Identification experiments"))
+
         if c.episodes.rows:
             f.new_page()
             f.heading("Evaluation episodes")

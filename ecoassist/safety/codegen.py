@@ -363,13 +363,13 @@ def write_ecbf_package(
     n_reference: int = 200,
     seed: int = 0,
 ) -> dict:
-    """Write ecbf.c, ecbf.h, ecbf_test.c and README.md for a parameter set into out_dir.
-
-    Everything is generated in memory first and each file written atomically.
+    """Write ecbf.c, ecbf.h, ecbf_test.c and README.md for a parameter set (or a VehicleSpec of a foreign
+    FMU) into out_dir. Everything is generated in memory first and each file written atomically.
     """
+    decel = (params.brakes.max_deceleration_mps2 if hasattr(params, "brakes")
+             else params.brake_max_deceleration_mps2)
     design = FilterDesign.of(params, gains=None if poles is not None else gains, poles=poles, z0=z0,
-                             margin_mps2=margin_mps2, braking_row=braking_row,
-                             braking_decel_mps2=params.brakes.max_deceleration_mps2)
+                             margin_mps2=margin_mps2, braking_row=braking_row, braking_decel_mps2=decel)
     src = sources(design, params.name)
     inputs = reference_states(params, n_reference, seed)
     harness = harness_source(inputs, evaluate(design.closed_form, inputs), evaluate(design.qp, inputs))
