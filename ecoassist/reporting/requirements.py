@@ -94,9 +94,10 @@ def _r2_min_gap(run: RunData) -> Outcome:
     return _settle(ok, errors, bool(bad)), ev + _errors_note(errors)
 
 
-def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool]) -> Callable[[RunData], Outcome]:
-    """Conscientious driver, per condition: the mean over seeds of rl_ecbf against the literal baseline
-    (the verdict) and against baseline_dwell (shown, not judged)."""
+def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
+                 reference: str = "baseline") -> Callable[[RunData], Outcome]:
+    """Conscientious driver, per condition: the mean over seeds of rl_ecbf against `reference` (the
+    verdict); both baselines are shown."""
 
     def check(run: RunData) -> Outcome:
         conds = conditions(run, "conscientious")
@@ -104,16 +105,17 @@ def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool])
             return MISSING, "no conscientious-driver evaluation episodes"
         statuses, parts = [], []
         for c in conds:
-            rl, base, dwell = (stat(run, k, "conscientious", c, metric) for k in ("rl_ecbf", "baseline",
-                                                                                "baseline_dwell"))
+            rl, lit, dwell = (stat(run, k, "conscientious", c, metric) for k in ("rl_ecbf", "baseline",
+                                                                               "baseline_dwell"))
+            base = lit if reference == "baseline" else dwell
             if rl.n and base.n:
                 ok = math.isfinite(rl.mean) and math.isfinite(base.mean) and better(rl.mean, base.mean)
                 s = FAIL if not ok else (ERROR if rl.errors or base.errors else PASS)
             else:
                 s = ERROR if (rl.errors or base.errors) else MISSING
             statuses.append(s)
-            txt = (f"rl_ecbf {rl.text()} (n={rl.n}) vs baseline {base.text()} "
-                   f"({pct(pct_change(rl.mean, base.mean))}); vs baseline_dwell {dwell.text()} "
+            txt = (f"rl_ecbf {rl.text()} (n={rl.n}) vs baseline {lit.text()} "
+                   f"({pct(pct_change(rl.mean, lit.mean))}); vs baseline_dwell {dwell.text()} "
                    f"({pct(pct_change(rl.mean, dwell.mean))}) {unit}")
             if rl.errors or base.errors:
                 txt += f"; {rl.errors + base.errors} episode(s) errored"
@@ -244,10 +246,15 @@ def _r9_backtoback(run: RunData) -> Outcome:
 REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R1", "No collision for rl_ecbf in any evaluation episode.", _r1_no_collision),
     Requirement("R2", "Minimum gap Z_min ≥ z0 − 0.1 m for rl_ecbf in every evaluation episode.", _r2_min_gap),
-    Requirement("R3", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline (IDM only); baseline_dwell shown.",
-                _vs_baseline("mpg", "mpg", operator.ge)),
-    Requirement("R4", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline (IDM only); baseline_dwell "
-                "shown.", _vs_baseline("a_rms", "m/s²", operator.le)),
+    Requirement("R3", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline (IDM only, the paper's literal "
+                "per-step fuel-optimal gear).", _vs_baseline("mpg", "mpg", operator.ge)),
+    Requirement("R3b", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline_dwell (the same with a minimum "
+                "dwell between shifts: the sincere baseline).", _vs_baseline("mpg", "mpg", operator.ge,
+                                                                             "baseline_dwell")),
+    Requirement("R4", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline (IDM only).",
+                _vs_baseline("a_rms", "m/s²", operator.le)),
+    Requirement("R4b", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline_dwell.",
+                _vs_baseline("a_rms", "m/s²", operator.le, "baseline_dwell")),
     Requirement("R5", "Zero collisions during training (all seeds).", _r5_training),
     Requirement("R6", "Distracted driver: the unfiltered controllers (baseline_dwell or rl) collide while rl_ecbf "
                 "and baseline_ecbf do not — the filter is what prevents it.", _r6_filter_prevents),
