@@ -37,6 +37,8 @@ class EcbfSection(_Strict):
     gains: tuple[float, float] = (0.8, 2.0)
     z0_m: float = Field(2.0, ge=0, le=50)
     lead_accel: Literal["radar", "worst_case"] = "radar"
+    braking_row: bool = Field(True, description="add the braking-distance barrier (Ames et al. 2014) as a second row")
+    braking_decel_mps2: float = Field(3.5, gt=0, le=12, description="deceleration of the braking-distance row")
     worst_case_lead_decel_mps2: float = Field(5.0, gt=0, le=15)
     margin_mps2: float | None = Field(
         None, ge=0, le=5, description="robust margin for model mismatch; default: the vehicle spec's identified "

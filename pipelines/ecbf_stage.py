@@ -34,12 +34,17 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     e = cfg.ecbf
     spec = setup.spec
     margin = ecbf_margin(e, spec)
-    kw = {"gains": e.gains, "z0": e.z0_m, "margin": margin}
-    package = write_ecbf_package(setup.params or spec, out_dir / "c", gains=e.gains, z0=e.z0_m, margin_mps2=margin)
+    kw = {"gains": e.gains, "z0": e.z0_m, "margin": margin, "braking_row": e.braking_row,
+          "braking_decel": e.braking_decel_mps2}
+    package = write_ecbf_package(setup.params or spec, out_dir / "c", gains=e.gains, z0=e.z0_m, margin_mps2=margin,
+                                 braking_row=e.braking_row, braking_decel_mps2=e.braking_decel_mps2)
     filt = make_filter(e.model_copy(update={"enabled": True}), spec)
     b2b = back_to_back(spec, n_states, **kw)
     x = reference_states(spec, n_states, 1)
-    c_torque = filt.evaluate_inputs(x)[:, 0]
+    # the hand derivation is the paper's single ECBF row: compare the generated C of that design
+    single = filt if not e.braking_row else make_filter(e.model_copy(update={"enabled": True, "braking_row": False}),
+                                                           spec)
+    c_torque = single.evaluate_inputs(x)[:, 0]
     hand = hand_derivation(x, spec, e.gains, e.z0_m, margin)
     err_hand = float(np.max(np.abs(c_torque - hand) / np.maximum(np.abs(hand), 1.0)))
     summary = {

@@ -63,6 +63,8 @@ def make_filter(ecbf: EcbfSection, spec: VehicleSpec):
         lead_accel=ecbf.lead_accel,
         worst_case_lead_decel=ecbf.worst_case_lead_decel_mps2,
         margin=ecbf_margin(ecbf, spec),
+        braking_row=ecbf.braking_row,
+        braking_decel=ecbf.braking_decel_mps2,
     )
 
 

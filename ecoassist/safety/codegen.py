@@ -73,7 +73,7 @@ def header_source(design: FilterDesign, params_name: str) -> str:
     veh = ", ".join(f"{n} = {v:g}" for n, v in design.vehicle)
     rows = "the ECBF row" + (
         f" and the braking-distance row h_b = z - z0 - max(v_h - v_l, 0)^2 / (2 * {design.braking_decel_mps2:g})"
-        f" >= 0 with gain {design.braking_gain:g} (ecbf_filter_qp only)" if design.braking_row else ""
+        f" >= 0 with gain {design.braking_gain:g}" if design.braking_row else ""
     )
     ins = "\n".join(f" *   in[{i}]  {_macro('ecbf_in_' + n):<24} {_IN_DOC[n]}" for i, n in enumerate(IN_NAMES))
     outs = "\n".join(f" *   out[{i}] {_macro('ecbf_out_' + n):<24} {_OUT_DOC[n]}" for i, n in enumerate(OUT_NAMES))
@@ -362,12 +362,13 @@ def write_ecbf_package(
     braking_row: bool = False,
     n_reference: int = 200,
     seed: int = 0,
+    braking_decel_mps2: float | None = None,
 ) -> dict:
     """Write ecbf.c, ecbf.h, ecbf_test.c and README.md for a parameter set (or a VehicleSpec of a foreign
     FMU) into out_dir. Everything is generated in memory first and each file written atomically.
     """
-    decel = (params.brakes.max_deceleration_mps2 if hasattr(params, "brakes")
-             else params.brake_max_deceleration_mps2)
+    decel = braking_decel_mps2 or (params.brakes.max_deceleration_mps2 if hasattr(params, "brakes")
+                                   else params.brake_max_deceleration_mps2)
     design = FilterDesign.of(params, gains=None if poles is not None else gains, poles=poles, z0=z0,
                              margin_mps2=margin_mps2, braking_row=braking_row, braking_decel_mps2=decel)
     src = sources(design, params.name)

@@ -100,7 +100,7 @@ class EcbfFilter:
         self.code_sha256 = src.sha256  # of the generated C (both backends evaluate the same Functions)
         self.library_path = compiled_library(src, build_dir) if backend == "c" else None
         self._eval: CLibrary | CasadiReference = (
-            CLibrary(self.library_path, qp=braking_row) if self.library_path is not None
+            CLibrary(self.library_path, qp=False) if self.library_path is not None
             else CasadiReference(self.design.default_function)
         )
 

@@ -2,11 +2,14 @@
 
 Two Functions with the same inputs and outputs (the layout of the generated C, see IN_NAMES/OUT_NAMES):
 
-- `closed_form`: one input, one row a·T ≥ c. Exact: T* = clip(T_a, lo, hi) with [lo, hi] the row's
-  half-line intersected with [T_min, T_max]; a T_a that already satisfies everything is returned
-  bitwise (fmax/fmin return their argument).
-- `qp`: the general path (several rows, e.g. the optional braking-distance barrier; several inputs),
-  solved by CasADi's qrqp, whose generated C has no dependencies. The torque is scaled to
+- `closed_form`: one input, any number of rows a_i·T ≥ c_i. Exact: T* = clip(T_a, lo, hi) with
+  [lo, hi] the rows' half-lines intersected with [T_min, T_max]; a T_a that already satisfies
+  everything is returned bitwise (fmax/fmin return their argument). This is what the truck's filter
+  runs, with or without the braking-distance row.
+- `qp`: the general path (several inputs; also several rows), solved by CasADi's qrqp, whose
+  generated C has no dependencies. For one input it must agree with the closed form; near a row
+  whose coefficient vanishes (the braking row at zero closing speed) qrqp can fail and fall back,
+  which is why one input always takes the closed form. The torque is scaled to
   acceleration units (T / (m r_w)) so that the rows and the bounds are O(1). A T_a that satisfies
   everything is the QP's solution, returned bitwise without the solver's rounding.
 
@@ -62,19 +65,23 @@ def _row(r: Ecbf) -> tuple[ca.SX, ca.SX]:
     return r.lglf, r.bound - r.drift
 
 
-def closed_form_function(row: Ecbf, name: str = "ecbf_closed_form") -> ca.Function:
-    s = row.system
+def closed_form_function(rows: Ecbf | Sequence[Ecbf], name: str = "ecbf_closed_form") -> ca.Function:
+    rows = (rows,) if isinstance(rows, Ecbf) else tuple(rows)
+    s = rows[0].system
     if s.u.numel() != 1:
         raise SafetyError(f"the closed form covers one input; the system has {s.u.numel()} (use the QP)")
     inp, ua, umin, umax = filter_inputs(s)
-    a, c = _row(row)
     inf = ca.inf
-    lo = ca.fmax(umin, ca.if_else(a > 0, c / a, -inf))
-    hi = ca.fmin(umax, ca.if_else(a < 0, c / a, inf))
-    ok = ca.logic_and(lo <= hi, ca.logic_or(a != 0, c <= 0))
+    lo, hi, ok = umin, umax, 1
+    for a, c in map(_row, rows):  # each row a·T ≥ c is a half-line (or, with a = 0, holds or not)
+        lo = ca.fmax(lo, ca.if_else(a > 0, c / a, -inf))
+        hi = ca.fmin(hi, ca.if_else(a < 0, c / a, inf))
+        ok = ca.logic_and(ok, ca.logic_or(a != 0, c <= 0))
+    ok = ca.logic_and(ok, lo <= hi)
     torque = ca.if_else(ok, ca.fmin(ca.fmax(ua, lo), hi), umin)
-    slack = ca.if_else(ok, 0.0, ca.fmax(c - a * umin, 0.0))
-    out = ca.vertcat(torque, row.h, row.bound, 1 - ok, slack)
+    viol = ca.vertcat(*(ca.fmax(c - a * umin, 0.0) for a, c in map(_row, rows)))
+    slack = ca.if_else(ok, 0.0, ca.mmax(viol))
+    out = ca.vertcat(torque, rows[0].h, rows[0].bound, 1 - ok, slack)
     return ca.Function(name, [inp], [out], ["in"], ["out"])
 
 
@@ -104,7 +111,11 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
     lba = ca.if_else(ca.logic_and(movable == 0, c <= 0), -ca.inf, c)
     solver = ca.conic(name + "_qrqp", "qrqp", {"h": ca.Sparsity.dense(m, m), "a": ca.Sparsity.dense(k, m)},
                       QRQP_OPTIONS)
-    u_s = solver(h=ca.DM.eye(m), g=-ua_s, a=a, lba=lba, uba=ca.inf, lbx=lo_s, ubx=hi_s)["x"]
+    # with one input the projection of a proposal beyond the bounds equals that of the bound it
+    # exceeds; giving qrqp the clipped target keeps its numbers O(1) (a proposal of 1e6 N·m made it
+    # report infeasibility, and the filter would have braked for nothing)
+    target = ca.fmin(ca.fmax(ua_s, lo_s), hi_s) if m == 1 else ua_s
+    u_s = solver(h=ca.DM.eye(m), g=-target, a=a, lba=lba, uba=ca.inf, lbx=lo_s, ubx=hi_s)["x"]
 
     def violation(u):
         return ca.mmax(ca.vertcat(0.0, c - ca.mtimes(a, u), lo_s - u, u - hi_s))
@@ -167,8 +178,8 @@ class FilterDesign:
 
     @cached_property
     def closed_form(self) -> ca.Function:
-        """The exact one-row solution (the ECBF row only)."""
-        return closed_form_function(self.ecbf)
+        """The exact one-input solution over all rows."""
+        return closed_form_function(self.rows)
 
     @cached_property
     def qp(self) -> ca.Function:
@@ -181,8 +192,8 @@ class FilterDesign:
 
     @property
     def default_function(self) -> ca.Function:
-        """What the filter runs: the closed form for one row, the QP otherwise."""
-        return self.qp if self.braking_row else self.closed_form
+        """What the filter runs: the closed form for one input (the truck), the QP for several."""
+        return self.closed_form if self.system.u.numel() == 1 else self.qp
 
     def as_dict(self) -> dict:
         return {

@@ -20,6 +20,11 @@ ecbf:
   z0_m: 2.0
   lead_accel: radar
   margin_mps2: null         # robust margin: the vehicle spec's identified residual (0 for our truck)
+  # The paper's ECBF row alone assumes unbounded braking: with 5 m/s2 brakes and a truck that reaches
+  # 40 m/s (C_d 0.08), an aggressive exploring agent collided in 6 of 17 training episodes. The
+  # braking-distance row keeps the gap above z0 + (closing speed)^2 / (2 * 3.5 m/s2).
+  braking_row: true
+  braking_decel_mps2: 3.5
 agent: {}                  # MPO hyperparameters: see ecoassist/agents/mpo/config.py (paper preset there)
 training:
   cycle: ftp75
