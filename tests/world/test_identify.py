@@ -66,3 +66,23 @@ def test_bad_vehicle_spec_names_key(tmp_path):
     p.write_text("name: x\nmass_kg: 7500\nmass_range_kg: [5000, 10000]\nwheel_radius_m: -1\n")
     with pytest.raises(ConfigError, match=r"bad\.yaml: .*wheel_radius_m"):
         load_vehicle_spec(p)
+
+
+def test_distracted_driver_on_the_oem_fmu_with_the_robust_ecbf(result, oem_fmu):
+    """With the identified nominal model and its residual as the margin, the filter keeps the
+    distracted driver clear on the foreign FMU; without any filter the same driver collides."""
+    from ecoassist.controllers import BaselineController
+    from ecoassist.episode import run_episode
+    from ecoassist.safety import EcbfFilter
+    from ecoassist.scenario import scenario
+    from ecoassist.world import CarFollowingWorld
+
+    spec = result.spec
+    sc = scenario("distracted", initial_gap_m=150.0)
+    with FmuPlant(oem_fmu[0], OEM_DEMO_MAP) as plant:
+        unfiltered = run_episode(CarFollowingWorld(plant, spec), BaselineController(spec, 4.0), sc).metrics
+        robust = EcbfFilter(spec, margin=result.margin_mps2, braking_row=True, braking_decel=3.5)
+        filtered = run_episode(CarFollowingWorld(plant, spec, safety_filter=robust), BaselineController(spec, 4.0),
+                               sc).metrics
+    assert unfiltered["collisions"] == 1
+    assert filtered["collisions"] == 0 and filtered["z_min"] >= 2.0 - 1e-6
