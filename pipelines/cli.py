@@ -68,6 +68,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     seeds = args.seeds if args.seeds else [cfg.training.seed]
     for seed in seeds:
         train(cfg, run_dir, seed=seed, total_steps=args.steps, resume=args.resume)
+    if args.ship:
+        from pipelines.ship import ship
+
+        print(f"shipped to {ship(cfg, run_dir, seeds, 'ecoassist ' + ' '.join(sys.argv[1:]))}")
     return 0
 
 
@@ -146,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default: the config's)")
     p.add_argument("--steps", type=int, help="agent steps (default: the config's)")
     p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    p.add_argument("--ship", action="store_true", help="copy the policies to pipelines/policies/<config> for `run`")
     _plant_options(p)
     p.set_defaults(handler=_cmd_train)
 

@@ -46,6 +46,14 @@ class EcbfSection(_Strict):
     )
 
 
+class WarmStartSection(_Strict):
+    """Behaviour cloning of the anti-chatter baseline, then critic-only updates (pipelines/warm_start.py)."""
+
+    enabled: bool = False
+    clone_steps: int = Field(20_000, ge=1, description="agent steps of baseline driving to clone")
+    critic_steps: int = Field(10_000, ge=0, description="agent steps of critic-only learning after cloning")
+
+
 class TrainingSection(_Strict):
     cycle: str = "ftp75"
     total_steps: int = Field(200_000, ge=1, description="agent steps")
@@ -54,6 +62,8 @@ class TrainingSection(_Strict):
     checkpoint_every: int = Field(20_000, ge=1)
     randomization: Randomization = Randomization()
     initial_gap_m: float = Field(20.0, gt=0)
+    warm_start: WarmStartSection = WarmStartSection()
+    validate_every: int = Field(0, ge=0, description="episodes between validations; the best policy is kept (0: last)")
 
 
 class CampaignDriver(_Strict):

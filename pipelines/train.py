@@ -81,6 +81,41 @@ class TrainingLog(gym.Wrapper):
         super().close()
 
 
+class Validator:
+    """Model selection on the training cycle (never on the evaluation cycle): the deterministic policy
+    drives FTP-75 with a conscientious driver, 7.5 t, level road, filter on; the policy with the best
+    mean reward so far is saved."""
+
+    def __init__(self, cfg: ExperimentConfig, setup, policy_path: Path) -> None:
+        from ecoassist.scenario import scenario
+
+        self.cfg, self.setup, self.path = cfg, setup, policy_path
+        self.plant = setup.open(instance_name="validation")
+        self.filter = make_filter(cfg.ecbf, setup.spec)
+        self.scenario = scenario("conscientious", cycle=cfg.training.cycle, step_s=cfg.plant.step_s,
+                                 initial_gap_m=cfg.training.initial_gap_m)
+        self.best = -math.inf
+        self.history: list[dict] = []
+
+    def __call__(self, agent) -> None:
+        from ecoassist.controllers import PolicyController
+        from ecoassist.episode import run_episode
+        from ecoassist.world import CarFollowingWorld
+
+        world = CarFollowingWorld(self.plant, self.setup.spec, self.cfg.reward, self.filter)
+        ctl = PolicyController(agent, self.setup.spec, agent_period=self.cfg.training.agent_period)
+        m = run_episode(world, ctl, self.scenario).metrics
+        rec = {"env_steps": agent.env_steps, "reward_mean": m["reward_mean"], "mpg": m["mpg"], "a_rms": m["a_rms"],
+               "collisions": m["collisions"]}
+        self.history.append(rec)
+        if m["reward_mean"] > self.best and not m["collisions"]:
+            self.best = m["reward_mean"]
+            agent.save(self.path)
+            rec["kept"] = True
+        print(f"validation at {agent.env_steps} steps: reward {m['reward_mean']:.4f}, MPG {m['mpg']:.2f}, "
+              f"a_rms {m['a_rms']:.3f}{' (best, kept)' if rec.get('kept') else ''}", flush=True)
+
+
 def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_steps: int | None = None,
           resume: bool = False, progress: bool = True) -> dict:
     from ecoassist.agents.mpo import MPOAgent, MPOConfig
@@ -100,12 +135,33 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     else:
         agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(**{**cfg.agent, "seed": seed}))
     t0 = time.perf_counter()
-    if agent.env_steps < total:
-        agent.learn(env, total - agent.env_steps, progress=progress, log_dir=run_dir / "tb" / f"seed{seed}",
-                    checkpoint_path=ckpt, checkpoint_interval=cfg.training.checkpoint_every)
-    wall = time.perf_counter() - t0
+    ws = cfg.training.warm_start
+    warm = None
+    if ws.enabled and agent.env_steps == 0:
+        from pipelines.warm_start import warm_start
+
+        dwell = cfg.campaign.baseline_dwell_s
+        dwell = max(2.0, 2.0 * setup.spec.shift_time_s) if dwell is None else dwell
+        warm = warm_start(agent, env, setup.spec, dwell, ws.clone_steps, ws.critic_steps, seed, progress)
+        print(f"warm start: cloned {ws.clone_steps} baseline steps (loss {warm['bc_loss']:.3f}), "
+              f"{ws.critic_steps} critic-only steps")
     policy = run_dir / "policies" / f"seed{seed}.pt"
-    agent.save(policy)
+    validator = Validator(cfg, setup, policy) if cfg.training.validate_every else None
+    if validator is not None:
+        validator(agent)  # the starting point (e.g. the warm-started policy) is a candidate too
+    if agent.env_steps < total:
+        def every_episode(info: dict) -> None:
+            if validator is not None and info["episode"] % cfg.training.validate_every == 0:
+                validator(info["agent"])
+
+        agent.learn(env, total - agent.env_steps, callback=every_episode, progress=progress,
+                    log_dir=run_dir / "tb" / f"seed{seed}", checkpoint_path=ckpt,
+                    checkpoint_interval=cfg.training.checkpoint_every)
+    wall = time.perf_counter() - t0
+    if validator is not None:
+        validator(agent)
+    if validator is None or not policy.exists():
+        agent.save(policy)
     env.close()
     plant.close()
     summary = {
@@ -114,6 +170,8 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         "learner_steps": agent.learner_steps,
         "agent_period": cfg.training.agent_period,
         "wall_time_s": wall,
+        "warm_start": warm,
+        "validation": validator.history if validator is not None else None,
         "episodes": env.episodes,
         "collisions": env.collisions,
         "policy": str(policy),

@@ -25,14 +25,33 @@ ecbf:
   # braking-distance row keeps the gap above z0 + (closing speed)^2 / (2 * 3.5 m/s2).
   braking_row: true
   braking_decel_mps2: 3.5
-agent: {}                  # MPO hyperparameters: see ecoassist/agents/mpo/config.py (paper preset there)
+# MPO hyperparameters (ecoassist/agents/mpo/config.py; MPOConfig.paper() is Table 1). Deviations, for a
+# 2-core CPU budget, with the evidence in pipelines/policies/paper/TRAINING.md: 2x256 instead of 3x256
+# MLPs, batch 128 with 10 action samples, gamma 0.95 (0.99 and 0.9 tried), Retrace over 8 steps,
+# actor lr 3e-5 and critic lr 3e-4 (paper 1e-5 both), epsilon_mean 0.01 (paper 0.1).
+agent:
+  hidden_sizes: [256, 256]
+  batch_size: 128
+  num_samples: 10
+  gamma: 0.95
+  retrace_steps: 8
+  actor_lr: 3.0e-5
+  critic_lr: 3.0e-4
+  epsilon_mean: 0.01
 training:
   cycle: ftp75
-  total_steps: 200000
-  agent_period: 1
+  total_steps: 40000       # agent steps (0.5 s each): about 10 FTP-75 episodes
+  agent_period: 5          # the agent acts every 0.5 s; the ECBF projects every 0.1 s plant step
   seed: 0
-  checkpoint_every: 20000
+  checkpoint_every: 10000
   initial_gap_m: 20.0
+  validate_every: 1        # keep the policy with the best reward on a fixed FTP-75 validation episode
+  # From a random policy MPO stood the truck still within our budget (pipelines/warm_start.py); the
+  # agent starts from behaviour cloning of the anti-chatter baseline instead (not in the paper).
+  warm_start:
+    enabled: true
+    clone_steps: 20000
+    critic_steps: 10000
   randomization:
     mass_kg: [5000, 10000]
     initial_gap_m: [10, 350]

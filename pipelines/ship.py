@@ -1,0 +1,41 @@
+"""Shipping trained policies: copy a run's policies and training logs to pipelines/policies/<config>/
+(what `make run` evaluates) and record how they were made in TRAINING.md beside them."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from ecoassist.io import write_text_atomic
+from pipelines.config import ExperimentConfig, dump_config
+from pipelines.run import shipped_dir
+
+
+def ship(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -> Path:
+    dst = shipped_dir(cfg)
+    (dst / "train").mkdir(parents=True, exist_ok=True)
+    rows = []
+    for seed in seeds:
+        shutil.copy(run_dir / "policies" / f"seed{seed}.pt", dst / f"seed{seed}.pt")
+        shutil.copytree(run_dir / "train" / f"seed{seed}", dst / "train" / f"seed{seed}", dirs_exist_ok=True)
+        s = json.loads((run_dir / "train" / f"seed{seed}" / "summary.json").read_text())
+        rows.append(f"| {seed} | {s['total_steps']} | {s['learner_steps']} | {s['episodes']} | {s['collisions']} | "
+                    f"{s['wall_time_s'] / 60:.1f} | `{s['policy_sha256'][:16]}` |")
+    write_text_atomic(dst / "config.yaml", dump_config(cfg))
+    write_text_atomic(dst / "TRAINING.md", f"""# Shipped policies: {cfg.name}
+
+Produced by
+
+```sh
+{command}
+```
+
+on a 2-core CPU (no GPU), with the resolved config in `config.yaml` beside this file. Per-episode
+training logs are in `train/seed<k>/episodes.csv` (collisions, MPG, reward, filter interventions).
+
+| seed | agent steps | learner updates | episodes | collisions | wall time (min) | policy sha256 |
+|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+""")
+    return dst
