@@ -1,0 +1,439 @@
+"""`MPOAgent`: MPO with Retrace critic targets for Box, Discrete and hybrid Tuple/Dict action spaces.
+
+Acting (`act`, used by `learn`) and learning (`update(batch)`) are separate: `update` takes a
+`SequenceBatch` (e.g. from `agent.replay.sample(...)` or `agent.sample_batch()`) and returns stats.
+
+Continuous part: a Gaussian over the raw proposal u; the env gets tanh(u) scaled onto the Box bounds
+(tanh-squashed; see networks.py). Replay keeps u itself, the policy's proposal before squashing.
+Hybrid E-step (default 'enumerate'): N continuous samples from the target policy, each paired with
+every discrete joint option c (C = prod n_k candidates per sample), weighted by the target policy's
+probability of c; the continuous M-step uses the weights summed over c, each categorical part the
+weights summed onto its options. 'sample' mode instead draws N joint samples.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import random
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+from tqdm.auto import tqdm
+
+from ecoassist.agents.mpo import losses as L
+from ecoassist.agents.mpo.config import MPOConfig
+from ecoassist.agents.mpo.networks import Actor, Critic, PolicyParams, hard_update
+from ecoassist.agents.mpo.replay import SequenceBatch, SequenceReplay
+from ecoassist.agents.mpo.retrace import retrace_targets, truncated_importance_weights, valid_steps
+from ecoassist.agents.mpo.spaces import ActionLayout, space_from_dict, space_to_dict
+from ecoassist.io import write_atomic
+
+CHECKPOINT_FORMAT = "ecoassist.mpo/1"
+MAX_ENUMERATED = 256  # discrete joint options paired with each continuous sample in 'enumerate' mode
+Callback = Callable[[dict[str, Any]], bool | None]
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _log_softmax_np(z: np.ndarray) -> np.ndarray:
+    z = z - z.max()
+    return z - np.log(np.exp(z).sum())
+
+
+class MPOAgent:
+    """MPO agent for a Box observation space and a Box, Discrete, or Tuple/Dict (one Box, any number of
+    Discrete) action space.
+
+        agent = MPOAgent(env.observation_space, env.action_space, MPOConfig())
+        agent.learn(env, 50_000, callback=None, log_dir="runs/x/tb")   # acting + learning
+        action = agent.act(obs, deterministic=True, action_mask=info.get("action_mask"))
+        stats = agent.update(agent.sample_batch())                     # one learner step on its own
+        agent.save("ckpt.pt", include_replay=False); agent = MPOAgent.load("ckpt.pt")
+    """
+
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space,
+                 config: MPOConfig | None = None) -> None:
+        if not isinstance(observation_space, spaces.Box):
+            raise ValueError(f"observation space must be a Box, got {observation_space!r}")
+        self.config = cfg = config or MPOConfig()
+        self.observation_space, self.action_space = observation_space, action_space
+        self.layout = lay = ActionLayout.from_space(action_space)
+        self.obs_dim = int(np.prod(observation_space.shape))
+        self.device = dev = resolve_device(cfg.device)
+        self.D, self.K, self.A = lay.cont_dim, len(lay.disc_sizes), lay.mask_dim
+
+        with torch.random.fork_rng(devices=[]):  # seeded initialisation, global RNG left as it was
+            torch.manual_seed(cfg.seed)
+            self.actor = Actor(self.obs_dim, self.D, lay.disc_sizes, cfg.hidden_sizes, cfg.init_std, cfg.min_std)
+            self.critic = Critic(self.obs_dim, self.D, self.A, cfg.hidden_sizes)
+        self.actor, self.critic = self.actor.to(dev), self.critic.to(dev)
+        self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
+        self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
+
+        n_alpha = (self.D if cfg.per_dim_kl else 1) if self.D else 0
+
+        def dual(n: int, value: float) -> nn.Parameter:
+            return nn.Parameter(torch.full((n,), L.inverse_softplus(value), device=dev))
+
+        self.duals = nn.ParameterDict({
+            "temperature": dual(1, cfg.init_temperature),
+            "alpha_mean": dual(n_alpha, cfg.init_alpha_continuous),
+            "alpha_std": dual(n_alpha, cfg.init_alpha_continuous),
+            "alpha_disc": dual(self.K, cfg.init_alpha_discrete),
+        })
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
+        self.dual_opt = torch.optim.Adam([p for p in self.duals.values() if p.numel()], lr=cfg.dual_lr)
+
+        # Every discrete joint option, as indices [C, K] and concatenated one-hots [C, A].
+        n_combos = math.prod(lay.disc_sizes)
+        if cfg.discrete_e_step == "enumerate" and n_combos > MAX_ENUMERATED:
+            raise ValueError(f"{n_combos} discrete joint options are too many to enumerate in the E-step "
+                             f"(at most {MAX_ENUMERATED}): use discrete_e_step='sample'")
+        combos = list(itertools.product(*(range(n) for n in lay.disc_sizes))) if n_combos <= MAX_ENUMERATED else []
+        self._combos = torch.tensor(combos, dtype=torch.long, device=dev).reshape(len(combos), self.K)
+        self._combo_onehot = self._onehot(self._combos)
+
+        self.np_rng = np.random.default_rng(cfg.seed)
+        self.torch_gen = torch.Generator(device=dev)
+        self.torch_gen.manual_seed(cfg.seed)
+        self.env_steps = self.learner_steps = self.episodes = 0
+        self._update_debt = 0.0
+        self.replay = SequenceReplay(cfg.replay_capacity, self.obs_dim, self.D, self.K, self.A, cfg.retrace_steps)
+
+    # ------------------------------------------------------------------ acting
+
+    def seed(self, seed: int) -> None:
+        """Reseed the agent's own generators (acting, replay sampling, E-step samples)."""
+        self.np_rng = np.random.default_rng(seed)
+        self.torch_gen.manual_seed(seed)
+
+    def _policy_np(self, obs: Any, mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        with torch.inference_mode():
+            o = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, -1), device=self.device)
+            m = None if mask is None else torch.as_tensor(mask.reshape(1, -1), device=self.device)
+            p = self.actor(o, m)
+            out = torch.cat([p.mean, p.std, p.logits], dim=-1)[0].cpu().numpy()
+        d = self.D
+        return out[:d].astype(np.float64), out[d : 2 * d].astype(np.float64), out[2 * d :].astype(np.float64)
+
+    def propose(self, obs: Any, mask: np.ndarray | None = None,
+                deterministic: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+        """The policy's proposal in the agent's own terms: (raw u (D,), option indices (K,), log μ(u, d | s)).
+        `mask` is the flat bool mask over all discrete options (see ActionLayout.normalize_mask)."""
+        mean, std, logits = self._policy_np(obs, mask)
+        if deterministic:
+            u = mean
+        else:
+            u = mean + std * self.np_rng.standard_normal(self.D)
+        logp = float(np.sum(-0.5 * ((u - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)))
+        disc = np.zeros(self.K, np.int64)
+        start = 0
+        for k, n in enumerate(self.layout.disc_sizes):
+            lp = _log_softmax_np(logits[start : start + n])
+            if deterministic:
+                j = int(np.argmax(lp))
+            else:  # Gumbel-max; masked options (log p ~ -1e9) are never drawn
+                j = int(np.argmax(lp - np.log(-np.log(self.np_rng.random(n)))))
+            disc[k], logp = j, logp + float(lp[j])
+            start += n
+        return u.astype(np.float32), disc, logp
+
+    def act(self, obs: Any, deterministic: bool = False, action_mask: Any = None) -> Any:
+        """An action in the env's own format. `action_mask`: boolean mask of the Discrete part(s)."""
+        u, disc, _ = self.propose(obs, self.layout.normalize_mask(action_mask), deterministic)
+        return self.layout.to_env(np.tanh(u), disc)
+
+    # ------------------------------------------------------------------ learning
+
+    def _onehot(self, idx: torch.Tensor) -> torch.Tensor:
+        """Option indices [..., K] -> concatenated one-hots [..., A] (float)."""
+        parts = [nn.functional.one_hot(idx[..., k], n) for k, n in enumerate(self.layout.disc_sizes)]
+        if not parts:
+            return torch.zeros(*idx.shape[:-1], 0, device=idx.device)
+        return torch.cat(parts, dim=-1).float()
+
+    def _log_prob(self, p: PolicyParams, cont: torch.Tensor, disc: torch.Tensor) -> torch.Tensor:
+        """log π(u, d | s) [...] for params [..., ·], raw u [..., D], indices [..., K]."""
+        logp = L.normal_log_prob(cont, p.mean, p.std).sum(-1)
+        for k, lp in enumerate(L.categorical_log_probs(p.logits, self.layout.disc_sizes)):
+            logp = logp + lp.gather(-1, disc[..., k : k + 1]).squeeze(-1)
+        return logp
+
+    def _candidates(self, obs: torch.Tensor, tp: PolicyParams
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
+        """E-step candidates for states obs [S, O] under target params tp.
+        Returns Q [S, M], log_prior [S, M], raw continuous samples [S, N, D], candidate one-hots
+        [S or 1, M, A], and N (M = N * C)."""
+        cfg, S = self.config, obs.shape[0]
+        enumerate_discrete = self.K > 0 and cfg.discrete_e_step == "enumerate"
+        n = 1 if enumerate_discrete and not self.D else cfg.num_samples
+        noise = torch.randn(S, n, self.D, generator=self.torch_gen, device=self.device)
+        u = tp.mean[:, None] + tp.std[:, None] * noise  # [S, N, D]
+        log_n = math.log(n)
+        if enumerate_discrete:
+            c = self._combos.shape[0]
+            log_pc = torch.zeros(S, c, device=self.device)
+            for k, lp in enumerate(L.categorical_log_probs(tp.logits, self.layout.disc_sizes)):
+                log_pc = log_pc + lp[:, self._combos[:, k]]
+            log_prior = (log_pc[:, None, :] - log_n).expand(S, n, c).reshape(S, n * c)
+            cont = torch.tanh(u)[:, :, None].expand(S, n, c, self.D).reshape(S, n * c, self.D)
+            onehot = self._combo_onehot[None, None].expand(1, n, c, self.A).reshape(1, n * c, self.A)
+        else:
+            if self.K:  # N joint samples: each categorical part drawn independently from the target policy
+                idx = torch.stack([torch.multinomial(lp.exp(), n, replacement=True, generator=self.torch_gen)
+                                   for lp in L.categorical_log_probs(tp.logits, self.layout.disc_sizes)], dim=-1)
+                onehot = self._onehot(idx)  # [S, N, A]
+            else:
+                onehot = torch.zeros(1, n, 0, device=self.device)
+            log_prior = torch.full((S, n), -log_n, device=self.device)
+            cont = torch.tanh(u)
+        m = cont.shape[1]
+        q = self.target_critic(obs[:, None].expand(S, m, obs.shape[-1]), cont, onehot.expand(S, m, self.A))
+        return q, log_prior, u, onehot, n
+
+    def sample_batch(self) -> SequenceBatch:
+        return self.replay.sample(self.config.num_sequences, self.np_rng, self.device)
+
+    def update(self, batch: SequenceBatch) -> dict[str, float]:
+        """One learner step on a batch of sequences: critic (Retrace), policy (E- and M-step), duals."""
+        cfg, lay = self.config, self.layout
+        b, t1, o = batch.obs.shape
+        t = t1 - 1
+        obs = batch.obs.float()
+        flat_obs = obs.reshape(b * t1, o)
+        flat_mask = batch.masks.reshape(b * t1, self.A) if self.A else None
+        cont_taken = torch.tanh(batch.cont)
+        onehot_taken = self._onehot(batch.disc)
+
+        with torch.no_grad():
+            tp = self.target_actor(flat_obs, flat_mask)
+            q, log_prior, samples, cand_onehot, n = self._candidates(flat_obs, tp)
+            v = (log_prior.exp() * q).sum(-1).reshape(b, t1)  # V(s) = E_π' Q'(s, ·)
+            q_taken_target = self.target_critic(obs[:, :t], cont_taken, onehot_taken)
+            tp_seq = PolicyParams(*(x.reshape(b, t1, -1)[:, :t] for x in tp))
+            c = truncated_importance_weights(self._log_prob(tp_seq, batch.cont, batch.disc), batch.log_mu,
+                                             cfg.retrace_lambda)
+            targets = retrace_targets(batch.rewards, q_taken_target, v[:, 1:], c, batch.terminated,
+                                      batch.truncated, cfg.gamma)
+            valid = valid_steps(batch.terminated, batch.truncated)
+            if cfg.temperature_solve == "exact":
+                eta = L.solve_temperature(q, log_prior, cfg.epsilon)
+                self.duals["temperature"].copy_(eta + torch.log(-torch.expm1(-eta)))  # inverse softplus
+        temperature = L.softplus_dual(self.duals["temperature"])
+        weights = L.e_step_weights(q, log_prior, temperature)  # [S, M]
+
+        loss_critic = L.critic_loss(self.critic(obs[:, :t], cont_taken, onehot_taken), targets, valid)
+
+        op = self.actor(flat_obs, flat_mask)
+        zero = obs.new_zeros(())
+        loss_policy, loss_dual = zero, zero
+        kl_mean = kl_std = kl_disc = obs.new_zeros(0)
+        if self.D:
+            w_cont = weights.reshape(weights.shape[0], n, -1).sum(-1)  # continuous marginal [S, N]
+            g = L.gaussian_m_step(samples, w_cont, op.mean, op.std, tp.mean, tp.std,
+                                  L.softplus_dual(self.duals["alpha_mean"]), L.softplus_dual(self.duals["alpha_std"]),
+                                  cfg.epsilon_mean, cfg.epsilon_stddev, cfg.per_dim_kl)
+            loss_policy, loss_dual = loss_policy + g.loss_policy, loss_dual + g.loss_dual
+            kl_mean, kl_std = g.kl_a, g.kl_b
+        if self.K:
+            marg = torch.einsum("sm,sma->sa", weights, cand_onehot.expand(weights.shape[0], -1, -1))
+            cat = L.categorical_m_step(list(torch.split(marg, list(lay.disc_sizes), dim=-1)),
+                                       L.categorical_log_probs(op.logits, lay.disc_sizes),
+                                       L.categorical_log_probs(tp.logits, lay.disc_sizes),
+                                       L.softplus_dual(self.duals["alpha_disc"]), cfg.epsilon_discrete)
+            loss_policy, loss_dual = loss_policy + cat.loss_policy, loss_dual + cat.loss_dual
+            kl_disc = cat.kl_a
+        if cfg.temperature_solve == "gradient":
+            loss_dual = loss_dual + L.temperature_dual_loss(q, log_prior, temperature, cfg.epsilon)
+
+        for opt in (self.actor_opt, self.critic_opt, self.dual_opt):
+            opt.zero_grad(set_to_none=True)
+        (loss_critic + loss_policy + loss_dual).backward()
+        if cfg.max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
+            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
+        self.actor_opt.step()
+        self.critic_opt.step()
+        self.dual_opt.step()
+        with torch.no_grad():
+            for p in self.duals.values():
+                p.clamp_(L.MIN_RAW_DUAL, L.MAX_RAW_DUAL)
+
+        self.learner_steps += 1
+        if self.learner_steps % cfg.target_update_period == 0:
+            hard_update(self.target_actor, self.actor)
+            hard_update(self.target_critic, self.critic)
+
+        with torch.no_grad():
+            kl_q = L.nonparametric_kl(q, log_prior, temperature.detach()).mean()
+            names = ["loss/critic", "loss/policy", "loss/dual", "q/mean", "q/retrace_target", "retrace/c_mean",
+                     "dual/temperature", "kl/q_over_eps"]
+            values = [loss_critic, loss_policy, loss_dual, q.mean(), (targets * valid).sum() / valid.sum(),
+                      c.mean(), temperature.detach().squeeze(), kl_q / cfg.epsilon]
+            if self.D:
+                names += ["dual/alpha_mean", "dual/alpha_std", "kl/mean_over_eps", "kl/std_over_eps", "policy/std"]
+                values += [L.softplus_dual(self.duals["alpha_mean"]).mean(),
+                           L.softplus_dual(self.duals["alpha_std"]).mean(), kl_mean.mean() / cfg.epsilon_mean,
+                           kl_std.mean() / cfg.epsilon_stddev, op.std.mean()]
+            if self.K:
+                names += ["dual/alpha_disc", "kl/disc_over_eps"]
+                values += [L.softplus_dual(self.duals["alpha_disc"]).mean(), kl_disc.mean() / cfg.epsilon_discrete]
+            return dict(zip(names, torch.stack([v.detach().float().reshape(()) for v in values]).tolist(), strict=True))
+
+    def learn(self, env: gym.Env, total_steps: int, callback: Callback | None = None, *,
+              log_dir: str | Path | None = None, progress: bool = True, log_interval: int = 100,
+              checkpoint_path: str | Path | None = None, checkpoint_interval: int = 0,
+              checkpoint_replay: bool = False) -> MPOAgent:
+        """Run `total_steps` more env steps, learning as configured. Step counters continue across calls
+        (and across save/load). Each call starts a fresh episode: env.reset(seed=config.seed + episodes).
+        callback(info) is called at every episode end with a dict (agent, episode, episode_return,
+        episode_length, env_steps, learner_steps, stats); returning False stops training.
+        With checkpoint_path, a checkpoint is written every checkpoint_interval env steps (0: only at the end)."""
+        from torch.utils.tensorboard import SummaryWriter
+
+        cfg, lay = self.config, self.layout
+        writer = SummaryWriter(str(log_dir)) if log_dir is not None else None
+        bar = tqdm(total=total_steps, disable=not progress, desc="MPO", unit="step", dynamic_ncols=True)
+        obs, info = env.reset(seed=cfg.seed + self.episodes)
+        mask = lay.normalize_mask(info.get("action_mask"))
+        ep_return, ep_len, stats = 0.0, 0, {}
+        try:
+            for _ in range(total_steps):
+                u, disc, logp = self.propose(obs, mask)
+                action = lay.to_env(np.tanh(u), disc)
+                next_obs, reward, terminated, truncated, info = env.step(action)
+                next_mask = lay.normalize_mask(info.get("action_mask"))
+                self.replay.add(np.asarray(obs, np.float32).ravel(), u, disc, logp, float(reward), bool(terminated),
+                                bool(truncated), mask, np.asarray(next_obs, np.float32).ravel(), next_mask)
+                self.env_steps += 1
+                ep_return += float(reward)
+                ep_len += 1
+                if self.env_steps > cfg.learning_starts and self.replay.can_sample():
+                    self._update_debt += cfg.updates_per_step
+                    while self._update_debt >= 1.0:
+                        self._update_debt -= 1.0
+                        stats = self.update(self.sample_batch())
+                        if writer is not None and self.learner_steps % log_interval == 0:
+                            for k, v in stats.items():
+                                writer.add_scalar(k, v, self.env_steps)
+                bar.update(1)
+                if checkpoint_path is not None and checkpoint_interval and self.env_steps % checkpoint_interval == 0:
+                    self.save(checkpoint_path, include_replay=checkpoint_replay)
+                if terminated or truncated:
+                    self.episodes += 1
+                    if writer is not None:
+                        writer.add_scalar("episode/return", ep_return, self.env_steps)
+                        writer.add_scalar("episode/length", ep_len, self.env_steps)
+                    bar.set_postfix(ep=self.episodes, ret=f"{ep_return:.1f}", refresh=False)
+                    keep_going = callback({"agent": self, "episode": self.episodes, "episode_return": ep_return,
+                                           "episode_length": ep_len, "env_steps": self.env_steps,
+                                           "learner_steps": self.learner_steps, "stats": stats}) if callback else None
+                    obs, info = env.reset()
+                    mask = lay.normalize_mask(info.get("action_mask"))
+                    ep_return, ep_len = 0.0, 0
+                    if keep_going is False:
+                        break
+                else:
+                    obs, mask = next_obs, next_mask
+        finally:
+            bar.close()
+            if writer is not None:
+                writer.close()
+        if checkpoint_path is not None:
+            self.save(checkpoint_path, include_replay=checkpoint_replay)
+        return self
+
+    def evaluate(self, env: gym.Env, episodes: int = 10, seed: int | None = None,
+                 deterministic: bool = True) -> list[float]:
+        """Undiscounted return of each of `episodes` episodes (no learning, nothing stored)."""
+        returns = []
+        for i in range(episodes):
+            obs, info = env.reset(seed=None if seed is None else seed + i)
+            total, done = 0.0, False
+            while not done:
+                obs, r, term, trunc, info = env.step(self.act(obs, deterministic, info.get("action_mask")))
+                total += float(r)
+                done = term or trunc
+            returns.append(total)
+        return returns
+
+    # ------------------------------------------------------------------ checkpoints
+
+    def state_dict(self, include_replay: bool = False) -> dict[str, Any]:
+        """Everything needed to resume, as tensors and primitive containers (torch.load(weights_only=True))."""
+        np_state = np.random.get_state()
+        state: dict[str, Any] = {
+            "format": CHECKPOINT_FORMAT,
+            "config": self.config.to_dict(),
+            "observation_space": space_to_dict(self.observation_space),
+            "action_space": space_to_dict(self.action_space),
+            "networks": {name: getattr(self, name).state_dict()
+                         for name in ("actor", "critic", "target_actor", "target_critic", "duals")},
+            "optimizers": {name: getattr(self, name).state_dict() for name in ("actor_opt", "critic_opt", "dual_opt")},
+            "counters": {"env_steps": self.env_steps, "learner_steps": self.learner_steps, "episodes": self.episodes,
+                         "update_debt": self._update_debt},
+            "rng": {
+                "agent_numpy": self.np_rng.bit_generator.state,
+                "agent_torch": self.torch_gen.get_state(),
+                "torch": torch.get_rng_state(),
+                "torch_cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+                "numpy": [np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *np_state[2:]],
+                "python": random.getstate(),
+            },
+            "replay": self.replay.state_dict() if include_replay else None,
+        }
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"not an MPO checkpoint (format {state.get('format')!r}, expected {CHECKPOINT_FORMAT!r})")
+        for name, sd in state["networks"].items():
+            getattr(self, name).load_state_dict(sd)
+        for name, sd in state["optimizers"].items():
+            getattr(self, name).load_state_dict(sd)
+        c = state["counters"]
+        self.env_steps, self.learner_steps, self.episodes = c["env_steps"], c["learner_steps"], c["episodes"]
+        self._update_debt = float(c["update_debt"])
+        r = state["rng"]
+        self.np_rng.bit_generator.state = r["agent_numpy"]
+        self.torch_gen.set_state(r["agent_torch"])
+        torch.set_rng_state(r["torch"])
+        if r["torch_cuda"] and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(r["torch_cuda"])
+        n = r["numpy"]
+        np.random.set_state((n[0], n[1].numpy().astype(np.uint32), *n[2:]))
+        py = r["python"]
+        random.setstate((py[0], tuple(py[1]), py[2]))
+        if state.get("replay") is not None:
+            self.replay.load_state_dict(state["replay"])
+
+    def save(self, path: str | Path, include_replay: bool = False) -> Path:
+        """Write a checkpoint atomically (temp file in the same directory, then os.replace)."""
+        state = self.state_dict(include_replay)
+        return write_atomic(Path(path), lambda fh: torch.save(state, fh))
+
+    @classmethod
+    def load(cls, path: str | Path, device: str | None = None) -> MPOAgent:
+        """An agent from a checkpoint, ready to act or to `learn` on (counters, optimizers, RNGs restored;
+        the replay too if it was saved, else it starts empty). Restores the global RNG states as well."""
+        state = torch.load(Path(path), map_location="cpu", weights_only=True)
+        cfg = dict(state["config"])
+        if device is not None:
+            cfg["device"] = device
+        agent = cls(space_from_dict(state["observation_space"]), space_from_dict(state["action_space"]),
+                    MPOConfig(**cfg))
+        agent.load_state_dict(state)
+        return agent
