@@ -118,8 +118,13 @@ class Validator:
 
 def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_steps: int | None = None,
           resume: bool = False, progress: bool = True) -> dict:
+    import torch
+
     from ecoassist.agents.mpo import MPOAgent, MPOConfig
 
+    # one thread: with the env and other jobs on a 2-core machine, torch's second worker thread
+    # spin-waits and updates drop to about 1/s (tests/benchmarks/test_bench_mpo.py)
+    torch.set_num_threads(1)
     seed = cfg.training.seed if seed is None else seed
     total = cfg.training.total_steps if total_steps is None else total_steps
     run_dir.mkdir(parents=True, exist_ok=True)
