@@ -74,12 +74,16 @@ def warm_start(agent, env, spec, dwell_s: float, clone_steps: int, critic_steps:
     baseline = BaselineController(spec, dwell_s, env.unwrapped.world.plant.info.step_size_s)
     data = clone_dataset(env, baseline, clone_steps, seed)
     bc_loss = behaviour_clone(agent, data, seed=seed)
-    lrs = [g["lr"] for g in agent.actor_opt.param_groups]
-    for g in agent.actor_opt.param_groups:  # critic (and duals) only: learn Q of the cloned policy first
+    # critic only: learn Q of the cloned policy first. The duals are frozen with the actor: with the
+    # actor still, every KL is 0 < ε, so the α's would fall to their floor and the first MPO steps
+    # would be unconstrained (measured: the policy then stood still within one episode).
+    frozen = list(agent.actor_opt.param_groups) + list(agent.dual_opt.param_groups)
+    lrs = [g["lr"] for g in frozen]
+    for g in frozen:
         g["lr"] = 0.0
     try:
         agent.learn(env, critic_steps, progress=progress)
     finally:
-        for g, lr in zip(agent.actor_opt.param_groups, lrs, strict=True):
+        for g, lr in zip(frozen, lrs, strict=True):
             g["lr"] = lr
     return {"clone_steps": clone_steps, "critic_steps": critic_steps, "bc_loss": bc_loss, "dwell_s": dwell_s}

@@ -32,3 +32,33 @@ def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
         assert after < 0.5 * before
         assert (p.logits.argmax(-1) == g).float().mean() > 0.9
         assert torch.equal(agent.target_actor.head.weight, agent.actor.head.weight)
+
+
+def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch):
+    """The critic-only phase leaves the cloned actor and the duals where they were: with the actor
+    still, each KL is 0 < ε, and learning α then would drive it to its floor, so the first MPO steps
+    afterwards would be unconstrained."""
+    import pipelines.warm_start as ws
+
+    cloned: list[torch.Tensor] = []
+
+    def clone_and_record(agent, data, **kw):
+        loss = behaviour_clone(agent, data, **kw)
+        cloned.extend(p.detach().clone() for p in agent.actor.parameters())
+        return loss
+
+    monkeypatch.setattr(ws, "behaviour_clone", clone_and_record)
+    torch.manual_seed(0)
+    spec = VehicleSpec.from_parameters(paper_params)
+    with FmuPlant(truck_fmu) as plant:
+        env = EcoAssistEnv(plant, spec, scenario(cycle="nycc"), Randomization(), agent_period=5)
+        agent = MPOAgent(env.observation_space, env.action_space,
+                         MPOConfig(hidden_sizes=(32, 32), batch_size=12, retrace_steps=3, learning_starts=50))
+        duals = {k: v.detach().clone() for k, v in agent.duals.items()}
+        critic = [p.detach().clone() for p in agent.critic.parameters()]
+        ws.warm_start(agent, env, spec, 2.0, clone_steps=200, critic_steps=150, progress=False)
+        assert agent.learner_steps > 0
+        assert all(torch.equal(duals[k], v) for k, v in agent.duals.items())
+        assert any(not torch.equal(a, b) for a, b in zip(critic, agent.critic.parameters(), strict=True))
+        assert cloned and all(torch.equal(a, b) for a, b in zip(cloned, agent.actor.parameters(), strict=True))
+        assert all(g["lr"] > 0 for g in agent.actor_opt.param_groups + agent.dual_opt.param_groups)
