@@ -51,6 +51,7 @@ class WarmStartSection(_Strict):
 
     enabled: bool = False
     clone_steps: int = Field(20_000, ge=1, description="agent steps of baseline driving to clone")
+    clone_epochs: int = Field(150, ge=1, description="passes of behaviour cloning over those steps")
     critic_steps: int = Field(10_000, ge=0, description="agent steps of critic-only learning after cloning")
 
 

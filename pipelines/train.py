@@ -147,7 +147,8 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
 
         dwell = cfg.campaign.baseline_dwell_s
         dwell = max(2.0, 2.0 * setup.spec.shift_time_s) if dwell is None else dwell
-        warm = warm_start(agent, env, setup.spec, dwell, ws.clone_steps, ws.critic_steps, seed, progress)
+        warm = warm_start(agent, env, setup.spec, dwell, ws.clone_steps, ws.critic_steps, seed, progress,
+                          ws.clone_epochs)
         print(f"warm start: cloned {ws.clone_steps} baseline steps (loss {warm['bc_loss']:.3f}), "
               f"{ws.critic_steps} critic-only steps")
     policy = run_dir / "policies" / f"seed{seed}.pt"

@@ -8,6 +8,13 @@ so early policies track worse than standing still, which the fuel term then rewa
 40-60 k steps with several settings the policy stands still). Starting from a policy that already
 drives, MPO's KL-bounded improvements start where the reward is informative. The agent still learns
 only from rewards; the baseline's map knowledge enters through the starting point alone.
+
+What is cloned: the baseline's torque, and as the gear label the direction to its fuel-optimal
+feasible gear (`best_gear`) wherever that shift is allowed. Not its dwell-held gear: the dwell is
+a timer the policy cannot see (the observation is the paper's state), so cloning the held gear
+makes shifting look random, and the deterministic clone never shifted (measured: 0 shifts on
+FTP-75, 10 % shift labels all predicted as "hold"). Shifts stay spaced by the agent period and the
+AMT's shift time; the reward's w_g term then trades them against fuel in MPO.
 """
 
 from __future__ import annotations
@@ -22,24 +29,33 @@ from ecoassist.controllers import BaselineController
 from ecoassist.env import EcoAssistEnv, gear_mask, torque_scale
 
 
+def _option(delta: int, mask: np.ndarray) -> int:
+    """Gear option (0 down, 1 hold, 2 up) of a gear step, hold where the step is not allowed."""
+    return 1 + delta if mask[1 + delta] else 1
+
+
 def clone_dataset(env, baseline: BaselineController, n_steps: int, seed: int = 0):
-    """(obs, pre-tanh torque, gear option, mask) of the baseline driving the env's randomized world
-    (`env` may be wrapped, e.g. by the training log)."""
+    """(obs, pre-tanh torque, gear label, mask) along the baseline driving the env's randomized
+    world (`env` may be wrapped, e.g. by the training log); the baseline acts once per agent step,
+    so it must count its dwell in agent steps. The gear label is the step towards the baseline's
+    fuel-optimal gear (module docstring)."""
     base: EcoAssistEnv = env.unwrapped
+    spec = base.vehicle
     obs_l, u_l, g_l, m_l = [], [], [], []
     obs, info = env.reset(seed=seed)
     baseline.reset(base.world.state)
     for _ in range(n_steps):
         s = base.world.state
         cmd = baseline.act(s)
-        mask = gear_mask(s, base.vehicle)
-        delta = int(np.sign(cmd.gear - s.gear))
-        option = 1 + delta if mask[1 + delta] else 1
-        u = float(np.clip(cmd.torque_nm / torque_scale(s, base.vehicle), -0.995, 0.995))
+        mask = gear_mask(s, spec)
+        wanted = s.gear if s.shift_in_progress else baseline.best_gear(
+            s.speed, s.gear, spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade))
+        u = float(np.clip(cmd.torque_nm / torque_scale(s, spec), -0.995, 0.995))
         obs_l.append(obs)
         u_l.append(math.atanh(u))
-        g_l.append(option)
+        g_l.append(_option(int(np.sign(wanted - s.gear)), mask))
         m_l.append(mask)
+        option = _option(int(np.sign(cmd.gear - s.gear)), mask)
         obs, _, term, trunc, info = env.step((np.array([u], dtype=np.float32), option))
         if term or trunc:
             obs, info = env.reset()
@@ -48,7 +64,7 @@ def clone_dataset(env, baseline: BaselineController, n_steps: int, seed: int = 0
             torch.as_tensor(g_l), torch.as_tensor(np.array(m_l)))
 
 
-def behaviour_clone(agent, data, epochs: int = 30, batch: int = 256, lr: float = 1e-3, seed: int = 0) -> float:
+def behaviour_clone(agent, data, epochs: int = 150, batch: int = 256, lr: float = 1e-3, seed: int = 0) -> float:
     """Maximum likelihood of the baseline's actions under the actor (Gaussian torque, categorical gear)."""
     from ecoassist.agents.mpo.networks import hard_update
 
@@ -70,10 +86,11 @@ def behaviour_clone(agent, data, epochs: int = 30, batch: int = 256, lr: float =
 
 
 def warm_start(agent, env, spec, dwell_s: float, clone_steps: int, critic_steps: int,
-               seed: int = 0, progress: bool = True) -> dict:
-    baseline = BaselineController(spec, dwell_s, env.unwrapped.world.plant.info.step_size_s)
+               seed: int = 0, progress: bool = True, clone_epochs: int = 150) -> dict:
+    base: EcoAssistEnv = env.unwrapped
+    baseline = BaselineController(spec, dwell_s, base.world.plant.info.step_size_s * base.agent_period)
     data = clone_dataset(env, baseline, clone_steps, seed)
-    bc_loss = behaviour_clone(agent, data, seed=seed)
+    bc_loss = behaviour_clone(agent, data, epochs=clone_epochs, seed=seed)
     # critic only: learn Q of the cloned policy first. The duals are frozen with the actor: with the
     # actor still, every KL is 0 < ε, so the α's would fall to their floor and the first MPO steps
     # would be unconstrained (measured: the policy then stood still within one episode).
@@ -86,4 +103,5 @@ def warm_start(agent, env, spec, dwell_s: float, clone_steps: int, critic_steps:
     finally:
         for g, lr in zip(frozen, lrs, strict=True):
             g["lr"] = lr
-    return {"clone_steps": clone_steps, "critic_steps": critic_steps, "bc_loss": bc_loss, "dwell_s": dwell_s}
+    return {"clone_steps": clone_steps, "clone_epochs": clone_epochs, "critic_steps": critic_steps,
+            "bc_loss": bc_loss, "dwell_s": dwell_s}

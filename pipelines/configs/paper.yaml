@@ -51,6 +51,7 @@ training:
   warm_start:
     enabled: true
     clone_steps: 20000
+    clone_epochs: 150
     critic_steps: 10000
   randomization:
     mass_kg: [5000, 10000]

@@ -1,5 +1,5 @@
-"""Warm start: the cloned dataset is the baseline's own commands in the env's action space, and
-behaviour cloning makes the actor reproduce them."""
+"""Warm start: the cloned dataset is the baseline's torque and fuel-optimal gear steps in the env's
+action space, and behaviour cloning makes the actor reproduce them."""
 
 from __future__ import annotations
 
@@ -19,18 +19,21 @@ def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
     spec = VehicleSpec.from_parameters(paper_params)
     with FmuPlant(truck_fmu) as plant:
         env = EcoAssistEnv(plant, spec, scenario(cycle="nycc"), Randomization(), agent_period=5)
-        obs, u, g, mask = clone_dataset(env, BaselineController(spec, 2.0), 600)
+        obs, u, g, mask = clone_dataset(env, BaselineController(spec, 2.0, step_s=0.5), 600)
         assert obs.shape == (600, 9) and u.shape == (600, 1)
         assert bool(mask[torch.arange(600), g].all())  # every cloned gear option is allowed where it was taken
         assert (g != 1).any() and u.abs().max() < 3.0  # some shifts; atanh of |u| <= 0.995
         agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(hidden_sizes=(64, 64), batch_size=32,
                                                                             retrace_steps=5))
         before = (agent.actor(obs, mask).mean - u).abs().mean().item()
-        behaviour_clone(agent, (obs, u, g, mask), epochs=60, batch=64)
+        behaviour_clone(agent, (obs, u, g, mask), batch=64)
         p = agent.actor(obs, mask)
         after = (p.mean - u).abs().mean().item()
         assert after < 0.5 * before
-        assert (p.logits.argmax(-1) == g).float().mean() > 0.9
+        predicted = p.logits.argmax(-1)
+        hold_share = (g == 1).float().mean()
+        assert (predicted == g).float().mean() > hold_share + 0.05  # better than "never shift"
+        assert (predicted != 1).sum() > 0.5 * (g != 1).sum()  # the deterministic clone shifts too
         assert torch.equal(agent.target_actor.head.weight, agent.actor.head.weight)
 
 
