@@ -252,10 +252,16 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
             coll_n = int(curves[-1].cum_collisions[-1])
         else:
             mpg10, coll_n = math.nan, sm.get("collisions")
+        kept = [v for v in sm.get("validation") or [] if v.get("kept")]  # model selection on FTP-75
         rows.append([str(s.seed), count(s.n_episodes), count(sm.get("total_steps")), count(coll_n),
-                     num(mpg10), num(sm.get("wall_time_s")), short_hash(sm.get("policy_sha256"))])
-    table = Table(["Seed", "Episodes", "Agent steps", "Collisions", "MPG (last 10 ep.)", "Wall time (s)",
-                   "Policy sha256"], rows)
+                     num(mpg10), count(kept[-1]["env_steps"]) if kept else "–",
+                     num(kept[-1]["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),
+                     short_hash(sm.get("policy_sha256"))])
+    table = Table(["Seed", "Episodes", "Agent steps", "Collisions", "MPG (last 10 ep.)", "Kept at step",
+                   "Validation reward", "Wall time (s)", "Policy sha256"], rows,
+                  caption="The evaluated policy of each seed is the one with the best validation reward: "
+                          "FTP-75 (the training cycle, never the evaluation cycle), conscientious driver, "
+                          "7.5 t, level road, ECBF on, checked after every training episode.")
     missing = "" if curves else "MISSING: no training episode logs (train/seed*/episodes.csv)."
     return curves, table, missing
 

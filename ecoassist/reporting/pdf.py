@@ -258,7 +258,7 @@ def render(c: Content) -> bytes:
         if c.training_missing:
             f.missing(c.training_missing)
         if c.training_table.rows:
-            f.table(c.training_table, [0.6, 1, 1.2, 1, 1.3, 1.2, 2.2], mono_cols=(6,))
+            f.table(c.training_table, [0.5, 0.9, 1.0, 0.9, 1.1, 1.0, 1.1, 1.0, 2.0], mono_cols=(8,))
 
         if c.feasibility_png:
             f.new_page()
