@@ -20,8 +20,11 @@ def ship(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -
         shutil.copy(run_dir / "policies" / f"seed{seed}.pt", dst / f"seed{seed}.pt")
         shutil.copytree(run_dir / "train" / f"seed{seed}", dst / "train" / f"seed{seed}", dirs_exist_ok=True)
         s = json.loads((run_dir / "train" / f"seed{seed}" / "summary.json").read_text())
+        kept = [v for v in s.get("validation") or [] if v.get("kept")]
+        best = (f"{kept[-1]['env_steps']} ({kept[-1]['reward_mean']:.3f}, {kept[-1]['mpg']:.2f} MPG)" if kept
+                else "final")
         rows.append(f"| {seed} | {s['total_steps']} | {s['learner_steps']} | {s['episodes']} | {s['collisions']} | "
-                    f"{s['wall_time_s'] / 60:.1f} | `{s['policy_sha256'][:16]}` |")
+                    f"{s['wall_time_s'] / 60:.1f} | {best} | `{s['policy_sha256'][:16]}` |")
     write_text_atomic(dst / "config.yaml", dump_config(cfg))
     write_text_atomic(dst / "TRAINING.md", f"""# Shipped policies: {cfg.name}
 
@@ -32,10 +35,13 @@ Produced by
 ```
 
 on a 2-core CPU (no GPU), with the resolved config in `config.yaml` beside this file. Per-episode
-training logs are in `train/seed<k>/episodes.csv` (collisions, MPG, reward, filter interventions).
+training logs are in `train/seed<k>/episodes.csv` (collisions, MPG, reward, filter interventions),
+the validation history in `train/seed<k>/summary.json`. The shipped policy of a seed is the one with
+the best validation reward (FTP-75, conscientious driver, 7.5 t, level road, ECBF on), kept at the
+agent step shown.
 
-| seed | agent steps | learner updates | episodes | collisions | wall time (min) | policy sha256 |
-|---|---|---|---|---|---|---|
+| seed | agent steps | updates | episodes | collisions | wall (min) | kept at step (val. reward, MPG) | sha256 |
+|---|---|---|---|---|---|---|---|
 {chr(10).join(rows)}
 """)
     return dst
