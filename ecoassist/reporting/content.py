@@ -218,7 +218,7 @@ def _episode_figure(run: RunData, driver: str, title: str) -> EpisodeFigure:
     if fig.main_trace is None:
         fig.missing = f"MISSING: trace of {fig.main.key} is absent or unreadable."
         return fig
-    for ctl in ("baseline", "baseline_dwell"):
+    for ctl in ("baseline_dwell", "baseline"):  # the literal scheme chatters in low gears
         ov = first_ok(run, ctl, driver, cond)
         if ov is not None and (tr := run.trace(ov)) is not None:
             fig.overlay, fig.overlay_trace = ov, tr
