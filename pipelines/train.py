@@ -20,15 +20,18 @@ from pipelines.setup import make_env, make_filter, manifest, plant_setup, sha256
 
 EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "return", "reward_mean", "collision",
                    "distance_km", "fuel_g", "mpg", "interventions", "infeasible", "driver", "mass_kg",
-                   "initial_gap_m", "wall_s")
+                   "initial_gap_m", "wall_s", "phase")
 
 
 class TrainingLog(gym.Wrapper):
-    """Appends one CSV row per finished training episode (whole lines, flushed)."""
+    """Appends one CSV row per finished training episode (whole lines, flushed). `phase` names who
+    was driving when the episode ended: "clone" (the baseline, for behaviour cloning), "critic" (the
+    cloned policy, critic-only updates) or "mpo"."""
 
     def __init__(self, env, path: Path) -> None:
         super().__init__(env)
         self.path = path
+        self.phase = "mpo"
         path.parent.mkdir(parents=True, exist_ok=True)
         new = not path.exists() or path.stat().st_size == 0
         self._fh = path.open("a", newline="")
@@ -73,7 +76,7 @@ class TrainingLog(gym.Wrapper):
         self._csv.writerow((self.episodes, self._steps, s.step, round(s.time_s, 3), self._ret,
                             self._ret / max(self._steps, 1), int(s.collided), km, s.fuel_mass, mpg, self._interv,
                             self._infeas, sc.driver_name, sc.mass_kg, sc.initial_gap_m,
-                            time.perf_counter() - self._t0))
+                            time.perf_counter() - self._t0, self.phase))
         self._fh.flush()
 
     def close(self) -> None:

@@ -85,10 +85,17 @@ def behaviour_clone(agent, data, epochs: int = 150, batch: int = 256, lr: float 
     return float(loss.detach())
 
 
+def _set_phase(env, phase: str) -> None:
+    """Tell the training log (if `env` is one) which phase its episodes belong to."""
+    if hasattr(env, "phase"):
+        env.phase = phase
+
+
 def warm_start(agent, env, spec, dwell_s: float, clone_steps: int, critic_steps: int,
                seed: int = 0, progress: bool = True, clone_epochs: int = 150) -> dict:
     base: EcoAssistEnv = env.unwrapped
     baseline = BaselineController(spec, dwell_s, base.world.plant.info.step_size_s * base.agent_period)
+    _set_phase(env, "clone")
     data = clone_dataset(env, baseline, clone_steps, seed)
     bc_loss = behaviour_clone(agent, data, epochs=clone_epochs, seed=seed)
     # critic only: learn Q of the cloned policy first. The duals are frozen with the actor: with the
@@ -98,10 +105,12 @@ def warm_start(agent, env, spec, dwell_s: float, clone_steps: int, critic_steps:
     lrs = [g["lr"] for g in frozen]
     for g in frozen:
         g["lr"] = 0.0
+    _set_phase(env, "critic")
     try:
         agent.learn(env, critic_steps, progress=progress)
     finally:
         for g, lr in zip(frozen, lrs, strict=True):
             g["lr"] = lr
+        _set_phase(env, "mpo")
     return {"clone_steps": clone_steps, "clone_epochs": clone_epochs, "critic_steps": critic_steps,
             "bc_loss": bc_loss, "dwell_s": dwell_s}

@@ -87,6 +87,7 @@ class TrainCurve:
     ret: np.ndarray
     mpg: np.ndarray
     cum_collisions: np.ndarray
+    mpo_start: float | None = None  # first episode MPO drove (before it: the warm start), if logged
 
 
 @dataclass
@@ -245,8 +246,12 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
         n = len(cols["episode"]) if cols is not None and "episode" in cols else 0
         if cols is not None and n:
             mpg = numeric(cols, "mpg", n)
-            curves.append(TrainCurve(s.seed, numeric(cols, "episode", n), numeric(cols, "return", n), mpg,
-                                     np.cumsum(np.nan_to_num(numeric(cols, "collision", n)) > 0)))
+            episode = numeric(cols, "episode", n)
+            phase = cols.get("phase")
+            mpo = np.flatnonzero(phase == "mpo") if phase is not None and phase.dtype == object else []
+            curves.append(TrainCurve(s.seed, episode, numeric(cols, "return", n), mpg,
+                                     np.cumsum(np.nan_to_num(numeric(cols, "collision", n)) > 0),
+                                     float(episode[mpo[0]]) if len(mpo) and phase[0] != "mpo" else None))
             last_mpg = mpg[-10:]
             mpg10 = float(np.nanmean(last_mpg)) if np.isfinite(last_mpg).any() else math.nan
             coll_n = int(curves[-1].cum_collisions[-1])

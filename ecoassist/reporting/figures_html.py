@@ -100,6 +100,8 @@ def training_figure(curves: list[TrainCurve]) -> str:
                                      legendgroup=f"seed{c.seed}", showlegend=row == 1,
                                      line={"color": color, "width": 1.5, "shape": shape}, marker={"size": 4}),
                           row=row, col=1)
+        if c.mpo_start is not None:  # the first MPO episode; before it, the warm start
+            fig.add_vline(x=c.mpo_start - 0.5, line={"color": color, "dash": "dash", "width": 1})
     fig.update_yaxes(title_text="return", row=1, col=1)
     fig.update_yaxes(title_text="MPG", row=2, col=1)
     fig.update_yaxes(title_text="collisions", row=3, col=1, rangemode="tozero")

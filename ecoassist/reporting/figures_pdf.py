@@ -103,7 +103,9 @@ def episode_figure(f: EpisodeFigure) -> Figure:
 def training_figure(curves: list[TrainCurve], title: str) -> Figure:
     with mpl.rc_context(RC):
         fig = _frame(title, "Per training seed: episode return, episode MPG and cumulative collisions "
-                            "(the ECBF is on during training; the count should stay at 0).")
+                            "(the ECBF is on during training; the count should stay at 0). Dashed: the "
+                            "first MPO episode; before it the warm start (baseline driving for cloning, then "
+                            "the cloned policy with critic-only updates).")
         axs = fig.subplots(3, 1, sharex=True, gridspec_kw={"left": 0.07, "right": 0.88, "top": 0.88,
                                                             "bottom": 0.13, "hspace": 0.25})
         for i, c in enumerate(curves):
@@ -112,6 +114,9 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
             axs[0].plot(c.episode, c.ret, color=col, marker=mk, ms=2.5, label=f"seed {c.seed}")
             axs[1].plot(c.episode, c.mpg, color=col, marker=mk, ms=2.5)
             axs[2].step(c.episode, c.cum_collisions, where="post", color=col)
+            if c.mpo_start is not None:
+                for ax in axs:
+                    ax.axvline(c.mpo_start - 0.5, color=col, ls="--", lw=0.8)
         axs[0].set_ylabel("return")
         axs[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         axs[1].set_ylabel("MPG")

@@ -98,7 +98,10 @@ def _training(c: Content) -> str:
     fig = (missing(c.training_missing) if c.training_missing
            else _guarded(lambda: figures_html.training_figure(c.training)))
     tab = table(c.training_table) if c.training_table.rows else ""
-    return fig + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds."))
+    cap = ('<p class="caption">Per training seed: episode return, MPG and cumulative collisions (the ECBF is on '
+           'during training). Dashed: the first MPO episode; before it the warm start (baseline driving for '
+           'cloning, then the cloned policy with critic-only updates).</p>') if c.training else ""
+    return fig + cap + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds."))
 
 
 def _ecbf(c: Content) -> str:

@@ -3,14 +3,18 @@ action space, and behaviour cloning makes the actor reproduce them."""
 
 from __future__ import annotations
 
+import csv
+
 import torch
 
 from ecoassist.agents.mpo import MPOAgent, MPOConfig
 from ecoassist.controllers import BaselineController
+from ecoassist.cycles import load_cycle
 from ecoassist.env import EcoAssistEnv
 from ecoassist.plant import FmuPlant
 from ecoassist.scenario import Randomization, scenario
 from ecoassist.vehicle import VehicleSpec
+from pipelines.train import TrainingLog
 from pipelines.warm_start import behaviour_clone, clone_dataset
 
 
@@ -37,7 +41,7 @@ def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
         assert torch.equal(agent.target_actor.head.weight, agent.actor.head.weight)
 
 
-def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch):
+def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch, tmp_path):
     """The critic-only phase leaves the cloned actor and the duals where they were: with the actor
     still, each KL is 0 < ε, and learning α then would drive it to its floor, so the first MPO steps
     afterwards would be unconstrained."""
@@ -54,14 +58,21 @@ def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch
     torch.manual_seed(0)
     spec = VehicleSpec.from_parameters(paper_params)
     with FmuPlant(truck_fmu) as plant:
-        env = EcoAssistEnv(plant, spec, scenario(cycle="nycc"), Randomization(), agent_period=5)
+        env = TrainingLog(EcoAssistEnv(plant, spec, scenario(cycle="nycc"), Randomization(), agent_period=5),
+                          tmp_path / "episodes.csv")
         agent = MPOAgent(env.observation_space, env.action_space,
                          MPOConfig(hidden_sizes=(32, 32), batch_size=12, retrace_steps=3, learning_starts=50))
         duals = {k: v.detach().clone() for k, v in agent.duals.items()}
         critic = [p.detach().clone() for p in agent.critic.parameters()]
-        ws.warm_start(agent, env, spec, 2.0, clone_steps=200, critic_steps=150, progress=False)
+        one_episode = int(load_cycle("nycc").duration_s / 0.5)  # agent steps of 0.5 s
+        ws.warm_start(agent, env, spec, 2.0, clone_steps=one_episode + 10, critic_steps=150, progress=False)
+        env.close()
         assert agent.learner_steps > 0
         assert all(torch.equal(duals[k], v) for k, v in agent.duals.items())
         assert any(not torch.equal(a, b) for a, b in zip(critic, agent.critic.parameters(), strict=True))
         assert cloned and all(torch.equal(a, b) for a, b in zip(cloned, agent.actor.parameters(), strict=True))
         assert all(g["lr"] > 0 for g in agent.actor_opt.param_groups + agent.dual_opt.param_groups)
+        phases = [row["phase"] for row in csv.DictReader((tmp_path / "episodes.csv").open())]
+        assert phases[0] == "clone" and set(phases) <= {"clone", "critic"}  # the log tells who drove
+        assert phases == sorted(phases)  # clone rows, then critic rows
+        assert env.phase == "mpo"
