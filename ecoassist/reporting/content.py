@@ -88,6 +88,9 @@ class TrainCurve:
     mpg: np.ndarray
     cum_collisions: np.ndarray
     mpo_start: float | None = None  # first episode MPO drove (before it: the warm start), if logged
+    val_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # model selection: agent step,
+    val_reward: np.ndarray = field(default_factory=lambda: np.zeros(0))  # mean validation reward there
+    kept_step: float | None = None  # the validated policy that was kept
 
 
 @dataclass
@@ -249,9 +252,14 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
             episode = numeric(cols, "episode", n)
             phase = cols.get("phase")
             mpo = np.flatnonzero(phase == "mpo") if phase is not None and phase.dtype == object else []
+            val = [v for v in sm.get("validation") or [] if "env_steps" in v and "reward_mean" in v]
+            kept = [v for v in val if v.get("kept")]
             curves.append(TrainCurve(s.seed, episode, numeric(cols, "return", n), mpg,
                                      np.cumsum(np.nan_to_num(numeric(cols, "collision", n)) > 0),
-                                     float(episode[mpo[0]]) if len(mpo) and phase[0] != "mpo" else None))
+                                     float(episode[mpo[0]]) if len(mpo) and phase[0] != "mpo" else None,
+                                     np.array([float(v["env_steps"]) for v in val]),
+                                     np.array([float(v["reward_mean"]) for v in val]),
+                                     float(kept[-1]["env_steps"]) if kept else None))
             last_mpg = mpg[-10:]
             mpg10 = float(np.nanmean(last_mpg)) if np.isfinite(last_mpg).any() else math.nan
             coll_n = int(curves[-1].cum_collisions[-1])

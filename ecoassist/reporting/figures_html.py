@@ -90,8 +90,9 @@ def episode_figure(f: EpisodeFigure) -> str:
 
 
 def training_figure(curves: list[TrainCurve]) -> str:
-    fig = make_subplots(rows=3, cols=1, shared_xaxes=True, vertical_spacing=0.06,
-                        subplot_titles=("episode return", "episode MPG", "cumulative collisions (should stay 0)"))
+    fig = make_subplots(rows=4, cols=1, vertical_spacing=0.07,
+                        subplot_titles=("episode return", "episode MPG", "cumulative collisions (should stay 0)",
+                                        "validation reward (FTP-75, deterministic policy); ringed: kept"))
     for i, c in enumerate(curves):
         color = SEED_COLORS[i % len(SEED_COLORS)]
         mode = "lines+markers" if len(c.episode) <= 60 else "lines"
@@ -101,12 +102,27 @@ def training_figure(curves: list[TrainCurve]) -> str:
                                      line={"color": color, "width": 1.5, "shape": shape}, marker={"size": 4}),
                           row=row, col=1)
         if c.mpo_start is not None:  # the first MPO episode; before it, the warm start
-            fig.add_vline(x=c.mpo_start - 0.5, line={"color": color, "dash": "dash", "width": 1})
+            for row in (1, 2, 3):
+                fig.add_vline(x=c.mpo_start - 0.5, line={"color": color, "dash": "dash", "width": 1}, row=row, col=1)
+        if len(c.val_steps):
+            fig.add_trace(go.Scatter(x=c.val_steps, y=c.val_reward, name=f"seed {c.seed}", mode="lines+markers",
+                                     legendgroup=f"seed{c.seed}", showlegend=False,
+                                     line={"color": color, "width": 1.5}, marker={"size": 4}), row=4, col=1)
+            if c.kept_step is not None:
+                k = int(np.flatnonzero(c.val_steps == c.kept_step)[-1])
+                fig.add_trace(go.Scatter(x=[c.val_steps[k]], y=[c.val_reward[k]], mode="markers",
+                                         name=f"seed {c.seed}: kept", legendgroup=f"seed{c.seed}", showlegend=False,
+                                         marker={"size": 12, "color": "rgba(0,0,0,0)",
+                                                 "line": {"color": color, "width": 2}}), row=4, col=1)
     fig.update_yaxes(title_text="return", row=1, col=1)
     fig.update_yaxes(title_text="MPG", row=2, col=1)
     fig.update_yaxes(title_text="collisions", row=3, col=1, rangemode="tozero")
+    fig.update_xaxes(matches="x", row=2, col=1)
+    fig.update_xaxes(matches="x", row=3, col=1)
     fig.update_xaxes(title_text="training episode", row=3, col=1)
-    fig.update_layout(height=720, template="plotly_white", font=_FONT, hovermode="x unified",
+    fig.update_xaxes(title_text="agent step", row=4, col=1)
+    fig.update_yaxes(title_text="reward", row=4, col=1)
+    fig.update_layout(height=940, template="plotly_white", font=_FONT, hovermode="x unified",
                       margin={"l": 70, "r": 30, "t": 40, "b": 50})
     fig.update_annotations(font={"size": 13}, xanchor="left", x=0)
     return _div(fig)

@@ -105,9 +105,13 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
         fig = _frame(title, "Per training seed: episode return, episode MPG and cumulative collisions "
                             "(the ECBF is on during training; the count should stay at 0). Dashed: the "
                             "first MPO episode; before it the warm start (baseline driving for cloning, then "
-                            "the cloned policy with critic-only updates).")
-        axs = fig.subplots(3, 1, sharex=True, gridspec_kw={"left": 0.07, "right": 0.88, "top": 0.88,
-                                                            "bottom": 0.13, "hspace": 0.25})
+                            "the cloned policy with critic-only updates). Bottom: validation reward "
+                            "(FTP-75, deterministic policy) over agent steps; ringed: the policy kept.")
+        gs = fig.add_gridspec(4, 1, left=0.07, right=0.88, top=0.9, bottom=0.17, hspace=0.3,
+                              height_ratios=[1, 1, 0.6, 1])
+        axs = [fig.add_subplot(gs[0])]
+        axs += [fig.add_subplot(gs[i], sharex=axs[0]) for i in (1, 2)]
+        val_ax = fig.add_subplot(gs[3])
         for i, c in enumerate(curves):
             col = SEED_COLORS[i % len(SEED_COLORS)]
             mk = "o" if len(c.episode) <= 60 else None
@@ -117,6 +121,11 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
             if c.mpo_start is not None:
                 for ax in axs:
                     ax.axvline(c.mpo_start - 0.5, color=col, ls="--", lw=0.8)
+            if len(c.val_steps):
+                val_ax.plot(c.val_steps, c.val_reward, color=col, marker=".", ms=4, lw=1)
+                if c.kept_step is not None:
+                    k = int(np.flatnonzero(c.val_steps == c.kept_step)[-1])
+                    val_ax.plot(c.val_steps[k], c.val_reward[k], "o", mfc="none", mec=col, ms=9, mew=1.3)
         axs[0].set_ylabel("return")
         axs[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         axs[1].set_ylabel("MPG")
@@ -124,6 +133,10 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
         axs[2].set_ylim(bottom=0, top=max(1.0, max((float(c.cum_collisions.max()) for c in curves if
                                                     len(c.cum_collisions)), default=0.0) * 1.1))
         axs[2].set_xlabel("training episode")
+        for ax in axs[:2]:
+            ax.tick_params(labelbottom=False)
+        val_ax.set_ylabel("validation reward")
+        val_ax.set_xlabel("agent step")
     return fig
 
 

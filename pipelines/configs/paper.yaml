@@ -40,7 +40,7 @@ agent:
   epsilon_mean: 0.01
 training:
   cycle: ftp75
-  total_steps: 40000       # agent steps (0.5 s each): about 10 FTP-75 episodes
+  total_steps: 100000      # agent steps (0.5 s each): 27 FTP-75 episodes (10 000 of them critic-only)
   agent_period: 5          # the agent acts every 0.5 s; the ECBF projects every 0.1 s plant step
   seed: 0
   checkpoint_every: 10000
