@@ -26,7 +26,7 @@ ecbf:
   braking_row: true
   braking_decel_mps2: 3.5
 # MPO hyperparameters (ecoassist/agents/mpo/config.py; MPOConfig.paper() is Table 1). Deviations, for a
-# 2-core CPU budget, with the evidence in pipelines/policies/paper/TRAINING.md: 2x256 instead of 3x256
+# 2-core CPU budget, with the evidence in the README ("Training: what we found"): 2x256 instead of 3x256
 # MLPs, batch 128 with 10 action samples, gamma 0.95 (0.99 and 0.9 tried), Retrace over 8 steps,
 # actor lr 3e-5 and critic lr 3e-4 (paper 1e-5 both), epsilon_mean 0.01 (paper 0.1).
 agent:
