@@ -234,7 +234,8 @@ def _episode_figure(run: RunData, driver: str, title: str) -> EpisodeFigure:
     ov = f"; overlaid: {CONTROLLER_LABELS[fig.overlay.controller]}" if fig.overlay else "; no baseline to overlay"
     stars = (" Red stars: where a run ended in a collision (gap ≤ 0): "
              + ", ".join(s.label.split(": ")[1] for s in fig.stars) + ".") if fig.stars else ""
-    fig.caption = (f"{driver.capitalize()} driver, {condition_label(cond)}; rl_ecbf seed {fig.main.seed}{ov}. "
+    fig.caption = (f"{driver.capitalize()} driver, {condition_label(cond)}; rl_ecbf seed {fig.main.seed} "
+                   f"(the seed that validated best in training){ov}. "
                    f"(A) ego and lead speed, gap; (B) torque proposed by the agent and applied after the ECBF "
                    f"(shaded: the filter intervened); (C) gear; (D) driver's demanded vs actual acceleration."
                    + stars)
