@@ -100,7 +100,7 @@ def warm_start(agent, env, spec, dwell_s: float, clone_steps: int, critic_steps:
     bc_loss = behaviour_clone(agent, data, epochs=clone_epochs, seed=seed)
     # critic only: learn Q of the cloned policy first. The duals are frozen with the actor: with the
     # actor still, every KL is 0 < ε, so the α's would fall to their floor and the first MPO steps
-    # would be unconstrained (measured: the policy then stood still within one episode).
+    # would be unconstrained.
     frozen = list(agent.actor_opt.param_groups) + list(agent.dual_opt.param_groups)
     lrs = [g["lr"] for g in frozen]
     for g in frozen:

@@ -248,13 +248,13 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
         sm = s.summary or {}
         cols = s.episodes
         n = len(cols["episode"]) if cols is not None and "episode" in cols else 0
+        val = [v for v in sm.get("validation") or [] if "env_steps" in v and "reward_mean" in v]
+        kept = [v for v in val if v.get("kept")]  # model selection on FTP-75
         if cols is not None and n:
             mpg = numeric(cols, "mpg", n)
             episode = numeric(cols, "episode", n)
             phase = cols.get("phase")
             mpo = np.flatnonzero(phase == "mpo") if phase is not None and phase.dtype == object else []
-            val = [v for v in sm.get("validation") or [] if "env_steps" in v and "reward_mean" in v]
-            kept = [v for v in val if v.get("kept")]
             curves.append(TrainCurve(s.seed, episode, numeric(cols, "return", n), mpg,
                                      np.cumsum(np.nan_to_num(numeric(cols, "collision", n)) > 0),
                                      float(episode[mpo[0]]) if len(mpo) and phase[0] != "mpo" else None,
@@ -266,7 +266,6 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
             coll_n = int(curves[-1].cum_collisions[-1])
         else:
             mpg10, coll_n = math.nan, sm.get("collisions")
-        kept = [v for v in sm.get("validation") or [] if v.get("kept")]  # model selection on FTP-75
         rows.append([str(s.seed), count(s.n_episodes), count(sm.get("total_steps")), count(coll_n),
                      num(mpg10), count(kept[-1]["env_steps"]) if kept else "–",
                      num(kept[-1]["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),

@@ -100,7 +100,8 @@ def _training(c: Content) -> str:
     tab = table(c.training_table) if c.training_table.rows else ""
     cap = ('<p class="caption">Per training seed: episode return, MPG and cumulative collisions (the ECBF is on '
            'during training). Dashed: the first MPO episode; before it the warm start (baseline driving for '
-           'cloning, then the cloned policy with critic-only updates).</p>') if c.training else ""
+           'cloning, then the cloned policy with critic-only updates). Bottom: validation reward (FTP-75, '
+           'deterministic policy) over agent steps; ringed: the policy kept.</p>') if c.training else ""
     return fig + cap + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds."))
 
 

@@ -28,6 +28,7 @@ COLUMNS = ("time_s,speed,lead_speed,gap,lead_visible,accel,a_des,torque_proposed
 DRIVERS = {"conscientious": 20.0, "distracted": 350.0}
 CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl")
 SEEDS = (0, 1)
+WARM_EPISODES = 5  # training episodes logged as the warm start's
 # tracking-error level and fuel factor per controller: the agent tracks better and uses higher gears
 _NOISE = {"baseline": 0.35, "baseline_dwell": 0.3, "baseline_ecbf": 0.3, "rl_ecbf": 0.15, "rl": 0.15}
 _FUEL = {"baseline": 1.0, "baseline_dwell": 0.98, "baseline_ecbf": 0.98, "rl_ecbf": 0.94, "rl": 0.94}
@@ -135,7 +136,7 @@ def write_eval(run: Path, *, collide: set[tuple[str, str, int]] = frozenset(),
 
 def write_training(run: Path, seeds: Iterable[int] = SEEDS, collisions: int = 0, n: int = 40) -> None:
     header = ("episode,agent_steps,plant_steps,sim_time_s,return,reward_mean,collision,distance_km,fuel_g,mpg,"
-              "interventions,infeasible,driver,mass_kg,initial_gap_m,wall_s")
+              "interventions,infeasible,driver,mass_kg,initial_gap_m,wall_s,phase")
     for seed in seeds:
         rng = np.random.default_rng(seed)
         rows = [header]
@@ -144,14 +145,19 @@ def write_training(run: Path, seeds: Iterable[int] = SEEDS, collisions: int = 0,
             mpg = 6.2 + 1.0 * (1 - math.exp(-e / 15)) + rng.normal(0, 0.1)
             coll = int(collisions > 0 and e == n // 2)
             rows.append(f"{e},{e * 1000},{e * 1000},{e * 100.0},{ret},{ret / 1000},{coll},1.2,{300 / mpg},{mpg},"
-                        f"{rng.integers(0, 40)},0,{'conscientious' if e % 2 else 'distracted'},{MASS_KG},20.0,3.5")
+                        f"{rng.integers(0, 40)},0,{'conscientious' if e % 2 else 'distracted'},{MASS_KG},20.0,3.5,"
+                        f"{'clone' if e <= WARM_EPISODES else 'mpo'}")
         d = run / "train" / f"seed{seed}"
         d.mkdir(parents=True, exist_ok=True)
         (d / "episodes.csv").write_text("\n".join(rows) + "\n")
         (d / "summary.json").write_text(json.dumps({
             "seed": seed, "total_steps": n * 1000, "agent_period": 1, "wall_time_s": 140.0, "episodes": n,
             "collisions": collisions, "policy": f"{run}/policies/seed{seed}.pt",
-            "policy_sha256": f"{seed:02d}" + "ab" * 31}))
+            "policy_sha256": f"{seed:02d}" + "ab" * 31,
+            # seed 1 validates best (0.8 at step 6000); the later, worse checks are not kept
+            "validation": [{"env_steps": 5000, "reward_mean": 0.5, "kept": True},
+                           {"env_steps": 6000, "reward_mean": 0.6 + 0.2 * seed, "kept": True},
+                           {"env_steps": 7000, "reward_mean": 0.3}]}))
 
 
 CONFIG = {

@@ -12,7 +12,7 @@ from ecoassist.reporting import REQUIREMENTS, Requirement, report_cli, write_rep
 from ecoassist.reporting.data import Episode, RunData, load_run
 from ecoassist.reporting.fmt import gnum, num
 from ecoassist.reporting.requirements import ERROR, FAIL, MISSING, PASS, evaluate
-from tests.reporting.fixtures import build_run
+from tests.reporting.fixtures import SEEDS, WARM_EPISODES, build_run
 
 IDS = [r.id for r in REQUIREMENTS]
 
@@ -259,3 +259,18 @@ def test_garbled_trace_and_ok_record_without_metrics_do_not_crash(tmp_path):
     result = write_report(run, tmp_path / "out")
     assert result.pdf.read_bytes().startswith(b"%PDF")
     assert "recorded as ok, but without metrics" in result.html.read_text()
+
+
+def test_training_marks_the_warm_start_and_the_kept_policy(tmp_path):
+    """The training figure knows where MPO starts and which validated policy was kept, and Figs. 3-4
+    show the seed that validated best in training (seed 1 here), not simply the lowest."""
+    from ecoassist.reporting.content import build
+    from ecoassist.reporting.data import load_run
+    from ecoassist.reporting.requirements import evaluate
+
+    data = load_run(build_run(tmp_path))
+    content = build(data, evaluate(data))
+    assert [c.mpo_start for c in content.training] == [WARM_EPISODES + 1] * len(SEEDS)
+    assert [c.kept_step for c in content.training] == [6000.0] * len(SEEDS)
+    assert all("rl_ecbf seed 1 " in f.caption for f in content.figures)
+    assert content.training_table.rows[1][5:7] == ["6000", "0.8000"]  # kept at step, its validation reward
