@@ -19,6 +19,7 @@ while learning at one update per step. Pendulum -114 after 12 000 steps (paper l
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -119,21 +120,27 @@ def _train_and_evaluate(env: gym.Env, steps: int, threads, **kw) -> tuple[float,
     return float(np.mean(returns)), returns, wall, agent
 
 
+def _learning_table(title: str, mean: float, note: str, agent: MPOAgent, wall: float,
+                    extra: Sequence[tuple[str, str]] = (), digits: int = 1) -> None:
+    table(title, [("mean return over 10 episodes", f"{mean:.{digits}f}  ({note})"), *extra,
+                  ("learner steps", str(agent.learner_steps)), ("wall time", f"{wall:.0f} s")])
+
+
+def _min_max(returns: list[float]) -> list[tuple[str, str]]:
+    return [("min / max", f"{min(returns):.1f} / {max(returns):.1f}")]
+
+
 def test_bench_mpo_learns_pendulum(threads):
     mean, returns, wall, agent = _train_and_evaluate(gym.make("Pendulum-v1"), PENDULUM_STEPS, threads)
-    table(f"MPO Pendulum-v1, {PENDULUM_STEPS} env steps, default config", [
-        ("mean return over 10 episodes", f"{mean:.1f}  (solved: >= {PENDULUM_SOLVED})"),
-        ("min / max", f"{min(returns):.1f} / {max(returns):.1f}"),
-        ("learner steps", str(agent.learner_steps)), ("wall time", f"{wall:.0f} s")])
+    _learning_table(f"MPO Pendulum-v1, {PENDULUM_STEPS} env steps, default config", mean,
+                    f"solved: >= {PENDULUM_SOLVED}", agent, wall, _min_max(returns))
     assert mean >= PENDULUM_SOLVED
 
 
 def test_bench_mpo_learns_cartpole(threads):
     mean, returns, wall, agent = _train_and_evaluate(gym.make("CartPole-v1"), CARTPOLE_STEPS, threads)
-    table(f"MPO CartPole-v1, {CARTPOLE_STEPS} env steps, default config", [
-        ("mean return over 10 episodes", f"{mean:.1f}  (solved: >= {CARTPOLE_SOLVED})"),
-        ("min / max", f"{min(returns):.1f} / {max(returns):.1f}"),
-        ("learner steps", str(agent.learner_steps)), ("wall time", f"{wall:.0f} s")])
+    _learning_table(f"MPO CartPole-v1, {CARTPOLE_STEPS} env steps, default config", mean,
+                    f"solved: >= {CARTPOLE_SOLVED}", agent, wall, _min_max(returns))
     assert mean >= CARTPOLE_SOLVED
 
 
@@ -147,10 +154,9 @@ def test_bench_mpo_learns_hybrid_toy(threads):
         return np.array([rng.uniform(-1, 1)], np.float32), int(rng.choice(np.flatnonzero(mask)))
 
     rand = float(np.mean(rollout_returns(env, uniform, EVAL_EPISODES, EVAL_SEED)))
-    table(f"MPO hybrid toy (Tuple(Box(1), Discrete(3)) with mask), {TOY_STEPS} env steps, default config", [
-        ("mean return over 10 episodes", f"{mean:.2f}  (solved: >= {TOY_SOLVED})"),
-        ("oracle / uniform random", f"{oracle:.2f} / {rand:.2f}"),
-        ("learner steps", str(agent.learner_steps)), ("wall time", f"{wall:.0f} s")])
+    _learning_table(f"MPO hybrid toy (Tuple(Box(1), Discrete(3)) with mask), {TOY_STEPS} env steps, default config",
+                    mean, f"solved: >= {TOY_SOLVED}", agent, wall,
+                    [("oracle / uniform random", f"{oracle:.2f} / {rand:.2f}")], digits=2)
     assert mean >= TOY_SOLVED
 
 
@@ -158,6 +164,5 @@ def test_bench_mpo_paper_learning_rates_on_pendulum(threads):
     """Evidence for the training default's learning rates: the paper's 1e-5 on the same task."""
     mean, returns, wall, agent = _train_and_evaluate(gym.make("Pendulum-v1"), PAPER_STEPS, threads,
                                                      actor_lr=1e-5, critic_lr=1e-5)
-    table(f"MPO Pendulum-v1, {PAPER_STEPS} env steps, MPOConfig.paper() learning rates (1e-5)", [
-        ("mean return over 10 episodes", f"{mean:.1f}  (the default 3e-4 solves it: see above)"),
-        ("learner steps", str(agent.learner_steps)), ("wall time", f"{wall:.0f} s")])
+    _learning_table(f"MPO Pendulum-v1, {PAPER_STEPS} env steps, MPOConfig.paper() learning rates (1e-5)", mean,
+                    "the default 3e-4 solves it: see above", agent, wall)
