@@ -90,7 +90,7 @@ class TrainCurve:
     mpo_start: float | None = None  # first episode MPO drove (before it: the warm start), if logged
     val_steps: np.ndarray = field(default_factory=lambda: np.zeros(0))  # model selection: agent step,
     val_reward: np.ndarray = field(default_factory=lambda: np.zeros(0))  # mean validation reward there
-    kept_step: float | None = None  # the validated policy that was kept
+    kept: tuple[float, float] | None = None  # (agent step, validation reward) of the policy kept
 
 
 @dataclass
@@ -248,8 +248,7 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
         sm = s.summary or {}
         cols = s.episodes
         n = len(cols["episode"]) if cols is not None and "episode" in cols else 0
-        val = [v for v in sm.get("validation") or [] if "env_steps" in v and "reward_mean" in v]
-        kept = [v for v in val if v.get("kept")]  # model selection on FTP-75
+        val, kept = s.validation, s.kept  # model selection on FTP-75
         if cols is not None and n:
             mpg = numeric(cols, "mpg", n)
             episode = numeric(cols, "episode", n)
@@ -260,15 +259,15 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
                                      float(episode[mpo[0]]) if len(mpo) and phase[0] != "mpo" else None,
                                      np.array([float(v["env_steps"]) for v in val]),
                                      np.array([float(v["reward_mean"]) for v in val]),
-                                     float(kept[-1]["env_steps"]) if kept else None))
+                                     (float(kept["env_steps"]), float(kept["reward_mean"])) if kept else None))
             last_mpg = mpg[-10:]
             mpg10 = float(np.nanmean(last_mpg)) if np.isfinite(last_mpg).any() else math.nan
             coll_n = int(curves[-1].cum_collisions[-1])
         else:
             mpg10, coll_n = math.nan, sm.get("collisions")
         rows.append([str(s.seed), count(s.n_episodes), count(sm.get("total_steps")), count(coll_n),
-                     num(mpg10), count(kept[-1]["env_steps"]) if kept else "–",
-                     num(kept[-1]["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),
+                     num(mpg10), count(kept["env_steps"]) if kept else "–",
+                     num(kept["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),
                      short_hash(sm.get("policy_sha256"))])
     table = Table(["Seed", "Episodes", "Agent steps", "Collisions", "MPG (last 10 ep.)", "Kept at step",
                    "Validation reward", "Wall time (s)", "Policy sha256"], rows,

@@ -79,6 +79,17 @@ class TrainSeed:
             return int(len(self.episodes["episode"]))
         return int((self.summary or {}).get("episodes", 0))
 
+    @property
+    def validation(self) -> list[dict[str, Any]]:
+        """The model-selection checks of training (FTP-75), each with env_steps and reward_mean."""
+        return [v for v in (self.summary or {}).get("validation") or [] if "env_steps" in v and "reward_mean" in v]
+
+    @property
+    def kept(self) -> dict[str, Any] | None:
+        """The check whose policy was kept (the best so far, so the last one marked)."""
+        kept = [v for v in self.validation if v.get("kept")]
+        return kept[-1] if kept else None
+
 
 @dataclass
 class RunData:

@@ -108,9 +108,8 @@ def training_figure(curves: list[TrainCurve]) -> str:
             fig.add_trace(go.Scatter(x=c.val_steps, y=c.val_reward, name=f"seed {c.seed}", mode="lines+markers",
                                      legendgroup=f"seed{c.seed}", showlegend=False,
                                      line={"color": color, "width": 1.5}, marker={"size": 4}), row=4, col=1)
-            if c.kept_step is not None:
-                k = int(np.flatnonzero(c.val_steps == c.kept_step)[-1])
-                fig.add_trace(go.Scatter(x=[c.val_steps[k]], y=[c.val_reward[k]], mode="markers",
+            if c.kept is not None:
+                fig.add_trace(go.Scatter(x=[c.kept[0]], y=[c.kept[1]], mode="markers",
                                          name=f"seed {c.seed}: kept", legendgroup=f"seed{c.seed}", showlegend=False,
                                          marker={"size": 12, "color": "rgba(0,0,0,0)",
                                                  "line": {"color": color, "width": 2}}), row=4, col=1)

@@ -123,9 +123,8 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
                     ax.axvline(c.mpo_start - 0.5, color=col, ls="--", lw=0.8)
             if len(c.val_steps):
                 val_ax.plot(c.val_steps, c.val_reward, color=col, marker=".", ms=4, lw=1)
-                if c.kept_step is not None:
-                    k = int(np.flatnonzero(c.val_steps == c.kept_step)[-1])
-                    val_ax.plot(c.val_steps[k], c.val_reward[k], "o", mfc="none", mec=col, ms=9, mew=1.3)
+                if c.kept is not None:
+                    val_ax.plot(*c.kept, "o", mfc="none", mec=col, ms=9, mew=1.3)
         axs[0].set_ylabel("return")
         axs[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
         axs[1].set_ylabel("MPG")

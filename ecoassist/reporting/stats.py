@@ -92,8 +92,7 @@ def first_ok(run: RunData, controller: str, driver: str, condition: Condition) -
     finished, the one whose policy had the best validation reward in training (selection on the
     training cycle, never on these results), else the lowest seed."""
     eps = [e for e in run.select(controller=controller, driver=driver, condition=condition) if e.ok]
-    validation = {s.seed: max((v.get("reward_mean", -math.inf) for v in (s.summary or {}).get("validation") or []
-                               if v.get("kept")), default=-math.inf) for s in run.train}
+    validation = {s.seed: s.kept["reward_mean"] if s.kept else -math.inf for s in run.train}
     eps.sort(key=lambda e: (-validation.get(e.seed, -math.inf), e.seed))
     return eps[0] if eps else None
 

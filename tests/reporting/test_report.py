@@ -271,6 +271,6 @@ def test_training_marks_the_warm_start_and_the_kept_policy(tmp_path):
     data = load_run(build_run(tmp_path))
     content = build(data, evaluate(data))
     assert [c.mpo_start for c in content.training] == [WARM_EPISODES + 1] * len(SEEDS)
-    assert [c.kept_step for c in content.training] == [6000.0] * len(SEEDS)
+    assert [c.kept for c in content.training] == [(6000.0, 0.6 + 0.2 * s) for s in SEEDS]
     assert all("rl_ecbf seed 1 " in f.caption for f in content.figures)
     assert content.training_table.rows[1][5:7] == ["6000", "0.8000"]  # kept at step, its validation reward
