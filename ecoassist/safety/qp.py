@@ -72,25 +72,29 @@ def closed_form_function(rows: Ecbf | Sequence[Ecbf], name: str = "ecbf_closed_f
         raise SafetyError(f"the closed form covers one input; the system has {s.u.numel()} (use the QP)")
     inp, ua, umin, umax = filter_inputs(s)
     inf = ca.inf
+    pairs = [_row(r) for r in rows]
     lo, hi, ok = umin, umax, 1
-    for a, c in map(_row, rows):  # each row a·T ≥ c is a half-line (or, with a = 0, holds or not)
+    for a, c in pairs:  # each row a·T ≥ c is a half-line (or, with a = 0, holds or not)
         lo = ca.fmax(lo, ca.if_else(a > 0, c / a, -inf))
         hi = ca.fmin(hi, ca.if_else(a < 0, c / a, inf))
         ok = ca.logic_and(ok, ca.logic_or(a != 0, c <= 0))
     ok = ca.logic_and(ok, lo <= hi)
     torque = ca.if_else(ok, ca.fmin(ca.fmax(ua, lo), hi), umin)
-    viol = ca.vertcat(*(ca.fmax(c - a * umin, 0.0) for a, c in map(_row, rows)))
-    slack = ca.if_else(ok, 0.0, ca.mmax(viol))
+    slack = ca.if_else(ok, 0.0, _largest_violation(pairs, umin))
     out = ca.vertcat(torque, rows[0].h, rows[0].bound, 1 - ok, slack)
     return ca.Function(name, [inp], [out], ["in"], ["out"])
+
+
+def _largest_violation(pairs: Sequence[tuple[ca.SX, ca.SX]], u: ca.SX) -> ca.SX:
+    """max_i (c_i − a_i·u)⁺ over the rows a_i·u ≥ c_i: the slack an infeasible step reports."""
+    return ca.mmax(ca.vertcat(*(ca.fmax(c - ca.mtimes(a, u), 0.0) for a, c in pairs)))
 
 
 def fallback_function(rows: Sequence[Ecbf], name: str = "ecbf_fallback") -> ca.Function:
     """The infeasible step's outputs: T_min, the first row's h and bound, flag 1, the rows' largest violation."""
     s = rows[0].system
     inp, _, umin, _ = filter_inputs(s)
-    viol = ca.vertcat(*(ca.fmax(c - ca.mtimes(a, umin), 0.0) for a, c in map(_row, rows)))
-    out = ca.vertcat(umin, rows[0].h, rows[0].bound, 1.0, ca.mmax(viol))
+    out = ca.vertcat(umin, rows[0].h, rows[0].bound, 1.0, _largest_violation([_row(r) for r in rows], umin))
     return ca.Function(name, [inp], [out], ["in"], ["out"])
 
 
@@ -99,8 +103,9 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
     s = rows[0].system
     m, k = s.u.numel(), len(rows)
     inp_sx, ua, umin, umax = filter_inputs(s)
-    a_rows = ca.vertcat(*(a for a, _ in map(_row, rows))) * scale  # rows in the scaled input
-    c_rows = ca.vertcat(*(c for _, c in map(_row, rows)))
+    pairs = [_row(r) for r in rows]
+    a_rows = ca.vertcat(*(a for a, _ in pairs)) * scale  # rows in the scaled input
+    c_rows = ca.vertcat(*(c for _, c in pairs))
     problem = ca.Function("ecbf_qp_data", [inp_sx], [a_rows, c_rows, ua, ua / scale, umin / scale, umax / scale, scale])
     fallback = fallback_function(rows, name + "_fallback")
 
