@@ -55,6 +55,15 @@ class WarmStartSection(_Strict):
     critic_steps: int = Field(10_000, ge=0, description="agent steps of critic-only learning after cloning")
 
 
+class ValidationSection(_Strict):
+    """Model selection and baseline tuning: randomized episodes of the training cycle (never an
+    evaluation cycle), one per mass, drawn from the training randomization with their own seed."""
+
+    masses_kg: list[float] = Field(default_factory=lambda: [5000.0, 7500.0, 10000.0], min_length=1)
+    seed: int = Field(1_000_003, ge=0, description="scenario stream of the validation episodes (not a training seed)")
+    driver: str | None = Field("conscientious", description="driver of every validation episode; None: randomized")
+
+
 class TrainingSection(_Strict):
     cycle: str = "ftp75"
     total_steps: int = Field(200_000, ge=1, description="agent steps")
@@ -65,6 +74,7 @@ class TrainingSection(_Strict):
     initial_gap_m: float = Field(20.0, gt=0)
     warm_start: WarmStartSection = WarmStartSection()
     validate_every: int = Field(0, ge=0, description="episodes between validations; the best policy is kept (0: last)")
+    validation: ValidationSection = ValidationSection()
 
 
 class CampaignDriver(_Strict):
