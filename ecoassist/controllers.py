@@ -31,7 +31,8 @@ class BaselineController:
     of the vehicle and map.
 
     A gear is feasible when the FMU would accept it (no over-speed, no lugging upshift) and its
-    full load can deliver the torque; ties keep the current gear. When no gear can deliver the
+    full load can deliver the torque (none in a gear above launch_gear_max whose clutch would slip:
+    the clutch is open there); ties keep the current gear. When no gear can deliver the
     torque, the one with the most traction is taken. `min_dwell_s` > 0 holds each gear at least that
     long after a shift (the anti-chatter variant); 0 is the literal per-step scheme.
     """
@@ -51,6 +52,7 @@ class BaselineController:
     def best_gear(self, v: float, current: int, torque: float) -> int:
         spec = self.spec
         idle, gov, eta = spec.idle_speed_radps, spec.governor_speed_radps, spec.efficiency
+        launch_max = spec.launch_gear_max
         full_load, motoring, fuel_map = spec.full_load, spec.motoring, spec.fuel_map
         best, best_fuel, best_traction, most = current, math.inf, -math.inf, current
         for g, ratio in enumerate(self._ratios, start=1):
@@ -59,15 +61,15 @@ class BaselineController:
                 continue  # the FMU would refuse it (over-speed, or an upshift that lugs)
             locked = omega_sync >= idle
             omega = omega_sync if locked else idle
-            t_full = full_load(omega)
-            traction = t_full * ratio * eta
+            drives = locked or g <= launch_max  # else the clutch is open: no engine torque
+            traction = full_load(omega) * ratio * eta if drives else 0.0
             if traction > best_traction:
                 best_traction, most = traction, g
             if torque > traction:
                 continue
             t_e = torque / (ratio * eta) if torque >= 0 else torque * eta / ratio
             t_low = motoring(omega) if locked else 0.0
-            if t_e <= t_low:
+            if t_e <= t_low or not drives:
                 t_e = t_low
             fuel = 0.0 if locked and t_e <= t_low else max(fuel_map(omega, t_e), 0.0)
             if fuel < best_fuel - 1e-12 or (abs(fuel - best_fuel) <= 1e-12 and g == current):
@@ -96,29 +98,23 @@ class Policy(Protocol):
 
 
 class PolicyController:
-    """A trained policy (e.g. an MPOAgent) as a controller: the env's observation and action
-    mapping, acting every `agent_period` plant steps and holding the command in between."""
+    """A trained policy (e.g. an MPOAgent) as a controller, through the same `PolicyAdapter` as the
+    training env (ecoassist/adapter.py): deterministic actions every `adapter.agent_period` plant
+    steps, the decision held in between."""
 
-    def __init__(self, policy: Policy, spec: VehicleSpec, radar_range_m: float = 350.0, agent_period: int = 1,
-                 name: str = "rl") -> None:
-        self.policy, self.spec, self.radar_range = policy, spec, radar_range_m
-        self.agent_period, self.name = agent_period, name
-        self._k = 0
-        self._cmd: Command | None = None
+    def __init__(self, policy: Policy, adapter, name: str = "rl") -> None:
+        n_obs = len(adapter.obs_names)
+        space = getattr(policy, "observation_space", None)
+        if space is not None and tuple(space.shape) != (n_obs,):
+            raise ValueError(f"the policy observes {tuple(space.shape)} but the {adapter.mode} adapter gives "
+                             f"{n_obs} values ({', '.join(adapter.obs_names)}): a policy of another mode or version")
+        self.policy, self.adapter, self.name = policy, adapter, name
 
     def reset(self, state: WorldState) -> None:
-        self._k = 0
-        self._cmd = None
+        self.adapter.reset(state)
 
     def act(self, s: WorldState) -> Command:
-        from ecoassist.env import command_from_action, gear_mask, observation
-
-        if self._cmd is None or self._k % self.agent_period == 0:
-            mask = gear_mask(s, self.spec)
-            action = self.policy.act(observation(s, self.spec, self.radar_range), deterministic=True,
-                                     action_mask=mask)
-            torque, gear_index = action if not isinstance(action, dict) else (action["torque"], action["gear"])
-            u = float(torque[0] if hasattr(torque, "__len__") else torque)
-            self._cmd, _ = command_from_action(u, int(gear_index), s, self.spec, mask)
-        self._k += 1  # in between, the command is held (the env does the same)
-        return self._cmd
+        a = self.adapter
+        if a.due():
+            a.decide(s, self.policy.act(a.observe(s), deterministic=True, action_mask=a.mask(s)))
+        return a.command(s)

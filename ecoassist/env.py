@@ -1,15 +1,12 @@
 """`EcoAssistEnv`: the car-following world as a gymnasium env for the agent.
 
-Observation (the paper's state, normalized; 9 floats): v, v_rel, a_des, a, z, n_g, m_v, theta, f.
-Without a lead in radar range, v_rel reads 0 and z the radar range.
+Observation and action are the `PolicyAdapter`'s (ecoassist/adapter.py), in the plain mode (the
+paper's: normalized wheel torque u in [-1, 1] and a gear change down/hold/up, Discrete(3)) or the
+residual mode (a bounded correction of the anti-chatter baseline and a gear override), as a Tuple
+or a Dict. Infeasible gear options are masked; the mask is in `info["action_mask"]`, and a masked
+choice is executed as the default option.
 
-Action: normalized wheel torque u in [-1, 1] (Box) and a gear change -1/0/+1 (Discrete(3):
-index 0 = down, 1 = hold, 2 = up), as a Tuple or a Dict. The torque is T = u * m * A_SCALE * r_w,
-so u = -1 is exactly the brake limit at A_SCALE = the brake deceleration limit, for any mass.
-Infeasible gear changes (over-speed, lugging, or a shift already under way) are masked; the mask
-is in `info["action_mask"]`, and a masked choice is executed as "hold".
-
-The agent may act every `agent_period` plant steps: the action is held, and a safety filter, when
+The agent acts every `agent_period` plant steps: its decision is held, and a safety filter, when
 given, projects the torque at every plant step. The reward is the mean of the plant-step rewards.
 """
 
@@ -21,61 +18,21 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ecoassist.controllers import Command
+from ecoassist.adapter import (  # noqa: F401 (re-exported: the env's observation and action mapping)
+    GEAR_DELTAS,
+    OBS_BOUND,
+    Mode,
+    PolicyAdapter,
+    command_from_action,
+    gear_mask,
+    observation,
+    torque_scale,
+)
 from ecoassist.plant.base import Plant
 from ecoassist.reward import PowerReserveModel, RewardConfig
 from ecoassist.scenario import Randomization, ScenarioConfig
 from ecoassist.vehicle import VehicleSpec
 from ecoassist.world import CarFollowingWorld, SafetyFilter, WorldState
-
-OBS_NAMES = ("v", "v_rel", "a_des", "a", "z", "n_g", "m_v", "theta", "f")
-SPEED_SCALE, ACCEL_SCALE, GRADE_SCALE = 25.0, 3.0, 0.1
-OBS_BOUND = 10.0
-GEAR_DELTAS = (-1, 0, 1)
-
-
-def _bounded(x: float) -> float:
-    return OBS_BOUND if x > OBS_BOUND else -OBS_BOUND if x < -OBS_BOUND else x
-
-
-def observation(s: WorldState, spec: VehicleSpec, radar_range: float) -> np.ndarray:
-    visible = s.lead_visible
-    values = (
-        s.speed / SPEED_SCALE,
-        (s.lead_speed - s.speed) / SPEED_SCALE if visible else 0.0,
-        _bounded(s.a_des / ACCEL_SCALE),
-        _bounded(s.accel / ACCEL_SCALE),
-        (s.gap if visible else radar_range) / radar_range,
-        s.gear / spec.n_gears,
-        s.mass / spec.mass_max_kg,
-        s.grade / GRADE_SCALE,
-        1.0 if visible else 0.0,
-    )
-    return np.array(values, dtype=np.float32)
-
-
-def gear_mask(s: WorldState, spec: VehicleSpec) -> np.ndarray:
-    """Which of (down, hold, up) the plant would accept now."""
-    if s.shift_in_progress:
-        return np.array((False, True, False))
-    g, v = s.gear, s.speed
-    return np.array((spec.gear_allowed(v, g, g - 1), True, spec.gear_allowed(v, g, g + 1)))
-
-
-def torque_scale(s: WorldState, spec: VehicleSpec) -> float:
-    return s.mass * spec.brake_max_deceleration_mps2 * spec.wheel_radius_m
-
-
-def command_from_action(
-    u: float, gear_index: int, s: WorldState, spec: VehicleSpec, mask: np.ndarray | None = None
-) -> tuple[Command, bool]:
-    """(command, whether the gear choice was masked and replaced by 'hold')."""
-    if mask is None:
-        mask = gear_mask(s, spec)
-    masked = not mask[gear_index]
-    delta = 0 if masked else GEAR_DELTAS[gear_index]
-    u = min(max(float(u), -1.0), 1.0)
-    return Command(u * torque_scale(s, spec), s.gear + delta), masked
 
 
 class EcoAssistEnv(gym.Env):
@@ -92,16 +49,20 @@ class EcoAssistEnv(gym.Env):
         agent_period: int = 1,
         action_format: Literal["tuple", "dict"] = "tuple",
         power_reserve: PowerReserveModel | None = None,
+        mode: Mode = "plain",
+        residual_scale: float = 0.2,
+        baseline_dwell_s: float = 2.0,
     ) -> None:
         super().__init__()
-        if agent_period < 1:
-            raise ValueError("agent_period must be >= 1")
         self.vehicle = spec
         self.base_scenario = scenario or ScenarioConfig()
         self.randomization = randomization
         self.world = CarFollowingWorld(plant, spec, reward, safety_filter, power_reserve)
         self.agent_period = agent_period
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(len(OBS_NAMES),), dtype=np.float32)
+        self.adapter = PolicyAdapter(spec, self.base_scenario.radar_range_m, agent_period, mode, residual_scale,
+                                     baseline_dwell_s, plant.info.step_size_s)
+        self.obs_names = self.adapter.obs_names
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32)
         torque = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         gear = spaces.Discrete(3)
         self.action_format = action_format
@@ -123,23 +84,26 @@ class EcoAssistEnv(gym.Env):
             cfg = self.base_scenario
         self.scenario = cfg
         s = self.world.reset(cfg)
+        self.adapter.radar_range = cfg.radar_range_m
+        self.adapter.reset(s)
         return self._obs(s), self._info(s)
 
     def step(self, action):
-        u, gear_index = self._split(action)
         s = self.world.state
-        cmd, masked = command_from_action(u, gear_index, s, self.vehicle, self._mask)
+        masked = self.adapter.decide(s, action)
         total = 0.0
         terms_sum = [0.0] * 5
         has_filter = self.world.safety_filter is not None
         filt = {"interventions": 0, "infeasible": 0, "max_abs_dT": 0.0, "h": 0.0, "bound": 0.0} if has_filter else {}
-        applied = proposed = cmd.torque_nm
         terminated = truncated = False
         fuel_g = 0.0
         k = 0
         for k in range(1, self.agent_period + 1):  # noqa: B007 (k counts the plant steps taken)
             fuel0 = s.fuel_mass
+            cmd = self.adapter.command(s)
             out = self.world.step(cmd.torque_nm, cmd.gear)
+            if k == 1:
+                proposed = cmd.torque_nm
             t = out.terms
             total += t.total
             for i, x in enumerate((t.accel, t.fuel, t.torque, t.gear, t.power_reserve)):
@@ -175,19 +139,11 @@ class EcoAssistEnv(gym.Env):
 
     # -- helpers ------------------------------------------------------------------------------
 
-    def _split(self, action) -> tuple[float, int]:
-        if isinstance(action, dict):
-            torque, gear = action["torque"], action["gear"]
-        else:
-            torque, gear = action
-        return float(torque[0] if hasattr(torque, "__len__") else torque), int(gear)
-
     def _obs(self, s: WorldState) -> np.ndarray:
-        return observation(s, self.vehicle, self.scenario.radar_range_m)
+        return self.adapter.observe(s)
 
     def _info(self, s: WorldState) -> dict[str, Any]:
-        self._mask = gear_mask(s, self.vehicle)  # also used to execute the next action
-        return {"action_mask": self._mask, "a_des": s.a_des, "gap": s.gap, "speed": s.speed, "gear": s.gear,
+        return {"action_mask": self.adapter.mask(s), "a_des": s.a_des, "gap": s.gap, "speed": s.speed, "gear": s.gear,
                 "time_s": s.time_s}
 
     def close(self) -> None:

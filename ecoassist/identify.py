@@ -10,6 +10,8 @@ Experiments, each on a fresh reset of the plant:
 - traction at known wheel torques -> wheel radius from m a + F_r = T / r_w (least squares), then
   the gear ratios, and the driveline efficiency from wheel vs engine torque;
 - full braking -> service-brake deceleration limit (engine braking subtracted);
+- launches: stop in each gear from 2nd up and apply full traction -> the highest gear that
+  launches the truck (launch_gear_max; gear 1 is assumed to launch, as in every truck);
 - a random operating-point sweep -> full-load and motoring curves and the fuel map on a regular
   grid (cell means, filled by linear interpolation);
 - a validation drive (proportional speed tracking on a drive cycle, as in operation) -> the
@@ -217,6 +219,9 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
     fits["brake_max_deceleration_mps2"] = Fit(float(np.median(a_brake)), float(np.std(a_brake)), len(a_brake),
                                               "m/s2")
 
+    launch_max = _launch_gear_max(rec, n_gears, idle)
+    fits["launch_gear_max"] = Fit(float(launch_max), 0.0, min(launch_max + 1, n_gears) - 1)
+
     # -- operating-point sweep: curves and fuel map ---------------------------------------------
     rng = np.random.default_rng(seed)
     pts = []
@@ -288,7 +293,7 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
         idle_speed_radps=idle, governor_speed_radps=governor, fuel_density_kgpl=fuel_density,
         full_load=Grid1D.of(speed_grid, full_curve), motoring=Grid1D.of(speed_grid, drag_curve),
         fuel_map=Grid2D.of(speed_grid, torque_grid, fuel),
-        max_fuel_rate_gps=float(np.max(pts_a[:, 2])),
+        max_fuel_rate_gps=float(np.max(pts_a[:, 2])), launch_gear_max=launch_max,
     )
     fits["idle_speed_rpm"] = Fit(idle / RPM_TO_RADPS, 0.0, 10, "rpm")
     fits["governor_speed_rpm"] = Fit(governor / RPM_TO_RADPS, 0.0, 1, "rpm")
@@ -299,6 +304,31 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
     grids = {"speed_radps": speed_grid, "torque_nm": torque_grid, "fuel_gps": fuel, "full_load_nm": full_curve,
              "motoring_nm": drag_curve}
     return IdentificationResult(spec, grids, fits, margin, exp)
+
+
+def _launch_gear_max(rec: _Recorder, n_gears: int, idle: float) -> int:
+    """The highest gear in which the truck launches from standstill: for gears 2, 3, ... drive up
+    into the gear, brake to a stop holding it, then ask full traction for 2 s. Launch gears are the
+    lowest ones, so the first gear that does not move the truck ends the search."""
+    launch = 1
+    for gear in range(2, n_gears + 1):
+        o = rec.reset()
+        for _ in range(3000):  # up one gear at a time, each once the clutch has locked
+            if o.gear == gear and not o.shift_in_progress and o.engine_speed > 1.5 * idle:
+                break
+            up = o.gear < gear and o.engine_speed > 1.8 * idle and not o.shift_in_progress
+            o = rec.plant.step(1e6, o.gear + 1 if up else o.gear)
+        else:
+            break
+        for _ in range(600):
+            if o.vehicle_speed <= 0.0:
+                break
+            o = rec.plant.step(-1e7, gear)
+        run = rec.run(1e6, gear, int(math.ceil(2.0 / rec.dt)))
+        if run[-1, V] < 0.05 or (run[:, GEAR] != gear).any():  # did not move, or the plant changed gear
+            break
+        launch = gear
+    return launch
 
 
 def _curve(points: np.ndarray, grid: np.ndarray, pick) -> np.ndarray:

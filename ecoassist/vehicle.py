@@ -99,10 +99,14 @@ class VehicleSpec:
     # bound on |a_plant - a_nominal| (0 for the built-in truck, whose plant is this model; from
     # identification for a foreign FMU): the robust ECBF margin
     acceleration_residual_mps2: float = 0.0
+    # highest gear in which the clutch may slip to launch; above it, below the lock speed, the clutch
+    # is open (no traction). 1 when unknown: every truck launches in first gear.
+    launch_gear_max: int = 1
 
     @classmethod
     def from_parameters(cls, params: TruckParameters, maps: EngineMaps | None = None) -> VehicleSpec:
-        maps = maps or TruckModel.from_parameters(params).maps
+        model = TruckModel.from_parameters(params) if maps is None else TruckModel(params, maps)
+        maps = model.maps
         v, t = params.vehicle, params.transmission
         full = maps.full_load_nm
         return cls(
@@ -130,6 +134,7 @@ class VehicleSpec:
             max_fuel_rate_gps=max(
                 float(np.interp(full[i], maps.grid_torque_nm, maps.fuel_gps[i])) for i in range(len(full))
             ),
+            launch_gear_max=model.launch_gear_max,
         )
 
     # -- longitudinal ---------------------------------------------------------------------------
@@ -159,8 +164,17 @@ class VehicleSpec:
     def engine_speed(self, v: float, gear: int) -> float:
         return max(v / self.wheel_radius_m * self.total_ratio(gear), self.idle_speed_radps)
 
+    def drives(self, v: float, gear: int) -> bool:
+        """Whether the gear passes engine torque at speed v: the clutch is locked, or it may slip
+        because the gear is a launch gear (the FMU's launch-gear rule)."""
+        omega_sync = v / self.wheel_radius_m * self.total_ratio(gear)
+        return gear <= self.launch_gear_max or omega_sync >= self.idle_speed_radps
+
     def gear_allowed(self, v: float, gear_from: int, gear_to: int) -> bool:
-        """The FMU's acceptance rule: no over-speed; no upshift that pulls the engine below idle."""
+        """The FMU's acceptance rule: no over-speed; no upshift that pulls the engine below idle.
+
+        This also keeps every request out of a slipping gear above launch_gear_max except
+        downshifts, which are allowed so that one-gear steps reach a launch gear."""
         if not 1 <= gear_to <= self.n_gears:
             return False
         omega = v / self.wheel_radius_m * self.total_ratio(gear_to)
@@ -169,6 +183,8 @@ class VehicleSpec:
         return not (gear_to > gear_from and omega < self.idle_speed_radps)
 
     def max_traction_nm(self, v: float, gear: int) -> float:
+        if not self.drives(v, gear):
+            return 0.0
         omega = self.engine_speed(v, gear)
         return self.full_load(omega) * self.total_ratio(gear) * self.efficiency
 
@@ -182,6 +198,8 @@ class VehicleSpec:
             t_cmd = wheel_torque / (ratio * self.efficiency)
         else:
             t_cmd = wheel_torque * self.efficiency / ratio
+        if not self.drives(v, gear):
+            return omega, 0.0  # clutch open
         low = self.motoring(omega) if locked else 0.0
         return omega, min(max(t_cmd, low), self.full_load(omega))
 

@@ -13,6 +13,7 @@ users may write them by hand from their vehicle's data sheet.
     final_drive_ratio: 4.18
     efficiency: 0.95
     shift_time_s: 2.0
+    launch_gear_max: 2            # highest gear the clutch may slip in to launch (default 1: unknown)
     idle_speed_rpm: 600
     governor_speed_rpm: 2600
     engine_maps: my_truck_maps.json   # regular grids: full load, motoring, fuel map
@@ -50,6 +51,8 @@ class VehicleSpecFile(BaseModel):
     final_drive_ratio: float = Field(gt=0)
     efficiency: float = Field(gt=0, le=1)
     shift_time_s: float = Field(ge=0, le=10)
+    # 1 when unknown: every truck launches in first gear, so the baseline and masks stay feasible
+    launch_gear_max: int = Field(1, ge=1, description="highest gear the clutch may slip in to launch")
     idle_speed_rpm: float = Field(gt=0)
     governor_speed_rpm: float = Field(gt=0)
     fuel_density_kgpl: float = Field(0.85, gt=0.7, lt=1.0)
@@ -63,6 +66,8 @@ class VehicleSpecFile(BaseModel):
             raise ValueError(f"mass_kg={self.mass_kg} is outside mass_range_kg={list(self.mass_range_kg)}")
         if any(a <= b for a, b in zip(self.gear_ratios, self.gear_ratios[1:], strict=False)):
             raise ValueError("gear_ratios must be strictly decreasing (gear 1 first)")
+        if self.launch_gear_max > len(self.gear_ratios):
+            raise ValueError(f"launch_gear_max={self.launch_gear_max} exceeds the {len(self.gear_ratios)} gears")
         if self.governor_speed_rpm <= self.idle_speed_rpm:
             raise ValueError("governor_speed_rpm must exceed idle_speed_rpm")
         return self
@@ -116,7 +121,7 @@ def load_vehicle_spec(path: str | Path) -> VehicleSpec:
         fuel_density_kgpl=f.fuel_density_kgpl, full_load=Grid1D.of(speed, full), motoring=Grid1D.of(speed, drag),
         fuel_map=Grid2D.of(speed, torque, fuel),
         max_fuel_rate_gps=max(float(np.interp(full[i], torque, fuel[i])) for i in range(speed.size)),
-        acceleration_residual_mps2=f.acceleration_residual_mps2,
+        acceleration_residual_mps2=f.acceleration_residual_mps2, launch_gear_max=f.launch_gear_max,
     )
 
 
@@ -139,6 +144,7 @@ def save_vehicle_spec(spec: VehicleSpec, path: Path, grids: dict[str, np.ndarray
         "final_drive_ratio": spec.final_drive_ratio,
         "efficiency": spec.efficiency,
         "shift_time_s": spec.shift_time_s,
+        "launch_gear_max": spec.launch_gear_max,
         "idle_speed_rpm": spec.idle_speed_radps / RPM_TO_RADPS,
         "governor_speed_rpm": spec.governor_speed_radps / RPM_TO_RADPS,
         "fuel_density_kgpl": spec.fuel_density_kgpl,

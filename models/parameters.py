@@ -66,6 +66,12 @@ class TransmissionParams(_Strict):
     final_drive_ratio: Positive
     efficiency: float = Field(gt=0, le=1)
     shift_time_s: float = Field(ge=0, le=10)
+    # The load case that sets `launch_gear_max` (models/truck.py): VECTO's start-gear parameters, with
+    # the defaults of its generic gearbox file (data/transmission/vecto_generic_MT_6.json: StartSpeed,
+    # StartAcc, StartTqReserve).
+    start_speed_mps: float = Field(2.0, gt=0, le=10, description="reference speed of the start-gear load case")
+    start_acceleration_mps2: float = Field(0.6, gt=0, le=5, description="reference acceleration of that case")
+    start_torque_reserve: float = Field(0.2, ge=0, lt=1, description="engine torque reserve required at start")
 
     @model_validator(mode="after")
     def _descending(self) -> TransmissionParams:

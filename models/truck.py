@@ -7,7 +7,8 @@ machine, shift timer) live in the FMU runtime; their tests are in tests/fmu.
 
 Conventions: SI units; wheel torque > 0 is traction, < 0 braking; `ratio` is the total ratio
 i_gear * i_final of the gear the driveline is in (during a shift: the target gear); `engaged` is 0
-while a shift interrupts traction.
+while a shift interrupts traction; `launch_gear` is 1 when that gear is one the clutch may slip in
+to launch the truck (gear <= launch_gear_max), else 0.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ PARAM_NAMES: tuple[str, ...] = (
 )
 STATE_NAMES: tuple[str, ...] = ("vehicle_speed", "distance", "fuel_mass")
 LAG_STATE = "engine_torque_lagged"  # a fourth state when the engine torque has a first-order lag
-INPUT_NAMES: tuple[str, ...] = ("wheel_torque_request", "road_grade", "ratio", "engaged")
+INPUT_NAMES: tuple[str, ...] = ("wheel_torque_request", "road_grade", "ratio", "engaged", "launch_gear")
 OUTPUT_NAMES: tuple[str, ...] = (
     "vehicle_acceleration",
     "engine_speed",
@@ -62,6 +63,32 @@ def param_values(params: TruckParameters, mass_kg: float | None = None) -> np.nd
             params.brakes.max_deceleration_mps2,
         ]
     )
+
+
+def launch_gear_max(params: TruckParameters, maps: EngineMaps) -> int:
+    """The highest gear in which the clutch may slip to launch the truck (an AMT's start gear).
+
+    VECTO's start-gear rule (VECTO user manual, gearbox "Start Gear"; parameters StartSpeed,
+    StartAcc, StartTqReserve of its gearbox files): the highest gear in which, at the reference
+    speed and acceleration, (1) the engine turns at or above idle (the clutch is locked by then) and
+    (2) the engine torque needed leaves at least the stated reserve below full load. Load case here:
+    the heaviest truck of the set (mass_max_kg) on a level road. Gear 1 if no gear qualifies.
+    """
+    v, t = params.vehicle, params.transmission
+    speed, accel = t.start_speed_mps, t.start_acceleration_mps2
+    force = v.mass_max_kg * (accel + v.gravity_mps2 * v.rolling_resistance) + 0.5 * v.air_density_kgpm3 * (
+        v.frontal_area_m2 * v.drag_coefficient * speed**2
+    )
+    best = 1
+    for gear, ratio in enumerate(np.asarray(t.gear_ratios) * t.final_drive_ratio, start=1):
+        omega = speed / v.wheel_radius_m * ratio
+        if omega < maps.idle_speed_radps:
+            break  # higher gears turn the engine even slower
+        needed = force * v.wheel_radius_m / (ratio * t.efficiency)
+        full = float(np.interp(omega, maps.grid_speed_radps, maps.full_load_nm))
+        if needed <= (1.0 - t.start_torque_reserve) * full:
+            best = gear
+    return best
 
 
 # --- Pure symbolic equations (work on SX or MX, or on floats through casadi) -------------------------
@@ -152,14 +179,21 @@ class TruckModel:
     def state_names(self) -> tuple[str, ...]:
         return STATE_NAMES + ((LAG_STATE,) if self.torque_lag_s > 0 else ())
 
-    def powertrain(self, v, torque_request, ratio, engaged, p: dict, lagged_torque=None) -> dict:
+    @cached_property
+    def launch_gear_max(self) -> int:
+        return launch_gear_max(self.params, self.maps)
+
+    def powertrain(self, v, torque_request, ratio, engaged, p: dict, lagged_torque=None, launch_gear=1.0) -> dict:
         """Engine operating point, delivered wheel torque and fuel rate for a held torque request.
 
         Traction: engine torque = request / (ratio·η), bounded by full load at the engine speed.
         Braking: the engine motors down to its drag curve (fuel cut) when the clutch is locked; the
         service brakes supply the rest, up to m·a_brake,max·r_w. Below the clutch-lock speed the
         engine is held at idle (slipping clutch) and does not brake. During a shift (engaged = 0)
-        there is no engine torque at the wheels; the brakes still act. With a torque lag the engine
+        there is no engine torque at the wheels; the brakes still act. Launch-gear rule: the clutch
+        slips only in a launch gear (`launch_gear` = 1); in a higher gear below its lock speed it is
+        open (the AMT would not launch there), so no engine torque reaches the wheels until a launch
+        gear is engaged or the speed locks the clutch; the brakes still act. With a torque lag the engine
         delivers `lagged_torque` (bounded by the same curves) and `engine_torque_command` is what
         the lag state follows.
         """
@@ -172,8 +206,9 @@ class TruckModel:
         t_drag = self.motoring_torque(omega)
         t_cmd = ca.if_else(torque_request >= 0, torque_request / (ratio * eta), torque_request * eta / ratio)
         t_low = ca.if_else(locked, t_drag, 0.0)
-        t_command = engaged * ca.fmin(ca.fmax(t_cmd, t_low), t_max)
-        t_engine = t_command if lagged_torque is None else engaged * ca.fmin(ca.fmax(lagged_torque, t_low), t_max)
+        drive = engaged * ca.if_else(locked, 1.0, launch_gear)  # 0: no engine torque at the wheels
+        t_command = drive * ca.fmin(ca.fmax(t_cmd, t_low), t_max)
+        t_engine = t_command if lagged_torque is None else drive * ca.fmin(ca.fmax(lagged_torque, t_low), t_max)
         t_from_engine = ca.if_else(t_engine >= 0, t_engine * ratio * eta, t_engine * ratio / eta)
         brake_limit = p["vehicle_mass"] * p["brake_max_deceleration"] * p["wheel_radius"]
         t_brake = ca.fmax(ca.fmin(torque_request - t_from_engine, 0.0), -brake_limit)
@@ -197,9 +232,9 @@ class TruckModel:
 
     def _rates(self, x, u, p):
         v = x[0]
-        torque_request, grade, ratio, engaged = u[0], u[1], u[2], u[3]
+        torque_request, grade, ratio, engaged, launch_gear = u[0], u[1], u[2], u[3], u[4]
         lag = self.torque_lag_s
-        pt = self.powertrain(v, torque_request, ratio, engaged, p, x[3] if lag > 0 else None)
+        pt = self.powertrain(v, torque_request, ratio, engaged, p, x[3] if lag > 0 else None, launch_gear)
         a = vehicle_acceleration(v, pt["wheel_torque"], p["vehicle_mass"], grade, p)
         a = ca.if_else(v <= 0, ca.fmax(a, 0.0), a)  # no rolling backwards at standstill
         rates = [a, v, pt["fuel_rate"]]

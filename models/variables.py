@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 from models.parameters import TruckParameters
-from models.truck import PARAM_NAMES, param_values
+from models.truck import PARAM_NAMES, TruckModel, param_values
 
 VarType = Literal["Real", "Integer", "Boolean"]
 Causality = Literal["parameter", "input", "output", "local"]
@@ -72,6 +72,10 @@ def truck_variables(params: TruckParameters) -> list[Variable]:
         Variable("initial_speed", "Real", "parameter", "fixed", "m/s", "Vehicle speed at initialization", 0.0,
                  0.0, 60.0),
         Variable("initial_gear", "Integer", "parameter", "fixed", None, "Gear at initialization", 1, 1, n),
+        # derived from the transmission and engine data (models/truck.py launch_gear_max), not typed in
+        Variable("launch_gear_max", "Integer", "parameter", "fixed", None,
+                 "Highest gear in which the clutch may slip to launch (VECTO start-gear rule)",
+                 TruckModel.from_parameters(params).launch_gear_max, 1, n),
     ]
     out += [
         Variable(f"gear_ratio_{i + 1}", "Real", "parameter", "fixed", "1", f"Gearbox ratio of gear {i + 1}",

@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ecoassist.errors import EcoAssistError
+from ecoassist.errors import ConfigError, EcoAssistError
 from models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
@@ -87,6 +87,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
+def _cmd_tune_baseline(args: argparse.Namespace) -> int:
+    from pipelines.setup import plant_setup
+    from pipelines.tune_baseline import DWELLS, tune_baseline
+
+    cfg = _experiment(args)
+    run_dir = Path(args.run) if args.run else Path("runs") / cfg.name
+    rec = tune_baseline(cfg, plant_setup(cfg), run_dir, dwells=tuple(args.dwells or DWELLS), force=args.force)
+    print(f"{'dwell (s)':>9}  {'val. reward':>11}  {'MPG':>6}  {'a_rms':>6}  collisions")
+    for r in rec["rows"]:
+        mark = "  <- chosen" if r["dwell_s"] == rec["chosen_dwell_s"] else ""
+        print(f"{r['dwell_s']:>9g}  {r['reward_mean']:>11.4f}  {r['mpg']:>6.2f}  {r['a_rms']:>6.3f}  "
+              f"{r['collisions']:>10g}{mark}")
+    return 0
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from ecoassist.reporting import report_cli
 
@@ -111,6 +126,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     return run_main(_experiment(args), train=args.train, out=Path(args.out) if args.out else None,
                     report_dir=Path(args.report) if args.report else None)
+
+
+def _cmd_results(args: argparse.Namespace) -> int:
+    from pipelines.results import results
+
+    ablation = []
+    for item in args.ablation or []:
+        label, sep, path = item.partition("=")
+        if not sep or not label or not path:
+            raise ConfigError(f"--ablation {item!r}: expected LABEL=RUN_DIR")
+        ablation.append((label, Path(path)))
+    print(results(Path(args.run), ablation, Path(args.readme) if args.readme else None))
+    return 0
 
 
 def _plant_options(p: argparse.ArgumentParser) -> None:
@@ -162,10 +190,26 @@ def build_parser() -> argparse.ArgumentParser:
     _plant_options(p)
     p.set_defaults(handler=_cmd_evaluate)
 
+    p = sub.add_parser("tune-baseline", help="choose the anti-chatter baseline's dwell on the validation episodes "
+                       "(a sweep behind the ECBF; <run>/baseline_tuning.json, reused while its inputs are unchanged)")
+    p.add_argument("--config", help="experiment config (default: paper.yaml)")
+    p.add_argument("--run", help="run directory (default runs/<config name>)")
+    p.add_argument("--dwells", type=float, nargs="+", help="dwells to try, in s (default 1 1.5 2 3 4 5 6 8)")
+    p.add_argument("--force", action="store_true", help="sweep again even if the stored sweep is current")
+    _plant_options(p)
+    p.set_defaults(handler=_cmd_tune_baseline)
+
     p = sub.add_parser("report", help="write the validation report (HTML, PDF, junit.xml) of a run")
     p.add_argument("--run", required=True, help="run directory")
     p.add_argument("--out", help="output directory (default reports/<run name>)")
     p.set_defaults(handler=_cmd_report)
+
+    p = sub.add_parser("results", help="the results tables of a run (and an ablation over runs) as Markdown, "
+                       "optionally written into a README between <!-- results:begin/end --> markers")
+    p.add_argument("--run", required=True, help="evaluated run directory")
+    p.add_argument("--ablation", nargs="+", metavar="LABEL=RUN", help="runs of the ablation table")
+    p.add_argument("--readme", help="file whose marked sections are replaced (e.g. README.md)")
+    p.set_defaults(handler=_cmd_results)
 
     p = sub.add_parser("identify", help="fit the nominal vehicle model (spec + fuel map) of a black-box FMU")
     p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")

@@ -53,6 +53,12 @@ class WarmStartSection(_Strict):
     clone_steps: int = Field(20_000, ge=1, description="agent steps of baseline driving to clone")
     clone_epochs: int = Field(150, ge=1, description="passes of behaviour cloning over those steps")
     critic_steps: int = Field(10_000, ge=0, description="agent steps of critic-only learning after cloning")
+    fit_std: bool = Field(False, description="clone the torque's std too (False: the mean only, the std keeps "
+                          "its exploring initial value)")
+    keep_demos: bool = Field(True, description="keep the baseline's steps as demonstrations in replay "
+                             "(sampled with the agent's demo_ratio)")
+    follow_probability: float = Field(0.9, gt=0, lt=1, description="residual mode: initial probability of the "
+                                      "'baseline's gear' option where other options are open")
 
 
 class ValidationSection(_Strict):
@@ -62,6 +68,18 @@ class ValidationSection(_Strict):
     masses_kg: list[float] = Field(default_factory=lambda: [5000.0, 7500.0, 10000.0], min_length=1)
     seed: int = Field(1_000_003, ge=0, description="scenario stream of the validation episodes (not a training seed)")
     driver: str | None = Field("conscientious", description="driver of every validation episode; None: randomized")
+
+
+class PolicySection(_Strict):
+    """How the policy meets the world (ecoassist/adapter.py): the paper's plain torque and gear
+    steps, or a residual correction of the anti-chatter baseline (Kerbel et al. 2022)."""
+
+    mode: Literal["plain", "residual"] = "plain"
+    residual_scale: float = Field(0.2, ge=0, le=2, description="residual mode: |torque correction| <= this x "
+                                  "brake limit (0: the policy overrides the gear only)")
+    baseline_dwell_s: float | None = Field(
+        None, ge=0, le=60, description="dwell of the baseline the policy starts from (residual: corrects, plain: "
+        "is cloned from); None: the dwell tuned on the validation episodes")
 
 
 class TrainingSection(_Strict):
@@ -75,6 +93,7 @@ class TrainingSection(_Strict):
     warm_start: WarmStartSection = WarmStartSection()
     validate_every: int = Field(0, ge=0, description="episodes between validations; the best policy is kept (0: last)")
     validation: ValidationSection = ValidationSection()
+    policy: PolicySection = PolicySection()
 
 
 class CampaignDriver(_Strict):
@@ -93,12 +112,16 @@ class CampaignSection(_Strict):
         ],
         min_length=1,
     )
-    controllers: list[Literal["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"]] = Field(
-        default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1
+    controllers: list[Literal["baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf",
+                              "rl"]] = Field(
+        default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1,
+        description="baseline_tuned_ecbf: the dwell chosen on the validation episodes (`ecoassist tune-baseline`), "
+        "behind the ECBF",
     )
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
     baseline_dwell_s: float | None = Field(
-        None, ge=0, le=20, description="minimum dwell of the anti-chatter baseline; default max(2 s, 2 x shift time)"
+        None, ge=0, le=20, description="minimum dwell of the anti-chatter baseline (baseline_dwell, baseline_ecbf); "
+        "default max(2 s, 2 x shift time). baseline_tuned_ecbf's dwell is chosen on the validation episodes instead"
     )
     workers: int = Field(2, ge=1, le=64)
 

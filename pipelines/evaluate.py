@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 import time
 import traceback
@@ -20,6 +21,7 @@ from ecoassist.errors import ConfigError
 from pipelines.config import CampaignSection, ExperimentConfig
 
 RL_CONTROLLERS = ("rl_ecbf", "rl")
+TUNED = "baseline_tuned_ecbf"  # the dwell chosen on the validation episodes (pipelines/tune_baseline.py)
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,7 @@ def done_keys(jsonl: Path) -> set[str]:
 _WORKER: dict = {}
 
 
-def _init_worker(cfg_json: str, run_dir: str, campaign_json: str) -> None:
+def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None) -> None:
     import torch
 
     from pipelines.setup import make_filter, plant_setup
@@ -81,23 +83,32 @@ def _init_worker(cfg_json: str, run_dir: str, campaign_json: str) -> None:
     setup = plant_setup(cfg)
     plant = setup.open(instance_name=f"eval-{os.getpid()}")
     _WORKER.update(cfg=cfg, setup=setup, plant=plant, run_dir=Path(run_dir), policies={},
-                   campaign=CampaignSection.model_validate_json(campaign_json),
+                   campaign=CampaignSection.model_validate_json(campaign_json), tuned_dwell_s=tuned_dwell_s,
                    filter=make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec))
+
+
+def _baseline_dwell(controller: str) -> float | None:
+    """The dwell a baseline controller runs with; None for the RL controllers."""
+    from pipelines.tune_baseline import continuity_dwell
+
+    if controller == "baseline":
+        return 0.0
+    if controller in ("baseline_dwell", "baseline_ecbf"):
+        return continuity_dwell(_WORKER["campaign"], _WORKER["setup"].spec)
+    if controller == TUNED:
+        if _WORKER.get("tuned_dwell_s") is None:
+            raise ConfigError(f"{TUNED}: no tuned dwell (run `ecoassist tune-baseline`)")
+        return float(_WORKER["tuned_dwell_s"])
+    return None
 
 
 def _controller(ep: EpisodeSpec):
     from ecoassist.controllers import BaselineController, PolicyController
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
-    step = cfg.plant.step_s
-    dwell = _WORKER["campaign"].baseline_dwell_s
-    dwell = max(2.0, 2.0 * spec.shift_time_s) if dwell is None else dwell
-    if ep.controller == "baseline":
-        return BaselineController(spec, 0.0, step), False
-    if ep.controller == "baseline_dwell":
-        return BaselineController(spec, dwell, step), False
-    if ep.controller == "baseline_ecbf":
-        return BaselineController(spec, dwell, step), True
+    dwell = _baseline_dwell(ep.controller)
+    if dwell is not None:
+        return BaselineController(spec, dwell, cfg.plant.step_s), ep.controller in ("baseline_ecbf", TUNED)
     path = policy_path(_WORKER["run_dir"], ep.seed)
     if path not in _WORKER["policies"]:
         if not path.exists():
@@ -105,8 +116,9 @@ def _controller(ep: EpisodeSpec):
         from ecoassist.agents.mpo import MPOAgent
 
         _WORKER["policies"][path] = MPOAgent.load(path)
-    ctl = PolicyController(_WORKER["policies"][path], spec, agent_period=cfg.training.agent_period,
-                           name=ep.controller)
+    from pipelines.setup import make_adapter
+
+    ctl = PolicyController(_WORKER["policies"][path], make_adapter(cfg, spec), name=ep.controller)
     return ctl, ep.controller == "rl_ecbf"
 
 
@@ -120,6 +132,7 @@ def run_one(ep: EpisodeSpec) -> dict:
     try:
         cfg = _WORKER["cfg"]
         ctl, filtered = _controller(ep)
+        rec["dwell_s"] = _baseline_dwell(ep.controller)
         world = CarFollowingWorld(_WORKER["plant"], _WORKER["setup"].spec, cfg.reward,
                                   _WORKER["filter"] if filtered else None)
         sc = scenario(ep.driver, cycle=ep.cycle, step_s=cfg.plant.step_s, mass_kg=ep.mass_kg, grade_rad=ep.grade_rad,
@@ -141,10 +154,23 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
              workers: int | None = None, progress: bool = True) -> list[dict]:
     campaign = campaign or cfg.campaign
     episodes = expand(campaign)
+    if any(e.controller in RL_CONTROLLERS for e in episodes):
+        from pipelines.setup import plant_setup, with_tuned_baseline
+
+        cfg = with_tuned_baseline(cfg, plant_setup(cfg), run_dir)  # the policies' adapter, as in training
     out_dir = run_dir / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / "episodes.jsonl"
     done = done_keys(jsonl)
+    tuned = None
+    if any(e.controller == TUNED for e in episodes):
+        from pipelines.setup import plant_setup
+        from pipelines.tune_baseline import tune_baseline
+
+        tuned = tune_baseline(cfg, plant_setup(cfg), run_dir)["chosen_dwell_s"]
+        # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
+        done -= {r["key"] for r in load_records(run_dir) if r.get("controller") == TUNED
+                 and r.get("dwell_s") is not None and not math.isclose(r["dwell_s"], tuned)}
     todo = [e for e in episodes if e.key not in done]
     if any(e.controller in RL_CONTROLLERS for e in todo):
         missing = sorted({str(policy_path(run_dir, e.seed)) for e in todo
@@ -167,7 +193,7 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
             if rec["status"] != "ok":
                 tqdm.write(f"episode {rec['key']} failed: {rec['error']}")
 
-        init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json())
+        init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json(), tuned)
         if n_workers == 1:
             _init_worker(*init_args)
             for ep in todo:

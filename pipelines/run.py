@@ -1,7 +1,8 @@
 """`ecoassist run` (`make run`): the main job on the embedded default. Build and check the FMU,
-generate and verify the ECBF C code, draw its feasibility map, evaluate the shipped trained
-policies (or retrain with --train) against the baselines on ARTEMIS Urban for the conscientious
-and the distracted driver, and write the validation report."""
+generate and verify the ECBF C code, draw its feasibility map, tune the baseline's dwell on the
+validation episodes, evaluate the shipped trained policies (or retrain with --train) against the
+baselines on ARTEMIS Urban for the conscientious and the distracted driver, and write the validation
+report."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from ecoassist.io import write_json_atomic
 from pipelines.config import ExperimentConfig
 from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
 from pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
+from pipelines.tune_baseline import TUNING_FILE, tune_baseline
 
 SHIPPED = Path(__file__).resolve().parent / "policies"
 
@@ -87,13 +89,18 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     else:
         campaign = campaign.model_copy(update={"seeds": seeds})
 
+    _stage("baseline: dwell tuned on the validation episodes")
+    tuning = tune_baseline(cfg, setup, run_dir)
+
     _stage("evaluation campaign")
     evaluate(cfg, run_dir, campaign)
 
     checkpoints = {f"seed{s}": {"path": str(policy_path(run_dir, s)), "sha256": sha256_file(policy_path(run_dir, s))}
                    for s in seeds}
-    write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name, "ecbf": ecbf,
-                                                                      "checkpoints": checkpoints}))
+    write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {
+        "run": run_dir.name, "ecbf": ecbf, "checkpoints": checkpoints,
+        "baseline_tuning": {"path": str(run_dir / TUNING_FILE), "chosen_dwell_s": tuning["chosen_dwell_s"],
+                            "sha256": sha256_file(run_dir / TUNING_FILE)}}))
     _stage("report")
     result = write_report(run_dir, report_dir or Path("reports") / run_dir.name)
     print(f"\nreport: {result.html}\n        {result.pdf}\n        {result.junit}")

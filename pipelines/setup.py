@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
+from ecoassist.adapter import PolicyAdapter
 from ecoassist.env import EcoAssistEnv
 from ecoassist.plant import FmuPlant
 from ecoassist.scenario import ScenarioConfig, scenario
@@ -77,7 +78,38 @@ def training_scenario(cfg: ExperimentConfig) -> ScenarioConfig:
     return scenario("conscientious", cycle=t.cycle, step_s=cfg.plant.step_s, initial_gap_m=t.initial_gap_m)
 
 
+def residual_dwell(cfg: ExperimentConfig, spec: VehicleSpec) -> float:
+    """Dwell of the baseline the policy starts from (residual mode: corrects; plain: is cloned from).
+    Unresolved (None), the campaign's continuity dwell; `with_tuned_baseline` resolves it first."""
+    from pipelines.tune_baseline import continuity_dwell
+
+    d = cfg.training.policy.baseline_dwell_s
+    return continuity_dwell(cfg.campaign, spec) if d is None else d
+
+
+def with_tuned_baseline(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path) -> ExperimentConfig:
+    """The config with training.policy.baseline_dwell_s resolved: None becomes the dwell tuned on the
+    validation episodes (pipelines/tune_baseline.py, stored in the run), so training, validation and
+    evaluation all start from the tuned baseline, and the run's config.yaml says which."""
+    p = cfg.training.policy
+    if p.baseline_dwell_s is not None:
+        return cfg
+    from pipelines.tune_baseline import tune_baseline
+
+    dwell = float(tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"])
+    return cfg.model_copy(update={"training": cfg.training.model_copy(
+        update={"policy": p.model_copy(update={"baseline_dwell_s": dwell})})})
+
+
+def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float = 350.0) -> PolicyAdapter:
+    """The policy's adapter of this experiment: the same for training, validation and evaluation."""
+    p = cfg.training.policy
+    return PolicyAdapter(spec, radar_range_m, cfg.training.agent_period, p.mode, p.residual_scale,
+                         residual_dwell(cfg, spec), cfg.plant.step_s)
+
+
 def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_filter, train: bool = True):
+    p = cfg.training.policy
     return EcoAssistEnv(
         plant,
         spec,
@@ -86,6 +118,9 @@ def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_f
         reward=cfg.reward,
         safety_filter=safety_filter,
         agent_period=cfg.training.agent_period,
+        mode=p.mode,
+        residual_scale=p.residual_scale,
+        baseline_dwell_s=residual_dwell(cfg, spec),
     )
 
 

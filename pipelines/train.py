@@ -16,7 +16,16 @@ import gymnasium as gym
 from ecoassist.io import write_json_atomic, write_text_atomic
 from ecoassist.metrics import GALLON_L, MILE_M
 from pipelines.config import ExperimentConfig, dump_config
-from pipelines.setup import make_env, make_filter, manifest, plant_setup, sha256_file
+from pipelines.setup import (
+    make_adapter,
+    make_env,
+    make_filter,
+    manifest,
+    plant_setup,
+    residual_dwell,
+    sha256_file,
+    with_tuned_baseline,
+)
 
 EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "return", "reward_mean", "collision",
                    "distance_km", "fuel_g", "mpg", "interventions", "infeasible", "driver", "mass_kg",
@@ -85,18 +94,17 @@ class TrainingLog(gym.Wrapper):
 
 
 class Validator:
-    """Model selection on the training cycle (never on the evaluation cycle): the deterministic policy
-    drives FTP-75 with a conscientious driver, 7.5 t, level road, filter on; the policy with the best
-    mean reward so far is saved."""
+    """Model selection on the validation episodes (pipelines/validation.py: randomized episodes of the
+    training cycle, never an evaluation cycle), filter on: the deterministic policy drives each through
+    the experiment's adapter; the policy with the best mean reward so far, without a collision, is saved."""
 
     def __init__(self, cfg: ExperimentConfig, setup, policy_path: Path) -> None:
-        from ecoassist.scenario import scenario
+        from pipelines.validation import validation_scenarios
 
         self.cfg, self.setup, self.path = cfg, setup, policy_path
         self.plant = setup.open(instance_name="validation")
         self.filter = make_filter(cfg.ecbf, setup.spec)
-        self.scenario = scenario("conscientious", cycle=cfg.training.cycle, step_s=cfg.plant.step_s,
-                                 initial_gap_m=cfg.training.initial_gap_m)
+        self.scenarios = validation_scenarios(cfg)
         self.best = -math.inf
         self.history: list[dict] = []
 
@@ -105,18 +113,23 @@ class Validator:
         from ecoassist.episode import run_episode
         from ecoassist.world import CarFollowingWorld
 
-        world = CarFollowingWorld(self.plant, self.setup.spec, self.cfg.reward, self.filter)
-        ctl = PolicyController(agent, self.setup.spec, agent_period=self.cfg.training.agent_period)
-        m = run_episode(world, ctl, self.scenario).metrics
-        rec = {"env_steps": agent.env_steps, "reward_mean": m["reward_mean"], "mpg": m["mpg"], "a_rms": m["a_rms"],
-               "collisions": m["collisions"]}
+        # a fresh world per episode, as in the baseline's dwell sweep: the reward's power-reserve
+        # requirement is learnt online, so a shared world would carry one episode into the next
+        spec = self.setup.spec
+        runs = [run_episode(CarFollowingWorld(self.plant, spec, self.cfg.reward, self.filter),
+                            PolicyController(agent, make_adapter(self.cfg, spec, sc.radar_range_m)), sc).metrics
+                for sc in self.scenarios]
+        mean = lambda k: float(sum(m[k] for m in runs) / len(runs))  # noqa: E731
+        rec = {"env_steps": agent.env_steps, "reward_mean": mean("reward_mean"), "mpg": mean("mpg"),
+               "a_rms": mean("a_rms"), "collisions": int(sum(m["collisions"] for m in runs)),
+               "episodes": [{k: m[k] for k in ("reward_mean", "mpg", "a_rms", "collisions")} for m in runs]}
         self.history.append(rec)
-        if m["reward_mean"] > self.best and not m["collisions"]:
-            self.best = m["reward_mean"]
-            agent.save(self.path)
+        if rec["reward_mean"] > self.best and not rec["collisions"]:
+            self.best = rec["reward_mean"]
+            agent.save(self.path, include_demos=False)
             rec["kept"] = True
-        print(f"validation at {agent.env_steps} steps: reward {m['reward_mean']:.4f}, MPG {m['mpg']:.2f}, "
-              f"a_rms {m['a_rms']:.3f}{' (best, kept)' if rec.get('kept') else ''}", flush=True)
+        print(f"validation at {agent.env_steps} steps: reward {rec['reward_mean']:.4f}, MPG {rec['mpg']:.2f}, "
+              f"a_rms {rec['a_rms']:.3f}{' (best, kept)' if rec.get('kept') else ''}", flush=True)
 
 
 def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_steps: int | None = None,
@@ -131,8 +144,9 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     seed = cfg.training.seed if seed is None else seed
     total = cfg.training.total_steps if total_steps is None else total_steps
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
     setup = plant_setup(cfg)
+    cfg = with_tuned_baseline(cfg, setup, run_dir)
+    write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
     plant = setup.open(instance_name=f"train-seed{seed}")
     env = TrainingLog(make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec)),
                       run_dir / "train" / f"seed{seed}" / "episodes.csv")
@@ -145,15 +159,19 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     t0 = time.perf_counter()
     ws = cfg.training.warm_start
     warm = None
-    if ws.enabled and agent.env_steps == 0:
+    fresh = agent.env_steps == 0
+    if fresh and cfg.training.policy.mode == "residual":
+        from pipelines.warm_start import start_at_baseline
+
+        start_at_baseline(agent, ws.follow_probability)
+    if ws.enabled and fresh:
         from pipelines.warm_start import warm_start
 
-        dwell = cfg.campaign.baseline_dwell_s
-        dwell = max(2.0, 2.0 * setup.spec.shift_time_s) if dwell is None else dwell
-        warm = warm_start(agent, env, setup.spec, dwell, ws.clone_steps, ws.critic_steps, seed, progress,
-                          ws.clone_epochs)
-        print(f"warm start: cloned {ws.clone_steps} baseline steps (loss {warm['bc_loss']:.3f}), "
-              f"{ws.critic_steps} critic-only steps")
+        warm = warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), ws.clone_steps, ws.critic_steps,
+                          seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos)
+        print(f"warm start: {ws.clone_steps} baseline steps ({warm['demos']} kept as demonstrations"
+              + (f", cloned, loss {warm['bc_loss']:.3f}" if "bc_loss" in warm else "")
+              + f"), {ws.critic_steps} critic-only steps", flush=True)
     policy = run_dir / "policies" / f"seed{seed}.pt"
     validator = Validator(cfg, setup, policy) if cfg.training.validate_every else None
     if validator is not None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from ecoassist.plant.base import PlantInfo
 from models.parameters import TruckParameters
-from models.truck import PARAM_NAMES, TruckModel, param_values
+from models.truck import INPUT_NAMES, PARAM_NAMES, TruckModel, param_values
 
 
 @dataclass
@@ -49,6 +49,7 @@ class ReferencePlant:
         self._rtol = rtol
         self._integrators: dict[float, ca.Function] = {}
         self._ratios = self.model.total_ratios()
+        self._launch_gear_max = self.model.launch_gear_max
         self.info = PlantInfo(name="CasADi reference", n_gears=params.n_gears, step_size_s=step_size)
         self.outputs = ReferenceOutputs()
         self.reset()
@@ -93,7 +94,7 @@ class ReferencePlant:
         while remaining > 0:
             engaged = 0.0 if self._shift_left > 0 else 1.0
             chunk = min(remaining, self._shift_left) if self._shift_left > 0 else remaining
-            u = [wheel_torque_request, road_grade, self._ratios[self._gear - 1], engaged]
+            u = self._inputs(wheel_torque_request, road_grade, engaged)
             self._x = self._integrate(u, chunk * self._h_int)
             self._x[0] = max(self._x[0], 0.0)
             self._shift_left = max(0, self._shift_left - chunk)
@@ -102,20 +103,26 @@ class ReferencePlant:
         self._update_outputs(wheel_torque_request, road_grade, (self._x[0] - v0) / self.step_size)
         return self.outputs
 
+    def _inputs(self, torque: float, grade: float, engaged: float) -> list[float]:
+        """The model's inputs (INPUT_NAMES), as the FMU runtime's current_inputs sets them."""
+        launch_gear = 1.0 if self._gear <= self._launch_gear_max else 0.0
+        return [torque, grade, self._ratios[self._gear - 1], engaged, launch_gear]
+
     def _integrate(self, u: list[float], duration: float) -> np.ndarray:
         """CVODES over `duration` with the inputs held (one integrator per distinct duration)."""
         key = round(duration, 12)
         if key not in self._integrators:
             x = ca.MX.sym("x", len(self.model.state_names))
-            up = ca.MX.sym("up", 4 + len(PARAM_NAMES))
-            dae = {"x": x, "p": up, "ode": self.model.ode(x, up[:4], up[4:])}
+            n_u = len(INPUT_NAMES)
+            up = ca.MX.sym("up", n_u + len(PARAM_NAMES))
+            dae = {"x": x, "p": up, "ode": self.model.ode(x, up[:n_u], up[n_u:])}
             opts = {"abstol": 1e-12, "reltol": self._rtol, "max_num_steps": 100000}
             self._integrators[key] = ca.integrator("reference", "cvodes", dae, 0.0, duration, opts)
         p = np.concatenate([u, self._p])
         return np.array(self._integrators[key](x0=self._x, p=p)["xf"]).ravel()
 
     def _update_outputs(self, torque: float, grade: float, accel: float) -> None:
-        u = [torque, grade, self._ratios[self._gear - 1], 0.0 if self._shift_left > 0 else 1.0]
+        u = self._inputs(torque, grade, 0.0 if self._shift_left > 0 else 1.0)
         y = np.array(self.model.outputs(self._x, u, self._p)).ravel()
         o = self.outputs
         o.vehicle_speed, o.distance, o.fuel_mass = float(self._x[0]), float(self._x[1]), float(self._x[2])

@@ -94,6 +94,20 @@ class TrainCurve:
 
 
 @dataclass
+class DwellSweep:
+    """The anti-chatter baseline's dwell swept on the validation episodes (baseline_tuning.json): means
+    over the episodes per dwell; `chosen_s` the dwell baseline_tuned_ecbf runs with."""
+
+    dwell_s: np.ndarray
+    reward: np.ndarray
+    mpg: np.ndarray
+    a_rms: np.ndarray
+    chosen_s: float | None
+    continuity_s: float | None
+    caption: str
+
+
+@dataclass
 class Content:
     title: str
     run_name: str
@@ -116,6 +130,10 @@ class Content:
     episodes: Table
     foreign: list[tuple[str, Table]] = field(default_factory=list)  # (subheading, table) for a foreign FMU
     identification_png: bytes | None = None
+    dwell_sweep: DwellSweep | None = None
+    dwell_table: Table | None = None
+    dwell_missing: str = ""  # why there is no sweep to show, empty when there is one
+    ablation: Table | None = None  # the training recipe's ablation, when the run has one
 
     @property
     def counts(self) -> dict[str, int]:
@@ -175,26 +193,32 @@ def _requirements(verdicts: list[Verdict]) -> Table:
 
 def _table2(run: RunData) -> Table:
     cond = pick_condition(run, "conscientious")
-    cols = ["Metric", "Paper: IDM only", "Paper: RL-ECBF", "Ours: baseline", "Ours: baseline_dwell", "Ours: rl_ecbf"]
+    cols = ["Metric", "Paper: IDM only", "Paper: RL-ECBF", "Ours: baseline", "Ours: baseline_dwell",
+            "Ours: baseline_tuned_ecbf", "Ours: rl_ecbf"]
     if cond is None:
-        rows = [[label, *PAPER_TABLE2[k], "MISSING", "MISSING", "MISSING"] for k, label in TABLE2_ROWS]
+        rows = [[label, *PAPER_TABLE2[k], "MISSING", "MISSING", "MISSING", "MISSING"] for k, label in TABLE2_ROWS]
         return Table(cols, rows, caption="Conscientious driver: no evaluation episodes (MISSING).")
     rows = []
     n_seeds = 0
     for k, label in TABLE2_ROWS:
-        b, d, r = (stat(run, c, "conscientious", cond, k) for c in ("baseline", "baseline_dwell", "rl_ecbf"))
+        b, d, t, r = (stat(run, c, "conscientious", cond, k)
+                      for c in ("baseline", "baseline_dwell", "baseline_tuned_ecbf", "rl_ecbf"))
         n_seeds = max(n_seeds, r.n)
-        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), r.text()])
-        if k == "mpg":  # the paper quotes the MPG change; ours against both baselines
+        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), t.text(), r.text()])
+        if k == "mpg":  # the paper quotes the MPG change; ours against the baselines
             rows.append(["MPG change", "–", "+6.34 % vs IDM only", "–",
                          f"{pct(pct_change(d.mean, b.mean))} vs baseline",
+                         f"{pct(pct_change(t.mean, b.mean))} vs baseline",
                          f"{pct(pct_change(r.mean, b.mean))} vs baseline, {pct(pct_change(r.mean, d.mean))} vs "
-                         "baseline_dwell"])
+                         f"baseline_dwell, {pct(pct_change(r.mean, t.mean))} vs baseline_tuned_ecbf"])
     ps = run.parameter_set
     note = {"paper": " Parameter set `paper` (C_d = 0.08 as printed), as in the paper.",
             "realistic": " Parameter set `realistic` (C_d = 0.63): absolute MPG is not comparable with the paper's."}
+    chosen = (run.baseline_tuning or {}).get("chosen_dwell_s")
+    tuned = (f" baseline_tuned_ecbf: the dwell chosen on the validation episodes ({gnum(chosen)} s), behind the "
+             "ECBF." if isinstance(chosen, int | float) else "")
     cap = (f"Conscientious driver, {condition_label(cond)}. rl_ecbf: mean ± sample std over {n_seeds} seed(s); "
-           f"baselines are deterministic (one episode).{note.get(ps or '', '')}")
+           f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}")
     return Table(cols, rows, caption=cap)
 
 
@@ -269,13 +293,33 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
                      num(mpg10), count(kept["env_steps"]) if kept else "–",
                      num(kept["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),
                      short_hash(sm.get("policy_sha256"))])
+    tuned = _tuned_validation_reward(run)
+    ref = (f" The tuned baseline (baseline_tuned_ecbf) scores {tuned:.4f} on the same validation episodes."
+           if tuned is not None else "")
     table = Table(["Seed", "Episodes", "Agent steps", "Collisions", "MPG (last 10 ep.)", "Kept at step",
                    "Validation reward", "Wall time (s)", "Policy sha256"], rows,
-                  caption="The evaluated policy of each seed is the one with the best validation reward: "
-                          "FTP-75 (the training cycle, never the evaluation cycle), conscientious driver, "
-                          "7.5 t, level road, ECBF on, checked after every training episode.")
+                  caption="The evaluated policy of each seed is the one with the best mean validation reward on "
+                          "the validation episodes (randomized episodes of the training cycle, never an "
+                          "evaluation cycle, one per mass of training.validation; ECBF on), checked after "
+                          "every training episode." + ref)
     missing = "" if curves else "MISSING: no training episode logs (train/seed*/episodes.csv)."
     return curves, table, missing
+
+
+def _tuned_validation_reward(run: RunData) -> float | None:
+    t = run.baseline_tuning or {}
+    rows = [r for r in t.get("rows", []) if r.get("dwell_s") == t.get("chosen_dwell_s")]
+    return float(rows[0]["reward_mean"]) if rows else None
+
+
+def _ablation(run: RunData) -> Table | None:
+    a = run.ablation
+    if not a or not a.get("rows"):
+        return None
+    return Table(list(a["columns"]), [[str(x) for x in r] for r in a["rows"]],
+                 caption="Ablation of the training recipe (ecoassist results --ablation): each row one recipe, "
+                         "mean ± std over its seeds of the kept policy's validation reward, its margin over "
+                         "the tuned baseline's, and rl_ecbf on ARTEMIS Urban (conscientious, 7.5 t).")
 
 
 def _fmu_check(run: RunData) -> tuple[Table | None, Table | None]:
@@ -323,6 +367,50 @@ def _episodes(run: RunData) -> Table:
                  status_col=1, caption=cap)
 
 
+def _num(x: Any) -> float:
+    try:
+        return float(x)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _dwell_sweep(run: RunData) -> tuple[DwellSweep | None, Table | None, str]:
+    bt = run.baseline_tuning
+    if bt is None:
+        return None, None, ("MISSING: no baseline dwell sweep (baseline_tuning.json; `ecoassist tune-baseline` "
+                            "or `ecoassist run`).")
+    rows = sorted((r for r in bt.get("rows") or [] if isinstance(r, dict) and math.isfinite(_num(r.get("dwell_s")))),
+                  key=lambda r: _num(r["dwell_s"]))
+    if not rows:
+        return None, None, "ERROR: baseline_tuning.json holds no sweep rows."
+    chosen, cont = _num(bt.get("chosen_dwell_s")), _num(bt.get("continuity_dwell_s"))
+    chosen_s = chosen if math.isfinite(chosen) else None
+    cont_s = cont if math.isfinite(cont) else None
+
+    def col(k: str) -> np.ndarray:
+        return np.array([_num(r.get(k)) for r in rows])
+
+    dwell = col("dwell_s")
+    val = bt.get("validation") if isinstance(bt.get("validation"), dict) else {}
+    masses = ", ".join(gnum(_num(m)) for m in val.get("masses_kg") or []) or "?"
+    caption = (f"The anti-chatter baseline behind the ECBF, each dwell driving the validation episodes "
+               f"({val.get('cycle', '?')}, randomized, {masses} kg, driver {val.get('driver') or 'randomized'}, "
+               f"seed {val.get('seed', '?')}; never an evaluation cycle); means over the episodes. Chosen: "
+               f"{gnum(chosen_s) + ' s' if chosen_s is not None else 'MISSING'} (best mean validation reward), "
+               f"evaluated as baseline_tuned_ecbf; baseline_ecbf keeps "
+               f"{gnum(cont_s) + ' s' if cont_s is not None else 'its dwell'} for continuity.")
+    table_rows = []
+    for r, d in zip(rows, dwell, strict=True):
+        note = [x for x, v in (("chosen", chosen_s), ("baseline_ecbf", cont_s))
+                if v is not None and math.isclose(d, v)]
+        table_rows.append([gnum(float(d)), num(_num(r.get("reward_mean")), 4), num(_num(r.get("mpg"))),
+                           num(_num(r.get("a_rms")), 3), count(r.get("collisions")), ", ".join(note) or "–"])
+    table = Table(["Dwell (s)", "Validation reward", "MPG", "a_rms (m/s²)", "Collisions", "Note"], table_rows,
+                  caption=caption)
+    sweep = DwellSweep(dwell, col("reward_mean"), col("mpg"), col("a_rms"), chosen_s, cont_s, caption)
+    return sweep, table, ""
+
+
 def _foreign(run: RunData) -> list[tuple[str, Table]]:
     """A foreign FMU: its identity, the signal map, the identification fits and the robust margin."""
     fr = run.foreign
@@ -349,6 +437,7 @@ def _foreign(run: RunData) -> list[tuple[str, Table]]:
 def build(run: RunData, verdicts: list[Verdict]) -> Content:
     curves, train_table, train_missing = _training(run)
     fmu_rows, fmu_info = _fmu_check(run)
+    sweep, sweep_table, sweep_missing = _dwell_sweep(run)
     figures = [_episode_figure(run, "distracted", "Fig. 3 — distracted driver"),
                _episode_figure(run, "conscientious", "Fig. 4 — conscientious driver")]
     return Content(
@@ -373,4 +462,8 @@ def build(run: RunData, verdicts: list[Verdict]) -> Content:
         episodes=_episodes(run),
         foreign=_foreign(run),
         identification_png=run.identification_png,
+        dwell_sweep=sweep,
+        dwell_table=sweep_table,
+        dwell_missing=sweep_missing,
+        ablation=_ablation(run),
     )

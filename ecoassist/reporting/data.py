@@ -16,13 +16,14 @@ import yaml
 
 Trace = dict[str, np.ndarray]
 
-CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl")
-FILTERED = ("baseline_ecbf", "rl_ecbf")
+CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
+FILTERED = ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf")
 UNFILTERED = ("baseline", "baseline_dwell", "rl")
 CONTROLLER_LABELS = {
     "baseline": "baseline (IDM only, literal)",
     "baseline_dwell": "baseline_dwell (2 s dwell)",
     "baseline_ecbf": "baseline_ecbf (dwell + ECBF)",
+    "baseline_tuned_ecbf": "baseline_tuned_ecbf (dwell tuned on validation + ECBF)",
     "rl_ecbf": "rl_ecbf (MPO + ECBF)",
     "rl": "rl (MPO, no filter)",
 }
@@ -102,6 +103,8 @@ class RunData:
     feasibility_png: bytes | None = None
     foreign: dict[str, Any] | None = None  # plant/foreign.json: only for a foreign (OEM) FMU
     identification_png: bytes | None = None
+    baseline_tuning: dict[str, Any] | None = None  # baseline_tuning.json: the dwell sweep on validation episodes
+    ablation: dict[str, Any] | None = None  # ablation.json: the training recipe's ablation (`ecoassist results`)
     train: list[TrainSeed] = field(default_factory=list)
     episodes: list[Episode] = field(default_factory=list)
     torn_lines: int = 0
@@ -307,6 +310,10 @@ def load_run(run_dir: Path) -> RunData:
         run.foreign = read("plant/foreign.json", json_dict)
         if (run_dir / "plant" / "identification.png").exists():
             run.identification_png = read("plant/identification.png", lambda p: p.read_bytes())
+
+    run.baseline_tuning = read("baseline_tuning.json", json_dict)
+    if (run_dir / "ablation.json").exists():
+        run.ablation = read("ablation.json", json_dict)
 
     train_dir = run_dir / "train"
     seed_dirs = sorted((p for p in train_dir.glob("seed*") if p.is_dir() and _seed_of(p) is not None),

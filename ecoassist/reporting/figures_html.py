@@ -7,7 +7,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from ecoassist.reporting.content import EpisodeFigure, TrainCurve
+from ecoassist.reporting.content import DwellSweep, EpisodeFigure, TrainCurve
 from ecoassist.reporting.data import Trace, numeric
 from ecoassist.reporting.style import BASE_COLOR, MAIN_COLORS, SEED_COLORS
 
@@ -124,4 +124,27 @@ def training_figure(curves: list[TrainCurve]) -> str:
     fig.update_layout(height=940, template="plotly_white", font=_FONT, hovermode="x unified",
                       margin={"l": 70, "r": 30, "t": 40, "b": 50})
     fig.update_annotations(font={"size": 13}, xanchor="left", x=0)
+    return _div(fig)
+
+
+def dwell_sweep_figure(sw: DwellSweep) -> str:
+    panels = (("reward", "validation reward"), ("mpg", "MPG"), ("a_rms", "a_rms (m/s²)"))
+    fig = make_subplots(rows=1, cols=3, horizontal_spacing=0.08, subplot_titles=[t for _, t in panels])
+    chosen = np.isclose(sw.dwell_s, sw.chosen_s) if sw.chosen_s is not None else np.zeros(len(sw.dwell_s), bool)
+    for j, (attr, label) in enumerate(panels, start=1):
+        y = np.asarray(getattr(sw, attr), dtype=float)
+        fig.add_trace(go.Scatter(x=sw.dwell_s, y=y, name=label, mode="lines+markers", showlegend=False,
+                                 line={"color": MAIN_COLORS["speed"], "width": 1.5}, marker={"size": 6},
+                                 hovertemplate="dwell %{x:g} s: %{y:.4g}<extra></extra>"), row=1, col=j)
+        if chosen.any():
+            fig.add_trace(go.Scatter(x=sw.dwell_s[chosen], y=y[chosen], mode="markers",
+                                     name=f"chosen: {sw.chosen_s:g} s", showlegend=j == 1, hoverinfo="skip",
+                                     marker={"size": 14, "color": "rgba(0,0,0,0)",
+                                             "line": {"color": "#d62728", "width": 2}}), row=1, col=j)
+        if sw.continuity_s is not None:
+            fig.add_vline(x=sw.continuity_s, line={"color": BASE_COLOR, "dash": "dot", "width": 1}, row=1, col=j)
+        fig.update_xaxes(title_text="dwell (s)", row=1, col=j)
+    fig.update_layout(height=380, template="plotly_white", font=_FONT, hovermode="closest",
+                      legend={"orientation": "h", "y": -0.25}, margin={"l": 60, "r": 20, "t": 40, "b": 60})
+    fig.update_annotations(font={"size": 13}, xanchor="left")
     return _div(fig)

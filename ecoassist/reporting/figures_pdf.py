@@ -10,7 +10,7 @@ import matplotlib as mpl
 import numpy as np
 from matplotlib.figure import Figure
 
-from ecoassist.reporting.content import EpisodeFigure, TrainCurve
+from ecoassist.reporting.content import DwellSweep, EpisodeFigure, TrainCurve
 from ecoassist.reporting.data import Trace, numeric
 from ecoassist.reporting.style import BASE_COLOR, MAIN_COLORS, SEED_COLORS
 
@@ -136,6 +136,32 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
             ax.tick_params(labelbottom=False)
         val_ax.set_ylabel("validation reward")
         val_ax.set_xlabel("agent step")
+    return fig
+
+
+SWEEP_PANELS = (("reward", "validation reward"), ("mpg", "MPG"), ("a_rms", "a_rms (m/s²)"))
+
+
+def dwell_sweep_figure(sw: DwellSweep, title: str) -> Figure:
+    """Validation reward, MPG and a_rms against the baseline's dwell; ringed: the chosen dwell, dotted:
+    baseline_ecbf's (continuity)."""
+    with mpl.rc_context(RC):
+        fig = _frame(title, sw.caption + " Ringed: the chosen dwell; dotted line: baseline_ecbf's dwell.")
+        axs = fig.subplots(1, 3, gridspec_kw={"left": 0.07, "right": 0.97, "top": 0.86, "bottom": 0.3,
+                                              "wspace": 0.3})
+        chosen = np.isclose(sw.dwell_s, sw.chosen_s) if sw.chosen_s is not None else np.zeros(len(sw.dwell_s), bool)
+        for ax, (attr, label) in zip(axs, SWEEP_PANELS, strict=True):
+            y = getattr(sw, attr)
+            ax.plot(sw.dwell_s, y, color=MAIN_COLORS["speed"], marker="o", ms=4)
+            if chosen.any():
+                ax.plot(sw.dwell_s[chosen], y[chosen], "o", mfc="none", mec="#d62728", ms=11, mew=1.5,
+                        label=f"chosen: {sw.chosen_s:g} s")
+            if sw.continuity_s is not None:
+                ax.axvline(sw.continuity_s, color=BASE_COLOR, ls=":", lw=1,
+                           label=f"baseline_ecbf: {sw.continuity_s:g} s")
+            ax.set_xlabel("dwell (s)")
+            ax.set_title(label, loc="left")
+        axs[0].legend(loc="best", frameon=False)
     return fig
 
 

@@ -16,7 +16,8 @@ from ecoassist.reporting.requirements import STATUSES
 from ecoassist.reporting.style import CSS, STATUS_COLORS
 
 SECTIONS = (("cover", "Provenance"), ("requirements", "Requirements"), ("table2", "Table 2"),
-            ("fig3", "Fig. 3"), ("fig4", "Fig. 4"), ("training", "Training"), ("ecbf", "ECBF"),
+            ("fig3", "Fig. 3"), ("fig4", "Fig. 4"), ("training", "Training"), ("tuning", "Baseline tuning"),
+            ("ecbf", "ECBF"),
             ("fmu", "FMU check"), ("episodes", "Episodes"), ("inputs", "Inputs"))
 FOREIGN = ("foreign", "Foreign FMU")
 
@@ -100,9 +101,20 @@ def _training(c: Content) -> str:
     tab = table(c.training_table) if c.training_table.rows else ""
     cap = ('<p class="caption">Per training seed: episode return, MPG and cumulative collisions (the ECBF is on '
            'during training). Dashed: the first MPO episode; before it the warm start (baseline driving for '
-           'cloning, then the cloned policy with critic-only updates). Bottom: validation reward (FTP-75, '
-           'deterministic policy) over agent steps; ringed: the policy kept.</p>') if c.training else ""
-    return fig + cap + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds."))
+           'cloning, then the starting policy with critic-only updates). Bottom: mean validation reward '
+           '(randomized training-cycle episodes, deterministic policy) over agent steps; ringed: the policy kept.</p>') if c.training else ""
+    abl = "<h3>Ablation of the training recipe</h3>" + table(c.ablation) if c.ablation is not None else ""
+    return fig + cap + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds.")) + abl
+
+
+def _dwell(c: Content) -> str:
+    if c.dwell_missing:
+        return missing(c.dwell_missing)
+    sweep = c.dwell_sweep
+    fig = _guarded(lambda: figures_html.dwell_sweep_figure(sweep)) if sweep is not None else ""
+    cap = ('<p class="caption">Ringed: the chosen dwell; dotted line: baseline_ecbf\'s dwell.</p>'
+           if sweep is not None else "")
+    return fig + cap + (table(c.dwell_table) if c.dwell_table is not None else "")
 
 
 def _ecbf(c: Content) -> str:
@@ -150,6 +162,7 @@ def render(c: Content) -> str:
         _section("fig3", f"4a. {c.figures[0].title}", _figure(c.figures[0])),
         _section("fig4", f"4b. {c.figures[1].title}", _figure(c.figures[1])),
         _section("training", "5. Training", _training(c)),
+        _section("tuning", "5b. Baseline dwell tuned on the validation episodes", _dwell(c)),
         _section("ecbf", "6. ECBF safety filter", _ecbf(c)),
         _section("fmu", "7. FMU check", _fmu(c)),
         *([_section("foreign", "7b. Foreign FMU: signal map, identification, robust margin", _foreign(c))]

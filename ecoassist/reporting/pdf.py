@@ -247,7 +247,7 @@ def render(c: Content) -> bytes:
         f.heading("Requirements")
         f.table(c.requirements, [0.35, 3.0, 0.7, 6.0], size=7.5)
         f.heading("Paper Table 2 beside ours")
-        f.table(c.table2, [1.1, 1.1, 1.1, 1.2, 1.3, 2.6], size=8)
+        f.table(c.table2, [1.1, 1.1, 1.1, 1.2, 1.3, 1.3, 2.9], size=8)
 
         for fc in c.figures:
             _figure_or_missing(f, fc)
@@ -259,6 +259,19 @@ def render(c: Content) -> bytes:
             f.missing(c.training_missing)
         if c.training_table.rows:
             f.table(c.training_table, [0.5, 0.9, 1.0, 0.9, 1.1, 1.0, 1.1, 1.0, 2.0], mono_cols=(8,))
+        if c.ablation is not None:
+            f.heading("Ablation of the training recipe")
+            f.table(c.ablation, [2.6] + [1.2] * (len(c.ablation.columns) - 1), size=7)
+
+        sweep = c.dwell_sweep
+        if sweep is not None:
+            title = "Baseline dwell tuned on the validation episodes"
+            _figure_page(f, title, lambda: figures_pdf.dwell_sweep_figure(sweep, title))
+        f.heading("Baseline dwell sweep")
+        if c.dwell_missing:
+            f.missing(c.dwell_missing)
+        if c.dwell_table is not None:
+            f.table(c.dwell_table, [0.8, 1.2, 0.8, 1.0, 0.8, 1.6])
 
         if c.feasibility_png:
             f.new_page()

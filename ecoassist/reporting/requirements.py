@@ -157,13 +157,14 @@ def _r6_filter_prevents(run: RunData) -> Outcome:
     statuses, parts = [], []
     for c in conds:
         by = {k: _split(run.select(controller=k, driver="distracted", condition=c))
-              for k in ("baseline", "baseline_dwell", "rl", "baseline_ecbf", "rl_ecbf")}
+              for k in ("baseline", "baseline_dwell", "rl", *FILTERED)}
         filt_ok = [e for k in FILTERED for e in by[k][0]]
         unf_ok = [e for k in ("baseline_dwell", "rl") for e in by[k][0]]
         errors = [e for k in ("baseline_dwell", "rl", *FILTERED) for e in by[k][1]]
         filt_hit = [e for e in filt_ok if e.collided]
         unf_hit = [e for e in unf_ok if e.collided]
-        lacking = [k for k in FILTERED if not by[k][0]] + ([] if unf_ok else ["baseline_dwell/rl"])
+        # the tuned baseline is judged where it ran, but older campaigns without it are not incomplete
+        lacking = [k for k in ("baseline_ecbf", "rl_ecbf") if not by[k][0]] + ([] if unf_ok else ["baseline_dwell/rl"])
         if filt_hit:
             s = FAIL
         elif lacking:

@@ -69,7 +69,9 @@ campaign:
   drivers:
     - {name: conscientious, initial_gap_m: 20}
     - {name: distracted, initial_gap_m: 350}
-  controllers: [baseline, baseline_dwell, baseline_ecbf, rl_ecbf, rl]
+  # baseline_tuned_ecbf: the anti-chatter baseline with its dwell chosen on the validation episodes
+  # (`ecoassist tune-baseline`, runs/<name>/baseline_tuning.json), behind the same filter as baseline_ecbf
+  controllers: [baseline, baseline_dwell, baseline_ecbf, baseline_tuned_ecbf, rl_ecbf, rl]
   seeds: [0, 1, 2]
-  baseline_dwell_s: null     # anti-chatter baseline: max(2 s, 2 x shift time) = 2 s here
+  baseline_dwell_s: null     # baseline_dwell / baseline_ecbf (continuity): max(2 s, 2 x shift time) = 2 s here
   workers: 2

@@ -116,3 +116,61 @@ def test_brake_limit(plant):
     drive_to(plant, 8.0, 5)
     o = plant.step(-1e6, 5)
     assert o.wheel_torque == pytest.approx(-M * 5.0 * RW + o.engine_torque * RATIOS[4] / ETA)
+
+
+def stop_in(plant, gear):
+    """Drive into `gear` (clutch locked), then brake to a standstill holding it."""
+    o = drive_to(plant, RATIOS_LOCK_SPEED[gear - 1] * 1.3, gear)
+    while o.vehicle_speed > 0.0:
+        v0 = o.vehicle_speed
+        o = plant.step(-20000.0, gear)
+        assert o.vehicle_speed < v0 or o.vehicle_speed == 0.0  # braking works with the clutch open too
+    return o
+
+
+RATIOS_LOCK_SPEED = 600 * RPM_TO_RADPS * RW / RATIOS  # speed below which each gear's clutch slips
+
+
+def test_launch_gear_max_is_a_derived_parameter(truck_fmu):
+    from fmpy import read_model_description
+
+    var = {v.name: v for v in read_model_description(str(truck_fmu)).modelVariables}["launch_gear_max"]
+    assert var.causality == "parameter" and var.type == "Integer" and int(var.start) == 4
+
+
+def test_no_launch_in_a_gear_above_the_launch_gear(plant):
+    """Stopped in 7th, the clutch stays open: full traction moves nothing and costs idle fuel; downshifts
+    are accepted one at a time, and the truck launches once 4th (launch_gear_max) is engaged."""
+    o = stop_in(plant, 7)
+    assert o.gear == 7
+    for _ in range(10):
+        o = plant.step(1e6, 7)
+    assert o.vehicle_speed == 0.0 and o.wheel_torque == 0.0 and o.engine_torque == 0.0
+    assert o.fuel_rate == pytest.approx(508 / 3600, abs=1e-12)
+    for gear in (6, 5):
+        o = plant.step(1e6, gear)
+        assert o.gear == gear and not o.gear_refused
+        while o.shift_in_progress:
+            o = plant.step(1e6, gear)
+        o = plant.step(1e6, gear)
+        assert o.vehicle_speed == 0.0 and o.wheel_torque == 0.0
+    o = plant.step(1e6, 4)
+    while o.shift_in_progress:
+        o = plant.step(1e6, 4)
+    o = plant.step(1e6, 4)
+    assert o.vehicle_speed > 0.0
+    assert o.wheel_torque == pytest.approx(np.interp(600, FULL_LOAD[:, 0], FULL_LOAD[:, 1]) * RATIOS[3] * ETA)
+
+
+def test_a_slipping_gear_above_the_launch_gear_is_refused_and_flagged(plant):
+    o = stop_in(plant, 3)
+    o = plant.step(1e6, 6)  # an upshift into a gear whose clutch would slip: never a launch gear
+    assert o.gear == 3 and o.gear_refused and o.vehicle_speed > 0.0  # 3rd launches meanwhile
+
+
+def test_the_clutch_opens_when_slowing_below_the_lock_speed_in_a_high_gear(plant):
+    o = drive_to(plant, RATIOS_LOCK_SPEED[5] + 0.3, 6)
+    while o.engine_speed > 600 * RPM_TO_RADPS:
+        o = plant.step(-3000.0, 6)
+    o = plant.step(1e6, 6)  # below 6th's lock speed: traction request, no traction
+    assert o.wheel_torque == 0.0 and o.vehicle_acceleration < 0.0

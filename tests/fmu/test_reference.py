@@ -47,3 +47,32 @@ def test_fmu_matches_casadi_reference_integration(truck_fmu, paper_params):
         assert shifts > 50
         assert dv < SPEED_TOL_MPS and dd < DISTANCE_TOL_REL * b.distance
         assert abs(a.fuel_mass - b.fuel_mass) < FUEL_TOL_REL * b.fuel_mass
+
+
+def test_fmu_matches_reference_through_the_launch_gear_rule(truck_fmu, paper_params):
+    """Slowing to a stop in 7th (the clutch opens below its lock speed), a launch attempt in 7th that
+    moves nothing, a refused upshift, downshifts to 4th and the launch: FMU and reference agree on
+    gears, flags, speed and torque."""
+    ref = ReferencePlant(paper_params)
+    with FmuPlant(truck_fmu) as fmu:
+        o, plan, gear = fmu.reset(vehicle_mass=7500.0), [], 1
+        while not (o.gear == 7 and o.vehicle_speed > 5.0):  # up through the gears at 1500 rpm
+            if gear < 7 and o.engine_speed > 157.0 and not o.shift_in_progress:
+                gear += 1
+            plan.append((6000.0, gear))
+            o = fmu.step(*plan[-1])
+            assert len(plan) < 1000
+        plan += [(-4000.0, 7)] * 120 + [(1e6, 7)] * 10 + [(1e6, 9)] * 2  # stop in 7th, try to launch, upshift
+        plan += [(1e6, 6)] * 12 + [(1e6, 5)] * 12 + [(1e6, 4)] * 40  # down to the launch gear
+        fmu.reset(vehicle_mass=7500.0)
+        ref.reset(vehicle_mass=7500.0)
+        opened = launched = refused = False
+        for torque, gear in plan:
+            a, b = fmu.step(torque, gear), ref.step(torque, gear)
+            assert (a.gear, a.shift_in_progress, a.gear_refused) == (b.gear, b.shift_in_progress, b.gear_refused)
+            assert abs(a.vehicle_speed - b.vehicle_speed) < SPEED_TOL_MPS
+            assert abs(a.wheel_torque - b.wheel_torque) < 1.0
+            opened |= a.gear == 7 and torque > 0 and a.wheel_torque == 0.0 and not a.shift_in_progress
+            launched |= a.gear == 4 and a.vehicle_speed > 0.5
+            refused |= a.gear_refused
+        assert opened and launched and refused

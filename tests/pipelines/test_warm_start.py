@@ -1,5 +1,6 @@
 """Warm start: the cloned dataset is the baseline's torque and fuel-optimal gear steps in the env's
-action space, and behaviour cloning makes the actor reproduce them."""
+action space, behaviour cloning makes the actor reproduce them (the mean only: the std keeps
+exploring), and the baseline's steps are kept as demonstrations."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from ecoassist.plant import FmuPlant
 from ecoassist.scenario import Randomization, scenario
 from ecoassist.vehicle import VehicleSpec
 from pipelines.train import TrainingLog
-from pipelines.warm_start import behaviour_clone, clone_dataset
+from pipelines.warm_start import DETERMINISTIC_LOG_MU, add_demonstrations, baseline_demonstrations, behaviour_clone
 
 
 def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
@@ -23,22 +24,29 @@ def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
     spec = VehicleSpec.from_parameters(paper_params)
     with FmuPlant(truck_fmu) as plant:
         env = EcoAssistEnv(plant, spec, scenario(cycle="nycc"), Randomization(), agent_period=5)
-        obs, u, g, mask = clone_dataset(env, BaselineController(spec, 2.0, step_s=0.5), 600)
-        assert obs.shape == (600, 9) and u.shape == (600, 1)
+        demos = baseline_demonstrations(env, BaselineController(spec, 2.0, step_s=0.5), 600)
+        obs, u, g, mask = (torch.as_tensor(x) for x in (demos.obs, demos.u, demos.label, demos.mask))
+        assert obs.shape == (600, 11) and u.shape == (600, 1)
         assert bool(mask[torch.arange(600), g].all())  # every cloned gear option is allowed where it was taken
         assert (g != 1).any() and u.abs().max() < 3.0  # some shifts; atanh of |u| <= 0.995
         agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(hidden_sizes=(64, 64), batch_size=32,
                                                                             retrace_steps=5))
-        before = (agent.actor(obs, mask).mean - u).abs().mean().item()
-        behaviour_clone(agent, (obs, u, g, mask), batch=64)
+        p0 = agent.actor(obs, mask)
+        before = (p0.mean - u).abs().mean().item()
+        behaviour_clone(agent, demos, batch=64)
         p = agent.actor(obs, mask)
         after = (p.mean - u).abs().mean().item()
         assert after < 0.5 * before
+        assert torch.allclose(p.std, p0.std, atol=0.01)  # the std head was not fitted (mean-only clone)
         predicted = p.logits.argmax(-1)
         hold_share = (g == 1).float().mean()
         assert (predicted == g).float().mean() > hold_share + 0.05  # better than "never shift"
         assert (predicted != 1).sum() > 0.5 * (g != 1).sum()  # the deterministic clone shifts too
         assert torch.equal(agent.target_actor.head.weight, agent.actor.head.weight)
+        add_demonstrations(agent, demos)  # executed actions, a deterministic behaviour
+        assert len(agent.demos) == 600 and bool((agent.demos.data["log_mu"][:600] == DETERMINISTIC_LOG_MU).all())
+        executed = agent.demos.data["disc"][:600, 0]
+        assert (executed != demos.label).any()  # the dwell holds some gears the label would change
 
 
 def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch, tmp_path):

@@ -26,12 +26,14 @@ COLUMNS = ("time_s,speed,lead_speed,gap,lead_visible,accel,a_des,torque_proposed
            "engine_max_torque,grade,h,bound,intervened,infeasible,reward,r_accel,r_fuel,r_torque,r_gear,"
            "r_power_reserve").split(",")
 DRIVERS = {"conscientious": 20.0, "distracted": 350.0}
-CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl")
+CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
 SEEDS = (0, 1)
 WARM_EPISODES = 5  # training episodes logged as the warm start's
 # tracking-error level and fuel factor per controller: the agent tracks better and uses higher gears
-_NOISE = {"baseline": 0.35, "baseline_dwell": 0.3, "baseline_ecbf": 0.3, "rl_ecbf": 0.15, "rl": 0.15}
-_FUEL = {"baseline": 1.0, "baseline_dwell": 0.98, "baseline_ecbf": 0.98, "rl_ecbf": 0.94, "rl": 0.94}
+_NOISE = {"baseline": 0.35, "baseline_dwell": 0.3, "baseline_ecbf": 0.3, "baseline_tuned_ecbf": 0.27, "rl_ecbf": 0.15,
+          "rl": 0.15}
+_FUEL = {"baseline": 1.0, "baseline_dwell": 0.98, "baseline_ecbf": 0.98, "baseline_tuned_ecbf": 0.97, "rl_ecbf": 0.94,
+         "rl": 0.94}
 
 
 def key(driver: str, controller: str, seed: int) -> str:
@@ -41,7 +43,7 @@ def key(driver: str, controller: str, seed: int) -> str:
 def simulate(driver: str, controller: str, seed: int, n: int = 300, force_collision: bool = False) -> dict:
     """One episode; stops at a collision (gap <= 0) like the real episode loop."""
     rng = np.random.default_rng(zlib.crc32(f"{driver}{controller}{seed}".encode()))
-    filtered = controller in ("baseline_ecbf", "rl_ecbf") and not force_collision
+    filtered = controller in ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf") and not force_collision
     gap = DRIVERS[driver]
     v = 8.0 if driver == "conscientious" else 16.0
     vl0 = 8.0 if driver == "conscientious" else 5.0
@@ -223,8 +225,25 @@ def feasibility_png() -> bytes:
     return buf.getvalue()
 
 
+# the dwell sweep of `ecoassist tune-baseline` (pipelines/tune_baseline.py): 3 s validates best
+TUNING_CHOSEN_S = 3.0
+
+
+def baseline_tuning() -> dict:
+    rows = []
+    for d in (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0):
+        r = 0.84 - 0.004 * (d - TUNING_CHOSEN_S) ** 2
+        rows.append({"dwell_s": d, "reward_mean": r, "mpg": 13.2 + 0.1 * d - 0.02 * d**2, "a_rms": 0.40 - 0.01 * d,
+                     "collisions": 0.0, "episodes": []})
+    return {"created": "2025-05-01T09:00:00+00:00", "key": {"inputs_sha256": "d" * 64, "fmu_guid": "{g}"},
+            "config_name": "paper", "config_sha256": "c" * 64,
+            "validation": {"cycle": "ftp75", "masses_kg": [5000.0, 7500.0, 10000.0], "seed": 1000003,
+                           "driver": "conscientious", "ecbf": True},
+            "continuity_dwell_s": 2.0, "chosen_dwell_s": TUNING_CHOSEN_S, "rows": rows, "wall_s": 20.0}
+
+
 def build_run(root: Path, *, train: bool = True, evaluate: bool = True, ecbf: bool = True, fmu_ok: bool = True,
-              collide: set[tuple[str, str, int]] = frozenset(), train_collisions: int = 0,
+              tuning: bool = True, collide: set[tuple[str, str, int]] = frozenset(), train_collisions: int = 0,
               errors: dict[tuple[str, str, int], str] | None = None) -> Path:
     run = root / "run-20250501"
     run.mkdir(parents=True, exist_ok=True)
@@ -240,6 +259,8 @@ def build_run(root: Path, *, train: bool = True, evaluate: bool = True, ecbf: bo
             "speed_range_mps": [0, 30], "gap_range_m": [0, 350], "grid": [120, 120], "feasible_share": 0.874,
             "min_gap_feasible_at_20mps_m": 24.6, "braking_limit_mps2": 5.0}))
         (run / "ecbf" / "feasibility.png").write_bytes(feasibility_png())
+    if tuning:
+        (run / "baseline_tuning.json").write_text(json.dumps(baseline_tuning(), indent=2))
     if train:
         write_training(run, collisions=train_collisions)
     if evaluate:

@@ -81,7 +81,7 @@ def test_episode_log_last_record_wins_and_torn_line_is_ignored(full):
     run = load_run(run_dir)
     assert run.torn_lines == 1
     keys = [e.key for e in run.episodes]
-    assert len(keys) == len(set(keys)) == 14
+    assert len(keys) == len(set(keys)) == 16
     baseline = next(e for e in run.episodes if e.controller == "baseline" and e.driver == "conscientious")
     assert baseline.ok  # the stale error record was superseded
     assert sum(not e.ok for e in run.episodes) == 1
@@ -210,6 +210,9 @@ def test_r6_needs_the_unfiltered_run_to_collide(tmp_path):
     assert judge(tmp_path, distracted(rl=True, baseline_ecbf=True))["R6"][0] == FAIL
     partial = [e for e in distracted(rl=True) if e.controller != "baseline_ecbf"]
     assert judge(tmp_path, partial)["R6"][0] == MISSING
+    # the tuned baseline is filtered too: judged where it ran, not required where it did not
+    tuned = [ep("baseline_tuned_ecbf", "distracted", collisions=1.0, z_min=-0.5)]
+    assert judge(tmp_path, distracted(rl=True) + tuned)["R6"][0] == FAIL
 
 
 def test_r7_requires_interventions_reported(tmp_path):
@@ -274,3 +277,26 @@ def test_training_marks_the_warm_start_and_the_kept_policy(tmp_path):
     assert [c.kept for c in content.training] == [(6000.0, 0.6 + 0.2 * s) for s in SEEDS]
     assert all("rl_ecbf seed 1 " in f.caption for f in content.figures)
     assert content.training_table.rows[1][5:7] == ["6000", "0.8000"]  # kept at step, its validation reward
+
+
+def test_baseline_dwell_sweep_is_shown_with_the_chosen_dwell(full, tmp_path):
+    from ecoassist.reporting.content import build
+    from tests.reporting.fixtures import TUNING_CHOSEN_S
+
+    run_dir, result = full
+    data = load_run(run_dir)
+    content = build(data, evaluate(data))
+    sw = content.dwell_sweep
+    assert sw is not None and sw.chosen_s == TUNING_CHOSEN_S and sw.continuity_s == 2.0
+    assert list(sw.dwell_s) == [1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0]
+    notes = {r[0]: r[-1] for r in content.dwell_table.rows}
+    assert notes["3"] == "chosen" and notes["2"] == "baseline_ecbf" and notes["8"] == "–"
+    assert "Ours: baseline_tuned_ecbf" in content.table2.columns
+    assert "vs baseline_tuned_ecbf" in content.table2.rows[1][-1] and "(3 s)" in content.table2.caption
+    html = result.html.read_text()
+    assert 'id="tuning"' in html and "Baseline dwell tuned on the validation episodes" in html
+    assert "baseline_tuned_ecbf" in html
+    # a run without the sweep says so
+    bare = write_report(build_run(tmp_path, tuning=False, train=False), tmp_path / "out")
+    assert "no baseline dwell sweep" in bare.html.read_text()
+    assert bare.pdf.read_bytes().startswith(b"%PDF")

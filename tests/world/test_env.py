@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from ecoassist.env import OBS_NAMES, EcoAssistEnv, command_from_action, gear_mask
+from ecoassist.adapter import MARKOV_OBS, PAPER_OBS
+from ecoassist.env import EcoAssistEnv, command_from_action, gear_mask
 from ecoassist.plant import FmuPlant
 from ecoassist.scenario import Randomization, scenario
 from ecoassist.vehicle import VehicleSpec
@@ -58,12 +59,19 @@ def test_same_seed_same_episode(env):
     assert not np.array_equal(a[: len(c)], c[: len(a)])
 
 
-def test_observation_is_the_papers_state(env):
+def test_observation_is_the_papers_state_made_markov(env):
     obs, info = env.reset(seed=0)
-    assert len(OBS_NAMES) == 9 and obs.shape == (9,)
+    assert env.obs_names == PAPER_OBS + MARKOV_OBS and obs.shape == (11,)
     s = env.world.state
     assert obs[0] == pytest.approx(s.speed / 25) and obs[6] == pytest.approx(s.mass / 10000)
     assert obs[8] == (1.0 if s.lead_visible else 0.0)
+    assert obs[9] == 0.0 and obs[10] == 0.0  # no shift under way, nothing applied yet
+    for _ in range(30):  # full throttle from standstill: the truck shifts up within 3 s
+        obs, _, _, _, info = env.step((np.array([0.6], dtype=np.float32), 2 if info["action_mask"][2] else 1))
+        s = env.world.state
+        assert obs[9] == float(s.shift_in_progress)
+        assert obs[10] == pytest.approx(s.last_applied_torque / (s.mass * 5.0 * env.vehicle.wheel_radius_m), rel=1e-5)
+    assert s.gear > 1
 
 
 def test_masks_and_masked_actions(env, spec):

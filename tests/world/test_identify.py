@@ -38,6 +38,7 @@ def test_identification_recovers_the_true_parameters(result, oem_fmu):
     assert spec.efficiency == pytest.approx(true.efficiency, abs=0.01)
     assert spec.brake_max_deceleration_mps2 == pytest.approx(true.brake_max_deceleration_mps2, rel=0.02)
     assert spec.shift_time_s == pytest.approx(true.shift_time_s, abs=0.1)
+    assert spec.launch_gear_max == true.launch_gear_max == 2  # found by trying launches
     assert spec.idle_speed_radps == pytest.approx(true.idle_speed_radps, rel=1e-6)
     assert spec.governor_speed_radps == pytest.approx(true.governor_speed_radps, rel=0.01)
     w = np.linspace(1.1 * true.idle_speed_radps, 0.95 * true.governor_speed_radps, 30)
@@ -55,6 +56,7 @@ def test_spec_round_trips_through_yaml(result, tmp_path):
     save_vehicle_spec(result.spec, out, result.grids, {"note": "test"})
     back = load_vehicle_spec(out)
     assert back.gear_ratios == pytest.approx(result.spec.gear_ratios)
+    assert back.launch_gear_max == result.spec.launch_gear_max
     assert back.fuel_map(150.0, 300.0) == pytest.approx(result.spec.fuel_map(150.0, 300.0))
     assert (tmp_path / "oem_maps.json").exists()
 

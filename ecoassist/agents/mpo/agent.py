@@ -47,6 +47,12 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def episode_seed(seed: int, episode: int, stream: int = 0) -> int:
+    """The env seed of `episode` of a run seeded `seed`: independent streams for different seeds (a
+    plain seed + episode would make seed 0's episode 2 seed 2's episode 0) and for other `stream`s."""
+    return int(np.random.SeedSequence((seed, stream, episode)).generate_state(1)[0])
+
+
 def _log_softmax_np(z: np.ndarray) -> np.ndarray:
     z = z - z.max()
     return z - np.log(np.exp(z).sum())
@@ -90,7 +96,7 @@ class MPOAgent:
         self.duals = nn.ParameterDict({
             "temperature": dual(1, cfg.init_temperature),
             "alpha_mean": dual(n_alpha, cfg.init_alpha_continuous),
-            "alpha_std": dual(n_alpha, cfg.init_alpha_continuous),
+            "alpha_std": dual(n_alpha, cfg.init_alpha_stddev or cfg.init_alpha_continuous),
             "alpha_disc": dual(self.K, cfg.init_alpha_discrete),
         })
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
@@ -112,6 +118,8 @@ class MPOAgent:
         self.env_steps = self.learner_steps = self.episodes = 0
         self._update_debt = 0.0
         self.replay = SequenceReplay(cfg.replay_capacity, self.obs_dim, self.D, self.K, self.A, cfg.retrace_steps)
+        # demonstrations (e.g. a baseline's driving), kept apart and mixed into every batch (demo_ratio)
+        self.demos = SequenceReplay(cfg.replay_capacity, self.obs_dim, self.D, self.K, self.A, cfg.retrace_steps)
 
     # ------------------------------------------------------------------ acting
 
@@ -205,7 +213,19 @@ class MPOAgent:
         return q, log_prior, u, onehot, n
 
     def sample_batch(self) -> SequenceBatch:
-        return self.replay.sample(self.config.num_sequences, self.np_rng, self.device)
+        """num_sequences windows: a demo_ratio share from the demonstrations (while there are any), in
+        the spirit of RLPD (Ball et al. 2023), the rest from the agent's own replay."""
+        cfg = self.config
+        n_demo = round(cfg.demo_ratio * cfg.num_sequences) if self.demos.can_sample() else 0
+        if n_demo == 0:
+            return self.replay.sample(cfg.num_sequences, self.np_rng, self.device)
+        if n_demo >= cfg.num_sequences or not self.replay.can_sample():
+            batch = self.demos.sample(cfg.num_sequences, self.np_rng, self.device)
+            return batch._replace(demo=torch.ones(cfg.num_sequences, dtype=torch.bool, device=self.device))
+        own = self.replay.sample(cfg.num_sequences - n_demo, self.np_rng, self.device)[:-1]
+        demo = self.demos.sample(n_demo, self.np_rng, self.device)[:-1]
+        is_demo = torch.arange(cfg.num_sequences, device=self.device) >= cfg.num_sequences - n_demo
+        return SequenceBatch(*(torch.cat(pair) for pair in zip(own, demo, strict=True)), demo=is_demo)
 
     def update(self, batch: SequenceBatch) -> dict[str, float]:
         """One learner step on a batch of sequences: critic (Retrace), policy (E- and M-step), duals."""
@@ -258,6 +278,15 @@ class MPOAgent:
             kl_disc = cat.kl_a
         if cfg.temperature_solve == "gradient":
             loss_dual = loss_dual + L.temperature_dual_loss(q, log_prior, temperature, cfg.epsilon)
+        bc_weight = cfg.bc_weight * cfg.bc_decay ** self.learner_steps
+        loss_bc = zero
+        if bc_weight > 1e-6 and batch.demo is not None and bool(batch.demo.any()):
+            # TD3+BC-style pull towards the demonstrated actions, decaying: it holds the policy near what
+            # works while the critic learns. The Gaussian's mean only (the target's std), so σ is not shrunk.
+            seq = PolicyParams(*(x.reshape(b, t1, -1)[batch.demo, :t] for x in op))
+            loss_bc = L.behaviour_cloning_loss(seq, tp_seq.std[batch.demo], batch.cont[batch.demo],
+                                               batch.disc[batch.demo], lay.disc_sizes)
+            loss_policy = loss_policy + bc_weight * loss_bc
 
         for opt in (self.actor_opt, self.critic_opt, self.dual_opt):
             opt.zero_grad(set_to_none=True)
@@ -279,9 +308,9 @@ class MPOAgent:
 
         with torch.no_grad():
             kl_q = L.nonparametric_kl(q, log_prior, temperature.detach()).mean()
-            names = ["loss/critic", "loss/policy", "loss/dual", "q/mean", "q/retrace_target", "retrace/c_mean",
-                     "dual/temperature", "kl/q_over_eps"]
-            values = [loss_critic, loss_policy, loss_dual, q.mean(), (targets * valid).sum() / valid.sum(),
+            names = ["loss/critic", "loss/policy", "loss/dual", "loss/bc", "q/mean", "q/retrace_target",
+                     "retrace/c_mean", "dual/temperature", "kl/q_over_eps"]
+            values = [loss_critic, loss_policy, loss_dual, loss_bc, q.mean(), (targets * valid).sum() / valid.sum(),
                       c.mean(), temperature.detach().squeeze(), kl_q / cfg.epsilon]
             if self.D:
                 names += ["dual/alpha_mean", "dual/alpha_std", "kl/mean_over_eps", "kl/std_over_eps", "policy/std"]
@@ -298,7 +327,8 @@ class MPOAgent:
               checkpoint_path: str | Path | None = None, checkpoint_interval: int = 0,
               checkpoint_replay: bool = False) -> MPOAgent:
         """Run `total_steps` more env steps, learning as configured. Step counters continue across calls
-        (and across save/load). Each call starts a fresh episode: env.reset(seed=config.seed + episodes).
+        (and across save/load). Each call starts a fresh episode, reset with episode_seed(config.seed,
+        episodes): every seed has its own scenario stream, and a resumed run continues it without replaying.
         callback(info) is called at every episode end with a dict (agent, episode, episode_return,
         episode_length, env_steps, learner_steps, stats); returning False stops training.
         With checkpoint_path, a checkpoint is written every checkpoint_interval env steps (0: only at the end)."""
@@ -307,7 +337,7 @@ class MPOAgent:
         cfg, lay = self.config, self.layout
         writer = SummaryWriter(str(log_dir)) if log_dir is not None else None
         bar = tqdm(total=total_steps, disable=not progress, desc="MPO", unit="step", dynamic_ncols=True)
-        obs, info = env.reset(seed=cfg.seed + self.episodes)
+        obs, info = env.reset(seed=episode_seed(cfg.seed, self.episodes))
         mask = lay.normalize_mask(info.get("action_mask"))
         ep_return, ep_len, stats = 0.0, 0, {}
         try:
@@ -321,7 +351,7 @@ class MPOAgent:
                 self.env_steps += 1
                 ep_return += float(reward)
                 ep_len += 1
-                if self.env_steps > cfg.learning_starts and self.replay.can_sample():
+                if self.env_steps > cfg.learning_starts and (self.replay.can_sample() or self.demos.can_sample()):
                     self._update_debt += cfg.updates_per_step
                     while self._update_debt >= 1.0:
                         self._update_debt -= 1.0
@@ -372,8 +402,9 @@ class MPOAgent:
 
     # ------------------------------------------------------------------ checkpoints
 
-    def state_dict(self, include_replay: bool = False) -> dict[str, Any]:
-        """Everything needed to resume, as tensors and primitive containers (torch.load(weights_only=True))."""
+    def state_dict(self, include_replay: bool = False, include_demos: bool = True) -> dict[str, Any]:
+        """Everything needed to resume, as tensors and primitive containers (torch.load(weights_only=True)).
+        The demonstrations are part of the training state (a resumed run keeps mixing them in)."""
         np_state = np.random.get_state()
         state: dict[str, Any] = {
             "format": CHECKPOINT_FORMAT,
@@ -394,6 +425,7 @@ class MPOAgent:
                 "python": random.getstate(),
             },
             "replay": self.replay.state_dict() if include_replay else None,
+            "demos": self.demos.state_dict() if include_demos and len(self.demos) else None,
         }
         return state
 
@@ -419,10 +451,12 @@ class MPOAgent:
         random.setstate((py[0], tuple(py[1]), py[2]))
         if state.get("replay") is not None:
             self.replay.load_state_dict(state["replay"])
+        if state.get("demos") is not None:
+            self.demos.load_state_dict(state["demos"])
 
-    def save(self, path: str | Path, include_replay: bool = False) -> Path:
+    def save(self, path: str | Path, include_replay: bool = False, include_demos: bool = True) -> Path:
         """Write a checkpoint atomically (temp file in the same directory, then os.replace)."""
-        state = self.state_dict(include_replay)
+        state = self.state_dict(include_replay, include_demos)
         return write_atomic(Path(path), lambda fh: torch.save(state, fh))
 
     @classmethod

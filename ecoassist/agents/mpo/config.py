@@ -55,6 +55,8 @@ class MPOConfig(BaseModel):
     epsilon_stddev: float = Field(1e-3, gt=0, description="ε_σ: bound on KL of the Gaussian covariance")
     epsilon_discrete: float = Field(0.1, gt=0, description="ε_d: bound on KL of each categorical part")
     init_alpha_continuous: float = Field(10.0, gt=0, description="α_c: initial α_μ and α_σ")
+    init_alpha_stddev: float | None = Field(None, gt=0, description="initial α_σ; None: init_alpha_continuous "
+                                            "(acme starts it at 1000 so the std barely moves)")
     init_alpha_discrete: float = Field(10.0, gt=0, description="α_d: initial multiplier of each categorical KL")
     per_dim_kl: bool = Field(True, description="constrain the Gaussian KLs per action dimension")
     init_std: float = Field(0.5, gt=0, description="initial std of the Gaussian over the pre-tanh action")
@@ -74,6 +76,11 @@ class MPOConfig(BaseModel):
     replay_capacity: int = Field(1_000_000, ge=1, description="environment steps kept")
     learning_starts: int = Field(1000, ge=0, description="environment steps before the first update")
     updates_per_step: float = Field(1.0, gt=0, le=64, description="learner updates per environment step")
+    bc_weight: float = Field(0.0, ge=0, description="weight of the behaviour regulariser on the demonstrations "
+                             "of each batch (TD3+BC-style; 0: off)")
+    bc_decay: float = Field(1.0, gt=0, le=1, description="factor on bc_weight per learner step")
+    demo_ratio: float = Field(0.0, ge=0, le=1, description="share of each batch's sequences drawn from the "
+                              "demonstrations (agent.demos), while it holds any")
 
     # Misc
     seed: int = Field(0, ge=0, description="seeds torch, numpy and the env's first reset")

@@ -172,3 +172,17 @@ def critic_loss(q: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> t
     """½ mean squared error over the valid steps of the sequences: q, target, valid [B, T]."""
     err = (q - target.detach()) ** 2 * valid
     return 0.5 * err.sum() / valid.sum().clamp(min=1.0)
+
+
+# ---------------------------------------------------------------- behaviour regulariser
+
+
+def behaviour_cloning_loss(p, target_std: torch.Tensor, cont: torch.Tensor, disc: torch.Tensor,
+                           disc_sizes: tuple[int, ...]) -> torch.Tensor:
+    """Mean over demonstrated steps of ½((u − μ)/σ_target)² (the Gaussian's mean only) plus the
+    cross-entropy of each categorical part: p holds the online params [N, T, ·] of the demo states,
+    cont [N, T, D] the raw demonstrated continuous action, disc [N, T, K] its option indices."""
+    loss = (0.5 * ((cont - p.mean) / target_std.detach()) ** 2).sum(-1).mean()
+    for k, lp in enumerate(categorical_log_probs(p.logits, disc_sizes)):
+        loss = loss - lp.gather(-1, disc[..., k : k + 1]).mean()
+    return loss

@@ -26,6 +26,7 @@ class SequenceBatch(NamedTuple):
     rewards: torch.Tensor  # [B, T]
     terminated: torch.Tensor  # [B, T] bool
     truncated: torch.Tensor  # [B, T] bool
+    demo: torch.Tensor | None = None  # [B] bool: the sequence is a demonstration (agent.demos); None: none is
 
 
 _FIELDS = ("obs", "cont", "disc", "log_mu", "reward", "terminated", "truncated", "mask", "next_obs", "next_mask")

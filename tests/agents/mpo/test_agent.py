@@ -275,3 +275,52 @@ def test_pure_discrete_update_modes(mode):
     assert agent.learner_steps == 10
     stats = agent.update(agent.sample_batch())
     assert all(math.isfinite(v) for v in stats.values()) and "kl/disc_over_eps" in stats
+
+
+# ------------------------------------------------------------------ scenario streams and demonstrations
+
+
+class _SeedRecorder(gym.Wrapper):
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.seeds: list[int | None] = []
+
+    def reset(self, *, seed=None, options=None):
+        self.seeds.append(seed)
+        return self.env.reset(seed=seed, options=options)
+
+
+def test_seeds_have_independent_scenario_streams_across_calls_and_resume(tmp_path):
+    """A plain seed + episode made seed 0's episode 2 seed 2's episode 0 (issue 11)."""
+    starts = {}
+    for seed in (0, 1, 2):
+        env = _SeedRecorder(gym.make("Pendulum-v1", max_episode_steps=20))
+        agent = MPOAgent(env.observation_space, env.action_space, small(seed=seed, learning_starts=10**9))
+        agent.learn(env, 40, progress=False)  # episodes 0 and 1
+        agent = MPOAgent.load(agent.save(tmp_path / f"s{seed}.pt"))
+        agent.learn(env, 40, progress=False)  # resumed at episode 2
+        starts[seed] = [s for s in env.seeds if s is not None]
+    assert all(len(v) == 2 for v in starts.values())  # one seeded reset per learn() call
+    everything = [s for v in starts.values() for s in v]
+    assert len(set(everything)) == len(everything)
+    from ecoassist.agents.mpo.agent import episode_seed
+
+    assert starts[0] == [episode_seed(0, 0), episode_seed(0, 2)]
+
+
+def test_demonstrations_are_mixed_into_every_batch():
+    env = ShiftEnv()
+    agent = MPOAgent(env.observation_space, env.action_space, small(demo_ratio=0.25, batch_size=64, bc_weight=1.0))
+    agent.learn(env, 100, progress=False)
+    for i in range(60):  # demonstrations marked by a reward no env step gives
+        agent.demos.add(np.zeros(agent.obs_dim, np.float32), np.zeros(1, np.float32), np.array([1]), 1e4, 123.0,
+                        False, i % 30 == 29, None, np.zeros(agent.obs_dim, np.float32), None)
+    batch = agent.sample_batch()
+    n = agent.config.num_sequences
+    from_demos = (batch.rewards == 123.0).all(-1)
+    assert batch.obs.shape[0] == n and int(from_demos.sum()) == round(0.25 * n)
+    assert torch.equal(batch.demo, from_demos)
+    stats = agent.update(batch)  # log μ = 1e4 (deterministic behaviour): the traces are cut, stats finite
+    assert all(math.isfinite(v) for v in stats.values()) and stats["loss/bc"] > 0  # the regulariser acts
+    state = agent.state_dict()
+    assert state["demos"]["size"] == 60 and agent.state_dict(include_demos=False)["demos"] is None

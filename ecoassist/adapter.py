@@ -1,0 +1,184 @@
+"""`PolicyAdapter`: the one mapping between a policy and the car-following world. The gymnasium env
+(training), the validator and the evaluation campaign all drive the policy through it, so what is
+evaluated is what was trained.
+
+Observation (normalized): the paper's state v, v_rel, a_des, a, z, n_g, m_v, theta, f, and, so that
+it is Markov for the reward and the plant (a deviation from the paper), `shifting` (a shift's 1 s
+traction interruption is under way) and `T_prev` (the last applied wheel torque, which the reward's
+ΔT term compares against). Without a lead in radar range, v_rel reads 0 and z the radar range.
+
+Two modes (`mode`):
+- "plain" (the paper's): u in [-1, 1] is the wheel torque T = u m A r_w (u = -1 is the brake limit,
+  A the brake deceleration limit, for any mass) and the gear option is down / hold / up (0, 1, 2);
+  infeasible options are masked, and a masked choice is executed as hold.
+- "residual" (after Kerbel et al. 2022, "Residual Policy Learning for Powertrain Control"): the
+  policy corrects the anti-chatter baseline. T = T_baseline + u * residual_scale * m A r_w, and the
+  gear option is 0 = keep the current gear (veto the baseline's shift), 1 = the baseline's gear,
+  2 = the baseline's fuel-optimal gear now (shift early, ignoring its dwell); an option that would
+  give the baseline's own gear is masked. The observation adds the baseline's proposal (its torque,
+  its gear step, its dwell-free gear step), so the policy sees what it corrects. With u = 0 and
+  option 1 the adapter *is* the baseline: a residual policy starts where the baseline is.
+
+The policy acts every `agent_period` plant steps; in between its decision is held (plain: the
+command; residual: the correction and the gear option, applied to the baseline's proposal of each
+plant step, so the baseline keeps tracking at the plant rate).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+
+from ecoassist.controllers import BaselineController, Command
+from ecoassist.vehicle import VehicleSpec
+from ecoassist.world import WorldState
+
+PAPER_OBS = ("v", "v_rel", "a_des", "a", "z", "n_g", "m_v", "theta", "f")
+MARKOV_OBS = ("shifting", "T_prev")
+RESIDUAL_OBS = ("u_base", "dn_base", "dn_best")
+SPEED_SCALE, ACCEL_SCALE, GRADE_SCALE = 25.0, 3.0, 0.1
+OBS_BOUND = 10.0
+GEAR_DELTAS = (-1, 0, 1)
+Mode = Literal["plain", "residual"]
+
+
+def _bounded(x: float) -> float:
+    return OBS_BOUND if x > OBS_BOUND else -OBS_BOUND if x < -OBS_BOUND else x
+
+
+def torque_scale(s: WorldState, spec: VehicleSpec) -> float:
+    """Wheel torque of u = 1: the brake limit's magnitude at this mass."""
+    return s.mass * spec.brake_max_deceleration_mps2 * spec.wheel_radius_m
+
+
+def observation(s: WorldState, spec: VehicleSpec, radar_range: float) -> np.ndarray:
+    """The Markov observation of the plain mode (module docstring)."""
+    visible = s.lead_visible
+    values = (
+        s.speed / SPEED_SCALE,
+        (s.lead_speed - s.speed) / SPEED_SCALE if visible else 0.0,
+        _bounded(s.a_des / ACCEL_SCALE),
+        _bounded(s.accel / ACCEL_SCALE),
+        (s.gap if visible else radar_range) / radar_range,
+        s.gear / spec.n_gears,
+        s.mass / spec.mass_max_kg,
+        s.grade / GRADE_SCALE,
+        1.0 if visible else 0.0,
+        1.0 if s.shift_in_progress else 0.0,
+        _bounded(s.last_applied_torque / torque_scale(s, spec)),
+    )
+    return np.array(values, dtype=np.float32)
+
+
+def gear_mask(s: WorldState, spec: VehicleSpec) -> np.ndarray:
+    """Which of (down, hold, up) the plant would accept now."""
+    if s.shift_in_progress:
+        return np.array((False, True, False))
+    g, v = s.gear, s.speed
+    return np.array((spec.gear_allowed(v, g, g - 1), True, spec.gear_allowed(v, g, g + 1)))
+
+
+def command_from_action(
+    u: float, gear_index: int, s: WorldState, spec: VehicleSpec, mask: np.ndarray | None = None
+) -> tuple[Command, bool]:
+    """Plain mode: (command, whether the gear choice was masked and replaced by 'hold')."""
+    if mask is None:
+        mask = gear_mask(s, spec)
+    masked = not mask[gear_index]
+    delta = 0 if masked else GEAR_DELTAS[gear_index]
+    u = min(max(float(u), -1.0), 1.0)
+    return Command(u * torque_scale(s, spec), s.gear + delta), masked
+
+
+def split_action(action: Any) -> tuple[float, int]:
+    """(u, gear option) of a Tuple or Dict action."""
+    torque, gear = (action["torque"], action["gear"]) if isinstance(action, dict) else action
+    return float(torque[0] if hasattr(torque, "__len__") else torque), int(gear)
+
+
+class PolicyAdapter:
+    """Observation, mask and plant commands of a policy in one world (module docstring).
+
+    Per plant step, every user does the same:
+        if adapter.due(): adapter.decide(s, policy(adapter.observe(s), adapter.mask(s)))
+        command = adapter.command(s)
+    """
+
+    def __init__(self, spec: VehicleSpec, radar_range_m: float = 350.0, agent_period: int = 1,
+                 mode: Mode = "plain", residual_scale: float = 0.2, baseline_dwell_s: float = 2.0,
+                 plant_step_s: float = 0.1) -> None:
+        if agent_period < 1:
+            raise ValueError("agent_period must be >= 1")
+        if mode not in ("plain", "residual"):
+            raise ValueError(f"unknown policy mode {mode!r} (plain, residual)")
+        self.spec, self.radar_range, self.agent_period, self.mode = spec, radar_range_m, agent_period, mode
+        self.residual_scale = residual_scale
+        self.baseline = BaselineController(spec, baseline_dwell_s, plant_step_s) if mode == "residual" else None
+        self.obs_names = PAPER_OBS + MARKOV_OBS + (RESIDUAL_OBS if mode == "residual" else ())
+        self._k = 0
+        self._u, self._option = 0.0, 1
+        self._cmd: Command | None = None
+        self._base_step, self._base, self._best = -1, Command(0.0, 1), 1
+
+    def reset(self, s: WorldState) -> None:
+        self._k, self._cmd, self._base_step = 0, None, -1
+        if self.baseline is not None:
+            self.baseline.reset(s)
+
+    def due(self) -> bool:
+        """Whether the policy acts at this plant step."""
+        return self._k % self.agent_period == 0
+
+    # -- what the policy sees -----------------------------------------------------------------
+
+    def _proposal(self, s: WorldState) -> tuple[Command, int]:
+        """The baseline's command and its dwell-free gear at this plant step (computed once per step:
+        the baseline counts its dwell in calls)."""
+        assert self.baseline is not None
+        if self._base_step != s.step:
+            self._base = self.baseline.act(s)
+            torque = self.spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)
+            self._best = s.gear if s.shift_in_progress else self.baseline.best_gear(s.speed, s.gear, torque)
+            self._base_step = s.step
+        return self._base, self._best
+
+    def observe(self, s: WorldState) -> np.ndarray:
+        obs = observation(s, self.spec, self.radar_range)
+        if self.baseline is None:
+            return obs
+        base, best = self._proposal(s)
+        extra = (_bounded(base.torque_nm / torque_scale(s, self.spec)), float(base.gear - s.gear), float(best - s.gear))
+        return np.concatenate([obs, np.array(extra, np.float32)])
+
+    def mask(self, s: WorldState) -> np.ndarray:
+        if self.baseline is None:
+            return gear_mask(s, self.spec)
+        base, best = self._proposal(s)
+        return np.array((s.gear != base.gear, True, best != base.gear))
+
+    # -- what the world gets ------------------------------------------------------------------
+
+    def decide(self, s: WorldState, action: Any) -> bool:
+        """Take the policy's action at an agent step; returns whether its gear option was masked
+        (and replaced by the default: hold in plain mode, the baseline's gear in residual mode)."""
+        u, option = split_action(action)
+        mask = self.mask(s)
+        masked = not mask[option]
+        if self.baseline is None:
+            self._cmd, _ = command_from_action(u, option, s, self.spec, mask)
+        else:
+            self._u, self._option = min(max(u, -1.0), 1.0), 1 if masked else option
+        return masked
+
+    def command(self, s: WorldState) -> Command:
+        """The command of this plant step (the held decision)."""
+        self._k += 1
+        if self.baseline is None:
+            assert self._cmd is not None, "decide() before command()"
+            return self._cmd
+        base, best = self._proposal(s)
+        gear = (s.gear, base.gear, best)[self._option]
+        torque = base.torque_nm + self._u * self.residual_scale * torque_scale(s, self.spec)
+        lo, hi = -self.spec.brake_limit_nm(s.mass), self.spec.max_traction_nm(s.speed, gear)
+        return Command(min(max(torque, lo), hi), gear)
