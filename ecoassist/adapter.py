@@ -13,11 +13,15 @@ Two modes (`mode`):
   infeasible options are masked, and a masked choice is executed as hold.
 - "residual" (after Kerbel et al. 2022, "Residual Policy Learning for Powertrain Control"): the
   policy corrects the anti-chatter baseline. T = T_baseline + u * residual_scale * m A r_w, and the
-  gear option is 0 = keep the current gear (veto the baseline's shift), 1 = the baseline's gear,
-  2 = the baseline's fuel-optimal gear now (shift early, ignoring its dwell); an option that would
-  give the baseline's own gear is masked. The observation adds the baseline's proposal (its torque,
-  its gear step, its dwell-free gear step), so the policy sees what it corrects. With u = 0 and
-  option 1 the adapter *is* the baseline: a residual policy starts where the baseline is.
+  gear option chooses the baseline's dwell for this step: 0 = short (shift sooner), 1 = its own,
+  2 = long (hold longer), short and long being `dwell_factors` times its own; an option that would
+  give the same gear as the baseline's own is masked. Bounded dwells, not a free veto or a free
+  "shift now": with those, MPO learnt to veto every shift (each one-step veto looks better while
+  the policy is expected to shift later) or to chatter, and lost 0.1-0.3 of validation reward
+  (measured); every deterministic policy over bounded dwells is a state-dependent mix of sensible
+  baselines. The observation adds the baseline's proposal (its torque, the gear step of each
+  option, its dwell timer), so the policy sees what it corrects. With u = 0 and option 1 the
+  adapter *is* the baseline: a residual policy starts where the baseline is.
 
 The policy acts every `agent_period` plant steps; in between its decision is held (plain: the
 command; residual: the correction and the gear option, applied to the baseline's proposal of each
@@ -36,7 +40,7 @@ from ecoassist.world import WorldState
 
 PAPER_OBS = ("v", "v_rel", "a_des", "a", "z", "n_g", "m_v", "theta", "f")
 MARKOV_OBS = ("shifting", "T_prev")
-RESIDUAL_OBS = ("u_base", "dn_base", "dn_best")
+RESIDUAL_OBS = ("u_base", "dn_short", "dn_base", "dn_long", "dwell_timer")
 SPEED_SCALE, ACCEL_SCALE, GRADE_SCALE = 25.0, 3.0, 0.1
 OBS_BOUND = 10.0
 GEAR_DELTAS = (-1, 0, 1)
@@ -107,7 +111,7 @@ class PolicyAdapter:
 
     def __init__(self, spec: VehicleSpec, radar_range_m: float = 350.0, agent_period: int = 1,
                  mode: Mode = "plain", residual_scale: float = 0.2, baseline_dwell_s: float = 2.0,
-                 plant_step_s: float = 0.1) -> None:
+                 plant_step_s: float = 0.1, dwell_factors: tuple[float, float] = (0.5, 2.0)) -> None:
         if agent_period < 1:
             raise ValueError("agent_period must be >= 1")
         if mode not in ("plain", "residual"):
@@ -115,11 +119,14 @@ class PolicyAdapter:
         self.spec, self.radar_range, self.agent_period, self.mode = spec, radar_range_m, agent_period, mode
         self.residual_scale = residual_scale
         self.baseline = BaselineController(spec, baseline_dwell_s, plant_step_s) if mode == "residual" else None
+        own = self.baseline.min_dwell_steps if self.baseline is not None else 0
+        self.dwell_steps = (round(dwell_factors[0] * own), own, round(dwell_factors[1] * own))
         self.obs_names = PAPER_OBS + MARKOV_OBS + (RESIDUAL_OBS if mode == "residual" else ())
         self._k = 0
         self._u, self._option = 0.0, 1
         self._cmd: Command | None = None
-        self._base_step, self._base, self._best = -1, Command(0.0, 1), 1
+        self._base_step = -1
+        self._options: tuple[Command, ...] = ()
 
     def reset(self, s: WorldState) -> None:
         self._k, self._cmd, self._base_step = 0, None, -1
@@ -132,30 +139,31 @@ class PolicyAdapter:
 
     # -- what the policy sees -----------------------------------------------------------------
 
-    def _proposal(self, s: WorldState) -> tuple[Command, int]:
-        """The baseline's command and its dwell-free gear at this plant step (computed once per step:
-        the baseline counts its dwell in calls)."""
+    def _proposal(self, s: WorldState) -> tuple[Command, ...]:
+        """The baseline's command under each gear option's dwell at this plant step (its timer ticks
+        once per plant step, however often this is asked)."""
         assert self.baseline is not None
         if self._base_step != s.step:
-            self._base = self.baseline.act(s)
-            torque = self.spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)
-            self._best = s.gear if s.shift_in_progress else self.baseline.best_gear(s.speed, s.gear, torque)
+            self.baseline.tick(s)
+            self._options = tuple(self.baseline.command(s, d) for d in self.dwell_steps)
             self._base_step = s.step
-        return self._base, self._best
+        return self._options
 
     def observe(self, s: WorldState) -> np.ndarray:
         obs = observation(s, self.spec, self.radar_range)
         if self.baseline is None:
             return obs
-        base, best = self._proposal(s)
-        extra = (_bounded(base.torque_nm / torque_scale(s, self.spec)), float(base.gear - s.gear), float(best - s.gear))
+        short, own, long = self._proposal(s)
+        timer = min(self.baseline.since_shift, self.dwell_steps[2]) / max(self.dwell_steps[2], 1)
+        extra = (_bounded(own.torque_nm / torque_scale(s, self.spec)), float(short.gear - s.gear),
+                 float(own.gear - s.gear), float(long.gear - s.gear), timer)
         return np.concatenate([obs, np.array(extra, np.float32)])
 
     def mask(self, s: WorldState) -> np.ndarray:
         if self.baseline is None:
             return gear_mask(s, self.spec)
-        base, best = self._proposal(s)
-        return np.array((s.gear != base.gear, True, best != base.gear))
+        short, own, long = self._proposal(s)
+        return np.array((short.gear != own.gear, True, long.gear != own.gear))
 
     # -- what the world gets ------------------------------------------------------------------
 
@@ -177,8 +185,7 @@ class PolicyAdapter:
         if self.baseline is None:
             assert self._cmd is not None, "decide() before command()"
             return self._cmd
-        base, best = self._proposal(s)
-        gear = (s.gear, base.gear, best)[self._option]
+        base = self._proposal(s)[self._option]
         torque = base.torque_nm + self._u * self.residual_scale * torque_scale(s, self.spec)
-        lo, hi = -self.spec.brake_limit_nm(s.mass), self.spec.max_traction_nm(s.speed, gear)
-        return Command(min(max(torque, lo), hi), gear)
+        lo, hi = -self.spec.brake_limit_nm(s.mass), self.spec.max_traction_nm(s.speed, base.gear)
+        return Command(min(max(torque, lo), hi), base.gear)

@@ -76,21 +76,35 @@ class BaselineController:
                 best, best_fuel = g, fuel
         return best if best_fuel < math.inf else most
 
-    def act(self, s: WorldState) -> Command:
-        spec = self.spec
-        torque = spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)
+    def tick(self, s: WorldState) -> None:
+        """Advance the dwell timer by one call (one plant step, or one agent step if acting per agent step)."""
         if s.gear != self._last_gear:
             self._since_shift = 0
             self._last_gear = s.gear
         else:
             self._since_shift += 1
-        if s.shift_in_progress or self._since_shift < self.min_dwell_steps:
+
+    @property
+    def since_shift(self) -> int:
+        """Calls since the last gear change (the dwell timer)."""
+        return self._since_shift
+
+    def command(self, s: WorldState, dwell_steps: int | None = None) -> Command:
+        """The command at the timer's current count, holding the gear for `dwell_steps` (default: its own)."""
+        spec = self.spec
+        dwell = self.min_dwell_steps if dwell_steps is None else dwell_steps
+        torque = spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)
+        if s.shift_in_progress or self._since_shift < dwell:
             gear = s.gear
         else:
             gear = self.best_gear(s.speed, s.gear, torque)
         lo = -spec.brake_limit_nm(s.mass)
         hi = spec.max_traction_nm(s.speed, gear)
         return Command(min(max(torque, lo), hi), gear)
+
+    def act(self, s: WorldState) -> Command:
+        self.tick(s)
+        return self.command(s)
 
 
 class Policy(Protocol):

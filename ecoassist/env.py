@@ -52,6 +52,7 @@ class EcoAssistEnv(gym.Env):
         mode: Mode = "plain",
         residual_scale: float = 0.2,
         baseline_dwell_s: float = 2.0,
+        dwell_factors: tuple[float, float] = (0.5, 2.0),
     ) -> None:
         super().__init__()
         self.vehicle = spec
@@ -60,7 +61,7 @@ class EcoAssistEnv(gym.Env):
         self.world = CarFollowingWorld(plant, spec, reward, safety_filter, power_reserve)
         self.agent_period = agent_period
         self.adapter = PolicyAdapter(spec, self.base_scenario.radar_range_m, agent_period, mode, residual_scale,
-                                     baseline_dwell_s, plant.info.step_size_s)
+                                     baseline_dwell_s, plant.info.step_size_s, dwell_factors)
         self.obs_names = self.adapter.obs_names
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32)
         torque = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)

@@ -4,6 +4,7 @@ line naming the file and the problem, with a non-zero exit; nothing half-written
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -132,12 +133,23 @@ def _cmd_results(args: argparse.Namespace) -> int:
     from pipelines.results import results
 
     ablation = []
-    for item in args.ablation or []:
-        label, sep, path = item.partition("=")
-        if not sep or not label or not path:
-            raise ConfigError(f"--ablation {item!r}: expected LABEL=RUN_DIR")
-        ablation.append((label, Path(path)))
+    if args.ablation:
+        listing = Path(args.ablation) / "ablation.json"
+        if not listing.exists():
+            raise ConfigError(f"{listing}: no ablation here (run `ecoassist ablation --out {args.ablation}`)")
+        ablation = [("full recipe (the run's own seeds)", Path(args.run))]
+        ablation += [(label, Path(p)) for label, p in json.loads(listing.read_text())]
     print(results(Path(args.run), ablation, Path(args.readme) if args.readme else None))
+    return 0
+
+
+def _cmd_ablation(args: argparse.Namespace) -> int:
+    from pipelines.ablation import ablation
+
+    cfg = _experiment(args)
+    out = Path(args.out) if args.out else Path("runs") / f"{cfg.name}-ablation"
+    runs = ablation(cfg, out, args.seeds, args.steps, args.only, args.workers)
+    print(f"{len(runs)} variants in {out}; tabulate with `ecoassist results --run RUN --ablation {out}`")
     return 0
 
 
@@ -207,9 +219,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("results", help="the results tables of a run (and an ablation over runs) as Markdown, "
                        "optionally written into a README between <!-- results:begin/end --> markers")
     p.add_argument("--run", required=True, help="evaluated run directory")
-    p.add_argument("--ablation", nargs="+", metavar="LABEL=RUN", help="runs of the ablation table")
+    p.add_argument("--ablation", metavar="DIR", help="an `ecoassist ablation` output directory for the ablation table")
     p.add_argument("--readme", help="file whose marked sections are replaced (e.g. README.md)")
     p.set_defaults(handler=_cmd_results)
+
+    p = sub.add_parser("ablation", help="train and evaluate the training recipe with one ingredient changed at a "
+                       "time (pipelines/ablation.py)")
+    p.add_argument("--config", help="experiment config (default: paper.yaml)")
+    p.add_argument("--out", help="output directory (default runs/<config name>-ablation)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (default 0)")
+    p.add_argument("--steps", type=int, help="agent steps per seed (default: the config's)")
+    p.add_argument("--only", nargs="+", metavar="LABEL", help="only these variants (labels of pipelines/ablation.py)")
+    p.add_argument("--workers", type=int, default=1, help="evaluation workers")
+    p.set_defaults(handler=_cmd_ablation)
 
     p = sub.add_parser("identify", help="fit the nominal vehicle model (spec + fuel map) of a black-box FMU")
     p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")

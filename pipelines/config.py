@@ -80,6 +80,8 @@ class PolicySection(_Strict):
     baseline_dwell_s: float | None = Field(
         None, ge=0, le=60, description="dwell of the baseline the policy starts from (residual: corrects, plain: "
         "is cloned from); None: the dwell tuned on the validation episodes")
+    dwell_factors: tuple[float, float] = Field((0.5, 2.0), description="residual mode: the short and the long "
+                                               "dwell of the gear options, as factors of the baseline's own")
 
 
 class TrainingSection(_Strict):

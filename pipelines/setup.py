@@ -105,7 +105,7 @@ def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float 
     """The policy's adapter of this experiment: the same for training, validation and evaluation."""
     p = cfg.training.policy
     return PolicyAdapter(spec, radar_range_m, cfg.training.agent_period, p.mode, p.residual_scale,
-                         residual_dwell(cfg, spec), cfg.plant.step_s)
+                         residual_dwell(cfg, spec), cfg.plant.step_s, p.dwell_factors)
 
 
 def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_filter, train: bool = True):
@@ -121,6 +121,7 @@ def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_f
         mode=p.mode,
         residual_scale=p.residual_scale,
         baseline_dwell_s=residual_dwell(cfg, spec),
+        dwell_factors=p.dwell_factors,
     )
 
 

@@ -102,7 +102,8 @@ def _training(c: Content) -> str:
     cap = ('<p class="caption">Per training seed: episode return, MPG and cumulative collisions (the ECBF is on '
            'during training). Dashed: the first MPO episode; before it the warm start (baseline driving for '
            'cloning, then the starting policy with critic-only updates). Bottom: mean validation reward '
-           '(randomized training-cycle episodes, deterministic policy) over agent steps; ringed: the policy kept.</p>') if c.training else ""
+           '(randomized training-cycle episodes, deterministic policy) over agent steps; ringed: the '
+           'policy kept.</p>') if c.training else ""
     abl = "<h3>Ablation of the training recipe</h3>" + table(c.ablation) if c.ablation is not None else ""
     return fig + cap + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds.")) + abl
 

@@ -25,12 +25,14 @@ ecbf:
   # braking-distance row keeps the gap above z0 + (closing speed)^2 / (2 * 3.5 m/s2).
   braking_row: true
   braking_decel_mps2: 3.5
-# MPO hyperparameters (ecoassist/agents/mpo/config.py; MPOConfig.paper() is Table 1). Deviations, for a
-# 2-core CPU budget, with the evidence in the README ("Training: what we found"): 2x256 instead of 3x256
-# MLPs, batch 128 with 10 action samples, gamma 0.95 (0.99 and 0.9 tried), Retrace over 8 steps,
-# actor lr 3e-5 and critic lr 3e-4 (paper 1e-5 both), epsilon_mean 0.01 (paper 0.1).
+# MPO hyperparameters (ecoassist/agents/mpo/config.py; MPOConfig.paper() is Table 1). Deviations, with
+# the evidence in the README ("Training: what we found"): 2x64 MLPs (4x the updates/s of 2x256,
+# `make bench`), batch 128 with 10 action samples, gamma 0.95, Retrace over 8 steps, actor lr 3e-5 and
+# critic lr 3e-4 (paper 1e-5 both), epsilon_mean 0.01 (paper 0.1); acme's trust region for the std
+# (epsilon_stddev 1e-6, alpha_std starting at 1000) and the categorical (0.0025); a quarter of every
+# batch from the baseline's demonstrations.
 agent:
-  hidden_sizes: [256, 256]
+  hidden_sizes: [64, 64]
   batch_size: 128
   num_samples: 10
   gamma: 0.95
@@ -38,21 +40,37 @@ agent:
   actor_lr: 3.0e-5
   critic_lr: 3.0e-4
   epsilon_mean: 0.01
+  epsilon_stddev: 1.0e-6
+  init_alpha_stddev: 1000.0
+  epsilon_discrete: 0.0025
+  demo_ratio: 0.25
 training:
   cycle: ftp75
-  total_steps: 100000      # agent steps (0.5 s each): 27 FTP-75 episodes (10 000 of them critic-only)
+  total_steps: 40000       # agent steps (0.5 s each): 10.7 FTP-75 episodes, 5000 of them critic-only
   agent_period: 5          # the agent acts every 0.5 s; the ECBF projects every 0.1 s plant step
   seed: 0
-  checkpoint_every: 10000
+  checkpoint_every: 5000
   initial_gap_m: 20.0
-  validate_every: 1        # keep the policy with the best reward on a fixed FTP-75 validation episode
-  # From a random policy MPO stood the truck still within our budget (pipelines/warm_start.py); the
-  # agent starts from behaviour cloning of the anti-chatter baseline instead (not in the paper).
+  validate_every: 1        # keep the policy with the best mean reward on the validation episodes
+  validation:              # randomized FTP-75 episodes (never an evaluation cycle), one per mass
+    masses_kg: [5000, 7500, 10000]
+    driver: conscientious
+  # The residual policy (not in the paper; Kerbel et al. 2022) corrects the anti-chatter baseline with
+  # its dwell tuned on the validation episodes: no torque correction (residual_scale 0: any bias of the
+  # torque costs reward at once, the tracking term being a sharp peak), and per step a choice of the
+  # baseline's dwell (half, its own, double). It starts exactly at the tuned baseline. With the paper's
+  # plain torque and gear steps, from scratch or cloned, MPO fell far below the baseline (README).
+  policy:
+    mode: residual
+    residual_scale: 0.0
+    dwell_factors: [0.5, 2.0]
+  # The baseline's driving (10 000 agent steps) is kept as demonstrations in replay; then 5000
+  # critic-only steps with the starting policy exploring, before MPO moves the actor.
   warm_start:
     enabled: true
-    clone_steps: 20000
+    clone_steps: 10000
     clone_epochs: 150
-    critic_steps: 10000
+    critic_steps: 5000
   randomization:
     mass_kg: [5000, 10000]
     initial_gap_m: [10, 350]
@@ -63,7 +81,7 @@ training:
     tau_s: [1.0, 2.5]
     a_max_mps2: [0.8, 1.5]
 campaign:
-  cycles: [artemis_urban]
+  cycles: [artemis_urban, nycc, wltc3b, hwfet, us06]   # every shipped cycle but the training one
   masses_kg: [7500]
   grades_rad: [0.0]
   drivers:
@@ -72,6 +90,6 @@ campaign:
   # baseline_tuned_ecbf: the anti-chatter baseline with its dwell chosen on the validation episodes
   # (`ecoassist tune-baseline`, runs/<name>/baseline_tuning.json), behind the same filter as baseline_ecbf
   controllers: [baseline, baseline_dwell, baseline_ecbf, baseline_tuned_ecbf, rl_ecbf, rl]
-  seeds: [0, 1, 2]
+  seeds: [0, 1, 2, 3, 4]
   baseline_dwell_s: null     # baseline_dwell / baseline_ecbf (continuity): max(2 s, 2 x shift time) = 2 s here
   workers: 2

@@ -71,12 +71,16 @@ def test_residual_mode_without_correction_is_the_baseline(truck_fmu, spec):
 
 def test_residual_options_and_masks(truck_fmu, spec):
     with FmuPlant(truck_fmu) as plant:
-        env = EcoAssistEnv(plant, spec, SCENARIO, agent_period=5, mode="residual", residual_scale=0.2)
+        env = EcoAssistEnv(plant, spec, SCENARIO, agent_period=5, mode="residual", residual_scale=0.2,
+                           baseline_dwell_s=2.0)
         obs, info = env.reset(options={"scenario": SCENARIO})
-        assert obs.shape == (14,) and env.obs_names[-3:] == ("u_base", "dn_base", "dn_best")
+        names = ("u_base", "dn_short", "dn_base", "dn_long", "dwell_timer")
+        assert obs.shape == (16,) and env.obs_names[-5:] == names
+        assert env.adapter.dwell_steps == (10, 20, 40)  # 1 s, its own 2 s, 4 s at 0.1 s plant steps
         s = env.world.state
-        # veto is open where the baseline shifts, "shift now" where its dwell-free gear differs from its gear
-        assert info["action_mask"].tolist() == [obs[12] != 0, True, obs[13] != obs[12]]
+        # a shorter or longer dwell is an option only where it gives another gear than the baseline's own
+        dn = dict(zip(names, obs[11:], strict=True))
+        assert info["action_mask"].tolist() == [dn["dn_short"] != dn["dn_base"], True, dn["dn_long"] != dn["dn_base"]]
         _, _, _, _, info = env.step((np.array([1.0], np.float32), 1))
         t_base = obs[11] * s.mass * 5.0 * spec.wheel_radius_m
         expected = min(t_base + 0.2 * s.mass * 5.0 * spec.wheel_radius_m, spec.max_traction_nm(s.speed, s.gear))
@@ -87,5 +91,5 @@ def test_a_policy_of_another_mode_is_refused(truck_fmu, spec):
     with FmuPlant(truck_fmu) as plant:
         env = EcoAssistEnv(plant, spec, SCENARIO, mode="plain")
         agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(hidden_sizes=(8,)))
-    with pytest.raises(ValueError, match="residual adapter gives 14 values"):
+    with pytest.raises(ValueError, match="residual adapter gives 16 values"):
         PolicyController(agent, PolicyAdapter(spec, mode="residual"))
