@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ecoassist.io import write_text_atomic
 from pipelines.config import CampaignDriver, ExperimentConfig
 
 # label -> {section: {key: value}} (nested sections by dotted name)
@@ -27,6 +28,9 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "residual, no demonstrations in replay": {"agent": {"demo_ratio": 0.0}},
     "residual, no critic-only phase": {"training.warm_start": {"critic_steps": 0}},
     "residual, with a torque correction (scale 0.05)": {"training.policy": {"residual_scale": 0.05}},
+    "residual, actor lr 3e-4 (10x)": {"agent": {"actor_lr": 3e-4}},
+    "residual, wider dwell options (x0.25, x3) and ε_d 0.01": {
+        "training.policy": {"dwell_factors": [0.25, 3.0]}, "agent": {"epsilon_discrete": 0.01}},
 }
 
 
@@ -57,7 +61,8 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
         "drivers": [CampaignDriver(name="conscientious", initial_gap_m=20.0)], "controllers": ["rl_ecbf"],
         "seeds": seeds, "workers": workers})
     runs = []
-    for i, label in enumerate(chosen):
+    for label in chosen:
+        i = list(VARIANTS).index(label)
         run_dir = out / f"v{i}"
         vcfg = variant(cfg, VARIANTS[label], f"{cfg.name}-ablation-v{i}")
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -67,5 +72,8 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
                 train(vcfg, run_dir, seed=seed, total_steps=steps, resume=True, progress=False)
         evaluate(vcfg, run_dir, campaign, workers=workers, progress=False)
         runs.append((label, run_dir))
-    (out / "ablation.json").write_text(json.dumps([[label, str(p)] for label, p in runs], indent=1) + "\n")
+    # the listing holds every finished variant in `out`, also those of other (parallel) invocations
+    done = [(label, out / f"v{i}") for i, label in enumerate(VARIANTS)
+            if (out / f"v{i}" / "eval" / "episodes.jsonl").exists()]
+    write_text_atomic(out / "ablation.json", json.dumps([[label, str(p)] for label, p in done], indent=1) + "\n")
     return runs

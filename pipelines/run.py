@@ -46,6 +46,18 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
     return seeds
 
 
+def with_policy_dwell_of(cfg: ExperimentConfig, trained_config: Path) -> ExperimentConfig:
+    """cfg with the baseline dwell the policies were trained with (their resolved config), where cfg
+    leaves it to the tuning."""
+    from pipelines.config import load_experiment
+
+    if cfg.training.policy.baseline_dwell_s is not None or not trained_config.exists():
+        return cfg
+    dwell = load_experiment(trained_config).training.policy.baseline_dwell_s
+    return cfg.model_copy(update={"training": cfg.training.model_copy(
+        update={"policy": cfg.training.policy.model_copy(update={"baseline_dwell_s": dwell})})})
+
+
 def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None,
              report_dir: Path | None = None) -> int:
     from ecoassist.plant.check import check_fmu
@@ -82,6 +94,9 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
             seeds = install_shipped_policies(cfg, run_dir)
             print(f"shipped policies for seeds {seeds} from {shipped_dir(cfg)}" if seeds else
                   f"no shipped policies in {shipped_dir(cfg)}: evaluating the baselines only (RL rows MISSING)")
+        # the policies correct the baseline they were trained with: take its dwell from their config
+        cfg = with_policy_dwell_of(cfg, run_dir / "config.yaml" if (run_dir / "config.yaml").exists()
+                                   else shipped_dir(cfg) / "config.yaml")
     campaign = cfg.campaign
     if not seeds:
         campaign = campaign.model_copy(update={"controllers": [c for c in campaign.controllers

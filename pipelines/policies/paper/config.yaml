@@ -31,8 +31,8 @@ ecbf:
   margin_mps2: null
 agent:
   hidden_sizes:
-  - 256
-  - 256
+  - 64
+  - 64
   batch_size: 128
   num_samples: 10
   gamma: 0.95
@@ -40,12 +40,16 @@ agent:
   actor_lr: 3.0e-05
   critic_lr: 0.0003
   epsilon_mean: 0.01
+  epsilon_stddev: 1.0e-06
+  init_alpha_stddev: 1000.0
+  epsilon_discrete: 0.0025
+  demo_ratio: 0.25
 training:
   cycle: ftp75
-  total_steps: 100000
+  total_steps: 40000
   agent_period: 5
   seed: 0
-  checkpoint_every: 10000
+  checkpoint_every: 5000
   randomization:
     mass_kg:
     - 5000.0
@@ -72,13 +76,34 @@ training:
   initial_gap_m: 20.0
   warm_start:
     enabled: true
-    clone_steps: 20000
+    clone_steps: 10000
     clone_epochs: 150
-    critic_steps: 10000
+    critic_steps: 5000
+    fit_std: false
+    keep_demos: true
+    follow_probability: 0.9
   validate_every: 1
+  validation:
+    masses_kg:
+    - 5000.0
+    - 7500.0
+    - 10000.0
+    seed: 1000003
+    driver: conscientious
+  policy:
+    mode: residual
+    residual_scale: 0.0
+    baseline_dwell_s: 4.0
+    dwell_factors:
+    - 0.5
+    - 2.0
 campaign:
   cycles:
   - artemis_urban
+  - nycc
+  - wltc_class3b
+  - hwfet
+  - us06
   masses_kg:
   - 7500.0
   grades_rad:
@@ -92,11 +117,14 @@ campaign:
   - baseline
   - baseline_dwell
   - baseline_ecbf
+  - baseline_tuned_ecbf
   - rl_ecbf
   - rl
   seeds:
   - 0
   - 1
   - 2
+  - 3
+  - 4
   baseline_dwell_s: null
   workers: 2
