@@ -17,6 +17,7 @@ from ecoassist.reporting.fmt import count, gnum, num, pct
 from ecoassist.reporting.stats import condition_label, conditions, pct_change, stat
 
 PASS, FAIL, MISSING, ERROR = "PASS", "FAIL", "MISSING", "ERROR"
+NOT_SHOWN = "NOT SHOWN"  # a condition that does not exercise a requirement (never a verdict of its own)
 STATUSES = (PASS, FAIL, MISSING, ERROR)
 
 Outcome = tuple[str, str]  # (status, evidence)
@@ -97,7 +98,7 @@ def _r2_min_gap(run: RunData) -> Outcome:
 def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
                  reference: str = "baseline") -> Callable[[RunData], Outcome]:
     """Conscientious driver, per condition: the mean over seeds of rl_ecbf against `reference` (the
-    verdict); both baselines are shown."""
+    verdict); the other baselines are shown."""
 
     def check(run: RunData) -> Outcome:
         conds = conditions(run, "conscientious")
@@ -105,18 +106,19 @@ def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
             return MISSING, "no conscientious-driver evaluation episodes"
         statuses, parts = [], []
         for c in conds:
-            rl, lit, dwell = (stat(run, k, "conscientious", c, metric) for k in ("rl_ecbf", "baseline",
-                                                                               "baseline_dwell"))
-            base = lit if reference == "baseline" else dwell
+            rl = stat(run, "rl_ecbf", "conscientious", c, metric)
+            refs = {k: stat(run, k, "conscientious", c, metric)
+                    for k in ("baseline", "baseline_dwell", "baseline_tuned_ecbf")}
+            base = refs[reference]
             if rl.n and base.n:
                 ok = math.isfinite(rl.mean) and math.isfinite(base.mean) and better(rl.mean, base.mean)
                 s = FAIL if not ok else (ERROR if rl.errors or base.errors else PASS)
             else:
                 s = ERROR if (rl.errors or base.errors) else MISSING
             statuses.append(s)
-            txt = (f"rl_ecbf {rl.text()} (n={rl.n}) vs baseline {lit.text()} "
-                   f"({pct(pct_change(rl.mean, lit.mean))}); vs baseline_dwell {dwell.text()} "
-                   f"({pct(pct_change(rl.mean, dwell.mean))}) {unit}")
+            txt = f"rl_ecbf {rl.text()} (n={rl.n}) vs " + "; vs ".join(
+                f"{k} {r.text()} ({pct(pct_change(rl.mean, r.mean))})" for k, r in refs.items()
+                if r.n or k == reference) + f" {unit}"
             if rl.errors or base.errors:
                 txt += f"; {rl.errors + base.errors} episode(s) errored"
             parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
@@ -124,6 +126,28 @@ def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
         return status, "; ".join(parts)
 
     return check
+
+
+def _every_seed_dominates(run: RunData) -> Outcome:
+    """Conscientious driver, per condition: each seed's rl_ecbf has MPG ≥ and a_rms ≤ the tuned baseline's."""
+    conds = conditions(run, "conscientious")
+    if not conds:
+        return MISSING, "no conscientious-driver evaluation episodes"
+    statuses, parts = [], []
+    for c in conds:
+        rl, _ = _split(run.select(controller="rl_ecbf", driver="conscientious", condition=c))
+        tuned, _ = _split(run.select(controller="baseline_tuned_ecbf", driver="conscientious", condition=c))
+        if not rl or not tuned:
+            statuses.append(MISSING)
+            parts.append(f"[{condition_label(c)}] missing: {'rl_ecbf' if not rl else 'baseline_tuned_ecbf'}")
+            continue
+        t = tuned[0].metrics
+        dom = [e for e in rl if e.metrics["mpg"] >= t["mpg"] and e.metrics["a_rms"] <= t["a_rms"]]
+        statuses.append(PASS if len(dom) == len(rl) else FAIL)
+        parts.append(f"[{condition_label(c)}] {len(dom)} of {len(rl)} seeds (tuned baseline: {t['mpg']:.2f} MPG, "
+                     f"a_rms {t['a_rms']:.3f})")
+    status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
+    return status, "; ".join(parts)
 
 
 def _r5_training(run: RunData) -> Outcome:
@@ -170,17 +194,18 @@ def _r6_filter_prevents(run: RunData) -> Outcome:
         elif lacking:
             s = ERROR if errors else MISSING
         elif not unf_hit:
-            s = FAIL  # the scenario does not exercise the filter, so it shows nothing
+            s = NOT_SHOWN  # the scenario does not exercise the filter: it neither passes nor fails R6
         else:
             s = ERROR if errors else PASS
         statuses.append(s)
         txt = ", ".join(_collision_summary(k, *by[k]) for k in by if by[k][0] or by[k][1])
-        if s == FAIL and not filt_hit:
-            txt += " — no unfiltered controller collided, so the filter's effect is not shown"
+        if s == NOT_SHOWN:
+            txt += " — no unfiltered controller collided, so the filter's effect is not shown here"
         if lacking:
             txt += f"; missing: {', '.join(lacking)}"
         parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
-    status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
+    # passes where at least one condition shows the filter preventing a collision and none fails
+    status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS if PASS in statuses else FAIL)
     return status, "; ".join(parts)
 
 
@@ -249,13 +274,15 @@ REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R2", "Minimum gap Z_min ≥ z0 − 0.1 m for rl_ecbf in every evaluation episode.", _r2_min_gap),
     Requirement("R3", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline (IDM only, the paper's literal "
                 "per-step fuel-optimal gear).", _vs_baseline("mpg", "mpg", operator.ge)),
-    Requirement("R3b", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline_dwell (the same with a minimum "
-                "dwell between shifts: the sincere baseline).", _vs_baseline("mpg", "mpg", operator.ge,
-                                                                             "baseline_dwell")),
+    Requirement("R3b", "Conscientious driver: MPG of rl_ecbf ≥ MPG of baseline_tuned_ecbf (the same with a "
+                "minimum dwell between shifts tuned on the validation episodes, behind the same filter: the "
+                "sincere baseline).", _vs_baseline("mpg", "mpg", operator.ge, "baseline_tuned_ecbf")),
     Requirement("R4", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline (IDM only).",
                 _vs_baseline("a_rms", "m/s²", operator.le)),
-    Requirement("R4b", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline_dwell.",
-                _vs_baseline("a_rms", "m/s²", operator.le, "baseline_dwell")),
+    Requirement("R4b", "Conscientious driver: a_rms of rl_ecbf ≤ a_rms of baseline_tuned_ecbf.",
+                _vs_baseline("a_rms", "m/s²", operator.le, "baseline_tuned_ecbf")),
+    Requirement("R4c", "Conscientious driver: every seed's rl_ecbf has MPG ≥ and a_rms ≤ baseline_tuned_ecbf "
+                "(it dominates the sincere baseline).", _every_seed_dominates),
     Requirement("R5", "Zero collisions during training (all seeds).", _r5_training),
     Requirement("R6", "Distracted driver: the unfiltered controllers (baseline_dwell or rl) collide while rl_ecbf "
                 "and baseline_ecbf do not — the filter is what prevents it.", _r6_filter_prevents),

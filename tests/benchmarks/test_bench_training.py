@@ -32,7 +32,7 @@ def _filled(env, agent_cfg: dict) -> MPOAgent:
 def _time_updates(agent: MPOAgent, n: int = 20) -> float:
     t0 = time.perf_counter()
     for _ in range(n):
-        agent.update(agent.sample_batch())
+        agent.update(agent.sample_batch(), stats=False)  # as in training, which logs every 100th update
     return (time.perf_counter() - t0) / n
 
 

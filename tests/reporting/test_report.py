@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import re
@@ -191,6 +193,18 @@ def test_r3_r4_compare_mean_over_seeds_with_the_literal_baseline(tmp_path):
     assert v["R3"][0] == FAIL and v["R4"][0] == FAIL
 
 
+def test_r3b_r4b_r4c_judge_against_the_tuned_baseline(tmp_path):
+    eps = [ep("baseline_dwell", mpg=7.5, a_rms=0.25), ep("baseline_tuned_ecbf", mpg=7.2, a_rms=0.28),
+           ep("rl_ecbf", seed=0, mpg=7.4, a_rms=0.27), ep("rl_ecbf", seed=1, mpg=7.1, a_rms=0.27)]
+    v = judge(tmp_path, eps)
+    assert v["R3b"][0] == PASS and "vs baseline_dwell 7.500 (-3.33 %)" in v["R3b"][1]  # 7.25 >= 7.2
+    assert v["R4b"][0] == PASS  # 0.27 <= 0.28
+    assert v["R4c"][0] == FAIL and "1 of 2 seeds" in v["R4c"][1]  # seed 1's MPG is below the tuned baseline's
+    eps[3] = ep("rl_ecbf", seed=1, mpg=7.2, a_rms=0.28)
+    assert judge(tmp_path, eps)["R4c"][0] == PASS  # equal counts as not worse
+    assert judge(tmp_path, eps[:1] + eps[2:])["R4c"][0] == MISSING
+
+
 def test_r2_uses_z0_from_the_config(tmp_path):
     eps = [ep("rl_ecbf", z_min=2.95)]
     assert judge(tmp_path, eps)["R2"][0] == PASS  # default z0 = 2 m
@@ -213,6 +227,10 @@ def test_r6_needs_the_unfiltered_run_to_collide(tmp_path):
     # the tuned baseline is filtered too: judged where it ran, not required where it did not
     tuned = [ep("baseline_tuned_ecbf", "distracted", collisions=1.0, z_min=-0.5)]
     assert judge(tmp_path, distracted(rl=True) + tuned)["R6"][0] == FAIL
+    # a second cycle where no unfiltered controller collides neither passes nor fails R6
+    calm = [dataclasses.replace(e, cycle="hwfet", key=e.key + "_hwfet") for e in distracted()]
+    status, evidence = judge(tmp_path, distracted(rl=True) + calm)["R6"]
+    assert status == PASS and "not shown here" in evidence
 
 
 def test_r7_requires_interventions_reported(tmp_path):

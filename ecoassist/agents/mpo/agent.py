@@ -227,8 +227,9 @@ class MPOAgent:
         is_demo = torch.arange(cfg.num_sequences, device=self.device) >= cfg.num_sequences - n_demo
         return SequenceBatch(*(torch.cat(pair) for pair in zip(own, demo, strict=True)), demo=is_demo)
 
-    def update(self, batch: SequenceBatch) -> dict[str, float]:
-        """One learner step on a batch of sequences: critic (Retrace), policy (E- and M-step), duals."""
+    def update(self, batch: SequenceBatch, stats: bool = True) -> dict[str, float]:
+        """One learner step on a batch of sequences: critic (Retrace), policy (E- and M-step), duals.
+        Returns the step's statistics, or {} without `stats` (they cost ~10 % of a small network's step)."""
         cfg, lay = self.config, self.layout
         b, t1, o = batch.obs.shape
         t = t1 - 1
@@ -306,6 +307,8 @@ class MPOAgent:
             hard_update(self.target_actor, self.actor)
             hard_update(self.target_critic, self.critic)
 
+        if not stats:
+            return {}
         with torch.no_grad():
             kl_q = L.nonparametric_kl(q, log_prior, temperature.detach()).mean()
             names = ["loss/critic", "loss/policy", "loss/dual", "loss/bc", "q/mean", "q/retrace_target",
@@ -355,10 +358,13 @@ class MPOAgent:
                     self._update_debt += cfg.updates_per_step
                     while self._update_debt >= 1.0:
                         self._update_debt -= 1.0
-                        stats = self.update(self.sample_batch())
-                        if writer is not None and self.learner_steps % log_interval == 0:
-                            for k, v in stats.items():
-                                writer.add_scalar(k, v, self.env_steps)
+                        logged = (self.learner_steps + 1) % log_interval == 0 or not stats
+                        step_stats = self.update(self.sample_batch(), stats=logged)
+                        if logged:
+                            stats = step_stats
+                            if writer is not None:
+                                for k, v in stats.items():
+                                    writer.add_scalar(k, v, self.env_steps)
                 bar.update(1)
                 if checkpoint_path is not None and checkpoint_interval and self.env_steps % checkpoint_interval == 0:
                     self.save(checkpoint_path, include_replay=checkpoint_replay)
