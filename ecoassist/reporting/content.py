@@ -134,6 +134,7 @@ class Content:
     dwell_table: Table | None = None
     dwell_missing: str = ""  # why there is no sweep to show, empty when there is one
     ablation: Table | None = None  # the training recipe's ablation, when the run has one
+    training_reference: float | None = None  # the tuned baseline's validation reward
 
     @property
     def counts(self) -> dict[str, int]:
@@ -466,4 +467,5 @@ def build(run: RunData, verdicts: list[Verdict]) -> Content:
         dwell_table=sweep_table,
         dwell_missing=sweep_missing,
         ablation=_ablation(run),
+        training_reference=_tuned_validation_reward(run),
     )

@@ -89,10 +89,14 @@ def episode_figure(f: EpisodeFigure) -> str:
     return _div(fig)
 
 
-def training_figure(curves: list[TrainCurve]) -> str:
+def training_figure(curves: list[TrainCurve], reference: float | None = None) -> str:
+    """`reference`: the tuned baseline's validation reward, drawn as a line in the validation panel."""
     fig = make_subplots(rows=4, cols=1, vertical_spacing=0.07,
                         subplot_titles=("episode return", "episode MPG", "cumulative collisions (should stay 0)",
-                                        "validation reward (FTP-75, deterministic policy); ringed: kept"))
+                                        "mean validation reward (deterministic policy); ringed: kept; grey: the "
+                                        "tuned baseline"))
+    if reference is not None:
+        fig.add_hline(y=reference, line={"color": "#777", "width": 1.5}, row=4, col=1)
     for i, c in enumerate(curves):
         color = SEED_COLORS[i % len(SEED_COLORS)]
         mode = "lines+markers" if len(c.episode) <= 60 else "lines"

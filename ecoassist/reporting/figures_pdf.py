@@ -100,13 +100,15 @@ def episode_figure(f: EpisodeFigure) -> Figure:
     return fig
 
 
-def training_figure(curves: list[TrainCurve], title: str) -> Figure:
+def training_figure(curves: list[TrainCurve], title: str, reference: float | None = None) -> Figure:
+    """`reference`: the tuned baseline's validation reward, drawn as a line in the validation panel."""
     with mpl.rc_context(RC):
         fig = _frame(title, "Per training seed: episode return, episode MPG and cumulative collisions "
                             "(the ECBF is on during training; the count should stay at 0). Dashed: the "
-                            "first MPO episode; before it the warm start (baseline driving for cloning, then "
-                            "the cloned policy with critic-only updates). Bottom: validation reward "
-                            "(FTP-75, deterministic policy) over agent steps; ringed: the policy kept.")
+                            "first MPO episode; before it the warm start (baseline driving for the "
+                            "demonstrations, then the starting policy with critic-only updates). Bottom: mean "
+                            "validation reward (randomized training-cycle episodes, deterministic policy) over "
+                            "agent steps; ringed: the policy kept; grey: the tuned baseline on the same episodes.")
         gs = fig.add_gridspec(4, 1, left=0.07, right=0.88, top=0.9, bottom=0.17, hspace=0.3,
                               height_ratios=[1, 1, 0.6, 1])
         axs = [fig.add_subplot(gs[0])]
@@ -134,6 +136,10 @@ def training_figure(curves: list[TrainCurve], title: str) -> Figure:
         axs[2].set_xlabel("training episode")
         for ax in axs[:2]:
             ax.tick_params(labelbottom=False)
+        if reference is not None:
+            val_ax.axhline(reference, color="0.45", lw=1.2, ls="-", zorder=0)
+            val_ax.annotate("tuned baseline", (1.0, reference), xycoords=("axes fraction", "data"),
+                            xytext=(4, 0), textcoords="offset points", va="center", fontsize=7, color="0.35")
         val_ax.set_ylabel("validation reward")
         val_ax.set_xlabel("agent step")
     return fig

@@ -97,7 +97,7 @@ def _figure(f: EpisodeFigure) -> str:
 
 def _training(c: Content) -> str:
     fig = (missing(c.training_missing) if c.training_missing
-           else _guarded(lambda: figures_html.training_figure(c.training)))
+           else _guarded(lambda: figures_html.training_figure(c.training, c.training_reference)))
     tab = table(c.training_table) if c.training_table.rows else ""
     cap = ('<p class="caption">Per training seed: episode return, MPG and cumulative collisions (the ECBF is on '
            'during training). Dashed: the first MPO episode; before it the warm start (baseline driving for '

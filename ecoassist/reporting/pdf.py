@@ -253,7 +253,8 @@ def render(c: Content) -> bytes:
             _figure_or_missing(f, fc)
 
         if c.training:
-            _figure_page(f, "Training", lambda: figures_pdf.training_figure(c.training, "Training"))
+            _figure_page(f, "Training", lambda: figures_pdf.training_figure(c.training, "Training",
+                                                                         c.training_reference))
         f.heading("Training summary")
         if c.training_missing:
             f.missing(c.training_missing)

@@ -29,7 +29,7 @@ def test_ship_then_install(tmp_path, monkeypatch):
     assert dst == tmp_path / "shipped" / "demo"
     md = (dst / "TRAINING.md").read_text()
     assert "ecoassist train --seeds 0 1 --ship" in md
-    assert "| 0 | 40000 | 39000 | 11 | 0 | 10.0 | 10000 (0.800, 12.50 MPG) |" in md
+    assert "| 0 | 40000 | 39000 | 11 | 0 | 10.0 | 10000 (0.8000, 12.50 MPG) |" in md
     assert (dst / "config.yaml").exists()
 
     fresh = tmp_path / "fresh"

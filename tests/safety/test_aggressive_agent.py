@@ -15,7 +15,8 @@ from pipelines.setup import make_env, make_filter
 
 def _run(truck_fmu, paper_params, ecbf: EcbfSection, episode: int) -> tuple[bool, float]:
     cfg = load_experiment("pipelines/configs/paper.yaml")
-    cfg = cfg.model_copy(update={"training": cfg.training.model_copy(update={"agent_period": 5})})
+    plain = cfg.training.policy.model_copy(update={"mode": "plain"})  # the agent commands the torque itself
+    cfg = cfg.model_copy(update={"training": cfg.training.model_copy(update={"agent_period": 5, "policy": plain})})
     spec = VehicleSpec.from_parameters(paper_params)
     with FmuPlant(truck_fmu) as plant:
         env = make_env(cfg, plant, spec, make_filter(ecbf, spec))
