@@ -2,8 +2,8 @@
 
 Observation and action are the `PolicyAdapter`'s (ecoassist/adapter.py), in the plain mode (the
 paper's: normalized wheel torque u in [-1, 1] and a gear change down/hold/up, Discrete(3)) or the
-residual mode (a bounded correction of the anti-chatter baseline and a gear override), as a Tuple
-or a Dict. Infeasible gear options are masked; the mask is in `info["action_mask"]`, and a masked
+residual mode (a bounded torque correction of the anti-chatter baseline and a choice of its
+dwell), as a Tuple or a Dict. Infeasible gear options are masked; the mask is in `info["action_mask"]`, and a masked
 choice is executed as the default option.
 
 The agent acts every `agent_period` plant steps: its decision is held, and a safety filter, when
@@ -18,16 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ecoassist.adapter import (  # noqa: F401 (re-exported: the env's observation and action mapping)
-    GEAR_DELTAS,
-    OBS_BOUND,
-    Mode,
-    PolicyAdapter,
-    command_from_action,
-    gear_mask,
-    observation,
-    torque_scale,
-)
+from ecoassist.adapter import OBS_BOUND, Mode, PolicyAdapter
 from ecoassist.plant.base import Plant
 from ecoassist.reward import PowerReserveModel, RewardConfig
 from ecoassist.scenario import Randomization, ScenarioConfig

@@ -16,6 +16,7 @@ from pipelines.config import CampaignDriver, ExperimentConfig
 
 # label -> {section: {key: value}} (nested sections by dotted name)
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
+    "the full recipe (at the ablation's budget)": {},
     "plain (the paper's action), mean-only clone + demos + regulariser": {
         "training.policy": {"mode": "plain"},
         "agent": {"init_std": 0.2, "bc_weight": 1.0, "bc_decay": 0.99995},
@@ -31,6 +32,7 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "residual, actor lr 3e-4 (10x)": {"agent": {"actor_lr": 3e-4}},
     "residual, wider dwell options (x0.25, x3) and ε_d 0.01": {
         "training.policy": {"dwell_factors": [0.25, 3.0]}, "agent": {"epsilon_discrete": 0.01}},
+    "the full recipe, 4x longer (80 000 steps)": {"training": {"total_steps": 80_000}},
 }
 
 
@@ -67,9 +69,12 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
         vcfg = variant(cfg, VARIANTS[label], f"{cfg.name}-ablation-v{i}")
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "label.txt").write_text(label + "\n")
+        # a variant that sets its own budget keeps it; the others get --steps
+        own_budget = "total_steps" in VARIANTS[label].get("training", {})
         for seed in seeds:
             if not (run_dir / "train" / f"seed{seed}" / "summary.json").exists():
-                train(vcfg, run_dir, seed=seed, total_steps=steps, resume=True, progress=False)
+                train(vcfg, run_dir, seed=seed, total_steps=None if own_budget else steps, resume=True,
+                      progress=False)
         evaluate(vcfg, run_dir, campaign, workers=workers, progress=False)
         runs.append((label, run_dir))
     # the listing holds every finished variant in `out`, also those of other (parallel) invocations
