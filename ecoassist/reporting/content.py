@@ -247,7 +247,11 @@ def _episode_figure(run: RunData, driver: str, title: str) -> EpisodeFigure:
     if fig.main_trace is None:
         fig.missing = f"MISSING: trace of {fig.main.key} is absent or unreadable."
         return fig
-    for ctl in ("baseline_dwell", "baseline"):  # the literal scheme chatters in low gears
+    # conscientious: the baseline the agent is judged against; distracted: the unfiltered one, which
+    # shows the collision the filter prevents (the literal scheme chatters in low gears: last resort)
+    order = ("baseline_dwell", "baseline") if driver == "distracted" else ("baseline_tuned_ecbf", "baseline_dwell",
+                                                                           "baseline")
+    for ctl in order:
         ov = first_ok(run, ctl, driver, cond)
         if ov is not None and (tr := run.trace(ov)) is not None:
             fig.overlay, fig.overlay_trace = ov, tr
