@@ -57,8 +57,6 @@ class WarmStartSection(_Strict):
                           "its exploring initial value)")
     keep_demos: bool = Field(True, description="keep the baseline's steps as demonstrations in replay "
                              "(sampled with the agent's demo_ratio)")
-    follow_probability: float = Field(0.9, gt=0, lt=1, description="residual mode: initial probability of the "
-                                      "'baseline's gear' option where other options are open")
 
 
 class ValidationSection(_Strict):
@@ -82,6 +80,8 @@ class PolicySection(_Strict):
         "is cloned from); None: the dwell tuned on the validation episodes")
     dwell_factors: tuple[float, float] = Field((0.5, 2.0), description="residual mode: the short and the long "
                                                "dwell of the gear options, as factors of the baseline's own")
+    follow_probability: float = Field(0.9, gt=0, lt=1, description="residual mode: initial probability of the "
+                                      "baseline's own dwell where the other options are open")
 
 
 class TrainingSection(_Strict):

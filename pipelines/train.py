@@ -163,7 +163,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     if fresh and cfg.training.policy.mode == "residual":
         from pipelines.warm_start import start_at_baseline
 
-        start_at_baseline(agent, ws.follow_probability)
+        start_at_baseline(agent, cfg.training.policy.follow_probability)
     if ws.enabled and fresh:
         from pipelines.warm_start import warm_start
 

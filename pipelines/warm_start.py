@@ -137,8 +137,8 @@ def behaviour_clone(agent, demos: Demonstrations, epochs: int = 150, batch: int 
 def start_at_baseline(agent, follow_probability: float) -> None:
     """Residual mode: the first policy is the baseline: its mean correction is exactly 0 (the reward's
     tracking term is a sharp peak at zero error: a bias of 0.0025 m/s² costs 0.004 of reward per
-    step, measured), and it takes the baseline's gear with `follow_probability` where the other two
-    options are open."""
+    step, measured), and it takes the baseline's own dwell with `follow_probability` where the other
+    two options are open."""
     from ecoassist.agents.mpo.networks import hard_update
 
     p, d, head = follow_probability, agent.D, agent.actor.head

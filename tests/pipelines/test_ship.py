@@ -37,3 +37,22 @@ def test_ship_then_install(tmp_path, monkeypatch):
         update={"seeds": [0, 1, 2]})}), fresh) == [0, 1]
     assert (fresh / "policies" / "seed1.pt").read_bytes() == b"policy 1"
     assert (fresh / "train" / "seed0" / "summary.json").exists()
+
+
+def test_shipped_policies_are_evaluated_with_the_dwell_they_were_trained_with(tmp_path):
+    from pipelines.config import dump_config, load_experiment
+    from pipelines.run import with_policy_dwell_of
+
+    cfg = load_experiment("pipelines/configs/paper.yaml")
+    assert cfg.training.policy.baseline_dwell_s is None  # the tuning decides, at training time
+    policy = cfg.training.policy.model_copy(update={"baseline_dwell_s": 3.0})
+    trained = tmp_path / "config.yaml"
+    trained.write_text(dump_config(cfg.model_copy(update={"training": cfg.training.model_copy(
+        update={"policy": policy})})))
+    assert with_policy_dwell_of(cfg, trained).training.policy.baseline_dwell_s == 3.0
+    assert with_policy_dwell_of(cfg, tmp_path / "absent.yaml") is cfg
+    explicit = cfg.model_copy(update={"training": cfg.training.model_copy(update={"policy": policy.model_copy(
+        update={"baseline_dwell_s": 5.0})})})
+    assert with_policy_dwell_of(explicit, trained).training.policy.baseline_dwell_s == 5.0
+    shipped = load_experiment("pipelines/policies/paper/config.yaml")  # loads with today's schema
+    assert shipped.training.policy.mode == "residual" and shipped.training.policy.baseline_dwell_s == 4.0

@@ -81,7 +81,6 @@ training:
     critic_steps: 5000
     fit_std: false
     keep_demos: true
-    follow_probability: 0.9
   validate_every: 1
   validation:
     masses_kg:
@@ -97,6 +96,7 @@ training:
     dwell_factors:
     - 0.5
     - 2.0
+    follow_probability: 0.9
 campaign:
   cycles:
   - artemis_urban
