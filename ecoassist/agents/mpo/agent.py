@@ -229,7 +229,7 @@ class MPOAgent:
 
     def update(self, batch: SequenceBatch, stats: bool = True) -> dict[str, float]:
         """One learner step on a batch of sequences: critic (Retrace), policy (E- and M-step), duals.
-        Returns the step's statistics, or {} without `stats` (they cost ~10 % of a small network's step)."""
+        Returns the step's statistics, or {} without `stats` (about 20 more tensor operations and a sync)."""
         cfg, lay = self.config, self.layout
         b, t1, o = batch.obs.shape
         t = t1 - 1
