@@ -33,6 +33,8 @@ VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "residual, wider dwell options (x0.25, x3) and ε_d 0.01": {
         "training.policy": {"dwell_factors": [0.25, 3.0]}, "agent": {"epsilon_discrete": 0.01}},
     "the full recipe, 4x longer (80 000 steps)": {"training": {"total_steps": 80_000}},
+    "residual without demonstrations or critic-only phase, 60 000 steps": {
+        "agent": {"demo_ratio": 0.0}, "training.warm_start": {"enabled": False}, "training": {"total_steps": 60_000}},
 }
 
 
