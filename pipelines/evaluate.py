@@ -154,20 +154,24 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
              workers: int | None = None, progress: bool = True) -> list[dict]:
     campaign = campaign or cfg.campaign
     episodes = expand(campaign)
-    if any(e.controller in RL_CONTROLLERS for e in episodes):
-        from pipelines.setup import plant_setup, with_tuned_baseline
+    setup = None
+    if any(e.controller in RL_CONTROLLERS + (TUNED,) for e in episodes):
+        from pipelines.setup import plant_setup
 
-        cfg = with_tuned_baseline(cfg, plant_setup(cfg), run_dir)  # the policies' adapter, as in training
+        setup = plant_setup(cfg)
+    if any(e.controller in RL_CONTROLLERS for e in episodes):
+        from pipelines.setup import with_tuned_baseline
+
+        cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
     out_dir = run_dir / "eval"
     out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / "episodes.jsonl"
     done = done_keys(jsonl)
     tuned = None
     if any(e.controller == TUNED for e in episodes):
-        from pipelines.setup import plant_setup
         from pipelines.tune_baseline import tune_baseline
 
-        tuned = tune_baseline(cfg, plant_setup(cfg), run_dir)["chosen_dwell_s"]
+        tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
         # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
         done -= {r["key"] for r in load_records(run_dir) if r.get("controller") == TUNED
                  and r.get("dwell_s") is not None and not math.isclose(r["dwell_s"], tuned)}

@@ -16,11 +16,13 @@ import math
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_json_atomic, write_text_atomic
+from ecoassist.reporting.data import chosen_dwell_row
 from pipelines.evaluate import load_records
 
 BASELINES = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf")
@@ -45,8 +47,10 @@ def _ok(records: list[dict]) -> list[dict]:
 def _summaries(run_dir: Path) -> dict[int, dict]:
     out = {}
     for p in sorted((run_dir / "train").glob("seed*/summary.json")):
-        s = json.loads(p.read_text())
-        out[int(s["seed"])] = s
+        s = _read(p)
+        if not isinstance(s, dict) or not isinstance(s.get("seed"), int):
+            raise ConfigError(f"{p}: not a training summary (no seed)")
+        out[s["seed"]] = s
     return out
 
 
@@ -55,14 +59,18 @@ def _kept(summary: dict) -> dict | None:
     return kept[-1] if kept else None
 
 
+def _read(path: Path) -> Any:
+    """A run's JSON file; one clear error naming it if it is not JSON."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: unreadable ({exc})") from None
+
+
 def tuned_validation(run_dir: Path) -> dict | None:
     """The tuned baseline's row of the dwell sweep (validation episodes), if the run has one."""
     p = run_dir / "baseline_tuning.json"
-    if not p.exists():
-        return None
-    t = json.loads(p.read_text())
-    rows = [r for r in t.get("rows", []) if math.isclose(r["dwell_s"], t["chosen_dwell_s"])]
-    return rows[0] if rows else None
+    return chosen_dwell_row(_read(p)) if p.exists() else None
 
 
 def campaign_tables(run_dir: Path) -> str:

@@ -10,7 +10,16 @@ from typing import Any
 
 import numpy as np
 
-from ecoassist.reporting.data import CONTROLLER_LABELS, CONTROLLERS, UNFILTERED, Episode, RunData, Trace, numeric
+from ecoassist.reporting.data import (
+    CONTROLLER_LABELS,
+    CONTROLLERS,
+    UNFILTERED,
+    Episode,
+    RunData,
+    Trace,
+    chosen_dwell_row,
+    numeric,
+)
 from ecoassist.reporting.fmt import count, gnum, looks_numeric, num, pct, short_hash, value
 from ecoassist.reporting.requirements import Verdict
 from ecoassist.reporting.stats import Condition, condition_label, conditions, first_ok, pct_change, pick_condition, stat
@@ -312,9 +321,8 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
 
 
 def _tuned_validation_reward(run: RunData) -> float | None:
-    t = run.baseline_tuning or {}
-    rows = [r for r in t.get("rows", []) if r.get("dwell_s") == t.get("chosen_dwell_s")]
-    return float(rows[0]["reward_mean"]) if rows else None
+    row = chosen_dwell_row(run.baseline_tuning)
+    return float(row["reward_mean"]) if row else None
 
 
 def _ablation(run: RunData) -> Table | None:

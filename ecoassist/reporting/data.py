@@ -208,6 +208,17 @@ def read_csv_columns(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def chosen_dwell_row(tuning: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The row of the chosen dwell in a dwell sweep (baseline_tuning.json), if there is one."""
+    t = tuning or {}
+    chosen = t.get("chosen_dwell_s")
+    if not isinstance(chosen, int | float):
+        return None
+    rows = [r for r in t.get("rows", []) if isinstance(r.get("dwell_s"), int | float)
+            and math.isclose(r["dwell_s"], chosen)]
+    return rows[0] if rows else None
+
+
 def _num(x: Any, default: float = math.nan) -> float:
     try:
         return float(x)

@@ -95,17 +95,29 @@ def _r2_min_gap(run: RunData) -> Outcome:
     return _settle(ok, errors, bool(bad)), ev + _errors_note(errors)
 
 
+def _worst(statuses: Sequence[str]) -> str:
+    return next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
+
+
+def _per_condition(run: RunData, driver: str, judge: Callable[[tuple], tuple[str, str]]) -> tuple[list[str], str]:
+    """`judge(condition) -> (status, text)` over every evaluated condition of `driver`: the statuses
+    and the evidence (each text labelled with its condition when there are several)."""
+    conds = conditions(run, driver)
+    statuses, parts = [], []
+    for c in conds:
+        status, txt = judge(c)
+        statuses.append(status)
+        parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
+    return statuses, "; ".join(parts)
+
+
 def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
                  reference: str = "baseline") -> Callable[[RunData], Outcome]:
     """Conscientious driver, per condition: the mean over seeds of rl_ecbf against `reference` (the
     verdict); the other baselines are shown."""
 
     def check(run: RunData) -> Outcome:
-        conds = conditions(run, "conscientious")
-        if not conds:
-            return MISSING, "no conscientious-driver evaluation episodes"
-        statuses, parts = [], []
-        for c in conds:
+        def judge(c: tuple) -> tuple[str, str]:
             rl = stat(run, "rl_ecbf", "conscientious", c, metric)
             refs = {k: stat(run, k, "conscientious", c, metric)
                     for k in ("baseline", "baseline_dwell", "baseline_tuned_ecbf")}
@@ -115,39 +127,38 @@ def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
                 s = FAIL if not ok else (ERROR if rl.errors or base.errors else PASS)
             else:
                 s = ERROR if (rl.errors or base.errors) else MISSING
-            statuses.append(s)
             txt = f"rl_ecbf {rl.text()} (n={rl.n}) vs " + "; vs ".join(
                 f"{k} {r.text()} ({pct(pct_change(rl.mean, r.mean))})" for k, r in refs.items()
                 if r.n or k == reference) + f" {unit}"
             if rl.errors or base.errors:
                 txt += f"; {rl.errors + base.errors} episode(s) errored"
-            parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
-        status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
-        return status, "; ".join(parts)
+            return s, txt
+
+        statuses, evidence = _per_condition(run, "conscientious", judge)
+        if not statuses:
+            return MISSING, "no conscientious-driver evaluation episodes"
+        return _worst(statuses), evidence
 
     return check
 
 
 def _every_seed_dominates(run: RunData) -> Outcome:
     """Conscientious driver, per condition: each seed's rl_ecbf has MPG ≥ and a_rms ≤ the tuned baseline's."""
-    conds = conditions(run, "conscientious")
-    if not conds:
-        return MISSING, "no conscientious-driver evaluation episodes"
-    statuses, parts = [], []
-    for c in conds:
+
+    def judge(c: tuple) -> tuple[str, str]:
         rl, _ = _split(run.select(controller="rl_ecbf", driver="conscientious", condition=c))
         tuned, _ = _split(run.select(controller="baseline_tuned_ecbf", driver="conscientious", condition=c))
         if not rl or not tuned:
-            statuses.append(MISSING)
-            parts.append(f"[{condition_label(c)}] missing: {'rl_ecbf' if not rl else 'baseline_tuned_ecbf'}")
-            continue
+            return MISSING, f"missing: {'rl_ecbf' if not rl else 'baseline_tuned_ecbf'}"
         t = tuned[0].metrics
         dom = [e for e in rl if e.metrics["mpg"] >= t["mpg"] and e.metrics["a_rms"] <= t["a_rms"]]
-        statuses.append(PASS if len(dom) == len(rl) else FAIL)
-        parts.append(f"[{condition_label(c)}] {len(dom)} of {len(rl)} seeds (tuned baseline: {t['mpg']:.2f} MPG, "
-                     f"a_rms {t['a_rms']:.3f})")
-    status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS)
-    return status, "; ".join(parts)
+        return (PASS if len(dom) == len(rl) else FAIL,
+                f"{len(dom)} of {len(rl)} seeds (tuned baseline: {t['mpg']:.2f} MPG, a_rms {t['a_rms']:.3f})")
+
+    statuses, evidence = _per_condition(run, "conscientious", judge)
+    if not statuses:
+        return MISSING, "no conscientious-driver evaluation episodes"
+    return _worst(statuses), evidence
 
 
 def _r5_training(run: RunData) -> Outcome:
@@ -175,11 +186,7 @@ def _r5_training(run: RunData) -> Outcome:
 
 
 def _r6_filter_prevents(run: RunData) -> Outcome:
-    conds = conditions(run, "distracted")
-    if not conds:
-        return MISSING, "no distracted-driver evaluation episodes"
-    statuses, parts = [], []
-    for c in conds:
+    def judge(c: tuple) -> tuple[str, str]:
         by = {k: _split(run.select(controller=k, driver="distracted", condition=c))
               for k in ("baseline", "baseline_dwell", "rl", *FILTERED)}
         filt_ok = [e for k in FILTERED for e in by[k][0]]
@@ -197,16 +204,19 @@ def _r6_filter_prevents(run: RunData) -> Outcome:
             s = NOT_SHOWN  # the scenario does not exercise the filter: it neither passes nor fails R6
         else:
             s = ERROR if errors else PASS
-        statuses.append(s)
         txt = ", ".join(_collision_summary(k, *by[k]) for k in by if by[k][0] or by[k][1])
         if s == NOT_SHOWN:
             txt += " — no unfiltered controller collided, so the filter's effect is not shown here"
         if lacking:
             txt += f"; missing: {', '.join(lacking)}"
-        parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
+        return s, txt
+
+    statuses, evidence = _per_condition(run, "distracted", judge)
+    if not statuses:
+        return MISSING, "no distracted-driver evaluation episodes"
     # passes where at least one condition shows the filter preventing a collision and none fails
-    status = next((s for s in (FAIL, ERROR, MISSING) if s in statuses), PASS if PASS in statuses else FAIL)
-    return status, "; ".join(parts)
+    worst = _worst(statuses)
+    return (worst if worst != PASS or PASS in statuses else FAIL), evidence
 
 
 def _collision_summary(controller: str, ok: list[Episode], errors: list[Episode]) -> str:
