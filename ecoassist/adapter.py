@@ -145,7 +145,7 @@ class PolicyAdapter:
         assert self.baseline is not None
         if self._base_step != s.step:
             self.baseline.tick(s)
-            self._options = tuple(self.baseline.command(s, d) for d in self.dwell_steps)
+            self._options = self.baseline.commands(s, self.dwell_steps)
             self._base_step = s.step
         return self._options
 

@@ -4,6 +4,7 @@ baseline of the paper's section 4 ("IDM only")."""
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -89,18 +90,26 @@ class BaselineController:
         """Calls since the last gear change (the dwell timer)."""
         return self._since_shift
 
-    def command(self, s: WorldState, dwell_steps: int | None = None) -> Command:
-        """The command at the timer's current count, holding the gear for `dwell_steps` (default: its own)."""
+    def commands(self, s: WorldState, dwells_steps: Sequence[int]) -> tuple[Command, ...]:
+        """The command at the timer's current count for each dwell (in calls) of `dwells_steps`; the
+        fuel-optimal gear, the same for all of them, is searched at most once."""
         spec = self.spec
-        dwell = self.min_dwell_steps if dwell_steps is None else dwell_steps
         torque = spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade)
-        if s.shift_in_progress or self._since_shift < dwell:
-            gear = s.gear
-        else:
-            gear = self.best_gear(s.speed, s.gear, torque)
         lo = -spec.brake_limit_nm(s.mass)
-        hi = spec.max_traction_nm(s.speed, gear)
-        return Command(min(max(torque, lo), hi), gear)
+        best: int | None = None
+        out = []
+        for dwell in dwells_steps:
+            if s.shift_in_progress or self._since_shift < dwell:
+                gear = s.gear
+            else:
+                best = self.best_gear(s.speed, s.gear, torque) if best is None else best
+                gear = best
+            out.append(Command(min(max(torque, lo), spec.max_traction_nm(s.speed, gear)), gear))
+        return tuple(out)
+
+    def command(self, s: WorldState) -> Command:
+        """The command at the timer's current count, with its own dwell."""
+        return self.commands(s, (self.min_dwell_steps,))[0]
 
     def act(self, s: WorldState) -> Command:
         self.tick(s)

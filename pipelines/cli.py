@@ -4,12 +4,11 @@ line naming the file and the problem, with a non-zero exit; nothing half-written
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ecoassist.errors import ConfigError, EcoAssistError
+from ecoassist.errors import EcoAssistError
 from models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
@@ -130,15 +129,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
-    from pipelines.results import results
+    from pipelines.results import ablation_runs, results
 
     ablation = []
     if args.ablation:
-        listing = Path(args.ablation) / "ablation.json"
-        if not listing.exists():
-            raise ConfigError(f"{listing}: no ablation here (run `ecoassist ablation --out {args.ablation}`)")
-        ablation = [("full recipe (the run's own seeds)", Path(args.run))]
-        ablation += [(label, Path(p)) for label, p in json.loads(listing.read_text())]
+        ablation = [("full recipe (the run's own seeds)", Path(args.run)), *ablation_runs(Path(args.ablation))]
     print(results(Path(args.run), ablation, Path(args.readme) if args.readme else None))
     return 0
 

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
@@ -82,6 +82,14 @@ class PolicySection(_Strict):
                                                "dwell of the gear options, as factors of the baseline's own")
     follow_probability: float = Field(0.9, gt=0, lt=1, description="residual mode: initial probability of the "
                                       "baseline's own dwell where the other options are open")
+
+
+    @field_validator("dwell_factors")
+    @classmethod
+    def _short_and_long(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not 0 < v[0] <= 1 <= v[1]:
+            raise ValueError("expected (short, long) with 0 < short <= 1 <= long")
+        return v
 
 
 class TrainingSection(_Strict):

@@ -149,6 +149,18 @@ def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> str
                       *("| " + " | ".join(r) + " |" for r in rows)])
 
 
+def ablation_runs(out: Path) -> list[tuple[str, Path]]:
+    """The (label, run directory) pairs an `ecoassist ablation` wrote into `out`/ablation.json."""
+    listing = out / "ablation.json"
+    if not listing.exists():
+        raise ConfigError(f"{listing}: no ablation here (run `ecoassist ablation --out {out}`)")
+    rows = _read(listing)
+    if not isinstance(rows, list) or not all(isinstance(r, list) and len(r) == 2 and all(isinstance(x, str) for x in r)
+                                             for r in rows):
+        raise ConfigError(f"{listing}: expected a list of [label, run directory] pairs")
+    return [(label, Path(p)) for label, p in rows]
+
+
 def replace_between(text: str, name: str, body: str, path: Path) -> str:
     pattern = re.compile(rf"(<!-- {name}:begin -->\n).*?(<!-- {name}:end -->)", re.S)
     if not pattern.search(text):

@@ -81,3 +81,28 @@ def test_ablation_variants_change_only_what_they_say():
         assert v.name == "x" and v.reward == cfg.reward and v.campaign == cfg.campaign, label
     v = variant(cfg, VARIANTS["residual, no demonstrations in replay"], "x")
     assert v.agent["demo_ratio"] == 0.0 and v.training == cfg.training
+
+
+def test_a_broken_ablation_listing_or_summary_is_one_clear_error(tmp_path):
+    from pipelines.results import ablation_runs
+
+    with pytest.raises(ConfigError, match="no ablation here"):
+        ablation_runs(tmp_path)
+    (tmp_path / "ablation.json").write_text('{"not": "a list"}')
+    with pytest.raises(ConfigError, match="ablation.json: expected a list"):
+        ablation_runs(tmp_path)
+    run = _fake_run(tmp_path, [(11.5, 0.29)], [0.87])
+    (run / "train" / "seed0" / "summary.json").write_text("{truncated")
+    with pytest.raises(ConfigError, match=r"seed0/summary.json: unreadable"):
+        results(run)
+
+
+def test_dwell_options_must_bracket_the_baselines_own():
+    from pydantic import ValidationError
+
+    from pipelines.config import PolicySection
+
+    assert PolicySection(dwell_factors=(0.5, 2.0)).dwell_factors == (0.5, 2.0)
+    for bad in [(0.0, 2.0), (1.5, 2.0), (0.5, 0.8)]:
+        with pytest.raises(ValidationError, match="0 < short <= 1 <= long"):
+            PolicySection(dwell_factors=bad)
