@@ -44,6 +44,7 @@ agent:
   init_alpha_stddev: 1000.0
   epsilon_discrete: 0.0025
   demo_ratio: 0.25
+  compile: true            # torch.compile the learner's loss: about 2x the updates/s on a CPU (make bench)
 training:
   cycle: ftp75
   total_steps: 40000       # agent steps (0.5 s each): 10.7 FTP-75 episodes, 5000 of them critic-only

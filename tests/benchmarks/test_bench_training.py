@@ -1,6 +1,7 @@
 """Learner cost of the paper experiment: updates/s of the MPO agent on the truck env's spaces, the
-paper config as shipped (pipelines/configs/paper.yaml) against the config main had before the
-training recipe of issue 11 (2x256 MLPs), measured side by side in one run, interleaved, best of 5.
+paper config as shipped (pipelines/configs/paper.yaml: 2x64 MLPs, the loss fused by torch.compile)
+against the config main had before the training recipe of issue 11 (2x256 MLPs, eager), measured side
+by side in one run, interleaved, best of 5; the shipped config without torch.compile is shown too.
 Target: >= 4x the updates/s of the old config. Run by `make bench`."""
 
 from __future__ import annotations
@@ -45,18 +46,22 @@ def test_bench_training_updates_per_second():
         with setup.open() as plant:
             env = make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec))
             old, new = _filled(env, OLD_PAPER_AGENT), _filled(env, cfg.agent)
-            t_old = t_new = float("inf")
-            for _ in range(5):  # interleaved: both see the same machine load
+            eager = _filled(env, {**cfg.agent, "compile": False})
+            t_old = t_new = t_eager = float("inf")
+            for _ in range(5):  # interleaved: all see the same machine load
                 t_old, t_new = min(t_old, _time_updates(old)), min(t_new, _time_updates(new))
+                t_eager = min(t_eager, _time_updates(eager))
             t0 = time.perf_counter()
             new.learn(env, 500, progress=False)  # acting + env only (learning_starts not reached)
             act = (time.perf_counter() - t0) / 500
     finally:
         torch.set_num_threads(before)
     ratio = t_old / t_new
+    widths = "x".join(map(str, cfg.agent.get("hidden_sizes", [])))
     table("MPO learner on the truck env (1 torch thread)", [
         ("updates/s, old paper config (2x256, batch 128, 10 samples x 3 gears)", f"{1 / t_old:.1f}"),
-        (f"updates/s, paper.yaml now ({'x'.join(map(str, cfg.agent.get('hidden_sizes', [])))})", f"{1 / t_new:.1f}"),
+        (f"updates/s, paper.yaml now ({widths}, compile {new.config.compile})", f"{1 / t_new:.1f}"),
+        (f"updates/s, paper.yaml without torch.compile ({widths})", f"{1 / t_eager:.1f}"),
         ("ratio", f"{ratio:.2f}x  (target >= {TARGET_RATIO:g}x)"),
         ("env + acting per agent step (5 plant steps, ECBF on)", f"{act * 1e3:.2f} ms"),
     ])

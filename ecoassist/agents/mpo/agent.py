@@ -17,6 +17,7 @@ import copy
 import itertools
 import math
 import random
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -102,6 +103,9 @@ class MPOAgent:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr, fused=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, fused=True)
         self.dual_opt = torch.optim.Adam([p for p in self.duals.values() if p.numel()], lr=cfg.dual_lr)
+        # The loss as one fused graph (forward and backward): per-operator dispatch, not arithmetic, is what
+        # a small MLP's update costs on a CPU. Compiled on the first update (tens of seconds, needs a C compiler).
+        self._loss_fn = torch.compile(self._losses, dynamic=False) if cfg.compile else self._losses
 
         # Every discrete joint option, as indices [C, K] and concatenated one-hots [C, A].
         n_combos = math.prod(lay.disc_sizes)
@@ -180,18 +184,26 @@ class MPOAgent:
             logp = logp + lp.gather(-1, disc[..., k : k + 1]).squeeze(-1)
         return logp
 
-    def _candidates(self, obs: torch.Tensor, tp: PolicyParams
-                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
-        """E-step candidates for states obs [S, O] under target params tp.
-        Returns Q [S, M], log_prior [S, M], raw continuous samples [S, N, D], candidate one-hots
-        [S or 1, M, A], and N (M = N * C)."""
-        cfg, S = self.config, obs.shape[0]
+    def _e_step_noise(self, s: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The E-step's random numbers for s states, drawn from the agent's generator outside the
+        (compilable) loss: standard normals [s, N, D] for the continuous samples and uniforms [s, N, K]
+        for the discrete ones ('sample' mode; empty when enumerating)."""
+        cfg, gen = self.config, self.torch_gen
         enumerate_discrete = self.K > 0 and cfg.discrete_e_step == "enumerate"
         n = 1 if enumerate_discrete and not self.D else cfg.num_samples
-        noise = torch.randn(S, n, self.D, generator=self.torch_gen, device=self.device)
+        noise = torch.randn(s, n, self.D, generator=gen, device=self.device)
+        k = 0 if enumerate_discrete else self.K
+        return noise, torch.rand(s, n, k, generator=gen, device=self.device)
+
+    def _candidates(self, obs: torch.Tensor, tp: PolicyParams, noise: torch.Tensor, uniform: torch.Tensor
+                    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, int]:
+        """E-step candidates for states obs [S, O] under target params tp, from `_e_step_noise`.
+        Returns Q [S, M], log_prior [S, M], raw continuous samples [S, N, D], candidate one-hots
+        [S or 1, M, A], and N (M = N * C)."""
+        S, n = obs.shape[0], noise.shape[1]
         u = tp.mean[:, None] + tp.std[:, None] * noise  # [S, N, D]
         log_n = math.log(n)
-        if enumerate_discrete:
+        if self.K > 0 and self.config.discrete_e_step == "enumerate":
             c = self._combos.shape[0]
             log_pc = torch.zeros(S, c, device=self.device)
             for k, lp in enumerate(L.categorical_log_probs(tp.logits, self.layout.disc_sizes)):
@@ -200,9 +212,12 @@ class MPOAgent:
             cont = torch.tanh(u)[:, :, None].expand(S, n, c, self.D).reshape(S, n * c, self.D)
             onehot = self._combo_onehot[None, None].expand(1, n, c, self.A).reshape(1, n * c, self.A)
         else:
-            if self.K:  # N joint samples: each categorical part drawn independently from the target policy
-                idx = torch.stack([torch.multinomial(lp.exp(), n, replacement=True, generator=self.torch_gen)
-                                   for lp in L.categorical_log_probs(tp.logits, self.layout.disc_sizes)], dim=-1)
+            if self.K:  # N joint samples: each part drawn independently from the target policy (inverse CDF)
+                # (u scaled by the CDF's own total: a rounding shortfall never picks a masked last option)
+                cdfs = [lp.exp().cumsum(-1)[:, None, :]
+                        for lp in L.categorical_log_probs(tp.logits, self.layout.disc_sizes)]
+                idx = torch.stack([(cdf <= uniform[..., k : k + 1] * cdf[..., -1:]).sum(-1)
+                                   for k, cdf in enumerate(cdfs)], dim=-1)
                 onehot = self._onehot(idx)  # [S, N, A]
             else:
                 onehot = torch.zeros(1, n, 0, device=self.device)
@@ -230,6 +245,57 @@ class MPOAgent:
     def update(self, batch: SequenceBatch, stats: bool = True) -> dict[str, float]:
         """One learner step on a batch of sequences: critic (Retrace), policy (E- and M-step), duals.
         Returns the step's statistics, or {} without `stats` (about 20 more tensor operations and a sync)."""
+        cfg = self.config
+        noise, uniform = self._e_step_noise(batch.obs.shape[0] * batch.obs.shape[1])
+        demo = batch.demo if batch.demo is not None else torch.zeros(batch.obs.shape[0], dtype=torch.bool,
+                                                                     device=self.device)
+        bc_weight = cfg.bc_weight * cfg.bc_decay ** self.learner_steps
+        args = (batch._replace(demo=demo), noise, uniform, torch.tensor(bc_weight, device=self.device),
+                bc_weight > 1e-6, stats)
+        try:
+            loss, eta, values = self._loss_fn(*args)
+        except torch._dynamo.exc.BackendCompilerFailed as e:  # e.g. no C compiler: same update, unfused
+            warnings.warn(f"torch.compile failed, learning without it: {str(e).splitlines()[0]}", stacklevel=2)
+            self._loss_fn = self._losses
+            loss, eta, values = self._loss_fn(*args)
+
+        for opt in (self.actor_opt, self.critic_opt, self.dual_opt):
+            opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg.max_grad_norm is not None:
+            nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
+            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
+        self.actor_opt.step()
+        self.critic_opt.step()
+        self.dual_opt.step()
+        with torch.no_grad():
+            if eta is not None:
+                self.duals["temperature"].copy_(eta + torch.log(-torch.expm1(-eta)))  # inverse softplus
+            for p in self.duals.values():
+                p.clamp_(L.MIN_RAW_DUAL, L.MAX_RAW_DUAL)
+
+        self.learner_steps += 1
+        if self.learner_steps % cfg.target_update_period == 0:
+            hard_update(self.target_actor, self.actor)
+            hard_update(self.target_critic, self.critic)
+        if values is None:
+            return {}
+        return dict(zip(self._stat_names(), values.tolist(), strict=True))
+
+    def _stat_names(self) -> list[str]:
+        names = ["loss/critic", "loss/policy", "loss/dual", "loss/bc", "q/mean", "q/retrace_target",
+                 "retrace/c_mean", "dual/temperature", "kl/q_over_eps"]
+        if self.D:
+            names += ["dual/alpha_mean", "dual/alpha_std", "kl/mean_over_eps", "kl/std_over_eps", "policy/std"]
+        if self.K:
+            names += ["dual/alpha_disc", "kl/disc_over_eps"]
+        return names
+
+    def _losses(self, batch: SequenceBatch, noise: torch.Tensor, uniform: torch.Tensor, bc_weight: torch.Tensor,
+                bc_on: bool, stats: bool) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """The learner step's total loss (critic + policy + duals), the exactly solved temperature (or None)
+        and, with `stats`, the step's statistics [len(_stat_names())]. Tensors in, tensors out, no host
+        sync and no side effect: `torch.compile` fuses it whole (MPOConfig.compile)."""
         cfg, lay = self.config, self.layout
         b, t1, o = batch.obs.shape
         t = t1 - 1
@@ -239,9 +305,10 @@ class MPOAgent:
         cont_taken = torch.tanh(batch.cont)
         onehot_taken = self._onehot(batch.disc)
 
+        eta = None
         with torch.no_grad():
             tp = self.target_actor(flat_obs, flat_mask)
-            q, log_prior, samples, cand_onehot, n = self._candidates(flat_obs, tp)
+            q, log_prior, samples, cand_onehot, n = self._candidates(flat_obs, tp, noise, uniform)
             v = (log_prior.exp() * q).sum(-1).reshape(b, t1)  # V(s) = E_π' Q'(s, ·)
             q_taken_target = self.target_critic(obs[:, :t], cont_taken, onehot_taken)
             tp_seq = PolicyParams(*(x.reshape(b, t1, -1)[:, :t] for x in tp))
@@ -252,8 +319,7 @@ class MPOAgent:
             valid = valid_steps(batch.terminated, batch.truncated)
             if cfg.temperature_solve == "exact":
                 eta = L.solve_temperature(q, log_prior, cfg.epsilon)
-                self.duals["temperature"].copy_(eta + torch.log(-torch.expm1(-eta)))  # inverse softplus
-        temperature = L.softplus_dual(self.duals["temperature"])
+        temperature = eta if eta is not None else L.softplus_dual(self.duals["temperature"])
         weights = L.e_step_weights(q, log_prior, temperature)  # [S, M]
 
         loss_critic = L.critic_loss(self.critic(obs[:, :t], cont_taken, onehot_taken), targets, valid)
@@ -279,51 +345,29 @@ class MPOAgent:
             kl_disc = cat.kl_a
         if cfg.temperature_solve == "gradient":
             loss_dual = loss_dual + L.temperature_dual_loss(q, log_prior, temperature, cfg.epsilon)
-        bc_weight = cfg.bc_weight * cfg.bc_decay ** self.learner_steps
         loss_bc = zero
-        if bc_weight > 1e-6 and batch.demo is not None and bool(batch.demo.any()):
+        if bc_on:
             # TD3+BC-style pull towards the demonstrated actions, decaying: it holds the policy near what
             # works while the critic learns. The Gaussian's mean only (the target's std), so σ is not shrunk.
-            seq = PolicyParams(*(x.reshape(b, t1, -1)[batch.demo, :t] for x in op))
-            loss_bc = L.behaviour_cloning_loss(seq, tp_seq.std[batch.demo], batch.cont[batch.demo],
-                                               batch.disc[batch.demo], lay.disc_sizes)
+            # Over the batch's demonstration sequences (weight 0 for the agent's own; none: no pull).
+            seq = PolicyParams(*(x.reshape(b, t1, -1)[:, :t] for x in op))
+            loss_bc = L.behaviour_cloning_loss(seq, tp_seq.std, batch.cont, batch.disc, lay.disc_sizes,
+                                               weight=batch.demo.float())
             loss_policy = loss_policy + bc_weight * loss_bc
-
-        for opt in (self.actor_opt, self.critic_opt, self.dual_opt):
-            opt.zero_grad(set_to_none=True)
-        (loss_critic + loss_policy + loss_dual).backward()
-        if cfg.max_grad_norm is not None:
-            nn.utils.clip_grad_norm_(self.actor.parameters(), cfg.max_grad_norm)
-            nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.max_grad_norm)
-        self.actor_opt.step()
-        self.critic_opt.step()
-        self.dual_opt.step()
-        with torch.no_grad():
-            for p in self.duals.values():
-                p.clamp_(L.MIN_RAW_DUAL, L.MAX_RAW_DUAL)
-
-        self.learner_steps += 1
-        if self.learner_steps % cfg.target_update_period == 0:
-            hard_update(self.target_actor, self.actor)
-            hard_update(self.target_critic, self.critic)
-
+        loss = loss_critic + loss_policy + loss_dual
         if not stats:
-            return {}
+            return loss, eta, None
         with torch.no_grad():
             kl_q = L.nonparametric_kl(q, log_prior, temperature.detach()).mean()
-            names = ["loss/critic", "loss/policy", "loss/dual", "loss/bc", "q/mean", "q/retrace_target",
-                     "retrace/c_mean", "dual/temperature", "kl/q_over_eps"]
             values = [loss_critic, loss_policy, loss_dual, loss_bc, q.mean(), (targets * valid).sum() / valid.sum(),
                       c.mean(), temperature.detach().squeeze(), kl_q / cfg.epsilon]
             if self.D:
-                names += ["dual/alpha_mean", "dual/alpha_std", "kl/mean_over_eps", "kl/std_over_eps", "policy/std"]
                 values += [L.softplus_dual(self.duals["alpha_mean"]).mean(),
                            L.softplus_dual(self.duals["alpha_std"]).mean(), kl_mean.mean() / cfg.epsilon_mean,
                            kl_std.mean() / cfg.epsilon_stddev, op.std.mean()]
             if self.K:
-                names += ["dual/alpha_disc", "kl/disc_over_eps"]
                 values += [L.softplus_dual(self.duals["alpha_disc"]).mean(), kl_disc.mean() / cfg.epsilon_discrete]
-            return dict(zip(names, torch.stack([v.detach().float().reshape(()) for v in values]).tolist(), strict=True))
+            return loss, eta, torch.stack([v.detach().float().reshape(()) for v in values])
 
     def learn(self, env: gym.Env, total_steps: int, callback: Callback | None = None, *,
               log_dir: str | Path | None = None, progress: bool = True, log_interval: int = 100,

@@ -83,6 +83,8 @@ class MPOConfig(BaseModel):
                               "demonstrations (agent.demos), while it holds any")
 
     # Misc
+    compile: bool = Field(False, description="torch.compile the learner's loss (forward and backward): "
+                          "several times fewer operator dispatches per update; the first update compiles it")
     seed: int = Field(0, ge=0, description="seeds torch, numpy and the env's first reset")
     device: str = Field("auto", description="'auto' (CUDA if available, else CPU), 'cpu', 'cuda' or 'cuda:N'")
 

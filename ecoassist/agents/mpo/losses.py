@@ -178,11 +178,15 @@ def critic_loss(q: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> t
 
 
 def behaviour_cloning_loss(p, target_std: torch.Tensor, cont: torch.Tensor, disc: torch.Tensor,
-                           disc_sizes: tuple[int, ...]) -> torch.Tensor:
+                           disc_sizes: tuple[int, ...], weight: torch.Tensor | None = None) -> torch.Tensor:
     """Mean over demonstrated steps of ½((u − μ)/σ_target)² (the Gaussian's mean only) plus the
-    cross-entropy of each categorical part: p holds the online params [N, T, ·] of the demo states,
-    cont [N, T, D] the raw demonstrated continuous action, disc [N, T, K] its option indices."""
-    loss = (0.5 * ((cont - p.mean) / target_std.detach()) ** 2).sum(-1).mean()
+    cross-entropy of each categorical part: p holds the online params [N, T, ·] of the states,
+    cont [N, T, D] the raw demonstrated continuous action, disc [N, T, K] its option indices.
+    weight [N]: each sequence's weight in the mean (e.g. 1 for demonstrations, 0 for the rest);
+    all zero gives 0."""
+    step = (0.5 * ((cont - p.mean) / target_std.detach()) ** 2).sum(-1)  # [N, T]
     for k, lp in enumerate(categorical_log_probs(p.logits, disc_sizes)):
-        loss = loss - lp.gather(-1, disc[..., k : k + 1]).mean()
-    return loss
+        step = step - lp.gather(-1, disc[..., k : k + 1]).squeeze(-1)
+    if weight is None:
+        return step.mean()
+    return (step * weight[:, None]).sum() / (weight.sum() * step.shape[1]).clamp(min=1.0)

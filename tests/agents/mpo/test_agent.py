@@ -131,7 +131,7 @@ def test_masked_options_get_zero_e_step_weight(mode):
     mask[:8, 0] = False
     mask[8:, 2] = False
     tp = agent.target_actor(obs, mask)
-    q, log_prior, _, onehot, n = agent._candidates(obs, tp)
+    q, log_prior, _, onehot, n = agent._candidates(obs, tp, *agent._e_step_noise(16))
     q = q + 100.0 * onehot.expand(16, -1, -1)[..., 0]  # Q loves the (sometimes masked) option 0
     w = L.e_step_weights(q, log_prior, torch.tensor(1.0))
     marg = torch.einsum("sm,sma->sa", w, onehot.expand(16, -1, -1))
@@ -324,3 +324,51 @@ def test_demonstrations_are_mixed_into_every_batch():
     assert all(math.isfinite(v) for v in stats.values()) and stats["loss/bc"] > 0  # the regulariser acts
     state = agent.state_dict()
     assert state["demos"]["size"] == 60 and agent.state_dict(include_demos=False)["demos"] is None
+
+
+# ------------------------------------------------------------------ compiled learner
+
+
+def _filled_shift_agent(**kw) -> MPOAgent:
+    env = ShiftEnv()
+    agent = MPOAgent(env.observation_space, env.action_space,
+                     small(demo_ratio=0.25, batch_size=64, bc_weight=1.0, learning_starts=10**9, **kw))
+    agent.learn(env, 200, progress=False)
+    for i in range(60):
+        agent.demos.add(np.zeros(agent.obs_dim, np.float32), np.zeros(1, np.float32), np.array([1]), 1e4, 1.0,
+                        False, i % 30 == 29, None, np.zeros(agent.obs_dim, np.float32), None)
+    return agent
+
+
+@pytest.mark.parametrize("mode", ["enumerate", "sample"])
+def test_compiled_update_matches_eager(mode):
+    """torch.compile fuses the loss; it must compute the same update (float32 reassociation aside)."""
+    eager, fused = _filled_shift_agent(discrete_e_step=mode), _filled_shift_agent(discrete_e_step=mode, compile=True)
+    for step in range(3):
+        batch = eager.sample_batch()
+        assert all(torch.equal(a, b) for a, b in zip(batch, fused.sample_batch(), strict=True))
+        s_eager, s_fused = eager.update(batch, stats=step != 1), fused.update(batch, stats=step != 1)
+        assert s_eager.keys() == s_fused.keys()
+        for k in s_eager:
+            assert s_fused[k] == pytest.approx(s_eager[k], rel=1e-4, abs=1e-5), k
+    for a, b in zip(eager.actor.parameters(), fused.actor.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    for a, b in zip(eager.critic.parameters(), fused.critic.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_sampled_e_step_options_follow_the_target_policy():
+    """'sample' mode draws options by inverse CDF from uniforms: frequencies match the probabilities,
+    masked options are never drawn."""
+    agent = MPOAgent(OBS, spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(4))),
+                     small(discrete_e_step="sample", num_samples=4000))
+    with torch.no_grad():
+        agent.target_actor.head.bias[2:].copy_(torch.tensor([0.0, 1.0, 2.0, 5.0]))
+    obs = torch.zeros(2, 3)
+    mask = torch.tensor([[True, True, True, False], [True, True, True, True]])
+    tp = agent.target_actor(obs, mask)
+    _, _, _, onehot, _ = agent._candidates(obs, tp, *agent._e_step_noise(2))
+    freq = onehot.float().mean(1)
+    probs = torch.softmax(tp.logits, -1)
+    assert torch.all(freq[0, 3] == 0.0)
+    torch.testing.assert_close(freq, probs, atol=0.03, rtol=0.0)
