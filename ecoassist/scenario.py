@@ -25,6 +25,15 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class LeadBrake(_Strict):
+    """An emergency stop of the lead: from `time_s` it brakes at `decel_mps2` to a standstill, stands
+    for `hold_s`, then drives the cycle on from the cycle's next stop (so the speed stays continuous)."""
+
+    time_s: float = Field(ge=0, description="when the lead starts braking [s]")
+    decel_mps2: float = Field(gt=0, le=15, description="the lead's deceleration [m/s²]")
+    hold_s: float = Field(10.0, ge=0, le=600, description="how long it stands after stopping [s]")
+
+
 class ScenarioConfig(_Strict):
     cycle: str = Field("artemis_urban", description="lead vehicle's drive cycle (name or CSV path)")
     step_s: float = Field(0.1, gt=0, le=1.0, description="plant step")
@@ -37,6 +46,8 @@ class ScenarioConfig(_Strict):
     )
     lead_noise_mps: float = Field(0.0, ge=0, le=5, description="bound of the lead-speed noise")
     lead_noise_time_s: float = Field(10.0, gt=0, le=120, description="shortest period of the noise")
+    lead_brakes: tuple[LeadBrake, ...] = Field((), description="emergency stops of the lead, in time order")
+    end_s: float | None = Field(None, gt=0, description="end the episode here (a window of the cycle) [s]")
     driver: DriverParams = Field(default_factory=lambda: driver_preset("conscientious"))
     driver_name: str = "conscientious"
     seed: int = 0
@@ -49,6 +60,13 @@ class ScenarioConfig(_Strict):
                 raise ValueError("grade_profile needs >= 2 points with strictly increasing distance")
             if any(abs(g) > 0.15 for _, g in self.grade_profile):
                 raise ValueError("grade_profile grades must lie in [-0.15, 0.15] rad")
+        return self
+
+    @model_validator(mode="after")
+    def _brakes_in_order(self) -> ScenarioConfig:
+        t = [b.time_s for b in self.lead_brakes]
+        if any(b <= a for a, b in zip(t, t[1:], strict=False)):
+            raise ValueError("lead_brakes must be in strictly increasing time order")
         return self
 
     def grade_at(self, distance_m: float) -> float:
@@ -152,6 +170,20 @@ def smooth_bounded_noise(rng: np.random.Generator, n: int, dt: float, bound: flo
     return bound * x / weights.sum()
 
 
+def with_emergency_stop(v: np.ndarray, dt: float, brake: LeadBrake) -> np.ndarray:
+    """The speed profile v (on step dt) with the lead braking to a stop at brake.time_s, standing for
+    brake.hold_s, then resuming v from its next standstill after that time (or ending there)."""
+    k = int(round(brake.time_s / dt))
+    if k >= len(v) - 1:
+        return v
+    n_brake = int(np.ceil(v[k] / (brake.decel_mps2 * dt)))
+    ramp = np.maximum(v[k] - brake.decel_mps2 * dt * np.arange(1, n_brake + 1), 0.0)
+    stands = np.zeros(int(round(brake.hold_s / dt)))
+    stops = np.flatnonzero(v[k:] <= 0.0)
+    rest = v[k + stops[0]:] if len(stops) else np.zeros(0)
+    return np.concatenate([v[: k + 1], ramp, stands, rest])
+
+
 def lead_trajectory(cfg: ScenarioConfig) -> LeadTrajectory:
     cyc = load_cycle(cfg.cycle).resample(cfg.step_s)
     v = cyc.speed_mps.copy()
@@ -159,6 +191,10 @@ def lead_trajectory(cfg: ScenarioConfig) -> LeadTrajectory:
         rng = np.random.default_rng(cfg.seed)
         noise = smooth_bounded_noise(rng, len(v), cfg.step_s, cfg.lead_noise_mps, cfg.lead_noise_time_s)
         v = np.maximum(v + noise * np.minimum(1.0, v / 3.0), 0.0)
+    for brake in cfg.lead_brakes:  # each at its time in the episode (after the earlier ones' stops)
+        v = with_emergency_stop(v, cfg.step_s, brake)
+    if cfg.end_s is not None:
+        v = v[: int(round(cfg.end_s / cfg.step_s)) + 1]
     pos = cfg.initial_gap_m + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * cfg.step_s)])
     acc = np.concatenate([np.diff(v) / cfg.step_s, [0.0]])
     return LeadTrajectory(cfg.step_s, pos, v, acc, cyc.name)

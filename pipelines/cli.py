@@ -55,9 +55,9 @@ def _cmd_check_fmu(args: argparse.Namespace) -> int:
 
 
 def _cmd_codegen_ecbf(args: argparse.Namespace) -> int:
-    from ecoassist.safety.codegen import codegen_ecbf_cli
+    from pipelines.ecbf_stage import codegen_ecbf
 
-    return codegen_ecbf_cli(args.params or "paper", args.output)
+    return codegen_ecbf(_experiment(args), Path(args.output))
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -174,9 +174,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="where to write the JSON report (default: beside the FMU)")
     p.set_defaults(handler=_cmd_check_fmu)
 
-    p = sub.add_parser("codegen-ecbf", help="generate the ECBF safety filter as standalone C (ecbf.c/.h, test harness)")
-    p.add_argument("--params", default="paper", help="parameter set name or YAML file")
+    p = sub.add_parser("codegen-ecbf", help="generate the ECBF safety filter the config's loop runs as standalone C "
+                       "(ecbf.c/.h, test harness)")
+    p.add_argument("--config", help=f"experiment config whose ecbf section and plant fix the filter (default "
+                   f"{DEFAULT_CONFIG.name})")
+    p.add_argument("--params", help="parameter set name or YAML file (default: the config's)")
     p.add_argument("-o", "--output", required=True, help="output directory")
+    _plant_options(p)
     p.set_defaults(handler=_cmd_codegen_ecbf)
 
     p = sub.add_parser("train", help="train the MPO agent with the ECBF filter on (FTP-75, randomized)")

@@ -37,8 +37,15 @@ class EcbfSection(_Strict):
     gains: tuple[float, float] = (0.8, 2.0)
     z0_m: float = Field(2.0, ge=0, le=50)
     lead_accel: Literal["radar", "worst_case"] = "radar"
-    braking_row: bool = Field(True, description="add the braking-distance barrier (Ames et al. 2014) as a second row")
+    braking_row: bool = Field(False, description="add the closing-speed braking-distance barrier (Ames et al. "
+                              "2014): safe against a lead that holds its speed, not one that brakes")
     braking_decel_mps2: float = Field(3.5, gt=0, le=12, description="deceleration of the braking-distance row")
+    stopping_row: bool = Field(True, description="add the stopping barrier: from every admitted state the truck "
+                               "can stop behind a lead that brakes up to lead_decel_max_mps2 (safety/derivation.py)")
+    lead_decel_max_mps2: float = Field(8.0, gt=0, le=15, description="the hardest lead braking the stopping row "
+                                       "is safe against (taken as at least the truck's own braking limit)")
+    delay_s: float | None = Field(None, ge=0, le=2, description="delay of the stopping row (the truck travels "
+                                  "v_h·delay before braking); default: one plant step (the filter's sample-and-hold)")
     worst_case_lead_decel_mps2: float = Field(5.0, gt=0, le=15)
     margin_mps2: float | None = Field(
         None, ge=0, le=5, description="robust margin for model mismatch; default: the vehicle spec's identified "

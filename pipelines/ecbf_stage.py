@@ -9,7 +9,7 @@ import numpy as np
 
 from ecoassist.io import write_json_atomic
 from pipelines.config import ExperimentConfig
-from pipelines.setup import PlantSetup, ecbf_margin, make_filter
+from pipelines.setup import PlantSetup, ecbf_margin, filter_options, make_filter, vehicle_of
 
 TOLERANCE = 1e-9  # relative to max(|T|, 1 N·m): the same arithmetic in C and CasADi, up to rounding
 
@@ -31,19 +31,15 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     from ecoassist.safety import back_to_back, feasibility_map, write_ecbf_package
     from ecoassist.safety.codegen import reference_states
 
-    e = cfg.ecbf
+    e = cfg.ecbf.model_copy(update={"enabled": True})
     spec = setup.spec
     margin = ecbf_margin(e, spec)
-    kw = {"gains": e.gains, "z0": e.z0_m, "margin": margin, "braking_row": e.braking_row,
-          "braking_decel": e.braking_decel_mps2}
-    package = write_ecbf_package(setup.params or spec, out_dir / "c", gains=e.gains, z0=e.z0_m, margin_mps2=margin,
-                                 braking_row=e.braking_row, braking_decel_mps2=e.braking_decel_mps2)
-    filt = make_filter(e.model_copy(update={"enabled": True}), spec)
-    b2b = back_to_back(spec, n_states, **kw)
+    filt = make_filter(e, spec, cfg.plant.step_s)
+    package = write_ecbf_package(setup.params or spec, out_dir / "c", design=filt.design)  # what the loop runs
+    b2b = back_to_back(spec, n_states, **filter_options(e, spec, cfg.plant.step_s))
     x = reference_states(spec, n_states, 1)
     # the hand derivation is the paper's single ECBF row: compare the generated C of that design
-    single = filt if not e.braking_row else make_filter(e.model_copy(update={"enabled": True, "braking_row": False}),
-                                                           spec)
+    single = make_filter(e.model_copy(update={"braking_row": False, "stopping_row": False}), spec)
     c_torque = single.evaluate_inputs(x)[:, 0]
     hand = hand_derivation(x, spec, e.gains, e.z0_m, margin)
     err_hand = float(np.max(np.abs(c_torque - hand) / np.maximum(np.abs(hand), 1.0)))
@@ -69,3 +65,29 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     print(f"  C package in {out_dir / 'c'}; feasibility map in {out_dir}")
     return filt.manifest() | {"package": {k: str(v) for k, v in package.get("files", {}).items()},
                               "feasibility": feas.get("summary", {})}
+
+
+def codegen_ecbf(cfg: ExperimentConfig, out_dir: Path) -> int:
+    """`ecoassist codegen-ecbf`: the C package of exactly the filter the config's loop runs (its ecbf
+    section on its plant's nominal model), then its harness built and run when gcc is present."""
+    import shutil
+
+    from ecoassist.safety import EcbfFilter, write_ecbf_package
+    from ecoassist.safety.codegen import HARNESS_COMMAND, row_descriptions, run_harness
+
+    spec, params = vehicle_of(cfg)
+    design = EcbfFilter(spec, backend="casadi", **filter_options(cfg.ecbf, spec, cfg.plant.step_s)).design
+    info = write_ecbf_package(params or spec, out_dir, design=design)
+    print(f"ECBF filter of config '{cfg.name}' for '{spec.name}' (design {info['design_digest'][:16]}), "
+          f"{len(design.rows)} row(s):")
+    for i, line in enumerate(row_descriptions(design)):
+        print(f"  ({i + 1}) {line}")
+    for path in info["files"].values():
+        print(f"  wrote {path}")
+    print(f"  check: cd {out_dir} && {HARNESS_COMMAND} && ./ecbf_test")
+    if shutil.which("gcc") is None:
+        print("  (gcc not found: harness not run)")
+        return 0
+    proc = run_harness(out_dir)
+    print("  harness: " + proc.stdout.strip().replace("\n", "\n           "))
+    return 0 if proc.returncode == 0 else 1

@@ -36,37 +36,47 @@ class PlantSetup:
 
 
 def plant_setup(cfg: ExperimentConfig) -> PlantSetup:
+    spec, params = vehicle_of(cfg)
     p = cfg.plant
-    if p.fmu is None:
+    if params is not None:
         from fmu.builder import ensure_fmu
 
+        return PlantSetup(ensure_fmu(params).path, None, spec, params, p.step_s)
+    return PlantSetup(Path(p.fmu), Path(p.map) if p.map else None, spec, None, p.step_s)
+
+
+def vehicle_of(cfg: ExperimentConfig) -> tuple[VehicleSpec, TruckParameters | None]:
+    """The plant's nominal model (and, for the built-in truck, its parameter set) without building the FMU."""
+    p = cfg.plant
+    if p.fmu is None:
         params = load_parameters(p.params)
-        built = ensure_fmu(params)
-        return PlantSetup(built.path, None, VehicleSpec.from_parameters(params), params, p.step_s)
+        return VehicleSpec.from_parameters(params), params
     from ecoassist.vehicle_spec import load_vehicle_spec
 
     if p.vehicle is None:
         from ecoassist.errors import ConfigError
 
         raise ConfigError("plant.fmu is set but plant.vehicle (the nominal vehicle spec) is missing")
-    return PlantSetup(Path(p.fmu), Path(p.map) if p.map else None, load_vehicle_spec(p.vehicle), None, p.step_s)
+    return load_vehicle_spec(p.vehicle), None
 
 
-def make_filter(ecbf: EcbfSection, spec: VehicleSpec):
+def filter_options(ecbf: EcbfSection, spec: VehicleSpec, step_s: float) -> dict:
+    """The EcbfFilter keywords of a config's ecbf section (the loop, the C package and the checks use these)."""
+    return {
+        "gains": ecbf.gains, "z0": ecbf.z0_m, "lead_accel": ecbf.lead_accel,
+        "worst_case_lead_decel": ecbf.worst_case_lead_decel_mps2, "margin": ecbf_margin(ecbf, spec),
+        "braking_row": ecbf.braking_row, "braking_decel": ecbf.braking_decel_mps2,
+        "stopping_row": ecbf.stopping_row, "lead_decel_max": ecbf.lead_decel_max_mps2,
+        "delay_s": step_s if ecbf.delay_s is None else ecbf.delay_s,
+    }
+
+
+def make_filter(ecbf: EcbfSection, spec: VehicleSpec, step_s: float = 0.1):
     if not ecbf.enabled:
         return None
     from ecoassist.safety import EcbfFilter
 
-    return EcbfFilter(
-        spec,
-        gains=ecbf.gains,
-        z0=ecbf.z0_m,
-        lead_accel=ecbf.lead_accel,
-        worst_case_lead_decel=ecbf.worst_case_lead_decel_mps2,
-        margin=ecbf_margin(ecbf, spec),
-        braking_row=ecbf.braking_row,
-        braking_decel=ecbf.braking_decel_mps2,
-    )
+    return EcbfFilter(spec, **filter_options(ecbf, spec, step_s))
 
 
 def ecbf_margin(ecbf: EcbfSection, spec: VehicleSpec) -> float:

@@ -28,7 +28,7 @@ authority: see feasibility.py). Taking p_1 as the fastest pole gives the largest
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import casadi as ca
@@ -292,6 +292,39 @@ def braking_barrier(system: ControlSystem, z0: float, decel_mps2: float) -> ca.S
     closing speed away at a_b. C¹ (the max is squared), relative degree 1 while closing."""
     z, v_h, v_l = system.x[0], system.x[1], system.x[2]
     return z - z0 - ca.fmax(v_h - v_l, 0.0) ** 2 / (2.0 * decel_mps2)
+
+
+def stopping_barrier(system: ControlSystem, vehicle: Mapping[str, float], z0: float, brake_decel_mps2: float,
+                     lead_decel_mps2: float, delay_s: float = 0.0, margin_mps2: float = 0.0) -> ca.SX:
+    """h_s = z − z0 − v_h τ + v_l² / (2 a_L) − v_h² / (2 a_b): the gap left when both have stopped, the lead
+    braking at a_L from now and the truck at a_b after a delay τ.
+
+    a_b is what the brakes guarantee on this grade: a_brake + g (f cos θ + sin θ) − margin (the drag only
+    helps and is left out). a_L is taken as at least a_b: the lead's stopping point is then the
+    nearest it can be for any braking up to a_L, and with the lead stopping no later than the truck the
+    gap only shrinks once the lead is slower, so the smallest gap is at the start or at the end.
+    With the lead's acceleration at its worst (`worst_case_lead`), full braking keeps ḣ_s ≥ 0: the set
+    h_s ≥ 0 is invariant for every lead that brakes no harder than a_L."""
+    z, v_h, v_l = system.x[0], system.x[1], system.x[2]
+    grade = system.w[1]
+    g, f = vehicle["gravity"], vehicle["rolling_resistance"]
+    a_b = brake_decel_mps2 + g * (f * ca.cos(grade) + ca.sin(grade)) - margin_mps2
+    a_lead = ca.fmax(lead_decel_mps2, a_b)
+    return z - z0 - v_h * delay_s + v_l**2 / (2.0 * a_lead) - v_h**2 / (2.0 * a_b)
+
+
+def worst_case_lead(row: Ecbf, lead_decel_mps2: float) -> Ecbf:
+    """The row with the lead's acceleration at its worst for it, a_l = −a_L. For a row whose drift is
+    linear in a_l with a coefficient ≥ 0 (the stopping row's v_l / a_L), this is the smallest drift over
+    every lead braking up to a_L, measured or not; at v_l = 0 the term vanishes whatever a_l."""
+    d = row.system.d
+    slope = ca.jacobian(row.drift, d)
+    if _identically_zero(slope):
+        return row
+    if not _identically_zero(ca.jacobian(slope, d)):
+        raise SafetyError("the row's drift is not linear in the lead's acceleration: its worst case is not at a bound")
+    worst = ca.simplify(ca.substitute(row.drift, d, -lead_decel_mps2 * ca.DM.ones(d.shape)))
+    return replace(row, lie=(*row.lie[:-1], worst))
 
 
 def truck_ecbf(

@@ -71,26 +71,29 @@ class EcbfFilter:
         poles: tuple[float, ...] | None = None,
         braking_row: bool = False,
         braking_decel: float | None = None,
+        stopping_row: bool = False,
+        lead_decel_max: float = 8.0,
+        delay_s: float = 0.0,
         backend: Backend = "c",
         build_dir=None,
     ) -> None:
         self._args = (spec_or_params, dict(gains=gains, z0=z0, lead_accel=lead_accel,
                                            worst_case_lead_decel=worst_case_lead_decel, margin=margin, poles=poles,
-                                           braking_row=braking_row, braking_decel=braking_decel, backend=backend,
-                                           build_dir=build_dir))
+                                           braking_row=braking_row, braking_decel=braking_decel,
+                                           stopping_row=stopping_row, lead_decel_max=lead_decel_max, delay_s=delay_s,
+                                           backend=backend, build_dir=build_dir))
         if lead_accel not in ("radar", "worst_case"):
             raise SafetyError(f"lead_accel must be 'radar' or 'worst_case', got {lead_accel!r}")
         if backend not in ("c", "casadi"):
             raise SafetyError(f"backend must be 'c' or 'casadi', got {backend!r}")
         if not worst_case_lead_decel > 0:
             raise SafetyError(f"worst_case_lead_decel must be positive, got {worst_case_lead_decel}")
-        if braking_decel is None:
-            brakes = getattr(spec_or_params, "brakes", None)
-            braking_decel = (brakes.max_deceleration_mps2 if brakes is not None
-                             else spec_or_params.brake_max_deceleration_mps2)
+        brakes = getattr(spec_or_params, "brakes", None)
+        brake_decel = brakes.max_deceleration_mps2 if brakes is not None else spec_or_params.brake_max_deceleration_mps2
         self.design = FilterDesign.of(
             spec_or_params, gains=None if poles is not None else gains, poles=poles, z0=z0, margin_mps2=margin,
-            braking_row=braking_row, braking_decel_mps2=braking_decel,
+            braking_row=braking_row, braking_decel_mps2=brake_decel if braking_decel is None else braking_decel,
+            stopping_row=stopping_row, lead_decel_mps2=lead_decel_max, brake_decel_mps2=brake_decel, delay_s=delay_s,
         )
         self.lead_accel = lead_accel
         self.worst_case_lead_decel = float(worst_case_lead_decel)
@@ -171,7 +174,9 @@ class EcbfFilter:
             "code_sha256": self.code_sha256, "design_sha256": d.digest(), "gains": list(self.ecbf.gains),
             "poles": [-p for p in self.ecbf.poles], "z0_m": d.z0, "margin_mps2": d.margin_mps2,
             "lead_accel": self.lead_accel, "worst_case_lead_decel_mps2": self.worst_case_lead_decel,
-            "braking_row": d.braking_row, "relative_degree": self.ecbf.relative_degree, "backend": self.backend,
+            "braking_row": d.braking_row, "stopping_row": d.stopping_row,
+            **({"lead_decel_max_mps2": d.lead_decel_mps2, "delay_s": d.delay_s} if d.stopping_row else {}),
+            "relative_degree": self.ecbf.relative_degree, "backend": self.backend,
             "library": str(self.library_path) if self.library_path else None,
         }
 

@@ -39,7 +39,9 @@ from ecoassist.safety.derivation import (
     car_following_system,
     derive_ecbf,
     gap_barrier,
+    stopping_barrier,
     vehicle_constants,
+    worst_case_lead,
 )
 
 IN_NAMES: tuple[str, ...] = (
@@ -58,6 +60,24 @@ def filter_inputs(system: ControlSystem) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     m = system.u.numel()
     ua, umin, umax = ca.SX.sym("u_a", m), ca.SX.sym("u_min", m), ca.SX.sym("u_max", m)
     return ca.vertcat(system.x, system.d, system.w, ua, umin, umax), ua, umin, umax
+
+
+def _finite(e):
+    """1 when every entry is finite (NaN and ±inf compare false with inf); SX or MX."""
+    return ca.mmin(ca.fabs(e) < ca.inf)
+
+
+def _fail_closed(inp, system: ControlSystem, out):
+    """The filter's outputs, or — when a state, disturbance, parameter, the proposal or the braking limit
+    is not finite, or the upper bound is NaN — the braking limit T_min (0 if T_min itself is not finite)
+    flagged infeasible with an infinite slack: an input the rows cannot be evaluated on must not pass
+    the proposal through."""
+    n, m = system.n + system.d.numel() + system.w.numel(), system.u.numel()
+    umin, umax = inp[n + m : n + 2 * m], inp[n + 2 * m :]
+    valid = ca.logic_and(_finite(inp[: n + 2 * m]), ca.mmin(umax == umax))
+    brake = ca.if_else(_finite(umin), umin, ca.DM.zeros(m))
+    failed = ca.vertcat(brake, out[m], out[m + 1], 1.0, ca.inf)
+    return ca.if_else(valid, out, failed)
 
 
 def _row(r: Ecbf) -> tuple[ca.SX, ca.SX]:
@@ -81,7 +101,7 @@ def closed_form_function(rows: Ecbf | Sequence[Ecbf], name: str = "ecbf_closed_f
     ok = ca.logic_and(ok, lo <= hi)
     torque = ca.if_else(ok, ca.fmin(ca.fmax(ua, lo), hi), umin)
     slack = ca.if_else(ok, 0.0, _largest_violation(pairs, umin))
-    out = ca.vertcat(torque, rows[0].h, rows[0].bound, 1 - ok, slack)
+    out = _fail_closed(inp, s, ca.vertcat(torque, rows[0].h, rows[0].bound, 1 - ok, slack))
     return ca.Function(name, [inp], [out], ["in"], ["out"])
 
 
@@ -128,7 +148,7 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
     torque = ca.if_else(violation(ua_s) <= 0, u_a, u_s * sc)  # a feasible T_a is the solution: pass it bitwise
     first = fallback(inp)  # the first row's h and bound, the same in both branches
     solved = ca.vertcat(torque, first[m], first[m + 1], 0.0, 0.0)
-    out = ca.if_else(violation(u_s) <= QP_FEASIBILITY_TOL, solved, first)
+    out = _fail_closed(inp, s, ca.if_else(violation(u_s) <= QP_FEASIBILITY_TOL, solved, first))
     return ca.Function(name, [inp], [out], ["in"], ["out"])
 
 
@@ -147,6 +167,12 @@ class FilterDesign:
     braking_row: bool = False
     braking_decel_mps2: float = 5.0
     braking_gain: float = 1.0
+    # The stopping row (derivation.stopping_barrier): safe against a lead braking up to lead_decel_mps2.
+    stopping_row: bool = False
+    lead_decel_mps2: float = 8.0
+    brake_decel_mps2: float = 5.0  # the service brakes' deceleration (the vehicle's braking limit)
+    delay_s: float = 0.0
+    stopping_gain: float = 1.0
 
     @classmethod
     def of(cls, spec_or_params, **kwargs) -> FilterDesign:
@@ -174,12 +200,19 @@ class FilterDesign:
 
     @cached_property
     def rows(self) -> tuple[Ecbf, ...]:
-        if not self.braking_row:
-            return (self.ecbf,)
-        if self.braking_decel_mps2 <= 0 or self.braking_gain <= 0:
-            raise SafetyError("the braking-distance row needs a positive deceleration and gain")
-        hb = braking_barrier(self.system, self.z0, self.braking_decel_mps2)
-        return self.ecbf, derive_ecbf(self.system, hb, (self.braking_gain,))
+        rows = [self.ecbf]
+        if self.braking_row:
+            if self.braking_decel_mps2 <= 0 or self.braking_gain <= 0:
+                raise SafetyError("the braking-distance row needs a positive deceleration and gain")
+            hb = braking_barrier(self.system, self.z0, self.braking_decel_mps2)
+            rows.append(derive_ecbf(self.system, hb, (self.braking_gain,)))
+        if self.stopping_row:
+            if min(self.lead_decel_mps2, self.brake_decel_mps2, self.stopping_gain) <= 0 or self.delay_s < 0:
+                raise SafetyError("the stopping row needs positive decelerations and gain and a delay >= 0")
+            hs = stopping_barrier(self.system, self.vehicle_dict, self.z0, self.brake_decel_mps2,
+                                  self.lead_decel_mps2, self.delay_s, self.margin_mps2)
+            rows.append(worst_case_lead(derive_ecbf(self.system, hs, (self.stopping_gain,)), self.lead_decel_mps2))
+        return tuple(rows)
 
     @cached_property
     def closed_form(self) -> ca.Function:
@@ -205,6 +238,9 @@ class FilterDesign:
             "vehicle": self.vehicle_dict, "z0_m": self.z0, "gains": list(self.ecbf.gains),
             "poles": [-p for p in self.ecbf.poles], "margin_mps2": self.margin_mps2, "braking_row": self.braking_row,
             "braking_decel_mps2": self.braking_decel_mps2, "braking_gain": self.braking_gain,
+            **({"stopping_row": True, "lead_decel_mps2": self.lead_decel_mps2,
+                "brake_decel_mps2": self.brake_decel_mps2, "delay_s": self.delay_s,
+                "stopping_gain": self.stopping_gain} if self.stopping_row else {}),
             "relative_degree": self.ecbf.relative_degree,
         }
 

@@ -22,9 +22,13 @@ ecbf:
   margin_mps2: null         # robust margin: the vehicle spec's identified residual (0 for our truck)
   # The paper's ECBF row alone assumes unbounded braking: with 5 m/s2 brakes and a truck that reaches
   # 40 m/s (C_d 0.08), an aggressive exploring agent collided in 6 of 17 training episodes. The
-  # braking-distance row keeps the gap above z0 + (closing speed)^2 / (2 * 3.5 m/s2).
-  braking_row: true
+  # stopping row keeps, from every admitted state, the truck able to stop behind a lead that brakes
+  # at up to 8 m/s2 (a car's full braking; more than the truck's own 5 m/s2), after one plant step.
+  # (The closing-speed braking row, braking_row, protects against a lead that holds its speed only.)
+  braking_row: false
   braking_decel_mps2: 3.5
+  stopping_row: true
+  lead_decel_max_mps2: 8.0
 # MPO hyperparameters (ecoassist/agents/mpo/config.py; MPOConfig.paper() is Table 1). Deviations, with
 # the evidence in the README ("Training: what we found"): 2x64 MLPs (4x the updates/s of 2x256,
 # `make bench`), batch 128 with 10 action samples, gamma 0.95, Retrace over 8 steps, actor lr 3e-5 and

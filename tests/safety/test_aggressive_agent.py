@@ -1,6 +1,7 @@
 """An aggressive exploring agent (mostly full throttle, random shifts) in the training world: the
 paper's ECBF row alone lets the paper-parameter truck (C_d 0.08, up to ~40 m/s) close in faster than
-5 m/s² brakes can absorb; with the braking-distance row, the default, it never collides."""
+5 m/s² brakes can absorb; with the stopping row, the default (or the older braking-distance row), it
+never collides."""
 
 from __future__ import annotations
 
@@ -34,12 +35,13 @@ def _run(truck_fmu, paper_params, ecbf: EcbfSection, episode: int) -> tuple[bool
 
 @pytest.mark.slow
 def test_the_ecbf_row_alone_is_not_enough_against_an_aggressive_agent(truck_fmu, paper_params):
-    collided, _ = _run(truck_fmu, paper_params, EcbfSection(braking_row=False), episode=0)
+    collided, _ = _run(truck_fmu, paper_params, EcbfSection(braking_row=False, stopping_row=False), episode=0)
     assert collided
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("episode", [0, 6])
-def test_with_the_braking_distance_row_it_never_collides(truck_fmu, paper_params, episode):
-    collided, z_min = _run(truck_fmu, paper_params, EcbfSection(), episode)
+@pytest.mark.parametrize("rows", [{}, {"braking_row": True, "stopping_row": False}], ids=["stopping", "braking"])
+def test_with_a_braking_row_it_never_collides(truck_fmu, paper_params, episode, rows):
+    collided, z_min = _run(truck_fmu, paper_params, EcbfSection(**rows), episode)
     assert not collided and z_min >= 2.0 - 0.05

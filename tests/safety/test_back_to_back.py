@@ -15,7 +15,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from ecoassist.safety import EcbfFilter, codegen_ecbf_cli, write_ecbf_package
+from ecoassist.safety import EcbfFilter, write_ecbf_package
 from ecoassist.safety.codegen import HARNESS_COMMAND, CLibrary, reference_states, run_harness
 from ecoassist.world import WorldState
 
@@ -181,10 +181,21 @@ def test_the_harness_catches_a_mismatch(paper_params, tmp_path):
     assert proc.returncode == 1 and "MISMATCH" in proc.stdout
 
 
-def test_codegen_cli(tmp_path, capsys):
-    assert codegen_ecbf_cli("paper", str(tmp_path / "out")) == 0
+def test_codegen_cli_emits_the_filter_the_loop_runs(tmp_path, capsys):
+    """`codegen-ecbf` (default: the paper config) writes the design `ecoassist run` runs, rows described."""
+    from pipelines.cli import DEFAULT_CONFIG, main
+    from pipelines.config import load_experiment
+    from pipelines.setup import make_filter, vehicle_of
+
+    assert main(["codegen-ecbf", "-o", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "wrote" in out and "ecbf.c" in out and "harness: closed form" in out and "OK" in out
+    cfg = load_experiment(DEFAULT_CONFIG)
+    loop = make_filter(cfg.ecbf, vehicle_of(cfg)[0], cfg.plant.step_s)
+    header = (tmp_path / "out" / "ecbf.h").read_text()
+    assert f'#define ECBF_DESIGN "{loop.design.digest()}"' in header
+    assert len(loop.design.rows) == 2 and "(2) stopping row" in header and "(3)" not in header
+    assert "stopping row" in (tmp_path / "out" / "README.md").read_text()
 
 
 def test_back_to_back_summary_and_manifest(spec, ecbf_c):
