@@ -214,3 +214,29 @@ def test_the_filter_pickles_for_worker_processes(spec, ecbf_c):
 
     f = pickle.loads(pickle.dumps(EcbfFilter(spec, lead_accel="worst_case", margin=0.2)))
     assert f.lead_accel == "worst_case" and f.design.margin_mps2 == 0.2 and f.library_path.is_file()
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+@pytest.mark.parametrize("column", range(8))  # every input but T_max, which may be +inf
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_input_fails_closed(spec, backend, column, bad):
+    """NaN or ±inf in a state, the lead's acceleration, mass, grade, the proposal or the braking limit:
+    the braking limit (0 when it is itself not finite), flagged infeasible, in the generated C and in
+    CasADi, for the paper design and the default one (stopping row)."""
+    t_min = -spec.brake_limit_nm(7500.0)
+    x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 5000.0, t_min, 20000.0]])
+    for kwargs in ({}, {"stopping_row": True}):
+        f = EcbfFilter(spec, backend=backend, **kwargs)
+        assert f.evaluate_inputs(x)[0, 3] == 0.0  # the good state passes
+        bad_x = x.copy()
+        bad_x[0, column] = bad
+        out = f.evaluate_inputs(bad_x)[0]
+        assert out[3] == 1.0 and out[4] == np.inf
+        assert out[0] == (t_min if column != 7 else 0.0)
+
+
+def test_an_infinite_traction_limit_is_a_valid_input(spec):
+    x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 5000.0, -spec.brake_limit_nm(7500.0), np.inf]])
+    for backend in ("c", "casadi"):
+        out = EcbfFilter(spec, backend=backend, stopping_row=True).evaluate_inputs(x)[0]
+        assert out[3] == 0.0 and out[0] <= 5000.0
