@@ -61,7 +61,9 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     write_json_atomic(out_dir / "backtoback.json", summary)
     print(f"  C vs CasADi {summary['max_rel_err_c_vs_casadi']:.2e}, C vs hand eq. 13-16 {err_hand:.2e} "
           f"on {n_states} states (tolerance {TOLERANCE:g}): {'PASS' if summary['passed'] else 'FAIL'}")
-    feas = feasibility_map(spec, out_dir, gains=e.gains, z0=e.z0_m, margin=margin)
+    d = filt.design
+    feas = feasibility_map(spec, out_dir, gains=e.gains, z0=e.z0_m, margin=margin,
+                           stopping=(d.lead_decel_mps2, d.delay_s) if d.stopping_row else None)
     print(f"  C package in {out_dir / 'c'}; feasibility map in {out_dir}")
     return filt.manifest() | {"package": {k: str(v) for k, v in package.get("files", {}).items()},
                               "feasibility": feas.get("summary", {})}

@@ -71,7 +71,23 @@ def _min_feasible_gap(z: np.ndarray, c: np.ndarray, count: np.ndarray, closing: 
     return float(z[bad[-1] + 1]) if bad[-1] + 1 < z.size else None
 
 
-def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0: float, brake: float) -> bytes:
+STOPPING_EDGE_LEAD_SPEEDS = (10.0, 20.0)  # m/s: the lead speeds whose stopping-row edge each panel draws
+
+
+def stopping_edge_gap(spec, closing: np.ndarray, lead_speed: float, grade: float, z0: float, lead_decel: float,
+                      delay_s: float, margin: float = 0.0) -> np.ndarray:
+    """The gap where the stopping row's barrier is zero (derivation.stopping_barrier), for a lead speed:
+    z = z0 + τ v_h + v_h² / (2 a_b) − v_l² / (2 a_L), v_h = v_l + closing; NaN where v_h < 0."""
+    a_b = spec.brake_max_deceleration_mps2 + spec.gravity_mps2 * (
+        spec.rolling_resistance * np.cos(grade) + np.sin(grade)) - margin
+    a_lead = max(lead_decel, a_b)
+    v_h = lead_speed + closing
+    z = z0 + delay_s * v_h + v_h**2 / (2 * a_b) - lead_speed**2 / (2 * a_lead)
+    return np.where(v_h >= 0, np.maximum(z, z0), np.nan)
+
+
+def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0: float, brake: float,
+                spec=None, stopping: tuple[float, float, float] | None = None) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -94,6 +110,10 @@ def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0:
                     label=r"guarantee edge $\dot h + p_1 h = 0$")
             ax.plot(zz, np.sqrt(2.0 * brake * (zz - z0)).clip(max=env.closing_mps[1]), "b-", lw=1.0,
                     label=f"braking distance at {brake:g} m/s²")
+            if stopping is not None:  # the stopping row admits the states right of its edge
+                for v_l, style in zip(STOPPING_EDGE_LEAD_SPEEDS, ("g-.", "g:"), strict=True):
+                    ax.plot(stopping_edge_gap(spec, c, v_l, grade, z0, *stopping), c, style, lw=1.2,
+                            label=f"stopping row edge, lead at {v_l:g} m/s")
             ax.set_xlim(env.gap_m[0], z_max)
             ax.set_title(f"m = {mass / 1000:g} t, grade = {grade * 100:g} %", fontsize=9)
             if i == rows - 1:
@@ -119,6 +139,7 @@ def feasibility_map(
     envelope: Envelope | None = None,
     backend: str = "c",
     figures: bool = True,
+    stopping: tuple[float, float] | None = None,
 ) -> dict:
     """The infeasible share over the envelope, written to out_dir (atomically):
 
@@ -128,6 +149,8 @@ def feasibility_map(
     - feasibility.png (the first lead acceleration, a level lead by default), feasibility_al<a_l>.png (the others).
 
     Returns {"paths", "summary", "detail"}. "In the guaranteed set" means h ≥ 0 and ḣ + p₁h ≥ 0.
+    `stopping` = (lead deceleration limit, delay) of the stopping row, when the filter has one: its edge
+    is drawn (the row itself is feasible wherever the brakes give a_b, by construction).
     """
     env = envelope or Envelope()
     filt = EcbfFilter(spec, gains=gains, z0=z0, margin=margin, backend=backend)
@@ -145,6 +168,8 @@ def feasibility_map(
     summary: dict = {
         "gains K_alpha": ", ".join(f"{k:g}" for k in filt.ecbf.gains), "z0_m": z0, "margin_mps2": margin,
         "fastest_pole_per_s": round(pole, 6), "brake_decel_mps2": brake,
+        **({"stopping row": f"safe against lead braking up to {stopping[0]:g} m/s², delay {stopping[1]:g} s"}
+           if stopping is not None else {}),
         "envelope": (f"gap {env.gap_m[0]:g}-{env.gap_m[1]:g} m, closing {env.closing_mps[0]:g}-{env.closing_mps[1]:g}"
                      f" m/s, speed {env.speed_mps[0]:g}-{env.speed_mps[1]:g} m/s, mass "
                      f"{', '.join(f'{m / 1000:g}' for m in env.masses_kg)} t, grade "
@@ -188,7 +213,9 @@ def feasibility_map(
         }
         if figures:
             name = "feasibility.png" if n == 0 else f"feasibility_al{a_l:g}.png"
-            paths[name] = write_bytes_atomic(out_dir / name, _figure_png(env, shares, a_l, pole, z0, brake))
+            png = _figure_png(env, shares, a_l, pole, z0, brake, spec,
+                              None if stopping is None else (*stopping, margin))
+            paths[name] = write_bytes_atomic(out_dir / name, png)
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(("mass_kg", "grade_rad", "lead_accel_mps2", "gap_m", "closing_speed_mps", "n_states", "n_infeasible",
