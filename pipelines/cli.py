@@ -51,6 +51,9 @@ def _cmd_check_fmu(args: argparse.Namespace) -> int:
     out = Path(args.json) if args.json else Path(args.fmu).with_suffix(".check.json")
     write_report(report, out)
     print(f"wrote {out}")
+    if report.crash:
+        print(f"ecoassist check-fmu: error: {report.crash}", file=sys.stderr)
+        return 2
     return 0 if report.passed else 1
 
 

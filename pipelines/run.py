@@ -10,6 +10,7 @@ import shutil
 import time
 from pathlib import Path
 
+from ecoassist.errors import FmuError
 from ecoassist.io import write_json_atomic
 from pipelines.config import ExperimentConfig
 from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
@@ -73,6 +74,8 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     check = check_fmu(setup.fmu_path, setup.map_path)
     print(check.summary())
     write_json_atomic(run_dir / "fmu_check.json", check.to_json())
+    if check.crash:
+        raise FmuError(check.crash)
     write_foreign_plant_record(cfg, setup, run_dir, check.reset_strategy)
 
     _stage("ECBF: derive, generate C, verify back-to-back, feasibility map")

@@ -4,6 +4,7 @@ description must be FMI 2.0 co-simulation with a binary for this platform."""
 from __future__ import annotations
 
 import hashlib
+import shutil
 import tempfile
 import zipfile
 from dataclasses import dataclass
@@ -25,6 +26,16 @@ class OpenedFmu:
     @property
     def guid(self) -> str:
         return self.model_description.guid
+
+    def close(self) -> None:
+        """Remove the extraction directory."""
+        shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+    def __enter__(self) -> OpenedFmu:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def _check_members(path: Path, zf: zipfile.ZipFile) -> None:
@@ -53,23 +64,35 @@ def _fmi_version(path: Path, zf: zipfile.ZipFile) -> str:
 
 
 def open_fmu(path: str | Path, workdir: Path | None = None) -> OpenedFmu:
-    """Check and extract an FMU; raises FmuError naming the file and the problem."""
+    """Check and extract an FMU; raises FmuError naming the file and the problem. The caller closes
+    the result (it removes the extraction directory); on any error nothing is left behind."""
     path = Path(path)
-    if not path.exists():
-        raise FmuError(f"{path}: file not found")
+    if not path.is_file():
+        raise FmuError(f"{path}: file not found" if not path.exists() else f"{path}: not a file")
     if not zipfile.is_zipfile(path):
         raise FmuError(f"{path}: not an FMU (not a zip archive)")
-    with zipfile.ZipFile(path) as zf:
-        _check_members(path, zf)
-        version = _fmi_version(path, zf)
-        if not version.startswith("2."):
-            raise FmuError(f"{path}: FMI {version} is not supported; an FMI 2.0 co-simulation FMU is needed")
-        unzipdir = Path(tempfile.mkdtemp(prefix="ecoassist-", dir=workdir))
-        zf.extractall(unzipdir)
+    unzipdir = Path(tempfile.mkdtemp(prefix="ecoassist-", dir=workdir))
+    try:
+        return _extract(path, unzipdir)
+    except BaseException:
+        shutil.rmtree(unzipdir, ignore_errors=True)
+        raise
+
+
+def _extract(path: Path, unzipdir: Path) -> OpenedFmu:
+    try:
+        with zipfile.ZipFile(path) as zf:
+            _check_members(path, zf)
+            version = _fmi_version(path, zf)
+            if not version.startswith("2."):
+                raise FmuError(f"{path}: FMI {version} is not supported; an FMI 2.0 co-simulation FMU is needed")
+            zf.extractall(unzipdir)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError) as exc:
+        raise FmuError(f"{path}: damaged zip archive: {exc}") from None
     try:
         md = read_model_description(str(unzipdir), validate=True)
     except Exception as exc:  # fmpy raises plain Exceptions with the schema problem
-        raise FmuError(f"{path}: invalid modelDescription.xml: {exc}") from None
+        raise FmuError(f"{path}: invalid modelDescription.xml: {' '.join(str(exc).split())}") from None
     if md.coSimulation is None:
         kinds = "model exchange" if md.modelExchange is not None else "no interface"
         raise FmuError(f"{path}: the FMU offers {kinds} only; co-simulation is needed")

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from ecoassist.plant.signals import OUTPUTS
+
 
 @dataclass(frozen=True)
 class PlantInfo:
@@ -18,10 +20,17 @@ class PlantInfo:
     sha256: str = ""
     has_mass_parameter: bool = True
     reset_strategy: str = ""
+    outputs: tuple[str, ...] = OUTPUTS  # the outputs it has (mapped or derived); the others read None
+    signal_map: str = ""  # where its signals come from (a map file), for messages
+
+    def missing(self, needed: tuple[str, ...]) -> list[str]:
+        """Those of `needed` this plant does not provide."""
+        return [n for n in needed if n not in self.outputs]
 
 
 class PlantOutputs(Protocol):
-    """Canonical outputs after the last step (SI units). Optional signals a plant lacks read NaN."""
+    """Canonical outputs after the last step (SI units). An optional output a plant lacks follows
+    its rule in signals.py: derived, False, or None (absent; `PlantInfo.outputs` lists what exists)."""
 
     @property
     def vehicle_speed(self) -> float: ...
@@ -30,17 +39,17 @@ class PlantOutputs(Protocol):
     @property
     def distance(self) -> float: ...
     @property
-    def engine_speed(self) -> float: ...
+    def engine_speed(self) -> float | None: ...
     @property
-    def engine_torque(self) -> float: ...
+    def engine_torque(self) -> float | None: ...
     @property
-    def engine_max_torque(self) -> float: ...
+    def engine_max_torque(self) -> float | None: ...
     @property
     def fuel_rate(self) -> float: ...
     @property
     def fuel_mass(self) -> float: ...
     @property
-    def wheel_torque(self) -> float: ...
+    def wheel_torque(self) -> float | None: ...
     @property
     def gear(self) -> int: ...
     @property

@@ -1,23 +1,36 @@
 """`check-fmu`: fmpy's static validation plus runtime checks of ours on a standard manoeuvre
 (launch with shifts, cruise, coast, brake to standstill): reset equivalence, determinism across
-instances, NaN/Inf in outputs, step-size convergence and the time per step."""
+instances, NaN/Inf in outputs, step-size convergence and the time per step.
+
+The static part (archive, modelDescription, signal map, value references) runs here; everything that
+executes the FMU's binary runs in a child process, so a binary that crashes (segfault, abort) ends
+the check with one line naming the FMU, the FMI call, the simulation time and the check, instead of
+taking this process with it. The extraction directories live in one private temporary directory,
+removed on every path.
+"""
 
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
+import shutil
+import signal
+import tempfile
 import time
+from collections import defaultdict
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from fmpy.model_description import ModelDescription
 from fmpy.validation import validate_fmu
 
-from ecoassist.errors import EcoAssistError
+from ecoassist.errors import EcoAssistError, FmuError
 from ecoassist.io import write_json_atomic
 from ecoassist.plant.archive import open_fmu
 from ecoassist.plant.fmu_plant import FmuPlant
 from ecoassist.plant.signal_map import SignalMap
-from ecoassist.plant.signals import OUTPUTS as OUTPUT_KEYS
+from ecoassist.plant.trace import CallTrace, describe
 
 MANOEUVRE_S = 60.0
 
@@ -41,11 +54,13 @@ class FmuCheckReport:
     reset_strategy: str = ""
     n_gears: int = 0
     static_problems: list[str] = field(default_factory=list)
+    aliases: list[str] = field(default_factory=list)
     checks: list[CheckResult] = field(default_factory=list)
+    crash: str = ""  # the one line of a crash of the FMU's binary ("" if none)
 
     @property
     def passed(self) -> bool:
-        return not self.static_problems and all(c.passed for c in self.checks)
+        return not self.static_problems and not self.crash and all(c.passed for c in self.checks)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -62,6 +77,8 @@ class FmuCheckReport:
                                                 f"{len(self.static_problems)} problem(s)"),
         ]
         lines += [f"    - {p}" for p in self.static_problems]
+        if self.aliases:
+            lines.append(f"  aliases (variables sharing a valueReference): {'; '.join(self.aliases)}")
         for c in self.checks:
             lines.append(f"  [{'PASS' if c.passed else 'FAIL'}] {c.name}: {c.detail}")
         lines.append("RESULT: " + ("PASS" if self.passed else "FAIL"))
@@ -85,47 +102,136 @@ def manoeuvre_inputs(step_size: float, n_gears: int, mass_kg: float = 7500.0) ->
 
 
 def _trajectory(plant: FmuPlant, inputs: list[tuple[float, int]], mass: float | None) -> np.ndarray:
+    """Time and every output the plant has (absent optional outputs are not compared)."""
     plant.reset(vehicle_mass=mass)
+    names = sorted(plant.info.outputs)
     rows = []
     for torque, gear in inputs:
-        o = plant.step(torque, gear, 0.0)
-        d = o.as_dict()
-        rows.append([plant.time] + [float(d[k]) for k in sorted(d)])
+        d = plant.step(torque, gear, 0.0).as_dict()
+        rows.append([plant.time] + [float(d[k]) for k in names])
     return np.array(rows)
+
+
+def value_reference_problems(fmu: Path, md: ModelDescription) -> tuple[list[str], list[str]]:
+    """Variables sharing a type and valueReference are aliases (one value, FMI 2.0 section 2.2.7). Aliases
+    of outputs and locals are legal and listed; an alias set with an input or a parameter in it is a
+    problem (setting one silently sets the other)."""
+    groups: dict[tuple[str, int], list] = defaultdict(list)
+    for v in md.modelVariables:
+        groups[(v.type, v.valueReference)].append(v)
+    problems, aliases = [], []
+    for (typ, vr), vs in sorted(groups.items()):
+        if len(vs) < 2:
+            continue
+        names = ", ".join(f"{v.name!r} ({v.causality})" for v in vs)
+        if any(v.causality in ("input", "parameter", "calculatedParameter") for v in vs):
+            problems.append(f"{fmu}: {typ} valueReference {vr} is shared by {names}: setting one sets the others")
+        else:
+            aliases.append(f"{typ} valueReference {vr}: {names}")
+    return problems, aliases
+
+
+CHECKS = ("opening the plant (instantiate, initialize, reset self-test)", "reset equivalence", "time per step",
+          "determinism", "step-size convergence")
 
 
 def check_fmu(fmu_path: str | Path, map_path: str | Path | None = None) -> FmuCheckReport:
     fmu_path = Path(fmu_path)
     smap = SignalMap.load(map_path) if map_path else None
     report = FmuCheckReport(fmu=str(fmu_path), signal_map=str(map_path) if map_path else "<canonical names>")
-    open_fmu(fmu_path)  # our checks first: a broken archive gets one clear error, not a zipfile traceback
-    report.static_problems = list(validate_fmu(str(fmu_path)))
-    plant = FmuPlant(fmu_path, smap, step_size=0.1)
+    work = Path(tempfile.mkdtemp(prefix="ecoassist-check-"))
     try:
-        md = plant._opened.model_description
-        report.guid, report.sha256 = plant.info.guid, plant.info.sha256
-        report.model_name, report.generation_tool = md.modelName, md.generationTool or ""
-        report.reset_strategy, report.n_gears = plant.info.reset_strategy, plant.info.n_gears
+        # our checks first: a broken archive or map gets one clear error, not a zipfile traceback
+        with open_fmu(fmu_path, work) as opened:
+            md = opened.model_description
+            (smap or SignalMap.identity(md)).resolve(md, fmu_path)
+            problems, report.aliases = value_reference_problems(fmu_path, md)
+            report.static_problems = list(validate_fmu(str(fmu_path))) + problems
+            report.guid, report.sha256 = md.guid, opened.sha256
+            report.model_name, report.generation_tool = md.modelName, md.generationTool or ""
+        _run_dynamic_checks(fmu_path, smap, work, report)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return report
+
+
+def _run_dynamic_checks(fmu_path: Path, smap: SignalMap | None, work: Path, report: FmuCheckReport) -> None:
+    """The checks that run the FMU's binary, in a child process (fresh interpreter: nothing of ours is
+    inherited but the arguments)."""
+    ctx = mp.get_context("spawn")
+    shared = ctx.RawArray("d", 3)
+    receive, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_child, args=(fmu_path, smap, work, shared, send), daemon=True,
+                        name=f"check-fmu {fmu_path.name}")
+    child.start()
+    send.close()
+    try:
+        outcome = receive.recv()
+    except EOFError:  # the child died without an answer
+        outcome = None
+    finally:
+        receive.close()
+        child.join()
+    if outcome is not None and child.exitcode == 0:
+        kind, value = outcome
+        if kind == "error":
+            raise value
+        report.reset_strategy, report.n_gears, checks = value
+        report.checks.extend(checks)
+        return
+    check, call, t = describe(shared, CHECKS)
+    code = child.exitcode
+    how = (f"crashed ({signal.Signals(-code).name})" if code is not None and code < 0
+           else f"ended the process (exit status {code})")
+    where = f" in {call}" + (f" at t={t:.3f} s" if t is not None else "") if call else ""
+    report.crash = (f"{fmu_path}: the FMU's binary {how}{where} during check-fmu's '{check or CHECKS[0]}' check; "
+                    "the FMU is faulty (report it to its supplier with this line)")
+    report.checks.append(CheckResult(check or CHECKS[0], False, report.crash))
+
+
+def _child(fmu_path: Path, smap: SignalMap | None, work: Path, shared, send) -> None:
+    trace = CallTrace(shared, CHECKS)
+    try:
+        result = _dynamic_checks(fmu_path, smap, work, trace)
+    except EcoAssistError as exc:
+        send.send(("error", exc))
+    else:
+        send.send(("ok", result))
+    send.close()
+
+
+def _dynamic_checks(fmu_path: Path, smap: SignalMap | None, work: Path,
+                    trace: CallTrace) -> tuple[str, int, list[CheckResult]]:
+    checks: list[CheckResult] = []
+    trace.check(CHECKS[0])
+    plant = FmuPlant(fmu_path, smap, step_size=0.1, workdir=work, call_trace=trace)
+    try:
         mass = 7500.0 if plant.info.has_mass_parameter else None
         inputs = manoeuvre_inputs(0.1, plant.info.n_gears)
 
+        trace.check("reset equivalence")
         first = _trajectory(plant, inputs, mass)
+        trace.check("time per step")
         plant.reset(vehicle_mass=mass)
+        plant.trace_calls(False)  # time the plant as it runs in the loop
         t0 = time.perf_counter()
         for torque, gear in inputs:
             plant.step(torque, gear, 0.0)
         per_step_us = (time.perf_counter() - t0) / len(inputs) * 1e6
+        plant.trace_calls(True)
+        trace.check("reset equivalence")
         second = _trajectory(plant, inputs, mass)
         same = np.array_equal(first, second)
-        report.checks.append(CheckResult(
+        checks.append(CheckResult(
             "reset equivalence", same,
             f"trajectory after reset ({plant.info.reset_strategy}) is "
-            + ("bitwise identical" if same else f"different (max |diff| {np.nanmax(np.abs(first - second)):.3g})"),
+            + ("bitwise identical" if same else f"different (max |diff| {np.max(np.abs(first - second)):.3g})"),
         ))
         finite = bool(np.isfinite(first).all())
-        report.checks.append(CheckResult("finite outputs", finite, "no NaN or Inf in any output" if finite
-                                         else "NaN or Inf in outputs"))
-        other = FmuPlant(fmu_path, smap, step_size=0.1, instance_name="second")
+        checks.append(CheckResult("finite outputs", finite, "no NaN or Inf in any output" if finite
+                                  else "NaN or Inf in outputs"))
+        trace.check("determinism")
+        other = FmuPlant(fmu_path, smap, step_size=0.1, instance_name="second", workdir=work, call_trace=trace)
         try:
             third = _trajectory(other, inputs, mass)
             interleaved = True
@@ -138,42 +244,42 @@ def check_fmu(fmu_path: str | Path, map_path: str | Path | None = None) -> FmuCh
         finally:
             other.close()
         det = np.array_equal(first, third) and interleaved
-        report.checks.append(CheckResult(
+        checks.append(CheckResult(
             "determinism", det,
             "two instances give bitwise the same trajectory, also when stepped interleaved" if det
             else "instances differ (shared state or non-determinism)",
         ))
-        report.checks.append(_convergence(fmu_path, smap, mass, first, plant.info.n_gears))
-        report.checks.append(CheckResult(
+        trace.check("step-size convergence")
+        checks.append(_convergence(fmu_path, smap, mass, first, plant, work, trace))
+        checks.append(CheckResult(
             "time per step", True, f"{per_step_us:.2f} µs per 0.1 s step through FmuPlant", per_step_us
         ))
+        return plant.info.reset_strategy, plant.info.n_gears, checks
     finally:
         plant.close()
-    return report
 
 
-def _convergence(fmu_path, smap, mass, coarse: np.ndarray, n_gears: int) -> CheckResult:
+def _convergence(fmu_path, smap, mass, coarse: np.ndarray, plant: FmuPlant, work: Path,
+                 trace: CallTrace) -> CheckResult:
     """Same manoeuvre (inputs held per 0.1 s) at a 0.05 s communication step: speeds must agree."""
     try:
-        fine_plant = FmuPlant(fmu_path, smap, step_size=0.05, instance_name="fine")
+        fine_plant = FmuPlant(fmu_path, smap, step_size=0.05, instance_name="fine", workdir=work, call_trace=trace)
     except EcoAssistError as exc:
         return CheckResult("step-size convergence", False, f"0.05 s step not accepted: {exc}")
     try:
-        fine_inputs = [u for u in manoeuvre_inputs(0.1, n_gears) for _ in range(2)]
+        fine_inputs = [u for u in manoeuvre_inputs(0.1, plant.info.n_gears) for _ in range(2)]
         fine = _trajectory(fine_plant, fine_inputs, mass)[1::2]
     except EcoAssistError as exc:
         return CheckResult("step-size convergence", False, f"0.05 s step failed: {exc}")
     finally:
         fine_plant.close()
-    iv = 1 + sorted(OUTPUT_KEYS).index("vehicle_speed")
+    iv = 1 + sorted(plant.info.outputs).index("vehicle_speed")
     dv = float(np.max(np.abs(coarse[:, iv] - fine[:, iv])))
     ok = dv < 0.05
     return CheckResult(
         "step-size convergence", ok,
         f"max |speed(0.1 s) - speed(0.05 s)| = {dv:.3g} m/s over the {MANOEUVRE_S:.0f} s manoeuvre (limit 0.05)", dv,
     )
-
-
 
 
 def write_report(report: FmuCheckReport, path: str | Path) -> None:

@@ -4,7 +4,8 @@ The hot path (`step`) does one setReal, one doStep and one get per output type, 
 allocated once, through the ctypes functions fmpy binds (fmpy's Python wrapper around each call is
 skipped there; the status is checked inline). The integer input is only sent when it changes (the
 FMU holds its inputs).
-Conversions to canonical SI are applied lazily, when an output is read.
+Conversions to canonical SI are applied lazily, when an output is read. Unmapped optional outputs
+follow the rule declared in `signals.py`: derived from the required ones, False, or absent (None).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from ecoassist.errors import FmuError, PlantError
 from ecoassist.plant.archive import OpenedFmu, open_fmu
 from ecoassist.plant.base import PlantInfo
 from ecoassist.plant.signal_map import Mapping, SignalMap
+from ecoassist.plant.signals import BY_NAME
+from ecoassist.plant.trace import CallTrace
 
 ResetStrategy = Literal["auto", "state", "reset", "reinstantiate"]
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
@@ -49,7 +52,7 @@ _REAL_OUT = (
 )
 _BOOL_OUT = ("shift_in_progress", "gear_refused")
 SNAPSHOT = _REAL_OUT + ("gear",) + _BOOL_OUT
-NAN = float("nan")
+_DERIVED = ("vehicle_acceleration", "distance", "fuel_mass")  # signals.py: absent="derived", in this order
 
 
 def _vr_array(vrs: list[int]):
@@ -57,26 +60,48 @@ def _vr_array(vrs: list[int]):
 
 
 class FmuOutputs:
-    """Live view on the last step's outputs in canonical SI units (read lazily)."""
+    """Live view on the last step's outputs in canonical SI units (read lazily). An absent optional
+    output reads None; a derived one is kept here, advanced once per step by the plant."""
 
-    __slots__ = ("_real", "_int", "_bool", "_where", "_dense")
+    __slots__ = ("_real", "_int", "_bool", "_where", "_dense", "_derived", "_prev", "available")
 
     def __init__(self, real, integer, boolean, where: dict[str, tuple[str, int, float, float]]):
         self._real, self._int, self._bool = real, integer, boolean
-        self._where = where  # signal -> (buffer kind, index, factor, offset)
+        self._where = where  # signal -> (buffer kind, index, factor, offset); kind "derived" indexes _derived
         # every real output mapped, in order, without conversion: the buffer is the snapshot
         self._dense = all(
-            where.get(n, ("", -1, 0.0, 0.0))[1:] == (k, 1.0, 0.0) for k, n in enumerate(_REAL_OUT)
+            where.get(n, ("", -1, 0.0, 0.0)) == ("real", k, 1.0, 0.0) for k, n in enumerate(_REAL_OUT)
         )
+        self._derived = [0.0, 0.0, 0.0]  # acceleration, distance, fuel mass (signals.py's "derived" rule)
+        self._prev = (0.0, 0.0)  # speed and fuel rate at the start of the step
+        self.available: tuple[str, ...] = tuple(n for n in SNAPSHOT if n in where or n == "gear"
+                                                or BY_NAME[n].absent == "false")
 
-    def _get(self, name: str) -> float:
+    def _get(self, name: str) -> float | None:
         w = self._where.get(name)
         if w is None:
-            return NAN
+            return None
+        if w[0] == "derived":
+            return self._derived[w[1]]
         return self._real[w[1]] * w[2] + w[3]
 
+    def _restart(self) -> None:
+        """At a reset: derived outputs from zero."""
+        self._derived[:] = [0.0, 0.0, 0.0]
+        self._prev = (self._get("vehicle_speed"), self._get("fuel_rate"))
+
+    def _advance(self, h: float) -> None:
+        """After a step of h seconds: the speed change over the step, trapezoidal distance and fuel."""
+        v0, f0 = self._prev
+        v, f = self._get("vehicle_speed"), self._get("fuel_rate")
+        d = self._derived
+        d[0] = (v - v0) / h
+        d[1] += 0.5 * h * (v + v0)
+        d[2] += 0.5 * h * (f + f0)
+        self._prev = (v, f)
+
     def snapshot(self) -> tuple:
-        """All outputs at once, in SNAPSHOT order (canonical SI; NaN for unmapped signals)."""
+        """All outputs at once, in SNAPSHOT order (canonical SI; None for absent signals)."""
         if self._dense:
             r = tuple(self._real)
         else:
@@ -84,7 +109,8 @@ class FmuOutputs:
         return r + (int(self._int[0]), self.shift_in_progress, self.gear_refused)
 
     def as_dict(self) -> dict[str, float]:
-        out: dict[str, float] = {name: self._get(name) for name in _REAL_OUT}
+        """The outputs this plant has (absent ones left out)."""
+        out: dict[str, float] = {name: self._get(name) for name in _REAL_OUT if name in self._where}
         out["gear"] = self.gear
         out["shift_in_progress"] = self.shift_in_progress
         out["gear_refused"] = self.gear_refused
@@ -133,11 +159,24 @@ class FmuPlant:
         reset_strategy: ResetStrategy = "auto",
         logging: bool = False,
         instance_name: str = "plant",
+        workdir: Path | None = None,
+        call_trace: CallTrace | None = None,
     ) -> None:
-        self._opened: OpenedFmu = open_fmu(path)
-        md = self._opened.model_description
+        self._fmu: FMU2Slave | None = None
+        self._trace = call_trace  # check-fmu's child process: every FMI call recorded before it is made
+        self._saved_state = None
         if isinstance(signal_map, str | Path):
-            signal_map = SignalMap.load(signal_map)
+            signal_map = SignalMap.load(signal_map)  # before extracting anything
+        self._opened: OpenedFmu = open_fmu(path, workdir)
+        try:
+            self._open(path, signal_map, step_size, reset_strategy, logging, instance_name)
+        except BaseException:
+            self.close()  # a failed open leaves no instance and no extraction directory behind
+            raise
+
+    def _open(self, path, signal_map: SignalMap | None, step_size: float, reset_strategy: ResetStrategy,
+              logging: bool, instance_name: str) -> None:
+        md = self._opened.model_description
         self.signal_map = signal_map or SignalMap.identity(md)
         self._vars = self.signal_map.resolve(md, path)
         self.path = Path(path)
@@ -145,12 +184,10 @@ class FmuPlant:
         self._logging = logging
         self._instance_name = instance_name
         self._messages: deque[str] = deque(maxlen=20)
-        self._fmu: FMU2Slave | None = None
         self._build_buffers()
         gear_var = self._vars["gear_request"]
         n_gears = int(gear_var.max) if gear_var.max is not None else 0
         self._default_mass = self._start_value("vehicle_mass")
-        self._saved_state = None
         self._t_steps = 0
         self._instantiate()
         self._initialize(self._default_mass)
@@ -166,6 +203,8 @@ class FmuPlant:
             sha256=self._opened.sha256,
             has_mass_parameter="vehicle_mass" in self._vars,
             reset_strategy=strategy,
+            outputs=self.outputs.available,
+            signal_map=self.signal_map.source,
         )
         self.reset()
 
@@ -190,6 +229,9 @@ class FmuPlant:
         bool_out = [n for n in _BOOL_OUT if n in self._vars]
         for k, n in enumerate(bool_out):
             where[n] = ("bool", k, 1.0, 0.0)
+        self._derives = [n for n in _DERIVED if n not in self._vars]
+        for n in self._derives:
+            where[n] = ("derived", _DERIVED.index(n), 1.0, 0.0)
         self._real_out_vr = _vr_array([self._vars[n].valueReference for n in real_out])
         self._real_out = (fmi2Real * max(1, len(real_out)))()
         self._n_real_out = len(real_out)
@@ -241,22 +283,38 @@ class FmuPlant:
     def _instantiate(self) -> None:
         md = self._opened.model_description
         try:
+            if self._trace is not None:
+                self._trace.enter("loading the binary", self.time)
             self._fmu = FMU2Slave(
                 guid=md.guid,
                 unzipDirectory=str(self._opened.unzipdir),
                 modelIdentifier=md.coSimulation.modelIdentifier,
                 instanceName=self._instance_name,
             )
+            if self._trace is not None:
+                self._trace.attach(self._fmu, lambda: self.time)
             self._cb = self._callbacks()
             self._fmu.instantiate(callbacks=self._cb, loggingOn=self._logging)
         except Exception as exc:
             raise FmuError(f"{self.path}: cannot instantiate: {exc}; {'; '.join(self._messages)}") from None
         self._component = self._fmu.component
-        # fmpy's ctypes bindings (argument types set by fmpy); the hot path checks the status itself
+        self.trace_calls(True)
+
+    def trace_calls(self, on: bool) -> None:
+        """Bind the hot path's FMI functions: fmpy's ctypes bindings (argument types set by fmpy; the
+        status is checked inline), wrapped by the call trace if there is one and `on`."""
         dll = self._fmu.dll
-        self._set_real, self._set_integer = dll.fmi2SetReal, dll.fmi2SetInteger
-        self._do_step = dll.fmi2DoStep
-        self._get_real, self._get_integer, self._get_boolean = dll.fmi2GetReal, dll.fmi2GetInteger, dll.fmi2GetBoolean
+        hot = {n: getattr(dll, n) for n in ("fmi2SetReal", "fmi2SetInteger", "fmi2DoStep", "fmi2GetReal",
+                                            "fmi2GetInteger", "fmi2GetBoolean")}
+        if self._trace is not None:
+            if on:
+                hot = {n: self._trace.wrap(n, fn, lambda: self.time) for n, fn in hot.items()}
+            else:
+                self._trace.enter("a step (timing loop, calls not traced)", self.time)
+        self._set_real, self._set_integer = hot["fmi2SetReal"], hot["fmi2SetInteger"]
+        self._do_step = hot["fmi2DoStep"]
+        self._get_real, self._get_integer, self._get_boolean = (hot["fmi2GetReal"], hot["fmi2GetInteger"],
+                                                                 hot["fmi2GetBoolean"])
 
     def _set_mass(self, vehicle_mass: float | None) -> None:
         if vehicle_mass is None or "vehicle_mass" not in self._vars:
@@ -275,6 +333,7 @@ class FmuPlant:
         self._last_gear_request = None
         self._t_steps = 0
         self._read_outputs()
+        self.outputs._restart()
 
     # -- reset ------------------------------------------------------------------------------------------
 
@@ -312,6 +371,7 @@ class FmuPlant:
                 self._last_gear_request = None
                 self._t_steps = 0
                 self._read_outputs()
+                self.outputs._restart()
         elif strategy == "reset":
             self._call("fmi2Reset", self._fmu.reset)
             self._initialize(vehicle_mass)
@@ -366,6 +426,8 @@ class FmuPlant:
             )
         self._t_steps += 1
         self._read_outputs()
+        if self._derives:
+            self.outputs._advance(self.step_size)
         return self.outputs
 
     def _read_outputs(self) -> None:
@@ -385,12 +447,15 @@ class FmuPlant:
     # -- state (for users that branch simulations) ------------------------------------------------------
 
     def get_state(self):
-        return self._call("fmi2GetFMUstate", self._fmu.getFMUstate), self._t_steps, self._last_gear_request
+        o = self.outputs
+        return (self._call("fmi2GetFMUstate", self._fmu.getFMUstate), self._t_steps, self._last_gear_request,
+                list(o._derived), o._prev)
 
     def set_state(self, state) -> None:
-        fmu_state, self._t_steps, self._last_gear_request = state
+        fmu_state, self._t_steps, self._last_gear_request, derived, prev = state
         self._call("fmi2SetFMUstate", self._fmu.setFMUstate, fmu_state)
         self._read_outputs()
+        self.outputs._derived[:], self.outputs._prev = derived, prev
 
     # -- teardown ---------------------------------------------------------------------------------------
 
@@ -419,7 +484,9 @@ class FmuPlant:
 
     def close(self) -> None:
         self._free()
-        shutil.rmtree(self._opened.unzipdir, ignore_errors=True)
+        opened = getattr(self, "_opened", None)
+        if opened is not None:
+            shutil.rmtree(opened.unzipdir, ignore_errors=True)
 
     def __enter__(self) -> FmuPlant:
         return self

@@ -7,9 +7,10 @@ A map is a YAML file:
       vehicle_speed: {variable: v_veh, unit: km/h}          # factor 1/3.6 follows from the units
       wheel_torque_request: {variable: T_whl_req, unit: kN.m, factor: 1000}
 
-It is checked against the FMU's modelDescription when loaded: the variable exists, its causality
-and type fit the signal, its declared unit is the map's, and the factor and offset agree with the
-units where both are known.
+Each canonical signal needs a variable of its own: two signals on one variable (or on two aliases
+of one value reference) are refused. It is checked against the FMU's modelDescription when loaded:
+the variable exists, its causality and type fit the signal, its declared unit is the map's, and the
+factor and offset agree with the units where both are known.
 """
 
 from __future__ import annotations
@@ -49,11 +50,17 @@ class SignalMap:
         if not path.exists():
             raise SignalMapError(f"{path}: signal map not found")
         try:
-            raw = yaml.safe_load(path.read_text())
+            raw = yaml.safe_load(path.read_text(encoding="utf-8"))
         except yaml.YAMLError as exc:
-            raise SignalMapError(f"{path}: not valid YAML: {exc}") from None
+            raise SignalMapError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from None
+        except UnicodeDecodeError:
+            raise SignalMapError(f"{path}: not a text file (not UTF-8); a signal map is YAML") from None
+        except OSError as exc:
+            raise SignalMapError(f"{path}: cannot read the signal map: {exc.strerror}") from None
         if not isinstance(raw, dict) or set(raw) - {"signals", "description"} or "signals" not in raw:
             raise SignalMapError(f"{path}: expected a mapping with a 'signals' key (and optionally 'description')")
+        if not isinstance(raw["signals"], dict | None):
+            raise SignalMapError(f"{path}: signals: expected a mapping of canonical signal -> FMU variable")
         entries: dict[str, Mapping] = {}
         for name, spec in (raw["signals"] or {}).items():
             where = f"{path}: signals.{name}"
@@ -96,7 +103,25 @@ class SignalMap:
                 raise SignalMapError(f"{where}: {sig.name} -> {m.variable!r}: no such variable in the FMU")
             _check_variable(where, sig, m, var)
             resolved[sig.name] = var
+        # one variable, or aliases (variables sharing a type and value reference), are one value: two signals
+        # on it are ambiguous (an input would be overwritten, an output read twice under two meanings)
+        _refuse_shared(where, {n: (v.name, v.name) for n, v in resolved.items()})
+        _refuse_shared(where, {n: ((v.type, v.valueReference), v.name) for n, v in resolved.items()})
         return resolved
+
+
+def _refuse_shared(where: str, targets: dict[str, tuple[object, str]]) -> None:
+    """Two canonical signals on one target (a variable, or one value reference) make the plant ambiguous.
+    `targets`: signal -> (the target's identity, the variable's name)."""
+    first: dict[object, tuple[str, str]] = {}
+    for name, (key, var) in targets.items():
+        if key in first:
+            other, other_var = first[key]
+            shown = (f"FMU variable {var!r}" if other_var == var else
+                     f"FMU variables {other_var!r} and {var!r}, which share {key[0]} valueReference {key[1]}")
+            raise SignalMapError(f"{where}: signals {other} and {name} both map to {shown}; each canonical signal "
+                                 "needs a variable of its own")
+        first[key] = (name, var)
 
 
 def _entry(where: str, name: str, spec: dict) -> Mapping:

@@ -1,9 +1,23 @@
-"""Canonical plant signals (DESIGN.md): the names and SI units everything above the plant sees."""
+"""Canonical plant signals (DESIGN.md): the names and SI units everything above the plant sees, and
+which of them a plant must provide.
+
+Required signals must be mapped; a plant without them is refused when it is opened. An optional
+output a plant does not map follows one declared rule (`absent`):
+- "derived": the plant derives it from required outputs, exactly as the consumers need it
+  (acceleration: the speed change over the step; distance and fuel mass: trapezoidal integrals of
+  speed and fuel rate from the reset);
+- "false": a Boolean flag the plant does not report reads False (no shift, no refusal);
+- "none": the value is absent: it reads None, is left out of `as_dict()` and of check-fmu's
+  comparisons, and its trace column is empty; a consumer that needs it says so when it starts
+  (the power-reserve reward term, `identify`'s engine-speed experiments).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Literal
+
+Absent = Literal["", "derived", "false", "none"]
 
 
 @dataclass(frozen=True)
@@ -13,25 +27,42 @@ class Signal:
     type: Literal["Real", "Integer", "Boolean"]
     unit: str | None
     required: bool
+    uses: str  # what uses it (the README's table)
+    absent: Absent = ""  # the rule when an optional signal is not mapped
 
 
 SIGNALS: tuple[Signal, ...] = (
-    Signal("wheel_torque_request", "input", "Real", "N.m", True),
-    Signal("gear_request", "input", "Integer", None, True),
-    Signal("road_grade", "input", "Real", "rad", False),
-    Signal("vehicle_mass", "parameter", "Real", "kg", False),
-    Signal("vehicle_speed", "output", "Real", "m/s", True),
-    Signal("vehicle_acceleration", "output", "Real", "m/s2", False),
-    Signal("distance", "output", "Real", "m", False),
-    Signal("engine_speed", "output", "Real", "rad/s", False),
-    Signal("engine_torque", "output", "Real", "N.m", False),
-    Signal("engine_max_torque", "output", "Real", "N.m", False),
-    Signal("fuel_rate", "output", "Real", "g/s", True),
-    Signal("fuel_mass", "output", "Real", "g", False),
-    Signal("wheel_torque", "output", "Real", "N.m", False),
-    Signal("gear", "output", "Integer", None, True),
-    Signal("shift_in_progress", "output", "Boolean", None, False),
-    Signal("gear_refused", "output", "Boolean", None, False),
+    Signal("wheel_torque_request", "input", "Real", "N.m", True, "the controller's (filtered) torque"),
+    Signal("gear_request", "input", "Integer", None, True, "the controller's gear"),
+    Signal("road_grade", "input", "Real", "rad", False, "the scenario's grade (not sent if unmapped)"),
+    Signal("vehicle_mass", "parameter", "Real", "kg", False,
+           "the scenario's mass (the FMU's own if unmapped: pass the spec's mass range)"),
+    Signal("vehicle_speed", "output", "Real", "m/s", True, "everything: radar, driver, ECBF, reward, metrics"),
+    Signal("vehicle_acceleration", "output", "Real", "m/s2", False, "reward (tracking), observation, identify",
+           "derived"),
+    Signal("distance", "output", "Real", "m", False, "gap to the lead, grade profile, metrics", "derived"),
+    Signal("engine_speed", "output", "Real", "rad/s", False, "power-reserve reward term, identify", "none"),
+    Signal("engine_torque", "output", "Real", "N.m", False, "power-reserve reward term, identify", "none"),
+    Signal("engine_max_torque", "output", "Real", "N.m", False, "power-reserve reward term, identify", "none"),
+    Signal("fuel_rate", "output", "Real", "g/s", True, "reward (fuel), identify (fuel map)"),
+    Signal("fuel_mass", "output", "Real", "g", False, "metrics (MPG, L/100 km)", "derived"),
+    Signal("wheel_torque", "output", "Real", "N.m", False, "traces, identify (efficiency, brakes)", "none"),
+    Signal("gear", "output", "Integer", None, True, "gear logic, observation, metrics (shifts)"),
+    Signal("shift_in_progress", "output", "Boolean", None, False, "baseline dwell, observation, identify", "false"),
+    Signal("gear_refused", "output", "Boolean", None, False, "traces", "false"),
 )
 BY_NAME: dict[str, Signal] = {s.name: s for s in SIGNALS}
 OUTPUTS: tuple[str, ...] = tuple(s.name for s in SIGNALS if s.kind == "output")
+# the power-reserve reward term (world.py) needs these three
+ENGINE_OUTPUTS: tuple[str, ...] = ("engine_speed", "engine_torque", "engine_max_torque")
+
+
+def markdown_table() -> str:
+    """The README's table of canonical signals."""
+    rows = ["| signal | kind | required | unit | when unmapped | used by |", "|---|---|---|---|---|---|"]
+    rule = {"": "", "derived": "derived by the plant", "false": "reads False", "none": "absent"}
+    for s in SIGNALS:
+        unit = s.unit or s.type
+        rows.append(f"| `{s.name}` | {s.kind} | {'required' if s.required else 'optional'} | {unit} | "
+                    f"{rule[s.absent] or ('not sent' if s.kind != 'output' and not s.required else '—')} | {s.uses} |")
+    return "\n".join(rows)
