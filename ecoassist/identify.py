@@ -29,12 +29,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.interpolate import griddata
 
-from ecoassist.errors import PlantError
+from ecoassist.errors import PlantError, SignalMapError
 from ecoassist.plant.base import Plant
 from ecoassist.vehicle import Grid1D, Grid2D, VehicleSpec
 from models.engine import RPM_TO_RADPS
 
 SETTLE_S = 1.5
+# the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque
+# and wheel_torque are used when the plant has them (else: full-traction samples, and m a + F_r)
+NEEDS = ("engine_speed", "engine_torque")
 
 
 @dataclass
@@ -97,6 +100,11 @@ def _lstsq(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
 def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density: float = 1.225,
              gravity: float = 9.81, fuel_density: float = 0.85, validation_speeds: np.ndarray | None = None,
              seed: int = 0) -> IdentificationResult:
+    missing = plant.info.missing(NEEDS)
+    if missing:
+        raise SignalMapError(f"{plant.info.signal_map or plant.info.name}: identification needs {', '.join(missing)}, "
+                             "which the plant does not provide; map them")
+    has_tw, has_tmax = (n in plant.info.outputs for n in ("wheel_torque", "engine_max_torque"))
     rec = _Recorder(plant, mass_kg if plant.info.has_mass_parameter else None)
     n_gears = plant.info.n_gears
     dt = rec.dt
@@ -181,20 +189,16 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
             run = run[(run[:, W] > 1.1 * idle) & (run[:, W] < 0.9 * governor)]
             samples.append(np.column_stack([run, np.full(len(run), frac * traction_nm)]))
     tr = np.vstack(samples)
-    torque_used = tr[:, TW] if np.isfinite(tr[:, TW]).all() else tr[:, -1]
+    torque_used = tr[:, TW] if has_tw else tr[:, -1]
     y = m * tr[:, A] + resistance(tr[:, V])
     inv_r, rms = _lstsq(torque_used[:, None], y)
     r_w = 1.0 / float(inv_r[0])
     fits["wheel_radius_m"] = Fit(r_w, rms / m, len(tr), "m")
     ratios = [k * r_w for k in k_per_gear]
-    if np.isfinite(tr[:, TE]).all():
-        ratio_of = {g_: ratios[g_ - 1] for g_ in range(1, n_gears + 1)}
-        eta_s = torque_used / (tr[:, TE] * np.array([ratio_of[int(gg)] for gg in tr[:, GEAR]]))
-        eta = float(np.median(eta_s))
-        fits["efficiency"] = Fit(eta, float(np.std(eta_s)), len(eta_s))
-    else:
-        eta = 0.9
-        fits["efficiency"] = Fit(eta, math.nan, 0)
+    ratio_of = {g_: ratios[g_ - 1] for g_ in range(1, n_gears + 1)}
+    eta_s = torque_used / (tr[:, TE] * np.array([ratio_of[int(gg)] for gg in tr[:, GEAR]]))
+    eta = float(np.median(eta_s))
+    fits["efficiency"] = Fit(eta, float(np.std(eta_s)), len(eta_s))
     exp["traction"] = {"torque": torque_used, "force": y}
 
     # -- braking --------------------------------------------------------------------------------
@@ -209,12 +213,9 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
         raise PlantError("identification: the braking experiment could not reach 8 m/s")
     brake = rec.run(-1e7, int(rec.plant.outputs.gear), 8)[2:]
     brake = brake[brake[:, V] > 0.5]
-    if np.isfinite(brake[:, TE]).all():
-        engine_at_wheel = np.array([te * ratios[int(gg) - 1] / eta for te, gg in zip(brake[:, TE], brake[:, GEAR],
-                                                                                      strict=True)])
-    else:
-        engine_at_wheel = np.zeros(len(brake))
-    wheel = brake[:, TW] if np.isfinite(brake[:, TW]).all() else (m * brake[:, A] + resistance(brake[:, V])) * r_w
+    engine_at_wheel = np.array([te * ratios[int(gg) - 1] / eta for te, gg in zip(brake[:, TE], brake[:, GEAR],
+                                                                                  strict=True)])
+    wheel = brake[:, TW] if has_tw else (m * brake[:, A] + resistance(brake[:, V])) * r_w
     a_brake = -(wheel - engine_at_wheel) / (m * r_w)
     fits["brake_max_deceleration_mps2"] = Fit(float(np.median(a_brake)), float(np.std(a_brake)), len(a_brake),
                                               "m/s2")
@@ -241,7 +242,7 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
             seg = rec.run(frac * traction_nm, gear, settle + 4)[settle:]
             seg = seg[~seg[:, SHIFT].astype(bool)]
             # the full-load curve: every sample tells it when the FMU reports engine_max_torque
-            if np.isfinite(seg[:, TMAX]).all():
+            if has_tmax:
                 full_pts.append(seg[:, [W, TMAX]])
             elif frac >= 50:
                 full_pts.append(seg[:, [W, TE]])

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from ecoassist.driver import idm_acceleration
+from ecoassist.errors import ConfigError
 from ecoassist.plant.base import Plant
+from ecoassist.plant.signals import ENGINE_OUTPUTS
 from ecoassist.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
 from ecoassist.scenario import LeadTrajectory, ScenarioConfig, lead_trajectory
 from ecoassist.vehicle import VehicleSpec
@@ -56,10 +58,11 @@ class WorldState:
     a_des: float = 0.0
     fuel_rate: float = 0.0
     fuel_mass: float = 0.0
-    engine_speed: float = 0.0
-    engine_torque: float = 0.0
-    engine_max_torque: float = 0.0
-    wheel_torque: float = 0.0
+    # optional plant outputs: None when the plant does not provide them (signals.py)
+    engine_speed: float | None = 0.0
+    engine_torque: float | None = 0.0
+    engine_max_torque: float | None = 0.0
+    wheel_torque: float | None = 0.0
     last_applied_torque: float = 0.0
     collided: bool = False
 
@@ -100,6 +103,16 @@ class CarFollowingWorld:
         self.plant = plant
         self.spec = spec
         self.reward_cfg = reward or RewardConfig()
+        # the power-reserve term needs the engine's operating point: without it the term is off, which
+        # is only honest when its weight is 0
+        missing = plant.info.missing(ENGINE_OUTPUTS)
+        if missing and self.reward_cfg.w_pr != 0.0:
+            raise ConfigError(
+                f"{plant.info.signal_map or plant.info.name}: the power-reserve reward term (reward.w_pr = "
+                f"{self.reward_cfg.w_pr:g}) needs {', '.join(missing)}, which the plant does not provide; map "
+                "them, or set reward.w_pr: 0"
+            )
+        self._power_reserve_on = not missing
         self.safety_filter = safety_filter
         self.power_reserve = power_reserve or PowerReserveModel(quantile=self.reward_cfg.quantile)
         self.fuel_norm = self.reward_cfg.fuel_norm_gps or spec.max_fuel_rate_gps
@@ -115,8 +128,6 @@ class CarFollowingWorld:
 
     def reset(self, cfg: ScenarioConfig) -> WorldState:
         if abs(cfg.step_s - self.plant.info.step_size_s) > 1e-12:
-            from ecoassist.errors import ConfigError
-
             raise ConfigError(
                 f"scenario step {cfg.step_s} s differs from the plant step {self.plant.info.step_size_s} s"
             )
@@ -163,8 +174,11 @@ class CarFollowingWorld:
         collision = self._update_lead(s, s.step)
         s.last_applied_torque = applied
         # power reserve at the new operating point
-        p_res = max(s.engine_max_torque - s.engine_torque, 0.0) * s.engine_speed
-        p_req = s.mass * s.speed * max(self.power_reserve.a_req(s.speed), 0.0)
+        if self._power_reserve_on:
+            p_res = max(s.engine_max_torque - s.engine_torque, 0.0) * s.engine_speed
+            p_req = s.mass * s.speed * max(self.power_reserve.a_req(s.speed), 0.0)
+        else:  # reward.w_pr is 0 (checked above): the term contributes nothing
+            p_res = p_req = 0.0
         terms = reward_terms(
             self.reward_cfg, self.fuel_norm, self.torque_norm, s.accel, a_des, s.fuel_rate,
             applied - torque_before, s.gear - gear_before, p_res, p_req,

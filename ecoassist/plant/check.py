@@ -11,10 +11,14 @@ removed on every path.
 
 from __future__ import annotations
 
+import ctypes
 import json
-import multiprocessing as mp
+import mmap
+import os
 import shutil
 import signal
+import subprocess
+import sys
 import tempfile
 import time
 from collections import defaultdict
@@ -25,7 +29,8 @@ import numpy as np
 from fmpy.model_description import ModelDescription
 from fmpy.validation import validate_fmu
 
-from ecoassist.errors import EcoAssistError, FmuError
+from ecoassist import errors
+from ecoassist.errors import EcoAssistError
 from ecoassist.io import write_json_atomic
 from ecoassist.plant.archive import open_fmu
 from ecoassist.plant.fmu_plant import FmuPlant
@@ -33,6 +38,8 @@ from ecoassist.plant.signal_map import SignalMap
 from ecoassist.plant.trace import CallTrace, describe
 
 MANOEUVRE_S = 60.0
+TRACE_BYTES = 3 * 8  # check, call, time: three doubles
+_REPO = Path(__file__).resolve().parents[2]
 
 
 @dataclass
@@ -131,7 +138,7 @@ def value_reference_problems(fmu: Path, md: ModelDescription) -> tuple[list[str]
     return problems, aliases
 
 
-CHECKS = ("opening the plant (instantiate, initialize, reset self-test)", "reset equivalence", "time per step",
+CHECKS = ("instantiate and reset self-test", "reset equivalence", "time per step",
           "determinism", "step-size convergence")
 
 
@@ -149,55 +156,56 @@ def check_fmu(fmu_path: str | Path, map_path: str | Path | None = None) -> FmuCh
             report.static_problems = list(validate_fmu(str(fmu_path))) + problems
             report.guid, report.sha256 = md.guid, opened.sha256
             report.model_name, report.generation_tool = md.modelName, md.generationTool or ""
-        _run_dynamic_checks(fmu_path, smap, work, report)
+        _run_dynamic_checks(fmu_path, map_path, work, report)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return report
 
 
-def _run_dynamic_checks(fmu_path: Path, smap: SignalMap | None, work: Path, report: FmuCheckReport) -> None:
-    """The checks that run the FMU's binary, in a child process (fresh interpreter: nothing of ours is
-    inherited but the arguments)."""
-    ctx = mp.get_context("spawn")
-    shared = ctx.RawArray("d", 3)
-    receive, send = ctx.Pipe(duplex=False)
-    child = ctx.Process(target=_child, args=(fmu_path, smap, work, shared, send), daemon=True,
-                        name=f"check-fmu {fmu_path.name}")
-    child.start()
-    send.close()
-    try:
-        outcome = receive.recv()
-    except EOFError:  # the child died without an answer
-        outcome = None
-    finally:
-        receive.close()
-        child.join()
-    if outcome is not None and child.exitcode == 0:
-        kind, value = outcome
-        if kind == "error":
-            raise value
-        report.reset_strategy, report.n_gears, checks = value
-        report.checks.extend(checks)
+def _run_dynamic_checks(fmu_path: Path, map_path: str | Path | None, work: Path, report: FmuCheckReport) -> None:
+    """The checks that run the FMU's binary, in a child interpreter. It records the FMI call in progress
+    in a memory-mapped file of `work` (which outlives a crash) and writes its result there as JSON."""
+    trace_file, result_file = work / "trace.bin", work / "result.json"
+    trace_file.write_bytes(bytes(TRACE_BYTES))
+    args = {"fmu": str(fmu_path), "map": str(map_path) if map_path else None, "work": str(work)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(_REPO), os.environ.get("PYTHONPATH")]))}
+    proc = subprocess.run([sys.executable, "-m", "ecoassist.plant.check", json.dumps(args)], env=env,
+                          stdin=subprocess.DEVNULL, capture_output=True, text=True, errors="replace")
+    if proc.returncode == 0 and result_file.exists():
+        result = json.loads(result_file.read_text())
+        if "error" in result:
+            raise getattr(errors, result["error"]["type"], EcoAssistError)(result["error"]["message"])
+        report.reset_strategy, report.n_gears = result["reset_strategy"], result["n_gears"]
+        report.checks.extend(CheckResult(**c) for c in result["checks"])
         return
+    with open(trace_file, "rb") as f:
+        shared = (ctypes.c_double * 3).from_buffer_copy(f.read(TRACE_BYTES))
     check, call, t = describe(shared, CHECKS)
-    code = child.exitcode
-    how = (f"crashed ({signal.Signals(-code).name})" if code is not None and code < 0
-           else f"ended the process (exit status {code})")
-    where = f" in {call}" + (f" at t={t:.3f} s" if t is not None else "") if call else ""
+    code = proc.returncode
+    if code < 0:
+        how = f"crashed ({signal.Signals(-code).name})"
+    else:
+        last = (proc.stderr.strip().splitlines() or [""])[-1]
+        how = f"ended the process (exit status {code}{': ' + last if last else ''})"
+    where = (f" in {call}" + (f" at t={t:.3f} s" if t is not None else "")) if call else ""
     report.crash = (f"{fmu_path}: the FMU's binary {how}{where} during check-fmu's '{check or CHECKS[0]}' check; "
                     "the FMU is faulty (report it to its supplier with this line)")
     report.checks.append(CheckResult(check or CHECKS[0], False, report.crash))
 
 
-def _child(fmu_path: Path, smap: SignalMap | None, work: Path, shared, send) -> None:
-    trace = CallTrace(shared, CHECKS)
+def _child(args: dict) -> None:
+    """The child's side: run the checks, the trace in the shared file, the result as JSON."""
+    work = Path(args["work"])
+    with open(work / "trace.bin", "r+b") as f:
+        mm = mmap.mmap(f.fileno(), TRACE_BYTES)
+    trace = CallTrace((ctypes.c_double * 3).from_buffer(mm), CHECKS)
+    smap = SignalMap.load(args["map"]) if args["map"] else None
     try:
-        result = _dynamic_checks(fmu_path, smap, work, trace)
+        strategy, n_gears, checks = _dynamic_checks(Path(args["fmu"]), smap, work, trace)
+        result: dict = {"reset_strategy": strategy, "n_gears": n_gears, "checks": [asdict(c) for c in checks]}
     except EcoAssistError as exc:
-        send.send(("error", exc))
-    else:
-        send.send(("ok", result))
-    send.close()
+        result = {"error": {"type": type(exc).__name__, "message": str(exc)}}
+    write_json_atomic(work / "result.json", result)
 
 
 def _dynamic_checks(fmu_path: Path, smap: SignalMap | None, work: Path,
@@ -288,3 +296,7 @@ def write_report(report: FmuCheckReport, path: str | Path) -> None:
 
 def load_report(path: str | Path) -> dict:
     return json.loads(Path(path).read_text())
+
+
+if __name__ == "__main__":  # the child process of `_run_dynamic_checks`
+    _child(json.loads(sys.argv[1]))

@@ -12,12 +12,14 @@ Without a lead in radar range the filter has nothing to protect and passes the t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
+from ecoassist.errors import EcoAssistError
 from ecoassist.safety.codegen import CLibrary, compiled_library, evaluate, sources
 from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.qp import N_IN, FilterDesign
@@ -27,6 +29,30 @@ LeadAccel = Literal["radar", "worst_case"]
 Backend = Literal["c", "casadi"]
 # A step counts as an intervention when the applied torque differs from the proposal by more than this.
 INTERVENTION_TOL_NM = 1e-6
+# the filter's inputs, in the C API's order (qp.N_IN)
+INPUT_NAMES = ("gap", "speed", "lead_speed", "lead_accel", "mass", "grade", "proposed torque", "torque_min",
+               "torque_max")
+
+
+class NonFiniteInputError(EcoAssistError):
+    """A NaN or infinite input to the filter: refused, since no constraint holds for it."""
+
+
+def _refuse_non_finite(state: WorldState, values: tuple[float, ...], names: tuple[str, ...]) -> None:
+    """One cheap test per step; the names only on the (failing) slow path."""
+    try:
+        if math.isfinite(sum(values)):
+            return
+    except TypeError:  # None: an input that is absent
+        pass
+    for name, v in zip(names, values, strict=True):
+        if v is None or not math.isfinite(v):
+            where = "the controller's proposal (a policy with NaN or infinite weights?)" if name == "proposed torque" \
+                else "the world state"
+            raise NonFiniteInputError(
+                f"ECBF filter: non-finite input {name} = {v} at t={state.time_s:.3f} s (step {state.step}), from "
+                f"{where}; refused rather than passed on to the plant"
+            )
 
 
 class CasadiReference:
@@ -108,15 +134,16 @@ class EcbfFilter:
 
     def project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
         if not state.lead_visible:
+            _refuse_non_finite(state, (torque_nm,), INPUT_NAMES[6:7])  # passed through: the torque is all there is
             return FilterOutcome(torque_nm)
         v_l = state.lead_speed
         if self.lead_accel == "radar":
             a_l = state.lead_accel_est
         else:
             a_l = -self.worst_case_lead_decel if v_l > 0.0 else 0.0
-        t, h, bound, infeasible, slack = self._eval(
-            (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
-        )
+        x = (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
+        _refuse_non_finite(state, x, INPUT_NAMES)
+        t, h, bound, infeasible, slack = self._eval(x)
         return FilterOutcome(t, h, bound, abs(t - torque_nm) > INTERVENTION_TOL_NM, infeasible > 0.5, slack)
 
     # -- many states ------------------------------------------------------------------------------
