@@ -82,7 +82,8 @@ def test_an_input_aliased_with_a_parameter_is_reported(inputs, capsys):
                                                                     'name="road_grade" valueReference="0"'))
     assert main(["check-fmu", str(fmu), "--map", str(_map(inputs, BASE)), "--json", str(inputs.parent / "r.json")]) == 1
     out = capsys.readouterr().out
-    assert "alias_in.fmu: Real valueReference 0 is shared by 'wheel_torque_request' (input), 'road_grade' (input)" in out
+    assert ("alias_in.fmu: Real valueReference 0 is shared by 'wheel_torque_request' (input), 'road_grade' (input)"
+            in out)
 
 
 @pytest.mark.parametrize("body, names", [
@@ -102,7 +103,8 @@ def test_bad_maps(inputs, capsys, body, names):
 
 def test_a_unit_mismatch_refused_by_identify(inputs, capsys):
     fmu = make_fmu(inputs, "ok")
-    m = _map(inputs, BASE.replace("vehicle_speed: vehicle_speed", "vehicle_speed: {variable: vehicle_speed, unit: km/h}"))
+    m = _map(inputs, BASE.replace("vehicle_speed: vehicle_speed",
+                                  "vehicle_speed: {variable: vehicle_speed, unit: km/h}"))
     out = inputs.parent / "out"
     expect_clean_refusal(["identify", "--fmu", str(fmu), "--map", str(m), "-o", str(out / "spec.yaml")], capsys,
                          names=["ok.fmu", "map.yaml", "vehicle_speed", "declares unit 'm/s', the map says 'km/h'"],
