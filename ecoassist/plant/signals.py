@@ -34,9 +34,9 @@ class Signal:
 SIGNALS: tuple[Signal, ...] = (
     Signal("wheel_torque_request", "input", "Real", "N.m", True, "the controller's (filtered) torque"),
     Signal("gear_request", "input", "Integer", None, True, "the controller's gear"),
-    Signal("road_grade", "input", "Real", "rad", False, "the scenario's grade (not sent if unmapped)"),
+    Signal("road_grade", "input", "Real", "rad", False, "the scenario's grade profile (unmapped: not sent)"),
     Signal("vehicle_mass", "parameter", "Real", "kg", False,
-           "the scenario's mass (the FMU's own if unmapped: pass the spec's mass range)"),
+           "the scenario's mass (unmapped: the FMU keeps its own mass)"),
     Signal("vehicle_speed", "output", "Real", "m/s", True, "everything: radar, driver, ECBF, reward, metrics"),
     Signal("vehicle_acceleration", "output", "Real", "m/s2", False, "reward (tracking), observation, identify",
            "derived"),
@@ -56,13 +56,3 @@ OUTPUTS: tuple[str, ...] = tuple(s.name for s in SIGNALS if s.kind == "output")
 # the power-reserve reward term (world.py) needs these three
 ENGINE_OUTPUTS: tuple[str, ...] = ("engine_speed", "engine_torque", "engine_max_torque")
 
-
-def markdown_table() -> str:
-    """The README's table of canonical signals."""
-    rows = ["| signal | kind | required | unit | when unmapped | used by |", "|---|---|---|---|---|---|"]
-    rule = {"": "", "derived": "derived by the plant", "false": "reads False", "none": "absent"}
-    for s in SIGNALS:
-        unit = s.unit or s.type
-        rows.append(f"| `{s.name}` | {s.kind} | {'required' if s.required else 'optional'} | {unit} | "
-                    f"{rule[s.absent] or ('not sent' if s.kind != 'output' and not s.required else '—')} | {s.uses} |")
-    return "\n".join(rows)

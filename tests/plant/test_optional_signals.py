@@ -13,7 +13,7 @@ import pytest
 from ecoassist.errors import ConfigError, SignalMapError
 from ecoassist.plant import FmuPlant
 from ecoassist.plant.check import check_fmu
-from ecoassist.plant.signals import BY_NAME, OUTPUTS, SIGNALS, markdown_table
+from ecoassist.plant.signals import BY_NAME, OUTPUTS, SIGNALS
 from fmu.builder import BUILD_DIR, ensure_fmu, variant_options
 from models.signal_maps import OEM_DEMO_MAP
 
@@ -41,8 +41,6 @@ def test_every_signal_declares_required_or_its_rule_when_absent():
         assert s.uses
         assert s.required == (s.absent == "") or s.kind != "output", s.name
     assert {s.name for s in SIGNALS if s.absent == "derived"} == {"vehicle_acceleration", "distance", "fuel_mass"}
-    table = markdown_table()
-    assert all(f"`{s.name}`" in table for s in SIGNALS)
 
 
 def test_the_readme_example_map_passes_check_fmu(oem_fmu, readme_map):
