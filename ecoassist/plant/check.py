@@ -39,6 +39,7 @@ from ecoassist.plant.trace import CallTrace, describe
 
 MANOEUVRE_S = 60.0
 TRACE_BYTES = 3 * 8  # check, call, time: three doubles
+CHILD_TIMEOUT_S = 600.0  # all dynamic checks; a healthy FMU needs seconds (5 runs of a 60 s manoeuvre)
 _REPO = Path(__file__).resolve().parents[2]
 
 
@@ -169,9 +170,13 @@ def _run_dynamic_checks(fmu_path: Path, map_path: str | Path | None, work: Path,
     trace_file.write_bytes(bytes(TRACE_BYTES))
     args = {"fmu": str(fmu_path), "map": str(map_path) if map_path else None, "work": str(work)}
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(_REPO), os.environ.get("PYTHONPATH")]))}
-    proc = subprocess.run([sys.executable, "-m", "ecoassist.plant.check", json.dumps(args)], env=env,
-                          stdin=subprocess.DEVNULL, capture_output=True, text=True, errors="replace")
-    if proc.returncode == 0 and result_file.exists():
+    try:
+        proc = subprocess.run([sys.executable, "-m", "ecoassist.plant.check", json.dumps(args)], env=env,
+                              stdin=subprocess.DEVNULL, capture_output=True, text=True, errors="replace",
+                              timeout=CHILD_TIMEOUT_S)
+    except subprocess.TimeoutExpired:  # the child is killed
+        proc = None
+    if proc is not None and proc.returncode == 0 and result_file.exists():
         result = json.loads(result_file.read_text())
         if "error" in result:
             raise getattr(errors, result["error"]["type"], EcoAssistError)(result["error"]["message"])
@@ -181,8 +186,10 @@ def _run_dynamic_checks(fmu_path: Path, map_path: str | Path | None, work: Path,
     with open(trace_file, "rb") as f:
         shared = (ctypes.c_double * 3).from_buffer_copy(f.read(TRACE_BYTES))
     check, call, t = describe(shared, CHECKS)
-    code = proc.returncode
-    if code < 0:
+    code = proc.returncode if proc is not None else None
+    if code is None:
+        how = f"did not return within {CHILD_TIMEOUT_S:g} s (killed)"
+    elif code < 0:
         how = f"crashed ({signal.Signals(-code).name})"
     else:
         last = (proc.stderr.strip().splitlines() or [""])[-1]

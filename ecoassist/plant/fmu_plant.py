@@ -400,6 +400,9 @@ class FmuPlant:
         return self._vehicle_mass
 
     def step(self, wheel_torque_request: float, gear_request: int, road_grade: float = 0.0) -> FmuOutputs:
+        if not math.isfinite(wheel_torque_request + road_grade):  # not every FMU refuses NaN itself
+            raise PlantError(f"{self.path}: non-finite input: wheel_torque_request={wheel_torque_request}, "
+                             f"road_grade={road_grade} at t={self.time:.3f} s (refused before it reached the FMU)")
         c, buf = self._component, self._real_in
         if self._identity_in:
             buf[0] = wheel_torque_request
@@ -441,7 +444,8 @@ class FmuPlant:
             raise self._error(f"reading outputs returned {_STATUS[status].lower() if status < 6 else status}")
         s = sum(self._real_out)
         if not math.isfinite(s):
-            bad = [n for n, v in zip(self._real_out_names, self._real_out, strict=False) if not math.isfinite(v)]
+            bad = [f"{n}={v}" for n, v in zip(self._real_out_names, self._real_out, strict=False)
+                   if not math.isfinite(v)]
             raise PlantError(f"{self.path}: non-finite output(s) {', '.join(bad)} at t={self.time:.3f} s")
 
     # -- state (for users that branch simulations) ------------------------------------------------------

@@ -157,7 +157,7 @@ def test_a_truncated_fmu(inputs, capsys):
 @pytest.mark.parametrize("mode, names", [
     (4, ["fault4.fmu", "crashed (SIGSEGV) in fmi2DoStep at t=0.200 s", "'instantiate and reset self-test' check"]),
     (5, ["fault5.fmu", "crashed (SIGABRT) in fmi2Instantiate at t=0.000 s"]),
-    (3, ["fault3.fmu", "non-finite output(s) fuel_rate at t=0.300 s"]),
+    (3, ["fault3.fmu", "non-finite output(s) fuel_rate=nan at t=0.300 s"]),
     (1, ["fault1.fmu", "step at t=0.200 s", "returned error"]),
 ])
 def test_an_fmu_that_crashes_or_fails(inputs, capsys, mode, names):
@@ -168,6 +168,15 @@ def test_an_fmu_that_crashes_or_fails(inputs, capsys, mode, names):
 
         report = json.loads((inputs.parent / "report.json").read_text())
         assert not report["passed"] and report["crash"] and report["checks"][-1]["passed"] is False
+
+
+def test_an_fmu_that_hangs_is_killed(inputs, capsys, monkeypatch):
+    import ecoassist.plant.check as check
+
+    monkeypatch.setattr(check, "CHILD_TIMEOUT_S", 3.0)
+    fmu = make_fmu(inputs, "fault6", fault_mode=6)
+    _check(inputs, fmu, _map(inputs, BASE), capsys, ["fault6.fmu", "did not return within 3 s (killed) in fmi2DoStep "
+                                                     "at t=0.200 s"])
 
 
 def test_a_segfault_is_one_line_from_the_real_process(inputs):

@@ -113,7 +113,7 @@ def test_nan_outputs(tmp_path):
     plant = _faulty_plant(tmp_path, 3)
     plant.step(100.0, 1)
     plant.step(100.0, 1)
-    with pytest.raises(PlantError, match=r"fault3\.fmu: non-finite output\(s\) fuel_rate at t=0\.300 s"):
+    with pytest.raises(PlantError, match=r"fault3\.fmu: non-finite output\(s\) fuel_rate=nan at t=0\.300 s"):
         plant.step(100.0, 1)
     plant.close()
 
