@@ -187,17 +187,25 @@ def _run_dynamic_checks(fmu_path: Path, map_path: str | Path | None, work: Path,
         shared = (ctypes.c_double * 3).from_buffer_copy(f.read(TRACE_BYTES))
     check, call, t = describe(shared, CHECKS)
     code = proc.returncode if proc is not None else None
-    if code is None:
-        how = f"did not return within {CHILD_TIMEOUT_S:g} s (killed)"
-    elif code < 0:
-        how = f"crashed ({signal.Signals(-code).name})"
-    else:
-        last = (proc.stderr.strip().splitlines() or [""])[-1]
-        how = f"ended the process (exit status {code}{': ' + last if last else ''})"
     where = (f" in {call}" + (f" at t={t:.3f} s" if t is not None else "")) if call else ""
-    report.crash = (f"{fmu_path}: the FMU's binary {how}{where} during check-fmu's '{check or CHECKS[0]}' check; "
-                    "the FMU is faulty (report it to its supplier with this line)")
+    during = f" during check-fmu's '{check or CHECKS[0]}' check"
+    if code is None or code < 0:
+        how = (f"did not return within {CHILD_TIMEOUT_S:g} s (killed)" if code is None
+               else f"crashed ({_signal_name(-code)})")
+        report.crash = (f"{fmu_path}: the FMU's binary {how}{where}{during}; the FMU is faulty (report it to its "
+                        "supplier with this line)")
+    else:  # exit() called by the FMU, or a failure of the child itself: its last line says which
+        last = (proc.stderr.strip().splitlines() or [""])[-1]
+        report.crash = (f"{fmu_path}: check-fmu's child process ended with exit status {code}{where}{during}"
+                        + (f": {last}" if last else ""))
     report.checks.append(CheckResult(check or CHECKS[0], False, report.crash))
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
 
 
 def _child(args: dict) -> None:
