@@ -310,7 +310,7 @@ class FmuPlant:
             if on:
                 hot = {n: self._trace.wrap(n, fn, lambda: self.time) for n, fn in hot.items()}
             else:
-                self._trace.enter("a step (timing loop, calls not traced)", self.time)
+                self._trace.enter("a step (timing loop, calls not traced)", -1.0)  # no one time
         self._set_real, self._set_integer = hot["fmi2SetReal"], hot["fmi2SetInteger"]
         self._do_step = hot["fmi2DoStep"]
         self._get_real, self._get_integer, self._get_boolean = (hot["fmi2GetReal"], hot["fmi2GetInteger"],

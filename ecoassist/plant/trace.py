@@ -49,7 +49,7 @@ class CallTrace:
 
 
 def describe(shared: Sequence[float], checks: Sequence[str]) -> tuple[str, str, float | None]:
-    """(check, call, time) as last recorded; '' where nothing was."""
+    """(check, call, time) as last recorded; '' (None for the time) where nothing was."""
     check = checks[int(shared[0])] if shared[0] >= 0 else ""
     call = CALLS[int(shared[1])] if shared[1] >= 0 else ""
-    return check, call, (shared[2] if call else None)
+    return check, call, (shared[2] if call and shared[2] >= 0 else None)

@@ -39,14 +39,9 @@ class NonFiniteInputError(EcoAssistError):
 
 
 def _refuse_non_finite(state: WorldState, values: tuple[float, ...], names: tuple[str, ...]) -> None:
-    """One cheap test per step; the names only on the (failing) slow path."""
-    try:
-        if math.isfinite(sum(values)):
-            return
-    except TypeError:  # None: an input that is absent
-        pass
+    """The slow path of the per-step test `math.isfinite(sum(values))`: which input, and refuse it."""
     for name, v in zip(names, values, strict=True):
-        if v is None or not math.isfinite(v):
+        if not math.isfinite(v):
             where = "the controller's proposal (a policy with NaN or infinite weights?)" if name == "proposed torque" \
                 else "the world state"
             raise NonFiniteInputError(
@@ -134,7 +129,8 @@ class EcbfFilter:
 
     def project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
         if not state.lead_visible:
-            _refuse_non_finite(state, (torque_nm,), INPUT_NAMES[6:7])  # passed through: the torque is all there is
+            if not math.isfinite(torque_nm):  # passed through: the torque is all there is to check
+                _refuse_non_finite(state, (torque_nm,), INPUT_NAMES[6:7])
             return FilterOutcome(torque_nm)
         v_l = state.lead_speed
         if self.lead_accel == "radar":
@@ -142,7 +138,8 @@ class EcbfFilter:
         else:
             a_l = -self.worst_case_lead_decel if v_l > 0.0 else 0.0
         x = (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
-        _refuse_non_finite(state, x, INPUT_NAMES)
+        if not math.isfinite(sum(x)):
+            _refuse_non_finite(state, x, INPUT_NAMES)
         t, h, bound, infeasible, slack = self._eval(x)
         return FilterOutcome(t, h, bound, abs(t - torque_nm) > INTERVENTION_TOL_NM, infeasible > 0.5, slack)
 
