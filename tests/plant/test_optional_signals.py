@@ -84,7 +84,7 @@ def test_branching_restores_the_derived_outputs(truck_fmu, tmp_path):
         assert ahead[-1]["distance"] > 0 and ahead[-1]["fuel_mass"] > 0
 
 
-def test_the_world_refuses_the_power_reserve_term_without_engine_signals(oem_fmu, readme_map, paper_params):
+def test_the_world_refuses_the_power_reserve_term_without_engine_signals(oem_fmu, readme_map, tmp_path):
     from ecoassist.controllers import BaselineController
     from ecoassist.episode import run_episode
     from ecoassist.reward import RewardConfig
@@ -103,6 +103,12 @@ def test_the_world_refuses_the_power_reserve_term_without_engine_signals(oem_fmu
                                                                        cycle="artemis_urban"))
     assert np.isfinite(r.metrics["mpg"]) and np.isfinite(r.metrics["a_rms"]) and r.metrics["distance_km"] > 1
     assert all(v is None for v in r.trace["engine_torque"]) and np.isfinite(r.trace["reward"].astype(float)).all()
+    r.write_trace(tmp_path / "trace.csv")  # an absent signal's column is empty
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "trace.csv").open()))
+    assert {rows[5][k] for k in ("engine_torque", "engine_max_torque", "wheel_torque")} == {""}
+    assert float(rows[5]["engine_speed"]) > 0 and float(rows[-1]["distance"]) > 1000
 
 
 def test_identify_says_which_signals_it_needs(oem_fmu, readme_map):
