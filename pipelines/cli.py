@@ -60,14 +60,22 @@ def _cmd_codegen_ecbf(args: argparse.Namespace) -> int:
     return codegen_ecbf_cli(args.params or "paper", args.output)
 
 
+def _locked(args: argparse.Namespace, run_dir: Path):
+    """The run directory held for this command (pipelines/run_lock.py)."""
+    from pipelines.run_lock import run_lock
+
+    return run_lock(run_dir, " ".join(["ecoassist", *args.argv]))
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from pipelines.train import train
 
     cfg = _experiment(args)
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     seeds = args.seeds if args.seeds else [cfg.training.seed]
-    for seed in seeds:
-        train(cfg, run_dir, seed=seed, total_steps=args.steps, resume=args.resume)
+    with _locked(args, run_dir):
+        for seed in seeds:
+            train(cfg, run_dir, seed=seed, total_steps=args.steps, resume=args.resume)
     if args.ship:
         from pipelines.ship import ship
 
@@ -77,14 +85,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from pipelines.config import load_campaign
-    from pipelines.evaluate import evaluate
+    from pipelines.evaluate import campaign_status, evaluate
 
     cfg = _experiment(args)
-    campaign = load_campaign(args.campaign) if args.campaign else None
-    records = evaluate(cfg, Path(args.run), campaign, workers=args.workers)
-    failed = [r for r in records if r["status"] != "ok"]
-    print(f"{len(records)} episodes evaluated, {len(failed)} failed; results in {Path(args.run) / 'eval'}")
-    return 1 if failed else 0
+    campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
+    run_dir = Path(args.run)
+    with _locked(args, run_dir):
+        records = evaluate(cfg, run_dir, campaign, workers=args.workers)
+        status = campaign_status(run_dir, campaign)
+    print(f"{len(records)} episodes evaluated now; {status.total - status.failed - status.missing} of {status.total} "
+          f"done; results in {run_dir / 'eval'}")
+    if not status.complete:
+        print(f"ecoassist evaluate: error: {run_dir / 'eval'}: {status.failed} episode(s) failed and {status.missing} "
+              f"missing of {status.total}; rerun the same command to retry them", file=sys.stderr)
+    return 0 if status.complete else 1
 
 
 def _cmd_tune_baseline(args: argparse.Namespace) -> int:
@@ -93,7 +107,9 @@ def _cmd_tune_baseline(args: argparse.Namespace) -> int:
 
     cfg = _experiment(args)
     run_dir = Path(args.run) if args.run else Path("runs") / cfg.name
-    rec = tune_baseline(cfg, plant_setup(cfg), run_dir, dwells=tuple(args.dwells or DWELLS), force=args.force)
+    setup = plant_setup(cfg)
+    with _locked(args, run_dir):
+        rec = tune_baseline(cfg, setup, run_dir, dwells=tuple(args.dwells or DWELLS), force=args.force)
     print(f"{'dwell (s)':>9}  {'val. reward':>11}  {'MPG':>6}  {'a_rms':>6}  collisions")
     for r in rec["rows"]:
         mark = "  <- chosen" if r["dwell_s"] == rec["chosen_dwell_s"] else ""
@@ -124,8 +140,10 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pipelines.run import run_main
 
-    return run_main(_experiment(args), train=args.train, out=Path(args.out) if args.out else None,
-                    report_dir=Path(args.report) if args.report else None)
+    cfg = _experiment(args)
+    run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
+    with _locked(args, run_dir):
+        return run_main(cfg, train=args.train, out=run_dir, report_dir=Path(args.report) if args.report else None)
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
@@ -247,7 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # the command line, for the run-directory lock's holder record
     try:
         return args.handler(args)
     except (EcoAssistError, ParameterError) as exc:

@@ -1,23 +1,41 @@
 """`ecoassist evaluate`: a campaign (cycles x masses x grades x drivers x controllers x seeds) run
 episode by episode. Each finished episode appends one JSON line (metrics, or the error it raised)
-and writes its trace, so an interrupted campaign resumes where it stopped. Local process pool by
-default, one FMU instance per worker."""
+and writes its trace, so an interrupted campaign resumes where it stopped: a rerun drives every
+episode that has no record or a failed one (done means status ok), and the log keeps one record per
+episode (pipelines/episode_log.py).
+
+Everything is checked before the run directory is written: the campaign (every cycle parses, every
+mass, grade, driver and gap makes a scenario, no two episodes share a key), the plant (opened once,
+as a worker opens it) and the policies. Local process pool by default, one FMU instance per worker;
+a worker that dies (a crash in the FMU) costs only the episode it was running, recorded as failed,
+and workers die with their parent and leave no temp directory behind."""
 
 from __future__ import annotations
 
+import ctypes
 import itertools
-import json
 import math
+import multiprocessing
+import multiprocessing.util
 import os
+import shutil
+import signal
+import sys
+import tempfile
+import threading
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import Counter
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from ecoassist.errors import ConfigError
+from pipelines import episode_log
 from pipelines.config import CampaignSection, ExperimentConfig
 
 RL_CONTROLLERS = ("rl_ecbf", "rl")
@@ -48,24 +66,73 @@ def expand(campaign: CampaignSection) -> list[EpisodeSpec]:
         seeds = campaign.seeds if c in RL_CONTROLLERS else campaign.seeds[:1]
         out += [EpisodeSpec(cyc, m, g, d.name, d.initial_gap_m, c, s) for s in seeds]
     if not out:
-        raise ConfigError("the campaign has no episodes")
+        raise ConfigError(f"{campaign.where()}: the campaign has no episodes")
     return out
+
+
+def check_campaign(campaign: CampaignSection) -> list[EpisodeSpec]:
+    """The campaign's episodes, after checking what every worker would build from them before it
+    drives: each cycle loads, each mass, grade, driver and gap makes a scenario, and no two episodes
+    share a key (their records and traces would overwrite each other)."""
+    from ecoassist.cycles import load_cycle
+    from ecoassist.scenario import scenario
+
+    def check(key: str, build: Callable[[], object]) -> None:
+        try:
+            build()
+        except ConfigError as exc:
+            raise ConfigError(f"{campaign.where(key)}: {str(exc).removeprefix('scenario: ')}") from None
+
+    names: dict[str, str] = {}
+    for i, c in enumerate(campaign.cycles):
+        check(f"cycles.{i}", lambda c=c: load_cycle(c))
+        name = Path(c).stem
+        if name in names and names[name] != c:
+            raise ConfigError(f"{campaign.where(f'cycles.{i}')}: {c} and {names[name]} have the same name {name!r} "
+                              "(episodes and report rows are keyed by it); rename one of the files")
+        names[name] = c
+    for i, m in enumerate(campaign.masses_kg):
+        check(f"masses_kg.{i}", lambda m=m: scenario(mass_kg=m))
+    for i, g in enumerate(campaign.grades_rad):
+        check(f"grades_rad.{i}", lambda g=g: scenario(grade_rad=g))
+    for i, d in enumerate(campaign.drivers):
+        check(f"drivers.{i}", lambda d=d: scenario(d.name, initial_gap_m=d.initial_gap_m))
+    episodes = expand(campaign)
+    dup = [k for k, n in Counter(e.key for e in episodes).items() if n > 1]
+    if dup:
+        raise ConfigError(f"{campaign.where()}: two episodes would have the key {dup[0]!r} (an entry listed twice, or "
+                          "values equal to 6 significant digits); make the entries distinct")
+    return episodes
+
+
+def log_path(run_dir: Path) -> Path:
+    return Path(run_dir) / "eval" / "episodes.jsonl"
+
+
+@dataclass(frozen=True)
+class CampaignStatus:
+    total: int
+    ok: int
+    failed: int
+
+    @property
+    def missing(self) -> int:
+        return self.total - self.ok - self.failed
+
+    @property
+    def complete(self) -> bool:
+        return self.ok == self.total
+
+
+def campaign_status(run_dir: Path, campaign: CampaignSection) -> CampaignStatus:
+    """How many of the campaign's episodes have an ok record, a failed one, or none."""
+    records, _ = episode_log.read_log(log_path(run_dir))
+    status = [records[e.key].get("status") if e.key in records else None for e in expand(campaign)]
+    return CampaignStatus(len(status), status.count("ok"), sum(s not in (None, "ok") for s in status))
 
 
 def policy_path(run_dir: Path, seed: int) -> Path:
     return run_dir / "policies" / f"seed{seed}.pt"
-
-
-def done_keys(jsonl: Path) -> set[str]:
-    if not jsonl.exists():
-        return set()
-    keys = set()
-    for line in jsonl.read_text().splitlines():
-        try:
-            keys.add(json.loads(line)["key"])
-        except (json.JSONDecodeError, KeyError):
-            continue  # a torn last line from an interrupted run is simply redone
-    return keys
 
 
 # -- worker ---------------------------------------------------------------------------------------------
@@ -73,7 +140,8 @@ def done_keys(jsonl: Path) -> set[str]:
 _WORKER: dict = {}
 
 
-def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None) -> None:
+def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None,
+                 plant=None) -> None:
     import torch
 
     from pipelines.setup import make_filter, plant_setup
@@ -81,7 +149,7 @@ def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s:
     torch.set_num_threads(1)
     cfg = ExperimentConfig.model_validate_json(cfg_json)
     setup = plant_setup(cfg)
-    plant = setup.open(instance_name=f"eval-{os.getpid()}")
+    plant = plant or setup.open(instance_name=f"eval-{os.getpid()}")
     _WORKER.update(cfg=cfg, setup=setup, plant=plant, run_dir=Path(run_dir), policies={},
                    campaign=CampaignSection.model_validate_json(campaign_json), tuned_dwell_s=tuned_dwell_s,
                    filter=make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec))
@@ -122,13 +190,17 @@ def _controller(ep: EpisodeSpec):
     return ctl, ep.controller == "rl_ecbf"
 
 
+
 def run_one(ep: EpisodeSpec) -> dict:
+    """The episode's record; what the episode raises is recorded in it, but a trace that cannot be
+    written (a full disk) stops the campaign: that is the run directory's fault, not the episode's."""
     from ecoassist.episode import run_episode
     from ecoassist.scenario import scenario
     from ecoassist.world import CarFollowingWorld
 
     t0 = time.perf_counter()
     rec = {"key": ep.key, **asdict(ep), "status": "ok", "error": None, "metrics": None, "trace": None}
+    result = None
     try:
         cfg = _WORKER["cfg"]
         ctl, filtered = _controller(ep)
@@ -138,13 +210,134 @@ def run_one(ep: EpisodeSpec) -> dict:
         sc = scenario(ep.driver, cycle=ep.cycle, step_s=cfg.plant.step_s, mass_kg=ep.mass_kg, grade_rad=ep.grade_rad,
                       initial_gap_m=ep.initial_gap_m, seed=ep.seed)
         result = run_episode(world, ctl, sc)
+    except Exception as exc:  # recorded, not lost: the campaign goes on
+        rec.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
+    if result is not None:
         trace_rel = f"traces/{ep.key}.csv"
         result.write_trace(_WORKER["run_dir"] / "eval" / trace_rel)
         rec.update(metrics=result.metrics, trace=trace_rel)
-    except Exception as exc:  # recorded, not lost: the campaign goes on
-        rec.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
     rec["wall_s"] = time.perf_counter() - t0
     return rec
+
+
+# -- pool -----------------------------------------------------------------------------------------------
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """SIGTERM to this worker when the parent dies (kill -9 included), so no worker outlives it."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
+    else:  # pragma: no cover - no prctl: watch the parent instead
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(0.5)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        threading.Thread(target=watch, daemon=True).start()
+    if os.getppid() != parent_pid:  # it died before prctl took effect
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _init_pool_worker(parent_pid: int, tmp_root: str, *init_args) -> None:
+    """A worker's set-up: its own temp directory (the FMU's extraction lands there) removed on every
+    way out (normal exit, SIGTERM from the pool or from the parent's death), then the plant."""
+    tmp = tempfile.mkdtemp(prefix=f"worker{os.getpid()}-", dir=tmp_root)
+    tempfile.tempdir = tmp
+
+    def cleanup() -> None:
+        shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            os.rmdir(tmp_root)  # the last worker out removes the pool's directory (the parent may be gone)
+        except OSError:
+            pass
+
+    def on_term(signum: int, _frame) -> None:
+        cleanup()
+        os._exit(128 + signum)
+
+    def close() -> None:
+        if _WORKER.get("plant") is not None:
+            _WORKER["plant"].close()
+        cleanup()
+
+    signal.signal(signal.SIGTERM, on_term)
+    _die_with_parent(parent_pid)
+    multiprocessing.util.Finalize(None, close, exitpriority=0)  # run at a worker's normal exit
+    _init_worker(*init_args)
+
+
+def _crash_record(ep: EpisodeSpec, exitcode: int | None, wall_s: float) -> dict:
+    try:
+        how = f"signal {signal.Signals(-exitcode).name}" if exitcode is not None and exitcode < 0 else \
+            f"exit code {exitcode}"
+    except ValueError:
+        how = f"signal {-exitcode}"
+    return {"key": ep.key, **asdict(ep), "status": "error", "metrics": None, "trace": None, "wall_s": wall_s,
+            "error": f"WorkerDied: the evaluation worker died ({how}) while running this episode (a crash in the "
+                     "FMU?); rerun to retry it"}
+
+
+def _isolated_child(conn, parent_pid: int, tmp_root: str, init_args: tuple, ep: EpisodeSpec) -> None:
+    try:
+        _init_pool_worker(parent_pid, tmp_root, *init_args)
+        conn.send(("record", run_one(ep)))
+    except BaseException as exc:
+        conn.send(("raise", exc))
+
+
+def _run_isolated(ep: EpisodeSpec, tmp_root: Path, init_args: tuple) -> dict:
+    """One episode in a process of its own: its record, or a failed record if the process dies."""
+    ctx = multiprocessing.get_context()
+    recv, send = ctx.Pipe(duplex=False)
+    t0 = time.perf_counter()
+    proc = ctx.Process(target=_isolated_child, args=(send, os.getpid(), str(tmp_root), init_args, ep), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        kind, value = recv.recv()
+    except EOFError:
+        kind, value = "died", None
+    proc.join()
+    if kind == "raise":
+        raise value
+    return value if kind == "record" else _crash_record(ep, proc.exitcode, time.perf_counter() - t0)
+
+
+def _pool_round(queue: list[EpisodeSpec], n_workers: int, tmp_root: Path, init_args: tuple,
+                finish: Callable[[dict], None]) -> list[EpisodeSpec]:
+    """Run the queue on a pool until it is empty or the pool breaks (a worker died); returns the
+    episodes that were running then. At most n_workers are submitted at a time, so these are exactly
+    the ones in the workers' hands."""
+    running: dict[Future, EpisodeSpec] = {}
+    with ProcessPoolExecutor(n_workers, initializer=_init_pool_worker,
+                             initargs=(os.getpid(), str(tmp_root), *init_args)) as pool:
+        try:
+            while queue or running:
+                while queue and len(running) < n_workers:
+                    ep = queue.pop(0)
+                    running[pool.submit(run_one, ep)] = ep
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in sorted(finished, key=lambda f: f.exception() is not None):  # results first
+                    if isinstance(fut.exception(), BrokenProcessPool):
+                        return list(running.values())
+                    finish(fut.result())
+                    del running[fut]
+        except BaseException:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+    return []
+
+
+def _run_pool(todo: list[EpisodeSpec], n_workers: int, init_args: tuple, finish: Callable[[dict], None]) -> None:
+    queue = list(todo)
+    tmp_root = Path(tempfile.mkdtemp(prefix="ecoassist-eval-"))
+    try:
+        while queue:
+            for ep in _pool_round(queue, n_workers, tmp_root, init_args, finish):
+                # one of these killed its worker: each alone, to record the one that did and finish the others
+                finish(_run_isolated(ep, tmp_root, init_args))
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
 
 
 # -- driver ---------------------------------------------------------------------------------------------
@@ -152,46 +345,55 @@ def run_one(ep: EpisodeSpec) -> dict:
 
 def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | None = None,
              workers: int | None = None, progress: bool = True) -> list[dict]:
+    """Run the campaign's episodes that are not done yet; returns their records."""
+    from pipelines.setup import plant_setup, with_tuned_baseline
+
     campaign = campaign or cfg.campaign
-    episodes = expand(campaign)
-    setup = None
-    if any(e.controller in RL_CONTROLLERS + (TUNED,) for e in episodes):
-        from pipelines.setup import plant_setup
-
-        setup = plant_setup(cfg)
-    if any(e.controller in RL_CONTROLLERS for e in episodes):
-        from pipelines.setup import with_tuned_baseline
-
-        cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
-    out_dir = run_dir / "eval"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    jsonl = out_dir / "episodes.jsonl"
-    done = done_keys(jsonl)
-    tuned = None
-    if any(e.controller == TUNED for e in episodes):
-        from pipelines.tune_baseline import tune_baseline
-
-        tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
-        # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
-        done -= {r["key"] for r in load_records(run_dir) if r.get("controller") == TUNED
-                 and r.get("dwell_s") is not None and not math.isclose(r["dwell_s"], tuned)}
-    todo = [e for e in episodes if e.key not in done]
-    if any(e.controller in RL_CONTROLLERS for e in todo):
-        missing = sorted({str(policy_path(run_dir, e.seed)) for e in todo
-                          if e.controller in RL_CONTROLLERS and not policy_path(run_dir, e.seed).exists()})
+    run_dir = Path(run_dir)
+    episodes = check_campaign(campaign)
+    setup = plant_setup(cfg)
+    plant = setup.open(instance_name=f"eval-{os.getpid()}")  # as a worker opens it: a bad FMU or map fails here
+    try:
+        jsonl = log_path(run_dir)
+        records, torn = episode_log.read_log(jsonl)
+        done = {k for k, r in records.items() if r.get("status") == "ok"}
+        missing = sorted({str(policy_path(run_dir, e.seed)) for e in episodes if e.controller in RL_CONTROLLERS
+                          and e.key not in done and not policy_path(run_dir, e.seed).exists()})
         if missing:
             raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
+        # everything is checked: from here on the run directory is written
+        if any(e.controller in RL_CONTROLLERS for e in episodes):
+            cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
+        tuned = None
+        if any(e.controller == TUNED for e in episodes):
+            from pipelines.tune_baseline import tune_baseline
+
+            tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
+            # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
+            done -= {k for k, r in records.items() if r.get("controller") == TUNED
+                     and r.get("dwell_s") is not None and not math.isclose(r["dwell_s"], tuned)}
+        todo = [e for e in episodes if e.key not in done]
+        redo = {e.key for e in todo}
+        if redo & records.keys() or episode_log.needs_rewrite(jsonl, torn):  # one current record per key: drop those about to be redone
+            episode_log.rewrite_log(jsonl, [r for k, r in records.items() if k not in redo])
+        return _run(cfg, run_dir, campaign, todo, len(episodes), tuned, plant, workers, progress)
+    finally:
+        plant.close()
+        _WORKER.clear()
+
+
+def _run(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection, todo: list[EpisodeSpec], total: int,
+         tuned: float | None, plant, workers: int | None, progress: bool) -> list[dict]:
+    jsonl = log_path(run_dir)
+    jsonl.parent.mkdir(parents=True, exist_ok=True)
     n_workers = max(1, min(workers or campaign.workers, len(todo) or 1))
-    records = []
+    records: list[dict] = []
     t0 = time.perf_counter()
-    bar = tqdm(total=len(episodes), initial=len(episodes) - len(todo), desc="episodes", disable=not progress)
-    with jsonl.open("a") as log:
-        if jsonl.stat().st_size and not jsonl.read_bytes().endswith(b"\n"):
-            log.write("\n")  # end a line torn by an interruption, so it stays a separate (ignored) line
+    with jsonl.open("a") as log, tqdm(total=total, initial=total - len(todo), desc="episodes",
+                                      disable=not progress) as bar:
 
         def finish(rec: dict) -> None:
-            log.write(json.dumps(rec) + "\n")  # one whole line per episode, flushed as it finishes
-            log.flush()
+            episode_log.append_record(log, rec)
             records.append(rec)
             bar.update(1)
             if rec["status"] != "ok":
@@ -199,14 +401,12 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
 
         init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json(), tuned)
         if n_workers == 1:
-            _init_worker(*init_args)
+            _init_worker(*init_args, plant=plant)
             for ep in todo:
                 finish(run_one(ep))
         elif todo:
-            with ProcessPoolExecutor(n_workers, initializer=_init_worker, initargs=init_args) as pool:
-                for fut in as_completed([pool.submit(run_one, ep) for ep in todo]):
-                    finish(fut.result())
-    bar.close()
+            plant.close()  # checked; each worker opens its own
+            _run_pool(todo, n_workers, init_args, finish)
     wall = time.perf_counter() - t0
     if todo:
         print(f"{len(todo)} episodes in {wall:.1f} s ({len(todo) / wall * 60:.1f} episodes/min, {n_workers} workers)")
@@ -214,14 +414,5 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
 
 
 def load_records(run_dir: Path) -> list[dict]:
-    jsonl = run_dir / "eval" / "episodes.jsonl"
-    if not jsonl.exists():
-        return []
-    out = {}
-    for line in jsonl.read_text().splitlines():
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        out[rec["key"]] = rec
-    return list(out.values())
+    """The current record of every episode key of the run's log."""
+    return list(episode_log.read_log(log_path(run_dir))[0].values())

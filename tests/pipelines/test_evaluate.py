@@ -9,7 +9,8 @@ import pytest
 from ecoassist.errors import ConfigError
 from pipelines.cli import main
 from pipelines.config import load_campaign, load_experiment
-from pipelines.evaluate import done_keys, evaluate, expand
+from pipelines.episode_log import read_log
+from pipelines.evaluate import campaign_status, evaluate, expand, log_path
 
 NO_FILTER = "ecbf: {enabled: false}\nname: t\n"
 
@@ -26,8 +27,9 @@ def _campaign(tmp_path, body):
     return load_campaign(p)
 
 
-CAMPAIGN = """cycles: [nycc, {bad}]
-drivers: [{{name: conscientious, initial_gap_m: 20}}]
+CAMPAIGN = """cycles: [nycc]
+masses_kg: [6000, 9000]
+drivers: [{name: conscientious, initial_gap_m: 20}]
 controllers: [baseline, baseline_dwell]
 seeds: [0]
 workers: 1
@@ -36,22 +38,63 @@ workers: 1
 
 def test_campaign_records_each_episode_and_resumes(tmp_path):
     cfg = _cfg(tmp_path)
-    camp = _campaign(tmp_path, CAMPAIGN.format(bad=str(tmp_path / "missing.csv")))
+    camp = _campaign(tmp_path, CAMPAIGN)
     run = tmp_path / "run"
     records = evaluate(cfg, run, camp, progress=False)
-    assert len(records) == 4
-    ok = [r for r in records if r["status"] == "ok"]
-    failed = [r for r in records if r["status"] == "error"]
-    assert len(ok) == 2 and len(failed) == 2
-    assert "missing.csv: drive cycle file not found" in failed[0]["error"]
-    assert (run / "eval" / ok[0]["trace"]).exists()
-    lines = (run / "eval" / "episodes.jsonl").read_text().splitlines()
+    assert len(records) == 4 and all(r["status"] == "ok" for r in records)
+    assert (run / "eval" / records[0]["trace"]).exists()
+    lines = log_path(run).read_text().splitlines()
     assert len(lines) == 4 and all(json.loads(x)["key"] for x in lines)
     # an interrupted campaign: drop the last record (and tear a line) -> only the missing ones run again
-    (run / "eval" / "episodes.jsonl").write_text("\n".join(lines[:3]) + '\n{"key": "torn')
+    log_path(run).write_text("\n".join(lines[:3]) + '\n{"key": "torn')
     again = evaluate(cfg, run, camp, progress=False)
     assert [r["key"] for r in again] == [json.loads(lines[3])["key"]]
-    assert len(done_keys(run / "eval" / "episodes.jsonl")) == 4
+    keys = lambda: sorted(json.loads(x)["key"] for x in log_path(run).read_text().splitlines())  # noqa: E731
+    assert keys() == sorted(json.loads(x)["key"] for x in lines)  # one record per key, no torn line
+    assert campaign_status(run, camp).complete
+
+
+def test_failed_episodes_are_retried_and_superseded(tmp_path, monkeypatch, capsys):
+    """done means status ok: a rerun drives the failed episodes again, and their error records go."""
+    import ecoassist.episode
+
+    real = ecoassist.episode.run_episode
+
+    def flaky(world, ctl, sc):
+        if sc.mass_kg == 9000:
+            raise OSError("the FMU's licence server went away")
+        return real(world, ctl, sc)
+
+    cfg, camp, run = _cfg(tmp_path), _campaign(tmp_path, CAMPAIGN), tmp_path / "run"
+    monkeypatch.setattr(ecoassist.episode, "run_episode", flaky)
+    first = evaluate(cfg, run, camp, progress=False)
+    assert sorted(r["status"] for r in first) == ["error", "error", "ok", "ok"]
+    assert campaign_status(run, camp) == type(campaign_status(run, camp))(total=4, ok=2, failed=2)
+    monkeypatch.setattr(ecoassist.episode, "run_episode", real)
+    again = evaluate(cfg, run, camp, progress=False)
+    assert sorted(r["key"] for r in again) == sorted(r["key"] for r in first if r["status"] == "error")
+    lines = log_path(run).read_text().splitlines()
+    assert len(lines) == 4 and all(json.loads(x)["status"] == "ok" for x in lines)
+    assert len(read_log(log_path(run))[0]) == 4
+
+
+def test_cli_exits_non_zero_while_episodes_fail(tmp_path, monkeypatch, capsys):
+    import ecoassist.episode
+
+    def broken(world, ctl, sc):
+        raise RuntimeError("no")
+
+    monkeypatch.setattr(ecoassist.episode, "run_episode", broken)
+    (tmp_path / "campaign.yaml").write_text(CAMPAIGN)
+    (tmp_path / "cfg.yaml").write_text(NO_FILTER)
+    argv = ["evaluate", "--run", str(tmp_path / "run"), "--config", str(tmp_path / "cfg.yaml"),
+            "--campaign", str(tmp_path / "campaign.yaml")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "4 episode(s) failed and 0 missing of 4" in err[-1]
+    monkeypatch.undo()
+    assert main(argv) == 0  # the rerun retries all four
+    assert "4 of 4 done" in capsys.readouterr().out
 
 
 def test_baselines_run_once_rl_per_seed(tmp_path):
