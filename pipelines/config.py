@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
@@ -134,18 +134,13 @@ class CampaignSection(_Strict):
         "default max(2 s, 2 x shift time). baseline_tuned_ecbf's dwell is chosen on the validation episodes instead"
     )
     workers: int = Field(2, ge=1, le=64)
-    _origin: tuple[str, str] = PrivateAttr(("campaign", ""))  # (file, key prefix) that errors name
-
-    def where(self, key: str | None = None) -> str:
-        """'file: key' of a campaign entry, for error messages."""
-        file, prefix = self._origin
-        return f"{file}: {prefix}{key}" if key is not None else file
 
 
-def _with_origin(campaign: CampaignSection, path: Path, prefix: str) -> CampaignSection:
+def _checked_campaign(campaign: CampaignSection, path: Path, prefix: str) -> CampaignSection:
     """The campaign with its cycle files resolved from its file's directory (not from wherever the
-    command runs), remembering the file for error messages."""
+    command runs), checked episode by episode (pipelines/campaign.py); errors name the file and key."""
     from ecoassist.cycles import NAMED_CYCLES
+    from pipelines.campaign import check_campaign
 
     base = path.parent.absolute()
 
@@ -155,7 +150,7 @@ def _with_origin(campaign: CampaignSection, path: Path, prefix: str) -> Campaign
         return c if c in NAMED_CYCLES or p.is_absolute() or not is_file else str(base / p)
 
     out = campaign.model_copy(update={"cycles": [resolve(c) for c in campaign.cycles]})
-    out._origin = (str(path), prefix)
+    check_campaign(out, str(path), prefix)
     return out
 
 
@@ -196,7 +191,7 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
         cfg = ExperimentConfig.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
-    return cfg.model_copy(update={"campaign": _with_origin(cfg.campaign, path, "campaign.")})
+    return cfg.model_copy(update={"campaign": _checked_campaign(cfg.campaign, path, "campaign.")})
 
 
 def load_campaign(path: str | Path) -> CampaignSection:
@@ -208,7 +203,7 @@ def load_campaign(path: str | Path) -> CampaignSection:
         campaign = CampaignSection.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
-    return _with_origin(campaign, path, "")
+    return _checked_campaign(campaign, path, "")
 
 
 def dump_config(cfg: ExperimentConfig) -> str:
