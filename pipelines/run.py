@@ -7,12 +7,13 @@ report."""
 from __future__ import annotations
 
 import shutil
+import sys
 import time
 from pathlib import Path
 
 from ecoassist.io import write_json_atomic
 from pipelines.config import ExperimentConfig
-from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
+from pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
 from pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
 from pipelines.tune_baseline import TUNING_FILE, tune_baseline
 
@@ -109,6 +110,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
 
     _stage("evaluation campaign")
     evaluate(cfg, run_dir, campaign)
+    status = campaign_status(run_dir, campaign)
 
     checkpoints = {f"seed{s}": {"path": str(policy_path(run_dir, s)), "sha256": sha256_file(policy_path(run_dir, s))}
                    for s in seeds}
@@ -120,4 +122,9 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     result = write_report(run_dir, report_dir or Path("reports") / run_dir.name)
     print(f"\nreport: {result.html}\n        {result.pdf}\n        {result.junit}")
     print(f"done in {time.perf_counter() - t_start:.0f} s")
+    if not status.complete:
+        print(f"ecoassist run: error: {run_dir / 'eval'}: {status.failed} episode(s) failed and {status.missing} "
+              f"missing of {status.total} (the report marks them); rerun the same command to retry them",
+              file=sys.stderr)
+        return 1
     return 0
