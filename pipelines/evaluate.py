@@ -75,16 +75,12 @@ def policy_path(run_dir: Path, seed: int) -> Path:
 _WORKER: dict = {}
 
 
-def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None,
-                 plant=None) -> None:
-    import torch
-
+def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None) -> None:
     from pipelines.setup import make_filter, plant_setup
 
-    torch.set_num_threads(1)
     cfg = ExperimentConfig.model_validate_json(cfg_json)
     setup = plant_setup(cfg)
-    plant = plant or setup.open(instance_name=f"eval-{os.getpid()}")
+    plant = setup.open(instance_name=f"eval-{os.getpid()}")
     _WORKER.update(cfg=cfg, setup=setup, plant=plant, run_dir=Path(run_dir), policies={},
                    campaign=CampaignSection.model_validate_json(campaign_json), tuned_dwell_s=tuned_dwell_s,
                    filter=make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec))
@@ -116,8 +112,11 @@ def _controller(ep: EpisodeSpec):
     if path not in _WORKER["policies"]:
         if not path.exists():
             raise ConfigError(f"{path}: trained policy not found (train with `ecoassist train`)")
+        import torch
+
         from ecoassist.agents.mpo import MPOAgent
 
+        torch.set_num_threads(1)  # one worker per core
         _WORKER["policies"][path] = MPOAgent.load(path)
     from pipelines.setup import make_adapter
 
@@ -287,39 +286,35 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     run_dir = Path(run_dir)
     episodes = check_campaign(campaign)
     setup = plant_setup(cfg)
-    plant = setup.open(instance_name=f"eval-{os.getpid()}")  # as a worker opens it: a bad FMU or map fails here
-    try:
-        jsonl = log_path(run_dir)
-        records, torn = episode_log.read_log(jsonl)
-        done = {k for k, r in records.items() if r.get("status") == "ok"}
-        missing = sorted({str(policy_path(run_dir, e.seed)) for e in episodes if e.controller in RL_CONTROLLERS
-                          and e.key not in done and not policy_path(run_dir, e.seed).exists()})
-        if missing:
-            raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
-        # everything is checked: from here on the run directory is written
-        if any(e.controller in RL_CONTROLLERS for e in episodes):
-            cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
-        tuned = None
-        if any(e.controller == TUNED for e in episodes):
-            from pipelines.tune_baseline import tune_baseline
+    setup.open(instance_name=f"eval-{os.getpid()}").close()  # as a worker opens it: a bad FMU or map fails here
+    jsonl = log_path(run_dir)
+    records, torn = episode_log.read_log(jsonl)
+    done = {k for k, r in records.items() if r.get("status") == "ok"}
+    missing = sorted({str(policy_path(run_dir, e.seed)) for e in episodes if e.controller in RL_CONTROLLERS
+                      and e.key not in done and not policy_path(run_dir, e.seed).exists()})
+    if missing:
+        raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
+    # everything is checked: from here on the run directory is written
+    if any(e.controller in RL_CONTROLLERS for e in episodes):
+        cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
+    tuned = None
+    if any(e.controller == TUNED for e in episodes):
+        from pipelines.tune_baseline import tune_baseline
 
-            tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
-            # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
-            done -= {k for k, r in records.items() if r.get("controller") == TUNED
-                     and r.get("dwell_s") is not None and not math.isclose(r["dwell_s"], tuned)}
-        todo = [e for e in episodes if e.key not in done]
-        redo = {e.key for e in todo}
-        # one current record per key: the records about to be redone (and torn lines) go first
-        if redo & records.keys() or episode_log.needs_rewrite(jsonl, torn):
-            episode_log.rewrite_log(jsonl, [r for k, r in records.items() if k not in redo])
-        return _run(cfg, run_dir, campaign, todo, len(episodes), tuned, plant, workers, progress)
-    finally:
-        plant.close()
-        _WORKER.clear()
+        tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
+        # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
+        done -= {k for k, r in records.items() if r.get("controller") == TUNED
+                 and r.get("dwell_s") is not None and not math.isclose(r["dwell_s"], tuned)}
+    todo = [e for e in episodes if e.key not in done]
+    redo = {e.key for e in todo}
+    # one current record per key: the records about to be redone (and torn lines) go first
+    if redo & records.keys() or episode_log.needs_rewrite(jsonl, torn):
+        episode_log.rewrite_log(jsonl, [r for k, r in records.items() if k not in redo])
+    return _run(cfg, run_dir, campaign, todo, len(episodes), tuned, workers, progress)
 
 
 def _run(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection, todo: list[EpisodeSpec], total: int,
-         tuned: float | None, plant, workers: int | None, progress: bool) -> list[dict]:
+         tuned: float | None, workers: int | None, progress: bool) -> list[dict]:
     jsonl = log_path(run_dir)
     jsonl.parent.mkdir(parents=True, exist_ok=True)
     n_workers = max(1, min(workers or campaign.workers, len(todo) or 1))
@@ -335,13 +330,8 @@ def _run(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection, todo: 
             if rec["status"] != "ok":
                 tqdm.write(f"episode {rec['key']} failed: {rec['error']}")
 
-        init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json(), tuned)
-        if n_workers == 1:
-            _init_worker(*init_args, plant=plant)
-            for ep in todo:
-                finish(run_one(ep))
-        elif todo:
-            plant.close()  # checked; each worker opens its own
+        if todo:  # in worker processes even for one worker: a crash in the FMU then costs one episode, not the run
+            init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json(), tuned)
             _run_pool(todo, n_workers, init_args, finish)
     wall = time.perf_counter() - t0
     if todo:
