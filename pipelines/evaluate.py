@@ -156,6 +156,9 @@ def run_one(ep: EpisodeSpec) -> dict:
 
 # -- pool -----------------------------------------------------------------------------------------------
 
+# Forked on Linux: the workers are then the parent's own children, which PR_SET_PDEATHSIG relies on.
+_CTX = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
+
 
 def _die_with_parent(parent_pid: int) -> None:
     """SIGTERM to this worker when the parent dies (kill -9 included), so no worker outlives it."""
@@ -221,10 +224,9 @@ def _isolated_child(conn, parent_pid: int, tmp_root: str, init_args: tuple, ep: 
 
 def _run_isolated(ep: EpisodeSpec, tmp_root: Path, init_args: tuple) -> dict:
     """One episode in a process of its own: its record, or a failed record if the process dies."""
-    ctx = multiprocessing.get_context()
-    recv, send = ctx.Pipe(duplex=False)
+    recv, send = _CTX.Pipe(duplex=False)
     t0 = time.perf_counter()
-    proc = ctx.Process(target=_isolated_child, args=(send, os.getpid(), str(tmp_root), init_args, ep), daemon=True)
+    proc = _CTX.Process(target=_isolated_child, args=(send, os.getpid(), str(tmp_root), init_args, ep), daemon=True)
     proc.start()
     send.close()
     try:
@@ -243,7 +245,7 @@ def _pool_round(queue: list[EpisodeSpec], n_workers: int, tmp_root: Path, init_a
     episodes that were running then. At most n_workers are submitted at a time, so these are exactly
     the ones in the workers' hands."""
     running: dict[Future, EpisodeSpec] = {}
-    with ProcessPoolExecutor(n_workers, initializer=_init_pool_worker,
+    with ProcessPoolExecutor(n_workers, mp_context=_CTX, initializer=_init_pool_worker,
                              initargs=(os.getpid(), str(tmp_root), *init_args)) as pool:
         try:
             while queue or running:
