@@ -56,8 +56,11 @@ def run_lock(run_dir: Path, command: str | None = None) -> Iterator[Path]:
                                  "or stop it (the lock goes with the process)") from None
         holder = run_dir / HOLDER_FILE
         try:
-            write_json_atomic(holder, {"pid": os.getpid(), "command": command or " ".join(["ecoassist", *sys.argv[1:]]),
-                                       "since": datetime.now(UTC).isoformat(timespec="seconds")})
+            try:
+                write_json_atomic(holder, {"pid": os.getpid(), "since": datetime.now(UTC).isoformat(timespec="seconds"),
+                                           "command": command or " ".join(["ecoassist", *sys.argv[1:]])})
+            except OSError as exc:
+                raise EcoAssistError(f"{run_dir}: cannot write in the run directory ({exc.strerror})") from None
             yield run_dir
         finally:
             holder.unlink(missing_ok=True)

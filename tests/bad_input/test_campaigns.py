@@ -144,3 +144,13 @@ def test_bad_signal_map_is_one_line_with_any_number_of_workers(tmp_path, capsys,
     _evaluate(tmp_path, GOOD.format(cycle="nycc", workers=workers) + "grades_rad: [0, 0.01]\n", capsys,
               ["map.yaml", "wheel_torque_request", "not mapped"],
               extra=("--fmu", str(fmu), "--map", str(smap), "--vehicle", str(spec)))
+
+
+def test_run_directory_that_is_a_file(tmp_path, capsys):
+    """Before: a FileExistsError traceback."""
+    (tmp_path / "cfg.yaml").write_text(NO_FILTER)
+    (tmp_path / "campaign.yaml").write_text(GOOD.format(cycle="nycc", workers=1))
+    (tmp_path / "run").write_text("not a directory\n")
+    expect_clean_refusal(["evaluate", "--run", str(tmp_path / "run"), "--config", str(tmp_path / "cfg.yaml"),
+                          "--campaign", str(tmp_path / "campaign.yaml")], capsys,
+                         names=[str(tmp_path / "run"), "cannot open the run directory"], watch=[tmp_path])
