@@ -14,11 +14,17 @@ from models.parameters import ParameterError
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
 
-def _experiment(args: argparse.Namespace):
-    """The experiment config with the command line's plant options applied."""
+def _experiment(args: argparse.Namespace, campaign: bool = False):
+    """The experiment config with the command line's plant options applied; with `campaign`, its
+    campaign section checked episode by episode (errors name the config file)."""
     from pipelines.config import load_experiment
 
-    cfg = load_experiment(getattr(args, "config", None) or DEFAULT_CONFIG)
+    path = getattr(args, "config", None) or DEFAULT_CONFIG
+    cfg = load_experiment(path)
+    if campaign:
+        from pipelines.campaign import check_campaign
+
+        check_campaign(cfg.campaign, str(path), "campaign.")
     plant = {k: v for k, v in (("fmu", getattr(args, "fmu", None)), ("map", getattr(args, "map", None)),
                                ("vehicle", getattr(args, "vehicle", None))) if v is not None}
     if getattr(args, "params", None):
@@ -87,7 +93,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from pipelines.config import load_campaign
     from pipelines.evaluate import campaign_status, evaluate
 
-    cfg = _experiment(args)
+    cfg = _experiment(args, campaign=not args.campaign)
     campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
     run_dir = Path(args.run)
     with _locked(args, run_dir):
@@ -140,7 +146,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pipelines.run import run_main
 
-    cfg = _experiment(args)
+    cfg = _experiment(args, campaign=True)
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     with _locked(args, run_dir):
         return run_main(cfg, train=args.train, out=run_dir, report_dir=Path(args.report) if args.report else None)

@@ -136,11 +136,10 @@ class CampaignSection(_Strict):
     workers: int = Field(2, ge=1, le=64)
 
 
-def _checked_campaign(campaign: CampaignSection, path: Path, prefix: str) -> CampaignSection:
-    """The campaign with its cycle files resolved from its file's directory (not from wherever the
-    command runs), checked episode by episode (pipelines/campaign.py); errors name the file and key."""
+def _resolve_cycles(campaign: CampaignSection, path: Path) -> CampaignSection:
+    """The campaign with its cycle files resolved from its file's directory, not from wherever the
+    command runs."""
     from ecoassist.cycles import NAMED_CYCLES
-    from pipelines.campaign import check_campaign
 
     base = path.parent.absolute()
 
@@ -149,9 +148,7 @@ def _checked_campaign(campaign: CampaignSection, path: Path, prefix: str) -> Cam
         is_file = p.suffix or len(p.parts) > 1  # a bare word is a cycle name, looked up as such
         return c if c in NAMED_CYCLES or p.is_absolute() or not is_file else str(base / p)
 
-    out = campaign.model_copy(update={"cycles": [resolve(c) for c in campaign.cycles]})
-    check_campaign(out, str(path), prefix)
-    return out
+    return campaign.model_copy(update={"cycles": [resolve(c) for c in campaign.cycles]})
 
 
 class ExperimentConfig(_Strict):
@@ -196,7 +193,9 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
         cfg = ExperimentConfig.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
-    return cfg.model_copy(update={"campaign": _checked_campaign(cfg.campaign, path, "campaign.")})
+    # the campaign section is checked where it is used (`evaluate`, `run`): a run's stored config
+    # stays loadable after a named cycle is renamed
+    return cfg.model_copy(update={"campaign": _resolve_cycles(cfg.campaign, path)})
 
 
 def load_campaign(path: str | Path) -> CampaignSection:
@@ -208,7 +207,11 @@ def load_campaign(path: str | Path) -> CampaignSection:
         campaign = CampaignSection.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
-    return _checked_campaign(campaign, path, "")
+    from pipelines.campaign import check_campaign
+
+    campaign = _resolve_cycles(campaign, path)
+    check_campaign(campaign, str(path))
+    return campaign
 
 
 def dump_config(cfg: ExperimentConfig) -> str:
