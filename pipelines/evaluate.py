@@ -6,9 +6,9 @@ episode (pipelines/episode_log.py).
 
 Everything is checked before the run directory is written: the campaign (every cycle parses, every
 mass, grade, driver and gap makes a scenario, no two episodes share a key), the plant (opened once,
-as a worker opens it) and the policies. Local process pool by default, one FMU instance per worker;
-a worker that dies (a crash in the FMU) costs only the episode it was running, recorded as failed,
-and workers die with their parent and leave no temp directory behind."""
+as a worker opens it) and the policies. Episodes run in a local pool of worker processes (also for
+one worker), one FMU instance each: a worker that dies (a crash in the FMU) costs only the episode it
+was running, recorded as failed; workers die with their parent and leave no temp directory behind."""
 
 from __future__ import annotations
 
