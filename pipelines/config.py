@@ -143,6 +143,21 @@ class CampaignSection(_Strict):
     workers: int = Field(2, ge=1, le=64)
 
 
+def _resolve_cycles(campaign: CampaignSection, path: Path) -> CampaignSection:
+    """The campaign with its cycle files resolved from its file's directory, not from wherever the
+    command runs."""
+    from ecoassist.cycles import NAMED_CYCLES
+
+    base = path.parent.absolute()
+
+    def resolve(c: str) -> str:
+        p = Path(c).expanduser()
+        is_file = p.suffix or len(p.parts) > 1  # a bare word is a cycle name, looked up as such
+        return c if c in NAMED_CYCLES or p.is_absolute() or not is_file else str(base / p)
+
+    return campaign.model_copy(update={"cycles": [resolve(c) for c in campaign.cycles]})
+
+
 class ExperimentConfig(_Strict):
     name: str = "paper"
     description: str = ""
@@ -161,9 +176,14 @@ def _load_yaml(path: Path, what: str) -> dict:
     if not path.exists():
         raise ConfigError(f"{path}: {what} file not found")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.safe_load(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(f"{where}: not valid YAML: {problem}") from None
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -177,9 +197,12 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
         path = CONFIG_DIR / f"{path}.yaml"
     raw = _load_yaml(path, "config")
     try:
-        return ExperimentConfig.model_validate(raw)
+        cfg = ExperimentConfig.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+    # the campaign section is checked where it is used (`evaluate`, `run`): a run's stored config
+    # stays loadable after a named cycle is renamed
+    return cfg.model_copy(update={"campaign": _resolve_cycles(cfg.campaign, path)})
 
 
 def load_campaign(path: str | Path) -> CampaignSection:
@@ -188,9 +211,14 @@ def load_campaign(path: str | Path) -> CampaignSection:
     if not raw:
         raise ConfigError(f"{path}: empty campaign")
     try:
-        return CampaignSection.model_validate(raw)
+        campaign = CampaignSection.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+    from pipelines.campaign import check_campaign
+
+    campaign = _resolve_cycles(campaign, path)
+    check_campaign(campaign, str(path))
+    return campaign
 
 
 def dump_config(cfg: ExperimentConfig) -> str:
