@@ -33,6 +33,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
+from gymnasium import spaces
 
 from ecoassist.controllers import BaselineController, Command
 from ecoassist.vehicle import VehicleSpec
@@ -45,6 +46,16 @@ SPEED_SCALE, ACCEL_SCALE, GRADE_SCALE = 25.0, 3.0, 0.1
 OBS_BOUND = 10.0
 GEAR_DELTAS = (-1, 0, 1)
 Mode = Literal["plain", "residual"]
+
+
+def observation_names(mode: Mode) -> tuple[str, ...]:
+    return PAPER_OBS + MARKOV_OBS + (RESIDUAL_OBS if mode == "residual" else ())
+
+
+def action_space(action_format: Literal["tuple", "dict"] = "tuple") -> spaces.Space:
+    """A policy's action in either mode: u in [-1, 1] and a gear option of three."""
+    torque, gear = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32), spaces.Discrete(3)
+    return spaces.Tuple((torque, gear)) if action_format == "tuple" else spaces.Dict({"torque": torque, "gear": gear})
 
 
 def _bounded(x: float) -> float:
@@ -121,12 +132,16 @@ class PolicyAdapter:
         self.baseline = BaselineController(spec, baseline_dwell_s, plant_step_s) if mode == "residual" else None
         own = self.baseline.min_dwell_steps if self.baseline is not None else 0
         self.dwell_steps = (round(dwell_factors[0] * own), own, round(dwell_factors[1] * own))
-        self.obs_names = PAPER_OBS + MARKOV_OBS + (RESIDUAL_OBS if mode == "residual" else ())
+        self.obs_names = observation_names(mode)
         self._k = 0
         self._u, self._option = 0.0, 1
         self._cmd: Command | None = None
         self._base_step = -1
         self._options: tuple[Command, ...] = ()
+
+    @property
+    def observation_space(self) -> spaces.Box:
+        return spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32)
 
     def reset(self, s: WorldState) -> None:
         self._k, self._cmd, self._base_step = 0, None, -1

@@ -16,9 +16,8 @@ from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from ecoassist.adapter import OBS_BOUND, Mode, PolicyAdapter
+from ecoassist.adapter import Mode, PolicyAdapter, action_space
 from ecoassist.plant.base import Plant
 from ecoassist.reward import PowerReserveModel, RewardConfig
 from ecoassist.scenario import Randomization, ScenarioConfig
@@ -54,13 +53,9 @@ class EcoAssistEnv(gym.Env):
         self.adapter = PolicyAdapter(spec, self.base_scenario.radar_range_m, agent_period, mode, residual_scale,
                                      baseline_dwell_s, plant.info.step_size_s, dwell_factors)
         self.obs_names = self.adapter.obs_names
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(len(self.obs_names),), dtype=np.float32)
-        torque = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        gear = spaces.Discrete(3)
+        self.observation_space = self.adapter.observation_space
         self.action_format = action_format
-        self.action_space = (
-            spaces.Tuple((torque, gear)) if action_format == "tuple" else spaces.Dict({"torque": torque, "gear": gear})
-        )
+        self.action_space = action_space(action_format)
         self.scenario: ScenarioConfig = self.base_scenario
 
     # -- gymnasium API ------------------------------------------------------------------------

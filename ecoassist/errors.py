@@ -20,3 +20,8 @@ class PlantError(EcoAssistError):
 
 class ConfigError(EcoAssistError):
     """A configuration, scenario, cycle or campaign file that is malformed or out of range."""
+
+
+class CheckpointError(EcoAssistError):
+    """A checkpoint or policy file that cannot be used: unreadable, not ours, or made for another env
+    or config; or a run whose saved state does not fit its checkpoint."""

@@ -29,6 +29,14 @@ def write_atomic(path: Path, writer: Callable[[BinaryIO], None]) -> Path:
     return path
 
 
+def remove_stale_temps(path: Path) -> None:
+    """Remove the temp files that writes of `path` left behind when their process was killed (no other
+    writer may be running: the caller holds the run's lock)."""
+    path = Path(path)
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        tmp.unlink(missing_ok=True)
+
+
 def write_bytes_atomic(path: Path, data: bytes) -> Path:
     return write_atomic(path, lambda fh: fh.write(data))
 

@@ -135,6 +135,14 @@ class CarFollowingWorld:
         self.state = s
         return s
 
+    def learnt_state(self) -> dict:
+        """What the world carries from one episode to the next: the power-reserve fit and its refit timer."""
+        return {"power_reserve": self.power_reserve.state_dict(), "since_refit": self._since_refit}
+
+    def load_learnt_state(self, state: dict) -> None:
+        self.power_reserve.load_state_dict(state["power_reserve"])
+        self._since_refit = int(state["since_refit"])
+
     @property
     def n_steps(self) -> int:
         assert self.lead is not None

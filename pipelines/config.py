@@ -98,6 +98,8 @@ class TrainingSection(_Strict):
     agent_period: int = Field(1, ge=1, le=100, description="plant steps per agent action")
     seed: int = 0
     checkpoint_every: int = Field(20_000, ge=1)
+    checkpoint_replay: bool = Field(True, description="keep the replay in each checkpoint, so `--resume` learns "
+                                    "from the same experience (False: smaller checkpoints; a resumed run refills it)")
     randomization: Randomization = Randomization()
     initial_gap_m: float = Field(20.0, gt=0)
     warm_start: WarmStartSection = WarmStartSection()

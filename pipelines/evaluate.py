@@ -104,6 +104,7 @@ def _baseline_dwell(controller: str) -> float | None:
 
 def _controller(ep: EpisodeSpec):
     from ecoassist.controllers import BaselineController, PolicyController
+    from pipelines.setup import load_policy, make_adapter
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
     dwell = _baseline_dwell(ep.controller)
@@ -113,10 +114,7 @@ def _controller(ep: EpisodeSpec):
     if path not in _WORKER["policies"]:
         if not path.exists():
             raise ConfigError(f"{path}: trained policy not found (train with `ecoassist train`)")
-        from ecoassist.agents.mpo import MPOAgent
-
-        _WORKER["policies"][path] = MPOAgent.load(path)
-    from pipelines.setup import make_adapter
+        _WORKER["policies"][path] = load_policy(path, cfg, spec)
 
     ctl = PolicyController(_WORKER["policies"][path], make_adapter(cfg, spec), name=ep.controller)
     return ctl, ep.controller == "rl_ecbf"
@@ -164,7 +162,6 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
 
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
     out_dir = run_dir / "eval"
-    out_dir.mkdir(parents=True, exist_ok=True)
     jsonl = out_dir / "episodes.jsonl"
     done = done_keys(jsonl)
     tuned = None
@@ -181,10 +178,15 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
                           if e.controller in RL_CONTROLLERS and not policy_path(run_dir, e.seed).exists()})
         if missing:
             raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
+        from pipelines.setup import load_policy
+
+        for seed in sorted({e.seed for e in todo if e.controller in RL_CONTROLLERS}):
+            load_policy(policy_path(run_dir, seed), cfg, setup.spec)  # a policy that does not fit: refused now
     n_workers = max(1, min(workers or campaign.workers, len(todo) or 1))
     records = []
     t0 = time.perf_counter()
     bar = tqdm(total=len(episodes), initial=len(episodes) - len(todo), desc="episodes", disable=not progress)
+    out_dir.mkdir(parents=True, exist_ok=True)
     with jsonl.open("a") as log:
         if jsonl.stat().st_size and not jsonl.read_bytes().endswith(b"\n"):
             log.write("\n")  # end a line torn by an interruption, so it stays a separate (ignored) line

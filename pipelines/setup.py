@@ -108,6 +108,28 @@ def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float 
                          residual_dwell(cfg, spec), cfg.plant.step_s, p.dwell_factors)
 
 
+def load_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, state: dict | None = None):
+    """The MPO agent of a policy file or checkpoint (or its `state`, already read), refused with one line
+    naming the file unless it fits this experiment's adapter: its observation (so its policy mode) and
+    its action."""
+    from ecoassist.adapter import action_space, observation_names
+    from ecoassist.agents.mpo import MPOAgent
+    from ecoassist.agents.mpo.checkpoint import SpaceMismatch, read_checkpoint
+    from ecoassist.errors import CheckpointError
+
+    adapter = make_adapter(cfg, spec)
+    try:
+        return MPOAgent.from_checkpoint(read_checkpoint(path) if state is None else state, path,
+                                        observation_space=adapter.observation_space, action_space=action_space())
+    except SpaceMismatch as exc:
+        n = exc.found.shape[0] if exc.part == "observation" and exc.found.shape else None
+        other = [m for m in ("plain", "residual") if m != adapter.mode and len(observation_names(m)) == n]
+        if not other:
+            raise
+        raise CheckpointError(f"{path}: a policy of the {other[0]} mode ({n} observations), but the config's training."
+                              f"policy.mode is {adapter.mode} ({len(adapter.obs_names)} observations)") from None
+
+
 def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_filter, train: bool = True):
     p = cfg.training.policy
     return EcoAssistEnv(

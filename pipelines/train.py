@@ -1,22 +1,38 @@
 """`ecoassist train`: MPO on the FMU plant with the paper's randomization (FTP-75, mass 5-10 t,
 lead-speed noise, initial gap, grade, conscientious and distracted drivers) and the ECBF filter on.
 Every training episode is logged (collisions, MPG, reward, filter interventions) as it ends;
-checkpoints are written atomically and `--resume` continues from the last one."""
+checkpoints are written atomically and `--resume` continues from the last one.
+
+A checkpoint holds, besides the agent (networks, optimizers, duals, counters, RNG states, demonstrations,
+and the replay unless `training.checkpoint_replay` is off), the run's own training state: the episodes
+logged, what the training world learnt (its power-reserve fit), the validator's best score and history,
+the warm-start record and the wall time. `--resume` restores all of it, drops the log rows and the
+TensorBoard points written after the checkpoint (those steps are redone), and keeps the kept policy.
+Everything a run depends on is checked before anything is written: a config, checkpoint or run that does
+not fit is refused and leaves the run directory as it was."""
 
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import numbers
 import time
+from collections.abc import Callable
+from contextlib import ExitStack
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
+import numpy as np
 
-from ecoassist.io import write_json_atomic, write_text_atomic
+from ecoassist.errors import CheckpointError, ConfigError
+from ecoassist.io import remove_stale_temps, write_json_atomic, write_text_atomic
 from ecoassist.metrics import GALLON_L, MILE_M
-from pipelines.config import ExperimentConfig, dump_config
+from pipelines.config import ExperimentConfig, dump_config, load_experiment
 from pipelines.setup import (
+    load_policy,
     make_adapter,
     make_env,
     make_filter,
@@ -35,33 +51,46 @@ EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "retur
 class TrainingLog(gym.Wrapper):
     """Appends one CSV row per finished training episode (whole lines, flushed). `phase` names who
     was driving when the episode ended: "clone" (the baseline, for behaviour cloning), "critic" (the
-    cloned policy, critic-only updates) or "mpo"."""
+    cloned policy, critic-only updates) or "mpo". A fresh log starts empty; a resumed one keeps the
+    `keep_rows` episodes of its checkpoint and drops the rest (episodes that are run again)."""
 
-    def __init__(self, env, path: Path) -> None:
+    def __init__(self, env, path: Path, keep_rows: int = 0) -> None:
         super().__init__(env)
         self.path = path
         self.phase = "mpo"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        new = not path.exists() or path.stat().st_size == 0
+        header, rows = _logged_rows(path, keep_rows)
+        write_text_atomic(path, header + "".join(rows))
+        self.episodes = keep_rows
+        self.collisions = _collisions(path, header + "".join(rows))
         self._fh = path.open("a", newline="")
         self._csv = csv.writer(self._fh)
-        if new:
-            self._csv.writerow(EPISODE_COLUMNS)
-            self._fh.flush()
-        self.episodes = self._count_existing()
-        self.collisions = 0
+        self._world_at_start = self._world_state()
         self._reset_stats()
 
-    def _count_existing(self) -> int:
-        with self.path.open() as fh:
-            return max(0, sum(1 for _ in fh) - 1)
+    def _world_state(self) -> dict:
+        import torch
+
+        learnt = self.env.unwrapped.world.learnt_state()
+        pr = learnt["power_reserve"]
+        return {**learnt, "power_reserve": {"counts": torch.from_numpy(pr["counts"]), "k": [float(k) for k in pr["k"]]}}
+
+    def training_state(self) -> dict:
+        """The log and the world as at the start of the current episode (an episode cut by a checkpoint is
+        run again from its start on resume)."""
+        return {"episodes": self.episodes, "world": self._world_at_start}
+
+    def load_training_state(self, state: dict) -> None:
+        self.env.unwrapped.world.load_learnt_state(state["world"])
+        self._world_at_start = self._world_state()
 
     def _reset_stats(self) -> None:
         self._ret, self._steps, self._interv, self._infeas, self._t0 = 0.0, 0, 0, 0, time.perf_counter()
 
     def reset(self, **kwargs):
         self._reset_stats()
-        return self.env.reset(**kwargs)
+        out = self.env.reset(**kwargs)
+        self._world_at_start = self._world_state()
+        return out
 
     def step(self, action):
         obs, r, term, trunc, info = self.env.step(action)
@@ -72,6 +101,7 @@ class TrainingLog(gym.Wrapper):
         self._infeas += f.get("infeasible", 0)
         if term or trunc:
             self._write(info)
+            self._world_at_start = self._world_state()  # a checkpoint before the next reset: nothing is redone
         return obs, r, term, trunc, info
 
     def _write(self, info) -> None:
@@ -93,26 +123,74 @@ class TrainingLog(gym.Wrapper):
         super().close()
 
 
+def _logged_rows(path: Path, keep_rows: int) -> tuple[str, list[str]]:
+    """The log's header and its first `keep_rows` rows (whole lines); refused if it has fewer."""
+    header = ",".join(EPISODE_COLUMNS) + "\r\n"
+    if keep_rows == 0:
+        return header, []
+    lines = path.read_text().splitlines(keepends=True) if path.exists() else []
+    rows = [ln for ln in lines[1:] if ln.endswith("\n")]
+    if len(rows) < keep_rows:
+        raise CheckpointError(f"{path}: {len(rows)} episodes logged, but the checkpoint counts {keep_rows}: not this "
+                              "run's log (restore it, or train afresh without --resume)")
+    return lines[0], rows[:keep_rows]
+
+
+def _collisions(path: Path, text: str) -> int:
+    try:
+        return sum(int(float(r["collision"])) for r in csv.DictReader(io.StringIO(text)))
+    except (KeyError, ValueError, TypeError):
+        raise CheckpointError(f"{path}: not a training log (no readable collision column): restore it, or train "
+                              "afresh without --resume") from None
+
+
+def _plain(x: Any) -> Any:
+    """Numbers as Python floats/ints, so a record goes into a weights_only checkpoint and into JSON."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, bool | np.bool_):
+        return bool(x)
+    if isinstance(x, numbers.Integral):
+        return int(x)
+    return float(x) if isinstance(x, numbers.Real) else x
+
+
 class Validator:
     """Model selection on the validation episodes (pipelines/validation.py: randomized episodes of the
     training cycle, never an evaluation cycle), filter on: the deterministic policy drives each through
-    the experiment's adapter; the policy with the best mean reward so far, without a collision, is saved."""
+    the experiment's adapter; the policy with the best mean reward so far, without a collision, is saved.
+    `before_keep()` runs before a new best is written (the trainer checkpoints there, so the checkpoint
+    always knows the policy on disk)."""
 
-    def __init__(self, cfg: ExperimentConfig, setup, policy_path: Path) -> None:
+    def __init__(self, cfg: ExperimentConfig, setup, plant, policy_path: Path, before_keep: Callable[[], None]) -> None:
         from pipelines.validation import validation_scenarios
 
-        self.cfg, self.setup, self.path = cfg, setup, policy_path
-        self.plant = setup.open(instance_name="validation")
+        self.cfg, self.setup, self.plant, self.path, self.before_keep = cfg, setup, plant, policy_path, before_keep
         self.filter = make_filter(cfg.ecbf, setup.spec)
         self.scenarios = validation_scenarios(cfg)
         self.best = -math.inf
         self.history: list[dict] = []
+
+    def state_dict(self) -> dict:
+        return {"best": self.best, "history": self.history}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.best, self.history = float(state["best"]), list(state["history"])
+
+    @property
+    def kept(self) -> dict | None:
+        """The record of the policy kept so far (None: none yet)."""
+        return next((r for r in reversed(self.history) if r.get("kept")), None)
 
     def __call__(self, agent) -> None:
         from ecoassist.controllers import PolicyController
         from ecoassist.episode import run_episode
         from ecoassist.world import CarFollowingWorld
 
+        if self.history and self.history[-1]["env_steps"] == agent.env_steps:
+            return  # validated at this step already (e.g. before a resume)
         # a fresh world per episode, as in the baseline's dwell sweep: the reward's power-reserve
         # requirement is learnt online, so a shared world would carry one episode into the next
         spec = self.setup.spec
@@ -120,16 +198,82 @@ class Validator:
                             PolicyController(agent, make_adapter(self.cfg, spec, sc.radar_range_m)), sc).metrics
                 for sc in self.scenarios]
         mean = lambda k: float(sum(m[k] for m in runs) / len(runs))  # noqa: E731
-        rec = {"env_steps": agent.env_steps, "reward_mean": mean("reward_mean"), "mpg": mean("mpg"),
-               "a_rms": mean("a_rms"), "collisions": int(sum(m["collisions"] for m in runs)),
-               "episodes": [{k: m[k] for k in ("reward_mean", "mpg", "a_rms", "collisions")} for m in runs]}
+        rec = _plain({"env_steps": agent.env_steps, "reward_mean": mean("reward_mean"), "mpg": mean("mpg"),
+                      "a_rms": mean("a_rms"), "collisions": int(sum(m["collisions"] for m in runs)),
+                      "episodes": [{k: m[k] for k in ("reward_mean", "mpg", "a_rms", "collisions")} for m in runs]})
         self.history.append(rec)
         if rec["reward_mean"] > self.best and not rec["collisions"]:
             self.best = rec["reward_mean"]
-            agent.save(self.path, include_demos=False)
             rec["kept"] = True
+            self.before_keep()
+            agent.save(self.path, include_demos=False, extra={"validation": rec})
         print(f"validation at {agent.env_steps} steps: reward {rec['reward_mean']:.4f}, MPG {rec['mpg']:.2f}, "
               f"a_rms {rec['a_rms']:.3f}{' (best, kept)' if rec.get('kept') else ''}", flush=True)
+
+    def restore_policy(self, agent, ckpt: Path) -> None:
+        """After a resume: the policy file is the one the checkpoint kept. A run killed between the two
+        writes (checkpoint first) has the agent at the kept step: the policy is written again from it."""
+        from ecoassist.agents.mpo.checkpoint import read_checkpoint
+
+        kept = self.kept
+        if kept is None:
+            return
+        found = (read_checkpoint(self.path).get("extra") or {}).get("validation") if self.path.exists() else None
+        if found == kept:
+            return
+        if agent.env_steps != kept["env_steps"]:
+            raise CheckpointError(f"{self.path}: not the policy kept at step {kept['env_steps']} (validation reward "
+                                  f"{kept['reward_mean']:.4f}) that {ckpt} records: restore it, or train afresh "
+                                  "without --resume")
+        agent.save(self.path, include_demos=False, extra={"validation": kept})
+
+
+RESUME_MAY_CHANGE = ("name", "description", "campaign", "training.total_steps", "training.seed",
+                     "training.checkpoint_every", "training.checkpoint_replay")
+
+
+def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v and key != "agent":
+            out.update(_flat(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def resumable_config(cfg: ExperimentConfig, run_dir: Path) -> ExperimentConfig:
+    """cfg, if the run in run_dir was made with it (up to RESUME_MAY_CHANGE; a baseline dwell left to the
+    tuning is the run's tuned one); else one line saying where they differ."""
+    path = run_dir / "config.yaml"
+    if not path.exists():
+        raise ConfigError(f"{run_dir}: no run to resume (no config.yaml): train without --resume to start one")
+    run_cfg = load_experiment(path)
+    policy = cfg.training.policy
+    if policy.baseline_dwell_s is None:
+        cfg = cfg.model_copy(update={"training": cfg.training.model_copy(update={"policy": policy.model_copy(
+            update={"baseline_dwell_s": run_cfg.training.policy.baseline_dwell_s})})})
+    ours, theirs = _flat(cfg.model_dump(mode="json")), _flat(run_cfg.model_dump(mode="json"))
+    diff = [k for k in sorted(set(ours) | set(theirs)) if ours.get(k) != theirs.get(k)
+            and not any(k == p or k.startswith(p + ".") for p in RESUME_MAY_CHANGE)]
+    if diff:
+        k = diff[0]
+        more = f" (and {len(diff) - 1} more)" if len(diff) > 1 else ""
+        raise ConfigError(f"{path}: the run was trained with another config: {k} is {theirs.get(k)!r} there, "
+                          f"{ours.get(k)!r} in the config given{more}: resume with --config {path}, or train into "
+                          "a new --out")
+    return cfg
+
+
+def _training_state(ckpt: Path, state: dict) -> dict:
+    extra = state.get("extra")
+    training = extra.get("training") if isinstance(extra, dict) else None
+    keys = ("log", "validator", "warm_start", "wall_time_s", "resumes")
+    if not isinstance(training, dict) or any(k not in training for k in keys):
+        raise CheckpointError(f"{ckpt}: holds no training state of a run (a bare agent, or written by an older "
+                              "version): train afresh without --resume")
+    return training
 
 
 def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_steps: int | None = None,
@@ -137,60 +281,116 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     import torch
 
     from ecoassist.agents.mpo import MPOAgent, MPOConfig
+    from ecoassist.agents.mpo.checkpoint import check_config, read_checkpoint
 
     # one thread: with the env and other jobs on a 2-core machine, torch's second worker thread
     # spin-waits and updates drop to about 1/s (tests/benchmarks/test_bench_mpo.py)
     torch.set_num_threads(1)
     seed = cfg.training.seed if seed is None else seed
     total = cfg.training.total_steps if total_steps is None else total_steps
-    run_dir.mkdir(parents=True, exist_ok=True)
-    setup = plant_setup(cfg)
-    cfg = with_tuned_baseline(cfg, setup, run_dir)
-    write_text_atomic(run_dir / "config.yaml", dump_config(cfg))
-    plant = setup.open(instance_name=f"train-seed{seed}")
-    env = TrainingLog(make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec)),
-                      run_dir / "train" / f"seed{seed}" / "episodes.csv")
     ckpt = run_dir / "checkpoints" / f"seed{seed}.pt"
-    if resume and ckpt.exists():
-        agent = MPOAgent.load(ckpt)  # networks, optimizers, duals, counters, RNG states; replay is refilled
-        print(f"resuming from {ckpt} at step {agent.env_steps}")
-    else:
-        agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(**{**cfg.agent, "seed": seed}))
-    t0 = time.perf_counter()
-    ws = cfg.training.warm_start
-    warm = None
-    fresh = agent.env_steps == 0
-    if fresh and cfg.training.policy.mode == "residual":
-        from pipelines.warm_start import start_at_baseline
-
-        start_at_baseline(agent, cfg.training.policy.follow_probability)
-    if ws.enabled and fresh:
-        from pipelines.warm_start import warm_start
-
-        warm = warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), ws.clone_steps, ws.critic_steps,
-                          seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos)
-        print(f"warm start: {ws.clone_steps} baseline steps ({warm['demos']} kept as demonstrations"
-              + (f", cloned, loss {warm['bc_loss']:.3f}" if "bc_loss" in warm else "")
-              + f"), {ws.critic_steps} critic-only steps", flush=True)
     policy = run_dir / "policies" / f"seed{seed}.pt"
-    validator = Validator(cfg, setup, policy) if cfg.training.validate_every else None
-    if validator is not None:
-        validator(agent)  # the starting point (e.g. the warm-started policy) is a candidate too
-    if agent.env_steps < total:
-        def every_episode(info: dict) -> None:
-            if validator is not None and info["episode"] % cfg.training.validate_every == 0:
-                validator(info["agent"])
+    log_path = run_dir / "train" / f"seed{seed}" / "episodes.csv"
 
-        agent.learn(env, total - agent.env_steps, callback=every_episode, progress=progress,
-                    log_dir=run_dir / "tb" / f"seed{seed}", checkpoint_path=ckpt,
-                    checkpoint_interval=cfg.training.checkpoint_every)
-    wall = time.perf_counter() - t0
-    if validator is not None:
-        validator(agent)
-    if validator is None or not policy.exists():
-        agent.save(policy)
-    env.close()
-    plant.close()
+    # -- checks and set-up: nothing is written until all of it has passed
+    if resume:
+        cfg = resumable_config(cfg, run_dir)
+        if not ckpt.exists() and not any((run_dir / "checkpoints").glob("seed*.pt")):
+            raise CheckpointError(f"{run_dir / 'checkpoints'}: no checkpoint to resume from (the run stopped before "
+                                  "its first one): train without --resume to start afresh")
+    setup = plant_setup(cfg)
+    agent_cfg = MPOConfig(**{**cfg.agent, "seed": seed})
+    with ExitStack() as stack:
+        plant = stack.enter_context(setup.open(instance_name=f"train-seed{seed}"))
+        env = make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec))
+        env.reset(seed=0)  # the training cycle, drivers and randomization, checked now
+        state = training = None
+        if resume and ckpt.exists():
+            state = read_checkpoint(ckpt)
+            check_config(ckpt, state, agent_cfg.to_dict())
+            training = _training_state(ckpt, state)
+            agent = load_policy(ckpt, cfg, setup.spec, state)
+        else:
+            if resume:
+                print(f"no checkpoint for seed {seed} yet ({ckpt}): training it from the start")
+            agent = MPOAgent(env.observation_space, env.action_space, agent_cfg)
+        validator = None
+        if cfg.training.validate_every:
+            vplant = stack.enter_context(setup.open(instance_name="validation"))
+            validator = Validator(cfg, setup, vplant, policy, lambda: save_checkpoint())
+            if training is not None and training["validator"] is not None:
+                validator.load_state_dict(training["validator"])
+
+        # -- the run directory, from here on
+        tuned = with_tuned_baseline(cfg, setup, run_dir)  # the dwell sweep, if the run has none yet
+        if tuned is not cfg:
+            cfg, env = tuned, make_env(tuned, plant, setup.spec, make_filter(tuned.ecbf, setup.spec))
+            if validator is not None:
+                validator.cfg = cfg
+        config_text = dump_config(cfg)
+        if not (run_dir / "config.yaml").exists() or (run_dir / "config.yaml").read_text() != config_text:
+            write_text_atomic(run_dir / "config.yaml", config_text)
+        for path in (ckpt, policy):
+            remove_stale_temps(path)
+        env = TrainingLog(env, log_path, training["log"]["episodes"] if training else 0)
+        stack.callback(env.close)
+        warm = training["warm_start"] if training else None
+        resumes = list(training["resumes"]) if training else []
+        wall_before = float(training["wall_time_s"]) if training else 0.0
+        replay_on = cfg.training.checkpoint_replay
+        t0 = time.perf_counter()
+
+        def training_state() -> dict:
+            return {"training": {"log": env.training_state(),
+                                 "validator": validator.state_dict() if validator is not None else None,
+                                 "warm_start": warm, "wall_time_s": wall_before + time.perf_counter() - t0,
+                                 "resumes": resumes}}
+
+        def save_checkpoint() -> None:
+            agent.save(ckpt, include_replay=replay_on, extra=training_state())
+
+        if training is not None:
+            env.load_training_state(training["log"])
+            replay = len(agent.replay) if state.get("replay") is not None else None
+            resumes.append({"at_step": agent.env_steps, "replay_steps": replay})
+            print(f"resuming seed {seed} from {ckpt} at step {agent.env_steps}, episode {agent.episodes} "
+                  f"(validation best {validator.best if validator else None}, "
+                  + (f"replay of {replay} steps restored)" if replay is not None else
+                     "replay not in the checkpoint (training.checkpoint_replay false): refilled from new steps)"),
+                  flush=True)
+            if validator is not None:
+                validator.restore_policy(agent, ckpt)
+        else:
+            ws = cfg.training.warm_start
+            if cfg.training.policy.mode == "residual":
+                from pipelines.warm_start import start_at_baseline
+
+                start_at_baseline(agent, cfg.training.policy.follow_probability)
+            if ws.enabled:
+                from pipelines.warm_start import warm_start
+
+                warm = _plain(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), ws.clone_steps,
+                                         ws.critic_steps, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
+                print(f"warm start: {ws.clone_steps} baseline steps ({warm['demos']} kept as demonstrations"
+                      + (f", cloned, loss {warm['bc_loss']:.3f}" if "bc_loss" in warm else "")
+                      + f"), {ws.critic_steps} critic-only steps", flush=True)
+                save_checkpoint()  # a resume never redoes the warm start
+            if validator is not None:
+                validator(agent)  # the starting point (e.g. the warm-started policy) is a candidate too
+        if agent.env_steps < total:
+            def every_episode(info: dict) -> None:
+                if validator is not None and info["episode"] % cfg.training.validate_every == 0:
+                    validator(info["agent"])
+
+            agent.learn(env, total - agent.env_steps, callback=every_episode, progress=progress,
+                        log_dir=run_dir / "tb" / f"seed{seed}", checkpoint_path=ckpt,
+                        checkpoint_interval=cfg.training.checkpoint_every, checkpoint_replay=replay_on,
+                        checkpoint_extra=training_state)
+        if validator is not None:
+            validator(agent)
+        if validator is None or validator.kept is None:
+            agent.save(policy, include_demos=False)
+        wall = wall_before + time.perf_counter() - t0
     summary = {
         "seed": seed,
         "total_steps": agent.env_steps,
@@ -200,7 +400,9 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         "warm_start": warm,
         "validation": validator.history if validator is not None else None,
         "episodes": env.episodes,
+        "agent_episodes": agent.episodes,
         "collisions": env.collisions,
+        "resumed": resumes,
         "policy": str(policy),
         "policy_sha256": sha256_file(policy),
     }

@@ -30,14 +30,15 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from ecoassist.agents.mpo import losses as L
+from ecoassist.agents.mpo.checkpoint import CHECKPOINT_FORMAT, check_spaces, read_checkpoint
 from ecoassist.agents.mpo.config import MPOConfig
 from ecoassist.agents.mpo.networks import Actor, Critic, PolicyParams, hard_update
 from ecoassist.agents.mpo.replay import SequenceBatch, SequenceReplay
 from ecoassist.agents.mpo.retrace import retrace_targets, truncated_importance_weights, valid_steps
 from ecoassist.agents.mpo.spaces import ActionLayout, space_from_dict, space_to_dict
+from ecoassist.errors import CheckpointError
 from ecoassist.io import write_atomic
 
-CHECKPOINT_FORMAT = "ecoassist.mpo/1"
 MAX_ENUMERATED = 256  # discrete joint options paired with each continuous sample in 'enumerate' mode
 Callback = Callable[[dict[str, Any]], bool | None]
 
@@ -372,19 +373,30 @@ class MPOAgent:
     def learn(self, env: gym.Env, total_steps: int, callback: Callback | None = None, *,
               log_dir: str | Path | None = None, progress: bool = True, log_interval: int = 100,
               checkpoint_path: str | Path | None = None, checkpoint_interval: int = 0,
-              checkpoint_replay: bool = False) -> MPOAgent:
+              checkpoint_replay: bool = False, checkpoint_extra: Callable[[], dict] | None = None) -> MPOAgent:
         """Run `total_steps` more env steps, learning as configured. Step counters continue across calls
-        (and across save/load). Each call starts a fresh episode, reset with episode_seed(config.seed,
-        episodes): every seed has its own scenario stream, and a resumed run continues it without replaying.
+        (and across save/load). Every episode is reset with episode_seed(config.seed, episodes): every seed
+        has its own scenario stream, a function of the episode counter alone, so a resumed run continues it
+        exactly. Each call starts a fresh episode; one left unfinished by the previous call ends there in
+        the replay (truncated), so no sequence runs from it into the next.
         callback(info) is called at every episode end with a dict (agent, episode, episode_return,
         episode_length, env_steps, learner_steps, stats); returning False stops training.
-        With checkpoint_path, a checkpoint is written every checkpoint_interval env steps (0: only at the end)."""
+        With checkpoint_path, a checkpoint is written every checkpoint_interval env steps (0: only at the end),
+        after the step's episode end if it has one (so its counters never replay a finished episode), with
+        `checkpoint_extra()` as its `extra` (e.g. the caller's own training state)."""
         from torch.utils.tensorboard import SummaryWriter
 
         cfg, lay = self.config, self.layout
-        writer = SummaryWriter(str(log_dir)) if log_dir is not None else None
+        # purge_step: what a run killed after its last checkpoint logged beyond it is hidden, not doubled
+        writer = SummaryWriter(str(log_dir), purge_step=self.env_steps or None) if log_dir is not None else None
         bar = tqdm(total=total_steps, disable=not progress, desc="MPO", unit="step", dynamic_ncols=True)
+        self.replay.cut()
         obs, info = env.reset(seed=episode_seed(cfg.seed, self.episodes))
+
+        def save() -> None:
+            self.save(checkpoint_path, include_replay=checkpoint_replay,  # type: ignore[arg-type]
+                      extra=checkpoint_extra() if checkpoint_extra is not None else None)
+
         mask = lay.normalize_mask(info.get("action_mask"))
         ep_return, ep_len, stats = 0.0, 0, {}
         try:
@@ -410,8 +422,6 @@ class MPOAgent:
                                 for k, v in stats.items():
                                     writer.add_scalar(k, v, self.env_steps)
                 bar.update(1)
-                if checkpoint_path is not None and checkpoint_interval and self.env_steps % checkpoint_interval == 0:
-                    self.save(checkpoint_path, include_replay=checkpoint_replay)
                 if terminated or truncated:
                     self.episodes += 1
                     if writer is not None:
@@ -421,19 +431,21 @@ class MPOAgent:
                     keep_going = callback({"agent": self, "episode": self.episodes, "episode_return": ep_return,
                                            "episode_length": ep_len, "env_steps": self.env_steps,
                                            "learner_steps": self.learner_steps, "stats": stats}) if callback else None
-                    obs, info = env.reset()
-                    mask = lay.normalize_mask(info.get("action_mask"))
-                    ep_return, ep_len = 0.0, 0
                     if keep_going is False:
                         break
+                    obs, info = env.reset(seed=episode_seed(cfg.seed, self.episodes))
+                    mask = lay.normalize_mask(info.get("action_mask"))
+                    ep_return, ep_len = 0.0, 0
                 else:
                     obs, mask = next_obs, next_mask
+                if checkpoint_path is not None and checkpoint_interval and self.env_steps % checkpoint_interval == 0:
+                    save()
         finally:
             bar.close()
             if writer is not None:
                 writer.close()
         if checkpoint_path is not None:
-            self.save(checkpoint_path, include_replay=checkpoint_replay)
+            save()
         return self
 
     def evaluate(self, env: gym.Env, episodes: int = 10, seed: int | None = None,
@@ -452,9 +464,11 @@ class MPOAgent:
 
     # ------------------------------------------------------------------ checkpoints
 
-    def state_dict(self, include_replay: bool = False, include_demos: bool = True) -> dict[str, Any]:
+    def state_dict(self, include_replay: bool = False, include_demos: bool = True,
+                   extra: dict[str, Any] | None = None) -> dict[str, Any]:
         """Everything needed to resume, as tensors and primitive containers (torch.load(weights_only=True)).
-        The demonstrations are part of the training state (a resumed run keeps mixing them in)."""
+        The demonstrations are part of the training state (a resumed run keeps mixing them in). `extra`:
+        the caller's own state (tensors and primitives too), kept as it is under "extra"."""
         np_state = np.random.get_state()
         state: dict[str, Any] = {
             "format": CHECKPOINT_FORMAT,
@@ -476,6 +490,7 @@ class MPOAgent:
             },
             "replay": self.replay.state_dict() if include_replay else None,
             "demos": self.demos.state_dict() if include_demos and len(self.demos) else None,
+            "extra": extra,
         }
         return state
 
@@ -504,20 +519,36 @@ class MPOAgent:
         if state.get("demos") is not None:
             self.demos.load_state_dict(state["demos"])
 
-    def save(self, path: str | Path, include_replay: bool = False, include_demos: bool = True) -> Path:
+    def save(self, path: str | Path, include_replay: bool = False, include_demos: bool = True,
+             extra: dict[str, Any] | None = None) -> Path:
         """Write a checkpoint atomically (temp file in the same directory, then os.replace)."""
-        state = self.state_dict(include_replay, include_demos)
+        state = self.state_dict(include_replay, include_demos, extra)
         return write_atomic(Path(path), lambda fh: torch.save(state, fh))
 
     @classmethod
-    def load(cls, path: str | Path, device: str | None = None) -> MPOAgent:
+    def load(cls, path: str | Path, device: str | None = None, *, observation_space: spaces.Space | None = None,
+             action_space: spaces.Space | None = None) -> MPOAgent:
         """An agent from a checkpoint, ready to act or to `learn` on (counters, optimizers, RNGs restored;
-        the replay too if it was saved, else it starts empty). Restores the global RNG states as well."""
-        state = torch.load(Path(path), map_location="cpu", weights_only=True)
-        cfg = dict(state["config"])
-        if device is not None:
-            cfg["device"] = device
-        agent = cls(space_from_dict(state["observation_space"]), space_from_dict(state["action_space"]),
-                    MPOConfig(**cfg))
-        agent.load_state_dict(state)
+        the replay too if it was saved, else it starts empty). Restores the global RNG states as well.
+        Given the env's spaces, a checkpoint made for others is refused (CheckpointError naming the file)."""
+        return cls.from_checkpoint(read_checkpoint(path), path, device, observation_space=observation_space,
+                                   action_space=action_space)
+
+    @classmethod
+    def from_checkpoint(cls, state: dict[str, Any], path: str | Path, device: str | None = None, *,
+                        observation_space: spaces.Space | None = None,
+                        action_space: spaces.Space | None = None) -> MPOAgent:
+        """`load` of a state already read (checkpoint.read_checkpoint); `path` names it in errors."""
+        path = Path(path)
+        check_spaces(path, state, observation_space, action_space)
+        try:
+            cfg = dict(state["config"])
+            if device is not None:
+                cfg["device"] = device
+            agent = cls(space_from_dict(state["observation_space"]), space_from_dict(state["action_space"]),
+                        MPOConfig(**cfg))
+            agent.load_state_dict(state)
+        except (KeyError, TypeError, ValueError, RuntimeError, IndexError, AttributeError) as exc:
+            first = (str(exc).splitlines() or [""])[0][:160]
+            raise CheckpointError(f"{path}: malformed checkpoint ({type(exc).__name__}: {first})") from None
         return agent

@@ -70,6 +70,13 @@ class SequenceReplay:
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
+    def cut(self) -> None:
+        """End the newest step's episode there (truncated) if it was left unfinished, so that no window
+        runs from it into the next step stored, which starts another episode."""
+        if self.size:
+            i = (self.pos - 1) % self.capacity
+            self.data["truncated"][i] |= not self.data["terminated"][i]
+
     def can_sample(self) -> bool:
         return self.size >= self.seq_len
 
