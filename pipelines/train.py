@@ -128,7 +128,11 @@ def _logged_rows(path: Path, keep_rows: int) -> tuple[str, list[str]]:
     header = ",".join(EPISODE_COLUMNS) + "\r\n"
     if keep_rows == 0:
         return header, []
-    lines = path.read_text().splitlines(keepends=True) if path.exists() else []
+    if not path.exists():
+        raise CheckpointError(f"{path}: training log not found, but the checkpoint counts {keep_rows} episodes "
+                              "(restore it, or train afresh without --resume)")
+    with path.open(newline="") as fh:  # the rows' own line ends (csv's \r\n) kept as they are
+        lines = fh.read().splitlines(keepends=True)
     rows = [ln for ln in lines[1:] if ln.endswith("\n")]
     if len(rows) < keep_rows:
         raise CheckpointError(f"{path}: {len(rows)} episodes logged, but the checkpoint counts {keep_rows}: not this "
@@ -353,8 +357,8 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
             env.load_training_state(training["log"])
             replay = len(agent.replay) if state.get("replay") is not None else None
             resumes.append({"at_step": agent.env_steps, "replay_steps": replay})
-            print(f"resuming seed {seed} from {ckpt} at step {agent.env_steps}, episode {agent.episodes} "
-                  f"(validation best {validator.best if validator else None}, "
+            best = f"validation best {validator.best:.4f}, " if validator is not None and validator.kept else ""
+            print(f"resuming seed {seed} from {ckpt} at step {agent.env_steps}, episode {agent.episodes} ({best}"
                   + (f"replay of {replay} steps restored)" if replay is not None else
                      "replay not in the checkpoint (training.checkpoint_replay false): refilled from new steps)"),
                   flush=True)
@@ -388,6 +392,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                         checkpoint_extra=training_state)
         if validator is not None:
             validator(agent)
+        save_checkpoint()  # the finished state: a resume of a finished run has nothing to redo
         if validator is None or validator.kept is None:
             agent.save(policy, include_demos=False)
         wall = wall_before + time.perf_counter() - t0
