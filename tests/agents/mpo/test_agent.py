@@ -291,7 +291,10 @@ class _SeedRecorder(gym.Wrapper):
 
 
 def test_seeds_have_independent_scenario_streams_across_calls_and_resume(tmp_path):
-    """A plain seed + episode made seed 0's episode 2 seed 2's episode 0 (issue 11)."""
+    """A plain seed + episode made seed 0's episode 2 seed 2's episode 0 (issue 11). Every episode is
+    seeded by its number, so a resumed run draws the scenarios an uninterrupted one would (issue 13)."""
+    from ecoassist.agents.mpo.agent import episode_seed
+
     starts = {}
     for seed in (0, 1, 2):
         env = _SeedRecorder(gym.make("Pendulum-v1", max_episode_steps=20))
@@ -299,13 +302,22 @@ def test_seeds_have_independent_scenario_streams_across_calls_and_resume(tmp_pat
         agent.learn(env, 40, progress=False)  # episodes 0 and 1
         agent = MPOAgent.load(agent.save(tmp_path / f"s{seed}.pt"))
         agent.learn(env, 40, progress=False)  # resumed at episode 2
-        starts[seed] = [s for s in env.seeds if s is not None]
-    assert all(len(v) == 2 for v in starts.values())  # one seeded reset per learn() call
-    everything = [s for v in starts.values() for s in v]
-    assert len(set(everything)) == len(everything)
-    from ecoassist.agents.mpo.agent import episode_seed
+        starts[seed] = env.seeds
+    assert starts[0] == [episode_seed(0, k) for k in (0, 1, 2, 2, 3, 4)]  # episode 2 began before the save
+    everything = {s for v in starts.values() for s in v}
+    assert len(everything) == 3 * 5
 
-    assert starts[0] == [episode_seed(0, 0), episode_seed(0, 2)]
+
+def test_an_unfinished_episode_is_cut_in_the_replay_at_the_next_call():
+    """learn() starts a fresh episode: the one the last call left unfinished ends (truncated) in the
+    replay, so no Retrace window runs from it into the next episode's first step."""
+    env = gym.make("Pendulum-v1", max_episode_steps=50)
+    agent = MPOAgent(env.observation_space, env.action_space, small(learning_starts=10**9))
+    agent.learn(env, 30, progress=False)
+    assert not agent.replay.data["truncated"][29]
+    agent.learn(env, 10, progress=False)
+    assert agent.replay.data["truncated"][29] and not agent.replay.data["terminated"][29]
+    assert not agent.replay.data["truncated"][:29].any()
 
 
 def test_demonstrations_are_mixed_into_every_batch():
