@@ -210,26 +210,31 @@ class Validator:
             self.best = rec["reward_mean"]
             rec["kept"] = True
             self.before_keep()
-            agent.save(self.path, include_demos=False, extra={"validation": rec})
+            self.keep(agent)
         print(f"validation at {agent.env_steps} steps: reward {rec['reward_mean']:.4f}, MPG {rec['mpg']:.2f}, "
               f"a_rms {rec['a_rms']:.3f}{' (best, kept)' if rec.get('kept') else ''}", flush=True)
 
-    def restore_policy(self, agent, ckpt: Path) -> None:
-        """After a resume: the policy file is the one the checkpoint kept. A run killed between the two
-        writes (checkpoint first) has the agent at the kept step: the policy is written again from it."""
+    def policy_is_kept(self, agent, ckpt: Path) -> bool:
+        """After a resume: whether the policy file is the one the checkpoint kept. A run killed between
+        the two writes (checkpoint first) has the agent at the kept step, so the caller writes it again
+        (False); any other policy is refused."""
         from ecoassist.agents.mpo.checkpoint import read_checkpoint
 
         kept = self.kept
         if kept is None:
-            return
+            return True
         found = (read_checkpoint(self.path).get("extra") or {}).get("validation") if self.path.exists() else None
         if found == kept:
-            return
+            return True
         if agent.env_steps != kept["env_steps"]:
             raise CheckpointError(f"{self.path}: not the policy kept at step {kept['env_steps']} (validation reward "
                                   f"{kept['reward_mean']:.4f}) that {ckpt} records: restore it, or train afresh "
                                   "without --resume")
-        agent.save(self.path, include_demos=False, extra={"validation": kept})
+        return False
+
+    def keep(self, agent) -> None:
+        """Write the kept policy (again) from the agent at its step."""
+        agent.save(self.path, include_demos=False, extra={"validation": self.kept})
 
 
 RESUME_MAY_CHANGE = ("name", "description", "campaign", "training.total_steps", "training.seed",
@@ -311,9 +316,9 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         state = training = None
         if resume and ckpt.exists():
             state = read_checkpoint(ckpt)
+            agent = load_policy(ckpt, cfg, setup.spec, state)  # made for this env: spaces, so policy mode
             check_config(ckpt, state, agent_cfg.to_dict())
             training = _training_state(ckpt, state)
-            agent = load_policy(ckpt, cfg, setup.spec, state)
         else:
             if resume:
                 print(f"no checkpoint for seed {seed} yet ({ckpt}): training it from the start")
@@ -324,6 +329,9 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
             validator = Validator(cfg, setup, vplant, policy, lambda: save_checkpoint())
             if training is not None and training["validator"] is not None:
                 validator.load_state_dict(training["validator"])
+        rewrite_policy = validator is not None and training is not None and not validator.policy_is_kept(agent, ckpt)
+        if training is not None:
+            _logged_rows(log_path, training["log"]["episodes"])  # the log holds the checkpoint's episodes
 
         # -- the run directory, from here on
         tuned = with_tuned_baseline(cfg, setup, run_dir)  # the dwell sweep, if the run has none yet
@@ -362,8 +370,8 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                   + (f"replay of {replay} steps restored)" if replay is not None else
                      "replay not in the checkpoint (training.checkpoint_replay false): refilled from new steps)"),
                   flush=True)
-            if validator is not None:
-                validator.restore_policy(agent, ckpt)
+            if rewrite_policy:
+                validator.keep(agent)  # type: ignore[union-attr]
         else:
             ws = cfg.training.warm_start
             if cfg.training.policy.mode == "residual":

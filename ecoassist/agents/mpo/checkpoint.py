@@ -6,6 +6,7 @@ refusal is one `CheckpointError` naming the file and the problem."""
 from __future__ import annotations
 
 import pickle
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,7 @@ from ecoassist.errors import CheckpointError
 
 CHECKPOINT_FORMAT = "ecoassist.mpo/1"
 REQUIRED = ("config", "observation_space", "action_space", "networks", "optimizers", "counters", "rng")
+ZIP_MAGIC, PICKLE_PROTOCOL = b"PK\x03\x04", b"\x80"  # torch.save's archive; its legacy format, a pickle
 RUNTIME_ONLY = ("device", "compile")  # config fields that change how an update runs, not what it computes
 
 
@@ -34,18 +36,25 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found" if not path.exists() else f"{path}: not a file")
-    if path.stat().st_size == 0:
-        raise CheckpointError(f"{path}: empty file, not a checkpoint")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        with path.open("rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if not magic:
+        raise CheckpointError(f"{path}: empty file, not a checkpoint")
+    if not magic.startswith((ZIP_MAGIC, PICKLE_PROTOCOL)):
+        raise CheckpointError(f"{path}: not a torch file (a checkpoint is a torch.save zip archive)")
+    try:
+        with warnings.catch_warnings():  # torch's remarks on a file about to be refused are noise
+            warnings.simplefilter("ignore")
+            state = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as exc:
         if "Weights only load failed" in str(exc):
             raise CheckpointError(f"{path}: refused: it holds pickled Python objects, not only tensors "
                                   "(never loaded; a checkpoint is read with weights_only)") from None
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated or corrupt)") from None
-    except OSError as exc:
-        raise CheckpointError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except Exception as exc:  # torch's reader raises anything from EOFError to KeyError on a foreign file
+    except Exception as exc:  # torch's reader raises anything from EOFError to OSError on a damaged archive
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated, or not a torch file: "
                               f"{type(exc).__name__})") from None
     found = state.get("format") if isinstance(state, dict) else type(state).__name__
