@@ -75,7 +75,8 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
         own_budget = "total_steps" in VARIANTS[label].get("training", {})
         for seed in seeds:
             if not (run_dir / "train" / f"seed{seed}" / "summary.json").exists():
-                train(vcfg, run_dir, seed=seed, total_steps=None if own_budget else steps, resume=True,
+                resume = (run_dir / "checkpoints" / f"seed{seed}.pt").exists()  # an interrupted variant goes on
+                train(vcfg, run_dir, seed=seed, total_steps=None if own_budget else steps, resume=resume,
                       progress=False)
         evaluate(vcfg, run_dir, campaign, workers=workers, progress=False)
         runs.append((label, run_dir))
