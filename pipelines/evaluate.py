@@ -103,6 +103,7 @@ def _baseline_dwell(controller: str) -> float | None:
 
 def _controller(ep: EpisodeSpec):
     from ecoassist.controllers import BaselineController, PolicyController
+    from pipelines.setup import load_policy, make_adapter
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
     dwell = _baseline_dwell(ep.controller)
@@ -114,11 +115,8 @@ def _controller(ep: EpisodeSpec):
             raise ConfigError(f"{path}: trained policy not found (train with `ecoassist train`)")
         import torch
 
-        from ecoassist.agents.mpo import MPOAgent
-
         torch.set_num_threads(1)  # one worker per core
-        _WORKER["policies"][path] = MPOAgent.load(path)
-    from pipelines.setup import make_adapter
+        _WORKER["policies"][path] = load_policy(path, cfg, spec)
 
     ctl = PolicyController(_WORKER["policies"][path], make_adapter(cfg, spec), name=ep.controller)
     return ctl, ep.controller == "rl_ecbf"
@@ -296,6 +294,10 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
                       and e.key not in done and not policy_path(run_dir, e.seed).exists()})
     if missing:
         raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
+    from pipelines.setup import load_policy
+
+    for seed in sorted({e.seed for e in episodes if e.controller in RL_CONTROLLERS and e.key not in done}):
+        load_policy(policy_path(run_dir, seed), cfg, setup.spec)  # a policy that does not fit: refused now
     # everything is checked: from here on the run directory is written
     if any(e.controller in RL_CONTROLLERS for e in episodes):
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
