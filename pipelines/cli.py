@@ -77,14 +77,13 @@ def _locked(args: argparse.Namespace, run_dir: Path):
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from pipelines.train import train
+    from pipelines.train import train_seeds
 
     cfg = _experiment(args)
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     seeds = args.seeds if args.seeds else [cfg.training.seed]
     with _locked(args, run_dir):
-        for seed in seeds:
-            train(cfg, run_dir, seed=seed, total_steps=args.steps, resume=args.resume)
+        train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume)
     if args.ship:
         from pipelines.ship import ship
 
@@ -216,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default: the config's)")
     p.add_argument("--steps", type=int, help="agent steps (default: the config's)")
     p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel, one process each (default 1)")
     p.add_argument("--ship", action="store_true", help="copy the policies to pipelines/policies/<config> for `run`")
     _plant_options(p)
     p.set_defaults(handler=_cmd_train)

@@ -12,16 +12,11 @@ was running, recorded as failed; workers die with their parent and leave no temp
 
 from __future__ import annotations
 
-import ctypes
 import math
-import multiprocessing
-import multiprocessing.util
 import os
 import shutil
 import signal
-import sys
 import tempfile
-import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -36,6 +31,7 @@ from ecoassist.errors import ConfigError
 from pipelines import episode_log
 from pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand
 from pipelines.config import CampaignSection, ExperimentConfig
+from pipelines.workers import CTX, init_worker_process
 
 TUNED = "baseline_tuned_ecbf"  # the dwell chosen on the validation episodes (pipelines/tune_baseline.py)
 
@@ -154,50 +150,13 @@ def run_one(ep: EpisodeSpec) -> dict:
 
 # -- pool -----------------------------------------------------------------------------------------------
 
-# Forked on Linux: the workers are then the parent's own children, which PR_SET_PDEATHSIG relies on.
-_CTX = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else None)
-
-
-def _die_with_parent(parent_pid: int) -> None:
-    """SIGTERM to this worker when the parent dies (kill -9 included), so no worker outlives it."""
-    if sys.platform.startswith("linux"):
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
-    else:  # pragma: no cover - no prctl: watch the parent instead
-        def watch() -> None:
-            while os.getppid() == parent_pid:
-                time.sleep(0.5)
-            os.kill(os.getpid(), signal.SIGTERM)
-
-        threading.Thread(target=watch, daemon=True).start()
-    if os.getppid() != parent_pid:  # it died before prctl took effect
-        os.kill(os.getpid(), signal.SIGTERM)
+def _close_plant() -> None:
+    if _WORKER.get("plant") is not None:
+        _WORKER["plant"].close()
 
 
 def _init_pool_worker(parent_pid: int, tmp_root: str, *init_args) -> None:
-    """A worker's set-up: its own temp directory (the FMU's extraction lands there) removed on every
-    way out (normal exit, SIGTERM from the pool or from the parent's death), then the plant."""
-    tmp = tempfile.mkdtemp(prefix=f"worker{os.getpid()}-", dir=tmp_root)
-    tempfile.tempdir = tmp
-
-    def cleanup() -> None:
-        shutil.rmtree(tmp, ignore_errors=True)
-        try:
-            os.rmdir(tmp_root)  # the last worker out removes the pool's directory (the parent may be gone)
-        except OSError:
-            pass
-
-    def on_term(signum: int, _frame) -> None:
-        cleanup()
-        os._exit(128 + signum)
-
-    def close() -> None:
-        if _WORKER.get("plant") is not None:
-            _WORKER["plant"].close()
-        cleanup()
-
-    signal.signal(signal.SIGTERM, on_term)
-    _die_with_parent(parent_pid)
-    multiprocessing.util.Finalize(None, close, exitpriority=0)  # run at a worker's normal exit
+    init_worker_process(parent_pid, tmp_root, _close_plant)
     _init_worker(*init_args)
 
 
@@ -222,9 +181,9 @@ def _isolated_child(conn, parent_pid: int, tmp_root: str, init_args: tuple, ep: 
 
 def _run_isolated(ep: EpisodeSpec, tmp_root: Path, init_args: tuple) -> dict:
     """One episode in a process of its own: its record, or a failed record if the process dies."""
-    recv, send = _CTX.Pipe(duplex=False)
+    recv, send = CTX.Pipe(duplex=False)
     t0 = time.perf_counter()
-    proc = _CTX.Process(target=_isolated_child, args=(send, os.getpid(), str(tmp_root), init_args, ep), daemon=True)
+    proc = CTX.Process(target=_isolated_child, args=(send, os.getpid(), str(tmp_root), init_args, ep), daemon=True)
     proc.start()
     send.close()
     try:
@@ -243,7 +202,7 @@ def _pool_round(queue: list[EpisodeSpec], n_workers: int, tmp_root: Path, init_a
     episodes that were running then. At most n_workers are submitted at a time, so these are exactly
     the ones in the workers' hands."""
     running: dict[Future, EpisodeSpec] = {}
-    with ProcessPoolExecutor(n_workers, mp_context=_CTX, initializer=_init_pool_worker,
+    with ProcessPoolExecutor(n_workers, mp_context=CTX, initializer=_init_pool_worker,
                              initargs=(os.getpid(), str(tmp_root), *init_args)) as pool:
         try:
             while queue or running:

@@ -423,3 +423,35 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name}))
     print(json.dumps(summary, indent=2))
     return summary
+
+
+def _train_in_worker(cfg_json: str, run_dir: str, seed: int, total_steps: int | None, resume: bool) -> dict:
+    return train(ExperimentConfig.model_validate_json(cfg_json), Path(run_dir), seed, total_steps, resume,
+                 progress=False)
+
+
+def train_seeds(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], workers: int = 1,
+                total_steps: int | None = None, resume: bool = False) -> list[dict]:
+    """Train the seeds one after another, or with workers > 1 in that many worker processes (one torch
+    thread each; they die with this process). The baseline's dwell sweep, which the seeds share, is
+    then done first, here, so that they do not each run it."""
+    if workers <= 1 or len(seeds) <= 1:
+        return [train(cfg, run_dir, seed=s, total_steps=total_steps, resume=resume) for s in seeds]
+    import os
+    import shutil
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+
+    from pipelines.workers import CTX, init_worker_process
+
+    if not resume:
+        with_tuned_baseline(cfg, plant_setup(cfg), run_dir)
+    tmp_root = tempfile.mkdtemp(prefix="ecoassist-train-")
+    try:
+        with ProcessPoolExecutor(min(workers, len(seeds)), mp_context=CTX, initializer=init_worker_process,
+                                 initargs=(os.getpid(), tmp_root)) as pool:
+            futures = [pool.submit(_train_in_worker, cfg.model_dump_json(), str(run_dir), s, total_steps, resume)
+                       for s in seeds]
+            return [f.result() for f in futures]
+    finally:
+        shutil.rmtree(tmp_root, ignore_errors=True)
