@@ -6,7 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,7 @@ class EpisodeResult:
     metrics: dict[str, float]
     scenario: ScenarioConfig
     controller: str
+    events: list[dict] = field(default_factory=list)  # the world's triggered lead events (cut-ins, stops)
 
     def write_trace(self, path: Path) -> None:
         buf = io.StringIO()
@@ -61,4 +62,5 @@ def run_episode(world: CarFollowingWorld, controller: Controller, cfg: ScenarioC
     arr = list(zip(*rows, strict=True)) if rows else [[] for _ in COLUMNS]
     trace = {c: np.asarray(col) for c, col in zip(COLUMNS, arr, strict=True)}
     metrics = episode_metrics(trace, cfg.step_s, world.spec.fuel_density_kgpl)
-    return EpisodeResult(trace=trace, metrics=metrics, scenario=cfg, controller=controller.name)
+    return EpisodeResult(trace=trace, metrics=metrics, scenario=cfg, controller=controller.name,
+                         events=list(world.events))

@@ -26,12 +26,35 @@ class _Strict(BaseModel):
 
 
 class LeadBrake(_Strict):
-    """An emergency stop of the lead: from `time_s` it brakes at `decel_mps2` to a standstill, stands
-    for `hold_s`, then drives the cycle on from the cycle's next stop (so the speed stays continuous)."""
+    """An emergency stop of the lead: it brakes at `decel_mps2` to a standstill, stands for `hold_s`,
+    then drives the cycle on from the cycle's next stop (so the speed stays continuous). It starts at
+    `time_s`, or — with `headway_s` — at the first step from `time_s` on where the truck follows
+    closer than that time headway (gap / own speed) while the lead is faster than `min_lead_speed_mps`:
+    the emergency stop where the truck follows closest."""
 
-    time_s: float = Field(ge=0, description="when the lead starts braking [s]")
+    time_s: float = Field(0.0, ge=0, description="when the lead starts braking (or may start, with headway_s) [s]")
     decel_mps2: float = Field(gt=0, le=15, description="the lead's deceleration [m/s²]")
     hold_s: float = Field(10.0, ge=0, le=600, description="how long it stands after stopping [s]")
+    headway_s: float | None = Field(None, gt=0, le=10, description="trigger: the truck's time headway at or below this")
+    min_lead_speed_mps: float = Field(5.0, ge=0, description="trigger: only while the lead is faster than this")
+
+
+class CutIn(_Strict):
+    """At `time_s` a vehicle cuts in at `gap_m` ahead of the truck (if the lead is farther) and becomes
+    the lead, driving as the old lead did from there on (its position jumps, its speed does not)."""
+
+    time_s: float = Field(ge=0)
+    gap_m: float = Field(gt=0, le=500)
+
+
+class StopAndGo(_Strict):
+    """From `time_s` the lead's speed is modulated in `waves` slow-downs of `period_s` each, to
+    (1 − depth) of the cycle's speed at the bottom of each: v · (1 − depth · sin²(π (t − t0) / period))."""
+
+    time_s: float = Field(ge=0)
+    period_s: float = Field(gt=0, le=600)
+    depth: float = Field(gt=0, le=1)
+    waves: int = Field(1, ge=1, le=100)
 
 
 class ScenarioConfig(_Strict):
@@ -47,7 +70,10 @@ class ScenarioConfig(_Strict):
     lead_noise_mps: float = Field(0.0, ge=0, le=5, description="bound of the lead-speed noise")
     lead_noise_time_s: float = Field(10.0, gt=0, le=120, description="shortest period of the noise")
     lead_brakes: tuple[LeadBrake, ...] = Field((), description="emergency stops of the lead, in time order")
-    end_s: float | None = Field(None, gt=0, description="end the episode here (a window of the cycle) [s]")
+    cut_ins: tuple[CutIn, ...] = Field((), description="vehicles cutting in ahead of the truck")
+    stop_and_go: tuple[StopAndGo, ...] = Field((), description="stop-and-go waves of the lead")
+    start_s: float = Field(0.0, ge=0, description="the episode starts at this time of the cycle [s]")
+    end_s: float | None = Field(None, gt=0, description="end the episode here, in episode time [s]")
     driver: DriverParams = Field(default_factory=lambda: driver_preset("conscientious"))
     driver_name: str = "conscientious"
     seed: int = 0
@@ -63,11 +89,17 @@ class ScenarioConfig(_Strict):
         return self
 
     @model_validator(mode="after")
-    def _brakes_in_order(self) -> ScenarioConfig:
-        t = [b.time_s for b in self.lead_brakes]
-        if any(b <= a for a, b in zip(t, t[1:], strict=False)):
-            raise ValueError("lead_brakes must be in strictly increasing time order")
+    def _events_in_order(self) -> ScenarioConfig:
+        for name in ("lead_brakes", "cut_ins", "stop_and_go"):
+            t = [e.time_s for e in getattr(self, name)]
+            if any(b <= a for a, b in zip(t, t[1:], strict=False)):
+                raise ValueError(f"{name} must be in strictly increasing time order")
         return self
+
+    @property
+    def timed_brakes(self) -> tuple[LeadBrake, ...]:
+        """The emergency stops at a fixed time (the others wait for their trigger in the world)."""
+        return tuple(b for b in self.lead_brakes if b.headway_s is None)
 
     def grade_at(self, distance_m: float) -> float:
         if self.grade_profile is None:
@@ -184,17 +216,49 @@ def with_emergency_stop(v: np.ndarray, dt: float, brake: LeadBrake) -> np.ndarra
     return np.concatenate([v[: k + 1], ramp, stands, rest])
 
 
+def with_waves(v: np.ndarray, dt: float, wave: StopAndGo) -> np.ndarray:
+    t = np.arange(len(v)) * dt - wave.time_s
+    on = (t >= 0) & (t <= wave.waves * wave.period_s)
+    return np.where(on, v * (1.0 - wave.depth * np.sin(np.pi * t / wave.period_s) ** 2), v)
+
+
+def _trajectory(v: np.ndarray, dt: float, start_position_m: float, name: str) -> LeadTrajectory:
+    pos = start_position_m + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * dt)])
+    acc = np.concatenate([np.diff(v) / dt, [0.0]])
+    return LeadTrajectory(dt, pos, v, acc, name)
+
+
 def lead_trajectory(cfg: ScenarioConfig) -> LeadTrajectory:
     cyc = load_cycle(cfg.cycle).resample(cfg.step_s)
-    v = cyc.speed_mps.copy()
+    v = cyc.speed_mps[int(round(cfg.start_s / cfg.step_s)):].copy()
+    if len(v) < 2:
+        raise ConfigError(f"scenario: start_s {cfg.start_s:g} s is beyond the cycle {cyc.name}")
     if cfg.lead_noise_mps > 0:
         rng = np.random.default_rng(cfg.seed)
         noise = smooth_bounded_noise(rng, len(v), cfg.step_s, cfg.lead_noise_mps, cfg.lead_noise_time_s)
         v = np.maximum(v + noise * np.minimum(1.0, v / 3.0), 0.0)
-    for brake in cfg.lead_brakes:  # each at its time in the episode (after the earlier ones' stops)
+    for wave in cfg.stop_and_go:
+        v = with_waves(v, cfg.step_s, wave)
+    for brake in cfg.timed_brakes:  # each at its time in the episode (after the earlier ones' stops)
         v = with_emergency_stop(v, cfg.step_s, brake)
     if cfg.end_s is not None:
         v = v[: int(round(cfg.end_s / cfg.step_s)) + 1]
-    pos = cfg.initial_gap_m + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * cfg.step_s)])
-    acc = np.concatenate([np.diff(v) / cfg.step_s, [0.0]])
-    return LeadTrajectory(cfg.step_s, pos, v, acc, cyc.name)
+    return _trajectory(v, cfg.step_s, cfg.initial_gap_m, cyc.name)
+
+
+def braking_from(lead: LeadTrajectory, k: int, brake: LeadBrake) -> LeadTrajectory:
+    """The trajectory with an emergency stop starting at step k (the steps before unchanged), cut at
+    the old end: a triggered LeadBrake."""
+    n = len(lead.speed_mps)
+    tail = with_emergency_stop(lead.speed_mps[k:], lead.step_s, brake.model_copy(update={"time_s": 0.0}))[: n - k]
+    new = _trajectory(tail, lead.step_s, float(lead.position_m[k]), lead.cycle_name)
+    return LeadTrajectory(lead.step_s, np.concatenate([lead.position_m[:k], new.position_m]),
+                          np.concatenate([lead.speed_mps[:k], new.speed_mps]),
+                          np.concatenate([lead.accel_mps2[:k], new.accel_mps2]), lead.cycle_name)
+
+
+def shifted_from(lead: LeadTrajectory, k: int, offset_m: float) -> LeadTrajectory:
+    """The trajectory with the lead's position moved by offset_m from step k on: a cut-in."""
+    pos = lead.position_m.copy()
+    pos[k:] += offset_m
+    return LeadTrajectory(lead.step_s, pos, lead.speed_mps, lead.accel_mps2, lead.cycle_name)

@@ -18,7 +18,15 @@ from ecoassist.errors import ConfigError
 from ecoassist.plant.base import Plant
 from ecoassist.plant.signals import ENGINE_OUTPUTS
 from ecoassist.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
-from ecoassist.scenario import LeadTrajectory, ScenarioConfig, lead_trajectory
+from ecoassist.scenario import (
+    CutIn,
+    LeadBrake,
+    LeadTrajectory,
+    ScenarioConfig,
+    braking_from,
+    lead_trajectory,
+    shifted_from,
+)
 from ecoassist.vehicle import VehicleSpec
 
 
@@ -123,6 +131,10 @@ class CarFollowingWorld:
         self.state = WorldState()
         self.cfg: ScenarioConfig | None = None
         self.lead: LeadTrajectory | None = None
+        self._lead_base: LeadTrajectory | None = None
+        self._lead_key: tuple | None = None
+        self._pending: list[LeadBrake | CutIn] = []
+        self.events: list[dict] = []  # the triggered events of the episode: what happened when
 
     # -- life cycle ---------------------------------------------------------------------------
 
@@ -132,11 +144,14 @@ class CarFollowingWorld:
                 f"scenario step {cfg.step_s} s differs from the plant step {self.plant.info.step_size_s} s"
             )
         self.cfg = cfg
-        if self.lead is None or self._lead_key != (cfg.cycle, cfg.step_s, cfg.initial_gap_m, cfg.lead_noise_mps,
-                                                   cfg.lead_noise_time_s, cfg.seed):
-            self.lead = lead_trajectory(cfg)
-            self._lead_key = (cfg.cycle, cfg.step_s, cfg.initial_gap_m, cfg.lead_noise_mps, cfg.lead_noise_time_s,
-                              cfg.seed)
+        key = (cfg.cycle, cfg.step_s, cfg.initial_gap_m, cfg.lead_noise_mps, cfg.lead_noise_time_s, cfg.seed,
+               cfg.timed_brakes, cfg.stop_and_go, cfg.start_s, cfg.end_s)
+        if self._lead_base is None or self._lead_key != key:
+            self._lead_base, self._lead_key = lead_trajectory(cfg), key
+        self.lead = self._lead_base  # triggered events replace it, never change it
+        self._pending = sorted([b for b in cfg.lead_brakes if b.headway_s is not None] + list(cfg.cut_ins),
+                               key=lambda e: e.time_s)
+        self.events = []
         grade = cfg.grade_at(0.0)
         o = self.plant.reset(vehicle_mass=cfg.mass_kg, road_grade=grade)
         s = WorldState(mass=cfg.mass_kg, grade=grade)
@@ -179,6 +194,8 @@ class CarFollowingWorld:
         s.step += 1
         s.time_s = s.step * cfg.step_s
         s.grade = cfg.grade_at(s.distance)
+        if self._pending:
+            self._fire_events(s, s.step)
         collision = self._update_lead(s, s.step)
         s.last_applied_torque = applied
         # power reserve at the new operating point
@@ -209,6 +226,29 @@ class CarFollowingWorld:
     def _read_plant(s: WorldState, o) -> None:
         (s.speed, s.accel, s.distance, s.engine_speed, s.engine_torque, s.engine_max_torque, s.fuel_rate,
          s.fuel_mass, s.wheel_torque, s.gear, s.shift_in_progress, _) = o.snapshot()
+
+    def _fire_events(self, s: WorldState, k: int) -> None:
+        """Triggered lead events due at step k (the truck's state is the step's new one)."""
+        lead = self.lead
+        assert lead is not None
+        k = min(k, lead.n_steps)
+        gap = float(lead.position_m[k]) - s.distance
+        for ev in list(self._pending):
+            if s.time_s < ev.time_s - 1e-9:
+                break
+            if isinstance(ev, CutIn):
+                self._pending.remove(ev)
+                if gap > ev.gap_m:
+                    lead = shifted_from(lead, k, ev.gap_m - gap)
+                    self.events.append({"event": "cut_in", "time_s": s.time_s, "gap_before_m": gap,
+                                        "gap_m": ev.gap_m})
+                    gap = ev.gap_m
+            elif (lead.speed_mps[k] > ev.min_lead_speed_mps and s.speed > 0.1 and gap / s.speed <= ev.headway_s):
+                self._pending.remove(ev)
+                lead = braking_from(lead, k, ev)
+                self.events.append({"event": "lead_brake", "time_s": s.time_s, "decel_mps2": ev.decel_mps2,
+                                    "speed_mps": s.speed, "lead_speed_mps": float(lead.speed_mps[k]), "gap_m": gap})
+        self.lead = lead
 
     def _update_lead(self, s: WorldState, k: int, initial: bool = False) -> bool:
         lead = self.lead

@@ -31,6 +31,11 @@ def test_emergency_stop_profile():
     # cycle from its next standstill (index 5) on
     np.testing.assert_allclose(out, [0, 5, 10, 6, 2, 0, 0, 0, 0, 0, 3, 6])
     assert np.all(np.diff(out) >= -4.0 - 1e-12)
+    from ecoassist.scenario import StopAndGo, with_waves
+
+    w = with_waves(np.full(61, 10.0), 1.0, StopAndGo(time_s=10, period_s=20, depth=0.5, waves=2))
+    assert w[:10].tolist() == [10.0] * 10 and w[51:].tolist() == [10.0] * 10  # outside the two waves
+    assert w[20] == pytest.approx(5.0) and w[40] == pytest.approx(5.0) and w[30] == pytest.approx(10.0)
     with pytest.raises(ConfigError, match="increasing time order"):
         scenario(lead_brakes=[LeadBrake(time_s=5, decel_mps2=3), LeadBrake(time_s=2, decel_mps2=3)])
 
@@ -89,3 +94,35 @@ def test_the_filter_stops_the_truck_behind_a_lead_braking_at_the_limit(truck_fmu
         assert np.any(lead[k:] == 0.0) and time[-1] > t_brake + 30.0  # to a stop, inside the window
         assert r.metrics["collisions"] == 0, (driver, decel, t_brake)
         assert r.metrics["z_min"] >= Z0 - 0.05, (driver, decel, t_brake, r.metrics["z_min"])
+
+
+def test_triggered_events_fire_once_where_they_say(truck_fmu, paper_params):
+    """A headway-triggered emergency stop fires at the first step the truck follows that close; a cut-in
+    moves the lead to its gap without changing its speed; stop-and-go waves slow the lead down."""
+    from ecoassist.scenario import CutIn, StopAndGo
+
+    spec = VehicleSpec.from_parameters(paper_params)
+    cfg = load_experiment("pipelines/configs/paper.yaml")
+    brake = LeadBrake(time_s=30.0, decel_mps2=6.0, headway_s=2.5, hold_s=2.0)
+    with FmuPlant(truck_fmu) as plant:
+        world = CarFollowingWorld(plant, spec, cfg.reward, make_filter(cfg.ecbf, spec, cfg.plant.step_s))
+        sc = scenario("conscientious", cycle="artemis_urban", initial_gap_m=20.0, lead_brakes=(brake,),
+                      cut_ins=(CutIn(time_s=100.0, gap_m=8.0),), stop_and_go=(StopAndGo(time_s=200, period_s=20,
+                                                                                        depth=0.8, waves=2),),
+                      end_s=300.0)
+        r = run_episode(world, BaselineController(spec, 2.0), sc)
+    kinds = [e["event"] for e in r.events]
+    assert kinds.count("lead_brake") == 1 and kinds.count("cut_in") == 1
+    ev = r.events[kinds.index("lead_brake")]
+    tr = r.trace
+    k = int(np.argmin(np.abs(tr["time_s"] - ev["time_s"])))
+    assert ev["time_s"] >= 30.0 and ev["gap_m"] / ev["speed_mps"] <= 2.5
+    before = ((tr["time_s"] >= 30.0) & (tr["time_s"] < ev["time_s"] - 1e-9) & (tr["lead_speed"] > 5.0)
+              & (tr["speed"] > 0.1))
+    assert not np.any(tr["gap"][before] / tr["speed"][before] <= 2.5)  # it fired at the first such step
+    assert np.min(np.diff(tr["lead_speed"][k:k + 20])) == pytest.approx(-0.6, abs=1e-9)
+    c = r.events[kinds.index("cut_in")]
+    j = int(np.argmin(np.abs(tr["time_s"] - c["time_s"])))
+    assert c["time_s"] == pytest.approx(100.0) and c["gap_before_m"] > 8.0
+    assert tr["gap"][j] == pytest.approx(8.0, abs=0.5) and abs(tr["lead_speed"][j] - tr["lead_speed"][j - 1]) < 0.5
+    assert r.metrics["collisions"] == 0
