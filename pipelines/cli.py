@@ -99,7 +99,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
     run_dir = Path(args.run)
     with _locked(args, run_dir):
-        records = evaluate(cfg, run_dir, campaign, workers=args.workers)
+        records = evaluate(cfg, run_dir, campaign, workers=args.workers, only=args.only)
         status = campaign_status(run_dir, campaign)
     print(f"{len(records)} episodes evaluated now; {status.total - status.failed - status.missing} of {status.total} "
           f"done; results in {run_dir / 'eval'}")
@@ -225,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
     p.add_argument("--campaign", help="campaign YAML (default: the config's campaign section)")
     p.add_argument("--workers", type=int, help="worker processes (default: the campaign's)")
+    p.add_argument("--only", nargs="+", metavar="KEY", help="replay just these episodes (their record's key), "
+                   "with traces")
     _plant_options(p)
     p.set_defaults(handler=_cmd_evaluate)
 

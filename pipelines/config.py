@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
@@ -120,6 +120,61 @@ class CampaignDriver(_Strict):
     initial_gap_m: float = Field(gt=0, le=2000)
 
 
+Range = tuple[float, float]
+
+
+def _ordered(obj: _Strict, names: tuple[str, ...]) -> None:
+    for name in names:
+        lo, hi = getattr(obj, name)
+        if lo > hi:
+            raise ValueError(f"{name}: lower bound {lo} above upper bound {hi}")
+
+
+class LeadEventMix(_Strict):
+    """What may happen to the lead in a randomized scenario, each with its probability."""
+
+    emergency_brake: float = Field(0.5, ge=0, le=1, description="probability of an emergency stop of the lead")
+    brake_decel_mps2: Range = Field((2.0, 8.0), description="its deceleration, uniform [m/s²]")
+    brake_at_closest: float = Field(0.5, ge=0, le=1, description="share of the stops triggered where the truck "
+                                    "follows closest (time headway below headway_s) instead of at a random time")
+    headway_s: Range = (0.8, 2.0)
+    cut_in: float = Field(0.15, ge=0, le=1, description="probability of a vehicle cutting in")
+    cut_in_gap_m: Range = (5.0, 30.0)
+    stop_and_go: float = Field(0.15, ge=0, le=1, description="probability of stop-and-go waves")
+    wave_period_s: Range = (10.0, 40.0)
+    wave_depth: Range = (0.3, 1.0)
+
+    @model_validator(mode="after")
+    def _ranges(self) -> LeadEventMix:
+        _ordered(self, ("brake_decel_mps2", "headway_s", "cut_in_gap_m", "wave_period_s", "wave_depth"))
+        return self
+
+
+class RandomizedCampaign(_Strict):
+    """Scenarios sampled from distributions instead of a grid (pipelines/campaign.py): each one a
+    window of a campaign cycle, starting at a standstill, driven by every campaign controller (the RL
+    ones with the seeds in turn). Every episode's sampled parameters are in its record."""
+
+    scenarios: int = Field(ge=1, le=1_000_000)
+    seed: int = Field(0, ge=0)
+    window_s: float | None = Field(60.0, gt=5, description="episode length; None: from the start to the cycle's end")
+    mass_kg: Range = (5000.0, 10000.0)
+    grade_rad: Range = (-0.06, 0.06)
+    initial_gap_m: Range = (5.0, 80.0)
+    drivers: tuple[str, ...] = Field(("conscientious", "distracted"), min_length=1)
+    tau_s: Range = (1.0, 2.5)
+    a_max_mps2: Range = (0.8, 1.5)
+    lead_noise_mps: Range = (0.0, 1.0)
+    events: LeadEventMix = LeadEventMix()
+    unfiltered_share: float = Field(0.0, ge=0, le=1, description="share of the scenarios also driven without the "
+                                    "filter (baseline_ecbf -> baseline_dwell, rl_ecbf -> rl), to show what it prevents")
+
+    @model_validator(mode="after")
+    def _ranges(self) -> RandomizedCampaign:
+        _ordered(self, ("mass_kg", "grade_rad", "initial_gap_m", "tau_s", "a_max_mps2", "lead_noise_mps"))
+        return self
+
+
 class CampaignSection(_Strict):
     cycles: list[str] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
     masses_kg: list[float] = Field(default_factory=lambda: [7500.0], min_length=1)
@@ -143,6 +198,11 @@ class CampaignSection(_Strict):
         "default max(2 s, 2 x shift time). baseline_tuned_ecbf's dwell is chosen on the validation episodes instead"
     )
     workers: int = Field(2, ge=1, le=64)
+    randomized: RandomizedCampaign | None = Field(None, description="sampled scenarios instead of the grid of "
+                                                  "cycles x masses x grades x drivers")
+    traces: Literal["all", "failures"] = Field("all", description="write every episode's trace, or only those that "
+                                               "collide, brake infeasibly or fail (any one is re-created by "
+                                               "`evaluate --only KEY`)")
 
 
 def _resolve_cycles(campaign: CampaignSection, path: Path) -> CampaignSection:

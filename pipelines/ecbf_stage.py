@@ -39,7 +39,7 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     b2b = back_to_back(spec, n_states, **filter_options(e, spec, cfg.plant.step_s))
     x = reference_states(spec, n_states, 1)
     # the hand derivation is the paper's single ECBF row: compare the generated C of that design
-    single = make_filter(e.model_copy(update={"braking_row": False, "stopping_row": False}), spec)
+    single = make_filter(e.model_copy(update={"braking_row": False, "stopping_row": False}), spec, cfg.plant.step_s)
     c_torque = single.evaluate_inputs(x)[:, 0]
     hand = hand_derivation(x, spec, e.gains, e.z0_m, margin)
     err_hand = float(np.max(np.abs(c_torque - hand) / np.maximum(np.abs(hand), 1.0)))

@@ -12,6 +12,7 @@ was running, recorded as failed; workers die with their parent and leave no temp
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import shutil
@@ -19,17 +20,17 @@ import signal
 import tempfile
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from tqdm import tqdm
 
 from ecoassist.errors import ConfigError
 from pipelines import episode_log
-from pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand
+from pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
 from pipelines.config import CampaignSection, ExperimentConfig
 from pipelines.workers import CTX, init_worker_process
 
@@ -79,7 +80,7 @@ def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s:
     plant = setup.open(instance_name=f"eval-{os.getpid()}")
     _WORKER.update(cfg=cfg, setup=setup, plant=plant, run_dir=Path(run_dir), policies={},
                    campaign=CampaignSection.model_validate_json(campaign_json), tuned_dwell_s=tuned_dwell_s,
-                   filter=make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec))
+                   filter=make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec, setup.step_s))
 
 
 def _baseline_dwell(controller: str) -> float | None:
@@ -119,15 +120,21 @@ def _controller(ep: EpisodeSpec):
 
 
 
+def noteworthy(metrics: dict, z0_m: float, tol_m: float = 0.1) -> bool:
+    """An episode whose trace is kept even when a campaign keeps only failures: a collision, a step
+    where the filter could not meet its rows, or a gap below the barrier's z0 by more than tol_m."""
+    return bool(metrics.get("collisions") or metrics.get("infeasible_steps")
+                or metrics.get("z_min", math.inf) < z0_m - tol_m)
+
+
 def run_one(ep: EpisodeSpec) -> dict:
     """The episode's record; what the episode raises is recorded in it, but a trace that cannot be
     written (a full disk) stops the campaign: that is the run directory's fault, not the episode's."""
     from ecoassist.episode import run_episode
-    from ecoassist.scenario import scenario
     from ecoassist.world import CarFollowingWorld
 
     t0 = time.perf_counter()
-    rec = {"key": ep.key, **asdict(ep), "status": "ok", "error": None, "metrics": None, "trace": None}
+    rec = {"key": ep.key, **ep.record(), "status": "ok", "error": None, "metrics": None, "trace": None}
     result = None
     try:
         cfg = _WORKER["cfg"]
@@ -135,15 +142,15 @@ def run_one(ep: EpisodeSpec) -> dict:
         rec["dwell_s"] = _baseline_dwell(ep.controller)
         world = CarFollowingWorld(_WORKER["plant"], _WORKER["setup"].spec, cfg.reward,
                                   _WORKER["filter"] if filtered else None)
-        sc = scenario(ep.driver, cycle=ep.cycle, step_s=cfg.plant.step_s, mass_kg=ep.mass_kg, grade_rad=ep.grade_rad,
-                      initial_gap_m=ep.initial_gap_m, seed=ep.seed)
-        result = run_episode(world, ctl, sc)
+        result = run_episode(world, ctl, scenario_of(ep, cfg.plant.step_s))
     except Exception as exc:  # recorded, not lost: the campaign goes on
         rec.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
     if result is not None:
-        trace_rel = f"traces/{ep.key}.csv"
-        result.write_trace(_WORKER["run_dir"] / "eval" / trace_rel)
-        rec.update(metrics=result.metrics, trace=trace_rel)
+        rec.update(metrics=result.metrics, events=result.events)
+        if _WORKER["campaign"].traces == "all" or noteworthy(result.metrics, _WORKER["cfg"].ecbf.z0_m):
+            trace_rel = f"traces/{ep.key}.csv"
+            result.write_trace(_WORKER["run_dir"] / "eval" / trace_rel)
+            rec["trace"] = trace_rel
     rec["wall_s"] = time.perf_counter() - t0
     return rec
 
@@ -166,7 +173,7 @@ def _crash_record(ep: EpisodeSpec, exitcode: int | None, wall_s: float) -> dict:
             f"exit code {exitcode}"
     except ValueError:
         how = f"signal {-exitcode}"
-    return {"key": ep.key, **asdict(ep), "status": "error", "metrics": None, "trace": None, "wall_s": wall_s,
+    return {"key": ep.key, **ep.record(), "status": "error", "metrics": None, "trace": None, "wall_s": wall_s,
             "error": f"WorkerDied: the evaluation worker died ({how}) while running this episode (a crash in the "
                      "FMU?); rerun to retry it"}
 
@@ -237,18 +244,28 @@ def _run_pool(todo: list[EpisodeSpec], n_workers: int, init_args: tuple, finish:
 
 
 def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | None = None,
-             workers: int | None = None, progress: bool = True) -> list[dict]:
-    """Run the campaign's episodes that are not done yet; returns their records."""
+             workers: int | None = None, progress: bool = True, only: Sequence[str] | None = None) -> list[dict]:
+    """Run the campaign's episodes that are not done yet; returns their records. `only`: just these
+    episodes (by key), driven again whether done or not, with their traces (a replay)."""
     from pipelines.setup import plant_setup, with_tuned_baseline
 
     campaign = campaign or cfg.campaign
     run_dir = Path(run_dir)
     episodes = check_campaign(campaign)
+    if only:
+        by_key = {e.key: e for e in episodes}
+        unknown = [k for k in only if k not in by_key]
+        if unknown:
+            close = difflib.get_close_matches(unknown[0], list(by_key), n=1)
+            raise ConfigError(f"--only {unknown[0]}: no such episode in the campaign"
+                              + (f" (did you mean {close[0]}?)" if close else ""))
+        episodes = [by_key[k] for k in dict.fromkeys(only)]
+        campaign = campaign.model_copy(update={"traces": "all"})
     setup = plant_setup(cfg)
     setup.open(instance_name=f"eval-{os.getpid()}").close()  # as a worker opens it: a bad FMU or map fails here
     jsonl = log_path(run_dir)
     records, torn = episode_log.read_log(jsonl)
-    done = {k for k, r in records.items() if r.get("status") == "ok"}
+    done = {k for k, r in records.items() if r.get("status") == "ok" and not only}
     missing = sorted({str(policy_path(run_dir, e.seed)) for e in episodes if e.controller in RL_CONTROLLERS
                       and e.key not in done and not policy_path(run_dir, e.seed).exists()})
     if missing:

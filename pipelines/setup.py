@@ -71,7 +71,7 @@ def filter_options(ecbf: EcbfSection, spec: VehicleSpec, step_s: float) -> dict:
     }
 
 
-def make_filter(ecbf: EcbfSection, spec: VehicleSpec, step_s: float = 0.1):
+def make_filter(ecbf: EcbfSection, spec: VehicleSpec, step_s: float):
     if not ecbf.enabled:
         return None
     from ecoassist.safety import EcbfFilter

@@ -172,7 +172,7 @@ class Validator:
         from pipelines.validation import validation_scenarios
 
         self.cfg, self.setup, self.plant, self.path, self.before_keep = cfg, setup, plant, policy_path, before_keep
-        self.filter = make_filter(cfg.ecbf, setup.spec)
+        self.filter = make_filter(cfg.ecbf, setup.spec, setup.step_s)
         self.scenarios = validation_scenarios(cfg)
         self.best = -math.inf
         self.history: list[dict] = []
@@ -311,7 +311,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
     agent_cfg = MPOConfig(**{**cfg.agent, "seed": seed})
     with ExitStack() as stack:
         plant = stack.enter_context(setup.open(instance_name=f"train-seed{seed}"))
-        env = make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec))
+        env = make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec, setup.step_s))
         env.reset(seed=0)  # the training cycle, drivers and randomization, checked now
         state = training = None
         if resume and ckpt.exists():
@@ -336,7 +336,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         # -- the run directory, from here on
         tuned = with_tuned_baseline(cfg, setup, run_dir)  # the dwell sweep, if the run has none yet
         if tuned is not cfg:
-            cfg, env = tuned, make_env(tuned, plant, setup.spec, make_filter(tuned.ecbf, setup.spec))
+            cfg, env = tuned, make_env(tuned, plant, setup.spec, make_filter(tuned.ecbf, setup.spec, setup.step_s))
             if validator is not None:
                 validator.cfg = cfg
         config_text = dump_config(cfg)

@@ -53,7 +53,7 @@ def dwell_sweep(cfg: ExperimentConfig, setup: PlantSetup, dwells: Sequence[float
     if not dwells:
         raise ConfigError("the dwell sweep needs at least one dwell")
     scenarios = validation_scenarios(cfg)
-    safety_filter = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec)
+    safety_filter = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec, setup.step_s)
     plant = setup.open(instance_name="tune-baseline")
     rows = []
     try:

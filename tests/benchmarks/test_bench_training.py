@@ -44,7 +44,7 @@ def test_bench_training_updates_per_second():
         cfg = load_experiment("pipelines/configs/paper.yaml")
         setup = plant_setup(cfg)
         with setup.open() as plant:
-            env = make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec))
+            env = make_env(cfg, plant, setup.spec, make_filter(cfg.ecbf, setup.spec, setup.step_s))
             old, new = _filled(env, OLD_PAPER_AGENT), _filled(env, cfg.agent)
             eager = _filled(env, {**cfg.agent, "compile": False})
             t_old = t_new = t_eager = float("inf")

@@ -20,7 +20,7 @@ def _run(truck_fmu, paper_params, ecbf: EcbfSection, episode: int) -> tuple[bool
     cfg = cfg.model_copy(update={"training": cfg.training.model_copy(update={"agent_period": 5, "policy": plain})})
     spec = VehicleSpec.from_parameters(paper_params)
     with FmuPlant(truck_fmu) as plant:
-        env = make_env(cfg, plant, spec, make_filter(ecbf, spec))
+        env = make_env(cfg, plant, spec, make_filter(ecbf, spec, cfg.plant.step_s))
         env.reset(seed=episode)
         rng = np.random.default_rng(1)
         z_min = np.inf
