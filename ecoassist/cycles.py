@@ -3,21 +3,27 @@
 A cycle file is CSV with time in seconds in the first column and speed in the second, after any
 number of header lines. The speed unit comes from the header (`kmh`, `km/h`, `mph`, `mps`, `m/s`)
 or from the `unit` argument; a UTF-8 byte-order mark and CRLF line ends are accepted. A column whose
-header says `grade` is read as road grade (fraction). Anything else that does not parse is an
-error naming the file and the line.
+header says `grade` is read as road grade (fraction). Anything else (a cell that is not a finite
+number, a short or ragged row, time that does not increase, a negative speed, an unknown or
+ambiguous unit, a binary file) is an error naming the file and the line.
 """
 
 from __future__ import annotations
 
 import csv
+import difflib
 import io
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
+from pydantic import AfterValidator
 
 from ecoassist.errors import ConfigError
+from models.config_file import read_text
 from models.parameters import DATA_DIR
 
 CYCLES_DIR = DATA_DIR / "cycles"
@@ -69,65 +75,109 @@ def cycle_path(name_or_path: str | Path) -> Path:
         return CYCLES_DIR / NAMED_CYCLES[key]
     path = Path(name_or_path)
     if not path.exists() and not path.suffix:
-        raise ConfigError(f"unknown drive cycle {key!r}; named cycles: {', '.join(NAMED_CYCLES)} (or a CSV path)")
+        close = difflib.get_close_matches(key, NAMED_CYCLES, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise ConfigError(f"unknown drive cycle {key!r}; {hint}named cycles: {', '.join(NAMED_CYCLES)} (or a CSV path)")
     return path
 
 
-def _detect_unit(header: str) -> str | None:
-    for pattern, unit in _UNIT_PATTERNS:
-        if pattern.search(header):
-            return unit
+def _detect_unit(header_lines: list[list[str]], path: Path) -> str | None:
+    """The speed unit: from the speed column's own header if it names one, else from the whole
+    header, which must then name exactly one."""
+    names = header_lines[-1] if header_lines else []
+    for text in ((names[1],) if len(names) > 1 else ()) + (" ".join(" ".join(h) for h in header_lines),):
+        found = {unit for pattern, unit in _UNIT_PATTERNS if pattern.search(text)}
+        if len(found) > 1:
+            raise ConfigError(f"{path}: the header names several speed units ({', '.join(sorted(found))}); "
+                              "name one, or pass unit=")
+        if found:
+            return found.pop()
     return None
+
+
+def _number(cell: str, path: Path, line: int, column: int) -> float:
+    try:
+        x = float(cell)
+    except ValueError:
+        raise ConfigError(f"{path}: line {line}, column {column}: {cell!r} is not a number") from None
+    if not math.isfinite(x):
+        raise ConfigError(f"{path}: line {line}, column {column}: {cell!r} is not a finite number")
+    return x
+
+
+def _rows(text: str, path: Path) -> tuple[list[list[str]], list[int], list[list[float]]]:
+    """(header rows, line numbers of the data rows, data rows). Header rows are the rows before the
+    first whose first cell is a number; every data row has as many cells as the first."""
+    header: list[list[str]] = []
+    lines: list[int] = []
+    data: list[list[float]] = []
+    reader = csv.reader(io.StringIO(text))
+    try:
+        for row in reader:
+            cells = [c.strip() for c in row]
+            while cells and not cells[-1]:
+                cells.pop()
+            if not cells:
+                continue
+            line = reader.line_num
+            if not data:
+                try:
+                    float(cells[0])
+                except ValueError:
+                    header.append(cells)
+                    continue
+            if len(cells) < 2:
+                raise ConfigError(f"{path}: line {line}: expected time and speed, got {len(cells)} column")
+            if data and len(cells) != len(data[0]):
+                raise ConfigError(f"{path}: line {line}: {len(cells)} columns, the first data row (line {lines[0]}) "
+                                  f"has {len(data[0])}")
+            data.append([_number(c, path, line, k) for k, c in enumerate(cells, start=1)])
+            lines.append(line)
+    except csv.Error as exc:
+        raise ConfigError(f"{path}: line {reader.line_num}: not CSV: {exc}") from None
+    return header, lines, data
 
 
 def load_cycle(name_or_path: str | Path, unit: str | None = None) -> DriveCycle:
     """Load a named cycle (see NAMED_CYCLES) or a CSV file; speed in m/s."""
     path = cycle_path(name_or_path)
-    if not path.exists():
-        raise ConfigError(f"{path}: drive cycle file not found")
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a UTF-8 text file") from None
-    rows = list(csv.reader(io.StringIO(text)))
-    header_lines: list[list[str]] = []
-    data: list[list[float]] = []
-    for lineno, row in enumerate(rows, start=1):
-        cells = [c.strip() for c in row]
-        if not any(cells):
-            continue
-        try:
-            values = [float(c) for c in cells if c != ""]
-        except ValueError:
-            if data:
-                raise ConfigError(f"{path}:{lineno}: not numeric after data started: {row}") from None
-            header_lines.append(cells)
-            continue
-        if len(values) < 2:
-            raise ConfigError(f"{path}:{lineno}: expected time and speed, got {row}")
-        data.append(values)
+    header_lines, lines, data = _rows(read_text(path, "drive cycle", ConfigError), path)
     if len(data) < 2:
-        raise ConfigError(f"{path}: fewer than two data rows")
-    header = " ".join(" ".join(h) for h in header_lines)
-    unit = unit or _detect_unit(header)
+        raise ConfigError(f"{path}: {len(data)} data row(s); a drive cycle needs at least two (time s, speed)")
+    unit = unit or _detect_unit(header_lines, path)
     if unit not in _TO_MPS:
+        header = " ".join(" ".join(h) for h in header_lines)
         raise ConfigError(
-            f"{path}: cannot tell the speed unit from the header {header!r}; pass unit= one of {sorted(_TO_MPS)}"
+            f"{path}: cannot tell the speed unit from the header {header!r}; name it there (e.g. speed_kmh) or "
+            f"pass unit= one of {sorted(_TO_MPS)}"
         )
-    width = min(len(r) for r in data)
-    arr = np.array([r[:width] for r in data])
+    arr = np.array(data)
     t, v = arr[:, 0], arr[:, 1] * _TO_MPS[unit]
-    if not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{path}: non-finite values")
-    if np.any(np.diff(t) <= 0):
-        bad = int(np.argmax(np.diff(t) <= 0))
-        raise ConfigError(f"{path}: time is not strictly increasing at data row {bad + 2}")
-    if np.any(v < 0) or np.any(v > MAX_SPEED_MPS):
-        raise ConfigError(f"{path}: speeds must lie in [0, {MAX_SPEED_MPS}] m/s after conversion from {unit}")
+    for k in range(1, len(t)):
+        if t[k] <= t[k - 1]:
+            what = "repeats" if t[k] == t[k - 1] else "is before"
+            raise ConfigError(f"{path}: line {lines[k]}: time {t[k]:g} s {what} the previous row's {t[k - 1]:g} s; "
+                              "time must increase strictly")
+    bad = np.flatnonzero((v < 0) | (v > MAX_SPEED_MPS))
+    if bad.size:
+        k = int(bad[0])
+        raise ConfigError(f"{path}: line {lines[k]}: speed {arr[k, 1]:g} {unit} is outside [0, {MAX_SPEED_MPS:g}] m/s")
     grade = None
     names = header_lines[-1] if header_lines else []
-    for k, h in enumerate(names[:width]):
+    for k, h in enumerate(names[: arr.shape[1]]):
         if k >= 2 and "grade" in h.lower():
             grade = arr[:, k]
     name = next((n for n, f in NAMED_CYCLES.items() if f == path.name), path.stem)
     return DriveCycle(name=name, time_s=t - t[0], speed_mps=v, source=str(path), grade=grade)
+
+
+def _loadable(name_or_path: str) -> str:
+    try:
+        load_cycle(name_or_path)
+    except ConfigError as exc:
+        raise ValueError(str(exc)) from None
+    return name_or_path
+
+
+CycleName = Annotated[str, AfterValidator(_loadable)]
+"""A config's cycle: a named cycle or a CSV path, refused at load if unknown or malformed."""

@@ -29,7 +29,7 @@ MAX_DEMANDED_DECEL_MPS2 = 10.0
 
 
 class DriverParams(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     a_max_mps2: float = Field(1.0, gt=0, le=5, description="maximum acceleration a_max")
     b_mps2: float = Field(1.5, gt=0, le=10, description="comfortable deceleration b")

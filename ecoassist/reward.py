@@ -24,7 +24,8 @@ from scipy.optimize import least_squares
 
 
 class RewardConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # a weight or normalizer of inf or NaN would make every reward inf or NaN: refused where it is written
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     w_a: float = Field(0.65, ge=0)
     w_f: float = Field(0.2, ge=0)

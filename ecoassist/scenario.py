@@ -10,28 +10,36 @@ reaches the driver, the agent or the filter.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ecoassist.cycles import load_cycle
-from ecoassist.driver import DriverParams, driver_preset
+from ecoassist.driver import DriverName, DriverParams, driver_preset
 from ecoassist.errors import ConfigError
-from models.parameters import format_validation_error
+from models.config_file import load_model, validate
+
+# The ranges a scenario accepts, shared by every config that names scenario values (training
+# randomization, validation, campaigns), so that a value out of range is refused where it is written.
+MassKg = Annotated[float, Field(ge=1000, le=60000)]
+GradeRad = Annotated[float, Field(ge=-0.15, le=0.15)]
+GapM = Annotated[float, Field(gt=0, le=2000)]
+
+__all__ = ["DriverName", "GapM", "GradeRad", "MassKg"]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class ScenarioConfig(_Strict):
     cycle: str = Field("artemis_urban", description="lead vehicle's drive cycle (name or CSV path)")
     step_s: float = Field(0.1, gt=0, le=1.0, description="plant step")
-    initial_gap_m: float = Field(20.0, gt=0, le=2000, description="gap to the lead at t = 0")
+    initial_gap_m: GapM = Field(20.0, description="gap to the lead at t = 0")
     radar_range_m: float = Field(350.0, gt=0, le=1000)
-    mass_kg: float = Field(7500.0, ge=1000, le=60000)
-    grade_rad: float = Field(0.0, ge=-0.15, le=0.15, description="constant road grade")
+    mass_kg: MassKg = 7500.0
+    grade_rad: GradeRad = Field(0.0, description="constant road grade")
     grade_profile: list[tuple[float, float]] | None = Field(
         None, description="(distance m, grade rad) points, linearly interpolated; overrides grade_rad"
     )
@@ -65,33 +73,30 @@ class ScenarioConfig(_Strict):
 
 def scenario(driver: str = "conscientious", **kwargs) -> ScenarioConfig:
     """A scenario with a driver preset (conscientious, distracted) and overrides."""
-    try:
-        return ScenarioConfig(driver=driver_preset(driver), driver_name=driver, **kwargs)
-    except ValidationError as exc:
-        raise ConfigError(f"scenario: {format_validation_error(exc)}") from None
+    return validate(ScenarioConfig, {"driver": driver_preset(driver), "driver_name": driver, **kwargs}, "scenario",
+                    ConfigError)
 
 
 def load_scenario(path) -> ScenarioConfig:
-    try:
-        raw = yaml.safe_load(open(path))
-        return ScenarioConfig.model_validate(raw)
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+    return load_model(ScenarioConfig, path, "scenario", ConfigError)
+
+
+_Noise = Annotated[float, Field(ge=0, le=5)]  # ScenarioConfig.lead_noise_mps
+_DriverTime = Annotated[float, Field(gt=0, le=5)]  # DriverParams.tau_s
+_DriverAccel = Annotated[float, Field(gt=0, le=5)]  # DriverParams.a_max_mps2
 
 
 class Randomization(_Strict):
     """Training randomization (paper section 4), sampled per episode from a seeded generator."""
 
-    mass_kg: tuple[float, float] = (5000.0, 10000.0)
-    initial_gap_m: tuple[float, float] = (10.0, 350.0)
-    grade_rad: tuple[float, float] = (-0.03, 0.03)
+    mass_kg: tuple[MassKg, MassKg] = (5000.0, 10000.0)
+    initial_gap_m: tuple[GapM, GapM] = (10.0, 350.0)
+    grade_rad: tuple[GradeRad, GradeRad] = (-0.03, 0.03)
     grade_profile_probability: float = Field(0.5, ge=0, le=1)
-    lead_noise_mps: tuple[float, float] = (0.0, 1.5)
-    drivers: tuple[str, ...] = ("conscientious", "distracted")
-    tau_s: tuple[float, float] = (1.0, 2.5)
-    a_max_mps2: tuple[float, float] = (0.8, 1.5)
+    lead_noise_mps: tuple[_Noise, _Noise] = (0.0, 1.5)
+    drivers: tuple[DriverName, ...] = Field(("conscientious", "distracted"), min_length=1)
+    tau_s: tuple[_DriverTime, _DriverTime] = (1.0, 2.5)
+    a_max_mps2: tuple[_DriverAccel, _DriverAccel] = (0.8, 1.5)
 
     @model_validator(mode="after")
     def _ranges(self) -> Randomization:

@@ -26,17 +26,17 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_json_atomic, write_text_atomic
 from ecoassist.vehicle import Grid1D, Grid2D, VehicleSpec
+from models.config_file import load_model
 from models.engine import RPM_TO_RADPS
-from models.parameters import format_validation_error
 
 
 class VehicleSpecFile(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     name: str
     mass_kg: float = Field(gt=0)
@@ -87,19 +87,11 @@ def _grid(maps: dict, key: str, path: Path) -> np.ndarray:
 
 def load_vehicle_spec(path: str | Path) -> VehicleSpec:
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"{path}: vehicle spec not found")
-    try:
-        raw = yaml.safe_load(path.read_text())
-        f = VehicleSpecFile.model_validate(raw)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+    f = load_model(VehicleSpecFile, path, "vehicle spec", ConfigError)
     maps_path = (path.parent / f.engine_maps).resolve()
     try:
         maps = json.loads(maps_path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not JSON, or not UTF-8
         raise ConfigError(f"{path}: engine maps {maps_path}: {exc}") from None
     speed = _grid(maps, "speed_radps", maps_path)
     torque = _grid(maps, "torque_nm", maps_path)

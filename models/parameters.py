@@ -12,8 +12,9 @@ import json
 from pathlib import Path
 from typing import Annotated
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from models.config_file import load_model
 
 MODELS_DIR = Path(__file__).resolve().parent
 DATA_DIR = MODELS_DIR / "data"
@@ -27,7 +28,7 @@ class ParameterError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class VehicleParams(_Strict):
@@ -136,31 +137,8 @@ def load_parameters(name_or_path: str | Path = "paper") -> TruckParameters:
             raise ParameterError(
                 f"unknown parameter set {name_or_path!r}; available: {', '.join(available_parameter_sets())}"
             )
-    if not path.exists():
-        raise ParameterError(f"{path}: parameter file not found")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(raw, dict):
-        raise ParameterError(f"{path}: expected a mapping at the top level")
-    try:
-        params = TruckParameters.model_validate(raw)
-    except ValidationError as exc:
-        raise ParameterError(f"{path}: {format_validation_error(exc)}") from None
+    params = load_model(TruckParameters, path, "parameter", ParameterError)
     for rel in (params.engine.full_load_csv, params.engine.fuel_map_csv):
         if not params.data_path(rel).exists():
             raise ParameterError(f"{path}: engine data file {rel!r} not found under {DATA_DIR}")
     return params
-
-
-def format_validation_error(exc: ValidationError) -> str:
-    """One line per problem, each naming its key path (e.g. `vehicle.mass_kg`)."""
-    parts = []
-    for err in exc.errors():
-        key = ".".join(str(p) for p in err["loc"]) or "<root>"
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        parts.append(f"{key}: {msg}")
-    return "; ".join(parts)

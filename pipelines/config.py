@@ -7,25 +7,39 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
 
+from ecoassist.cycles import CycleName
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
-from ecoassist.scenario import Randomization
-from models.parameters import format_validation_error
+from ecoassist.scenario import DriverName, GapM, GradeRad, MassKg, Randomization
+from models.config_file import load_yaml_mapping, validate, validated_as
+from models.parameters import load_parameters
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _parameter_set(name_or_path: str) -> str:
+    load_parameters(name_or_path)  # a ParameterError is a ValueError: reported under the key
+    return name_or_path
+
+
+def _mpo_config() -> type[BaseModel]:
+    from ecoassist.agents.mpo.config import MPOConfig  # imports torch (the package's agent): only when needed
+
+    return MPOConfig
 
 
 class PlantSection(_Strict):
-    params: str = Field("paper", description="parameter set of the built-in truck (name or YAML)")
+    params: Annotated[str, AfterValidator(_parameter_set)] = Field(
+        "paper", description="parameter set of the built-in truck (name or YAML)")
     fmu: str | None = Field(None, description="a foreign FMU instead of the built-in truck")
     map: str | None = Field(None, description="signal map of the foreign FMU")
     vehicle: str | None = Field(None, description="vehicle spec (nominal model) of the foreign FMU")
@@ -63,9 +77,10 @@ class ValidationSection(_Strict):
     """Model selection and baseline tuning: randomized episodes of the training cycle (never an
     evaluation cycle), one per mass, drawn from the training randomization with their own seed."""
 
-    masses_kg: list[float] = Field(default_factory=lambda: [5000.0, 7500.0, 10000.0], min_length=1)
+    masses_kg: list[MassKg] = Field(default_factory=lambda: [5000.0, 7500.0, 10000.0], min_length=1)
     seed: int = Field(1_000_003, ge=0, description="scenario stream of the validation episodes (not a training seed)")
-    driver: str | None = Field("conscientious", description="driver of every validation episode; None: randomized")
+    driver: DriverName | None = Field("conscientious",
+                                      description="driver of every validation episode; None: randomized")
 
 
 class PolicySection(_Strict):
@@ -93,13 +108,13 @@ class PolicySection(_Strict):
 
 
 class TrainingSection(_Strict):
-    cycle: str = "ftp75"
+    cycle: CycleName = "ftp75"
     total_steps: int = Field(200_000, ge=1, description="agent steps")
     agent_period: int = Field(1, ge=1, le=100, description="plant steps per agent action")
     seed: int = 0
     checkpoint_every: int = Field(20_000, ge=1)
     randomization: Randomization = Randomization()
-    initial_gap_m: float = Field(20.0, gt=0)
+    initial_gap_m: GapM = 20.0
     warm_start: WarmStartSection = WarmStartSection()
     validate_every: int = Field(0, ge=0, description="episodes between validations; the best policy is kept (0: last)")
     validation: ValidationSection = ValidationSection()
@@ -107,14 +122,14 @@ class TrainingSection(_Strict):
 
 
 class CampaignDriver(_Strict):
-    name: str
-    initial_gap_m: float = Field(gt=0, le=2000)
+    name: DriverName
+    initial_gap_m: GapM
 
 
 class CampaignSection(_Strict):
-    cycles: list[str] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
-    masses_kg: list[float] = Field(default_factory=lambda: [7500.0], min_length=1)
-    grades_rad: list[float] = Field(default_factory=lambda: [0.0], min_length=1)
+    cycles: list[CycleName] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
+    masses_kg: list[MassKg] = Field(default_factory=lambda: [7500.0], min_length=1)
+    grades_rad: list[GradeRad] = Field(default_factory=lambda: [0.0], min_length=1)
     drivers: list[CampaignDriver] = Field(
         default_factory=lambda: [
             CampaignDriver(name="conscientious", initial_gap_m=20.0),
@@ -142,7 +157,8 @@ class ExperimentConfig(_Strict):
     plant: PlantSection = PlantSection()
     reward: RewardConfig = RewardConfig()
     ecbf: EcbfSection = EcbfSection()
-    agent: dict[str, Any] = Field(default_factory=dict, description="MPO hyperparameters (MPOConfig fields)")
+    agent: Annotated[dict[str, Any], validated_as(_mpo_config)] = Field(
+        default_factory=dict, description="MPO hyperparameters (MPOConfig fields)")
     training: TrainingSection = TrainingSection()
     campaign: CampaignSection = CampaignSection()
 
@@ -150,40 +166,19 @@ class ExperimentConfig(_Strict):
         return hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()
 
 
-def _load_yaml(path: Path, what: str) -> dict:
-    if not path.exists():
-        raise ConfigError(f"{path}: {what} file not found")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level")
-    return raw
-
-
 def load_experiment(path: str | Path) -> ExperimentConfig:
     path = Path(path)
     if not path.suffix and not path.exists():
         path = CONFIG_DIR / f"{path}.yaml"
-    raw = _load_yaml(path, "config")
-    try:
-        return ExperimentConfig.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+    return validate(ExperimentConfig, load_yaml_mapping(path, "config", ConfigError), path, ConfigError)
 
 
 def load_campaign(path: str | Path) -> CampaignSection:
     path = Path(path)
-    raw = _load_yaml(path, "campaign")
+    raw = load_yaml_mapping(path, "campaign", ConfigError)
     if not raw:
         raise ConfigError(f"{path}: empty campaign")
-    try:
-        return CampaignSection.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
+    return validate(CampaignSection, raw, path, ConfigError)
 
 
 def dump_config(cfg: ExperimentConfig) -> str:

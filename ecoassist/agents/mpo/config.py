@@ -29,7 +29,7 @@ PAPER_LR = 1e-5
 
 
 class MPOConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     # Optimisation
     actor_lr: float = Field(3e-4, gt=0, lt=1, description="Adam lr of the policy (paper: 1e-5)")
