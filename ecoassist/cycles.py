@@ -127,7 +127,7 @@ def _rows(text: str, path: Path) -> tuple[list[list[str]], list[int], list[list[
                     header.append(cells)
                     continue
             if len(cells) < 2:
-                raise ConfigError(f"{path}: line {line}: expected time and speed, got {len(cells)} column")
+                raise ConfigError(f"{path}: line {line}: expected time and speed, got one column")
             if data and len(cells) != len(data[0]):
                 raise ConfigError(f"{path}: line {line}: {len(cells)} columns, the first data row (line {lines[0]}) "
                                   f"has {len(data[0])}")

@@ -1,6 +1,8 @@
 """The project's error types. Each message names the file (or key) and the problem, so the CLI can
 print it as it is and exit non-zero."""
 
+import errno
+
 
 class EcoAssistError(Exception):
     """Base class: an error the user can act on; the CLI prints the message without a traceback."""
@@ -20,3 +22,23 @@ class PlantError(EcoAssistError):
 
 class ConfigError(EcoAssistError):
     """A configuration, scenario, cycle or campaign file that is malformed or out of range."""
+
+
+class OutputError(EcoAssistError, OSError):
+    """An artifact that cannot be written (read-only or full file system, no permission). Still an
+    OSError (errno, filename) for callers that handle those; the message names the artifact."""
+
+    def __init__(self, path: object, exc: OSError) -> None:
+        super().__init__(exc.errno, exc.strerror or str(exc), str(path))
+
+    def __str__(self) -> str:
+        return f"{self.filename}: cannot write: {self.strerror}{_HINTS.get(self.errno or 0, '')}"
+
+
+_HINTS = {
+    errno.ENOSPC: " (free some space, then rerun: the previous version, if any, is intact)",
+    errno.EDQUOT: " (free some space, then rerun: the previous version, if any, is intact)",
+    errno.EACCES: " (choose another output location, or make it writable)",
+    errno.EPERM: " (choose another output location, or make it writable)",
+    errno.EROFS: " (choose another output location on a writable file system)",
+}

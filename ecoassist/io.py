@@ -1,32 +1,40 @@
-"""Atomic file writes: a temp file beside the target, then a rename, so that a crash or a bad
-input never leaves a half-written artifact in place of a good one."""
+"""Atomic file writes: a temp file beside the target, then a rename, so that a crash, a full disk or a
+bad input never leaves a half-written artifact in place of a good one. A write that fails for the
+file system's reasons (read-only, full, no permission) raises OutputError naming the artifact;
+artifacts that belong together are written all or none (`write_all_atomic`)."""
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any, BinaryIO
+
+from ecoassist.errors import OutputError
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
+Writer = Callable[[BinaryIO], None]
 
-def write_atomic(path: Path, writer: Callable[[BinaryIO], None]) -> Path:
+
+def write_atomic(path: Path, writer: Writer) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            writer(fh)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; artifacts are for colleagues to read
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    _commit(_write_temps({path: writer}))
     return path
+
+
+def write_all_atomic(files: Mapping[Path, bytes | str]) -> list[Path]:
+    """Several artifacts that belong together (a report's HTML, PDF and JUnit; a code package): all are
+    written to temp files first and renamed into place only when every one is written, so a failure
+    leaves the previous set as it was, not a mix of old and new."""
+    data = {Path(p): (d.encode("utf-8") if isinstance(d, str) else d) for p, d in files.items()}
+    pairs = _write_temps({p: (lambda fh, d=d: fh.write(d)) for p, d in data.items()})
+    _commit(pairs)
+    return list(data)
 
 
 def write_bytes_atomic(path: Path, data: bytes) -> Path:
@@ -38,10 +46,81 @@ def write_text_atomic(path: Path, text: str) -> Path:
 
 
 def write_json_atomic(path: Path, obj: Any) -> Path:
-    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False, default=_default) + "\n")
+    return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
 
 
-def _default(o: Any) -> Any:
+def check_writable(directory: Path) -> None:
+    """Refuse an output location that cannot be written before long work is spent on its contents:
+    the directory, or its nearest existing ancestor, must be a writable directory. (A full disk
+    shows only when writing; that is an OutputError too.)"""
+    target = Path(directory)
+    p = target.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        raise OutputError(target, OSError(errno.ENOTDIR, f"{p} is not a directory"))
+    if not os.access(p, os.W_OK | os.X_OK):
+        code = errno.EROFS if os.statvfs(p).f_flag & os.ST_RDONLY else errno.EACCES
+        raise OutputError(target, OSError(code, os.strerror(code)))
+
+
+def _write_temps(writers: Mapping[Path, Writer]) -> list[tuple[Path, Path]]:
+    """(temp, target) per file, each temp beside its target (same file system: the rename is atomic).
+    On any failure the temps and the directories made for them are removed."""
+    pairs: list[tuple[Path, Path]] = []
+    made: list[Path] = []
+    try:
+        for path, writer in writers.items():
+            try:
+                made += _make_parents(path.parent)
+                fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+            except OSError as exc:
+                raise OutputError(path, exc) from None
+            pairs.append((Path(tmp), path))
+            try:
+                with os.fdopen(fd, "wb") as fh:
+                    writer(fh)
+                os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; artifacts are for colleagues to read
+            except OSError as exc:
+                # the file system's refusal (no filename: a write to the temp); an error of the writer's
+                # own, e.g. reading another file, keeps its type and its filename
+                if exc.filename in (None, tmp) and not isinstance(exc, OutputError):
+                    raise OutputError(path, exc) from None
+                raise
+    except BaseException:
+        for tmp, _ in pairs:
+            tmp.unlink(missing_ok=True)
+        for d in reversed(made):
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+        raise
+    return pairs
+
+
+def _make_parents(directory: Path) -> list[Path]:
+    """mkdir -p; the directories it made, outermost first."""
+    missing = []
+    p = directory
+    while not p.exists() and p != p.parent:
+        missing.append(p)
+        p = p.parent
+    directory.mkdir(parents=True, exist_ok=True)
+    return missing[::-1]
+
+
+def _commit(pairs: list[tuple[Path, Path]]) -> None:
+    for k, (tmp, path) in enumerate(pairs):
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            for t, _ in pairs[k:]:
+                t.unlink(missing_ok=True)
+            raise OutputError(path, exc) from None
+
+
+def json_default(o: Any) -> Any:
     import numpy as np
 
     if isinstance(o, np.integer | np.floating | np.bool_):

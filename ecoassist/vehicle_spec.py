@@ -29,7 +29,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ecoassist.errors import ConfigError
-from ecoassist.io import write_json_atomic, write_text_atomic
+from ecoassist.io import write_all_atomic
 from ecoassist.vehicle import Grid1D, Grid2D, VehicleSpec
 from models.config_file import load_model
 from models.engine import RPM_TO_RADPS
@@ -119,9 +119,15 @@ def load_vehicle_spec(path: str | Path) -> VehicleSpec:
 
 def save_vehicle_spec(spec: VehicleSpec, path: Path, grids: dict[str, np.ndarray], extra: dict | None = None) -> None:
     """Write a spec YAML and its maps JSON (`grids`: speed_radps, torque_nm, fuel_gps, full_load_nm,
-    motoring_nm), both atomically; `extra` (fit residuals, provenance) goes into the YAML as comments."""
+    motoring_nm), both or neither; `extra` (fit residuals, provenance) goes into the YAML as comments."""
+    write_all_atomic(vehicle_spec_files(spec, path, grids, extra))
+
+
+def vehicle_spec_files(spec: VehicleSpec, path: Path, grids: dict[str, np.ndarray], extra: dict | None = None
+                       ) -> dict[Path, str]:
+    """The contents of `save_vehicle_spec`'s two files, by path."""
     maps_name = path.stem + "_maps.json"
-    write_json_atomic(path.parent / maps_name, {k: np.asarray(v).tolist() for k, v in grids.items()})
+    maps = json.dumps({k: np.asarray(v).tolist() for k, v in grids.items()}, indent=2) + "\n"
     body = {
         "name": spec.name,
         "mass_kg": spec.mass_kg,
@@ -146,4 +152,4 @@ def save_vehicle_spec(spec: VehicleSpec, path: Path, grids: dict[str, np.ndarray
     body = {k: (float(v) if isinstance(v, float | np.floating) else [float(x) for x in v] if isinstance(v, list) else v)
             for k, v in body.items()}
     header = "".join(f"# {line}\n" for line in yaml.safe_dump(extra or {}, sort_keys=False).splitlines())
-    write_text_atomic(path, header + yaml.safe_dump(body, sort_keys=False))
+    return {path.parent / maps_name: maps, path: header + yaml.safe_dump(body, sort_keys=False)}

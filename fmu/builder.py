@@ -20,6 +20,8 @@ from pathlib import Path
 import casadi as ca
 import fmpy
 
+from ecoassist.errors import EcoAssistError
+from ecoassist.io import check_writable, write_atomic
 from models import truck as truck_module
 from models.parameters import TruckParameters
 from models.truck import PARAM_NAMES, TruckModel
@@ -38,7 +40,7 @@ ZIP_DATE = (2020, 1, 1, 0, 0, 0)
 VERSION = "0.1.0"
 
 
-class BuildError(RuntimeError):
+class BuildError(EcoAssistError, RuntimeError):
     """The FMU could not be built; the message says which step failed."""
 
 
@@ -285,21 +287,17 @@ def compile_binary(sources_dir: Path, out_so: Path) -> None:
 
 
 def _zip_dir(src: Path, out: Path) -> None:
-    """Zip deterministically to a temp file beside `out`, then rename over it."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    """Zip deterministically, written atomically (a temp file beside `out`, then a rename)."""
+
+    def write(fh) -> None:
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
             for path in sorted(p for p in src.rglob("*") if p.is_file()):
                 info = zipfile.ZipInfo(path.relative_to(src).as_posix(), ZIP_DATE)
                 info.compress_type = zipfile.ZIP_DEFLATED
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, path.read_bytes())
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+    write_atomic(out, write)
 
 
 def platform_dir() -> str:
@@ -319,6 +317,7 @@ def build_fmu(
     model = TruckModel.from_parameters(params)
     variables = variables or rename(truck_variables(params), options.renames)
     guid = compute_guid(params, variables, options)
+    check_writable(Path(out).parent)  # before the compile, not after it
     with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
         root = Path(tmpdir) / "fmu"
         src = root / "sources"

@@ -253,6 +253,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (EcoAssistError, ParameterError) as exc:
         print(f"ecoassist {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # the last resort for a file-system error no writer or reader above turned into a line (those
+        # that know which artifact it is do); programming errors keep their traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ecoassist {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"ecoassist {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
 
 import numpy as np
 
 from ecoassist.identify import IdentificationResult, identify
-from ecoassist.io import write_bytes_atomic, write_json_atomic
+from ecoassist.io import check_writable, json_default, write_all_atomic
 from ecoassist.plant import FmuPlant
-from ecoassist.vehicle_spec import save_vehicle_spec
+from ecoassist.vehicle_spec import vehicle_spec_files
 
 
 def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float,
                  mass_range_kg: tuple[float, float] | None = None) -> IdentificationResult:
+    check_writable(out.parent)  # before the experiments, not after them
     with FmuPlant(fmu, signal_map) as plant:
         result = identify(plant, mass_kg, name=f"{fmu.stem} (identified)")
     spec = result.spec
@@ -25,10 +27,10 @@ def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float,
         result.spec = spec
     summary = result.summary() | {"fmu": str(fmu), "signal_map": str(signal_map) if signal_map else None,
                                   "mass_kg": mass_kg}
-    save_vehicle_spec(spec, out, result.grids, {"identified from": str(fmu), "robust ECBF margin m/s2":
-                                                 round(result.margin_mps2, 4)})
-    write_json_atomic(out.with_suffix(".fit.json"), summary)
-    write_bytes_atomic(out.with_suffix(".fit.png"), _figure(result))
+    files = vehicle_spec_files(spec, out, result.grids, {"identified from": str(fmu), "robust ECBF margin m/s2":
+                                                          round(result.margin_mps2, 4)})
+    write_all_atomic({**files, out.with_suffix(".fit.json"): json.dumps(summary, indent=2, default=json_default) + "\n",
+                      out.with_suffix(".fit.png"): _figure(result)})  # the spec and its evidence together
     return result
 
 

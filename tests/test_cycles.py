@@ -38,12 +38,12 @@ def test_wltc_grade_column_and_resampling():
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("time_s,speed_kmh\n0,0\n1,abc\n", r"bad\.csv:3: not numeric after data started"),
-        ("time_s,speed_kmh\n0,0\n2,1\n1,2\n", r"bad\.csv: time is not strictly increasing"),
-        ("time_s,speed_kmh\n0,0\n1,-5\n", r"bad\.csv: speeds must lie in \[0, 70"),
+        ("time_s,speed_kmh\n0,0\n1,abc\n", r"bad\.csv: line 3, column 2: 'abc' is not a number"),
+        ("time_s,speed_kmh\n0,0\n2,1\n1,2\n", r"bad\.csv: line 4: time 1 s is before the previous row's 2 s"),
+        ("time_s,speed_kmh\n0,0\n1,-5\n", r"bad\.csv: line 3: speed -5 km/h is outside \[0, 70\] m/s"),
         ("time,velocity\n0,0\n1,3\n", r"bad\.csv: cannot tell the speed unit"),
-        ("time_s,speed_mps\n0,0\n", r"bad\.csv: fewer than two data rows"),
-        ("time_s,speed_mps\n0\n1\n", r"bad\.csv:2: expected time and speed"),
+        ("time_s,speed_mps\n0,0\n", r"bad\.csv: 1 data row\(s\); a drive cycle needs at least two"),
+        ("time_s,speed_mps\n0\n1\n", r"bad\.csv: line 2: expected time and speed"),
     ],
 )
 def test_malformed_cycles_are_rejected_with_file_and_line(tmp_path, text, message):

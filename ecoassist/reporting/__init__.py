@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
+from ecoassist.errors import ConfigError
+from ecoassist.io import check_writable
 from ecoassist.reporting.report import ReportResult, write_report
 from ecoassist.reporting.requirements import REQUIREMENTS, Requirement, Verdict
 
@@ -16,11 +17,11 @@ def report_cli(run_dir: str, out_dir: str | None = None) -> int:
     2 when the run directory is unusable."""
     run = Path(run_dir)
     if not run.is_dir():
-        print(f"error: {run}: not a run directory", file=sys.stderr)
-        return 2
+        raise ConfigError(f"{run}: not a run directory")
     from ecoassist.reporting.data import run_name
 
     out = Path(out_dir) if out_dir else Path("reports") / run_name(run)
+    check_writable(out)
     result = write_report(run, out)
     print(f"report: {result.html}\n        {result.pdf}\n        {result.junit}")
     print(result.summary())

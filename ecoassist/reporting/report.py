@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from ecoassist.io import write_bytes_atomic, write_text_atomic
+from ecoassist.io import write_all_atomic
 from ecoassist.reporting import html, junit, pdf
 from ecoassist.reporting.content import build
 from ecoassist.reporting.data import load_run
@@ -36,7 +36,9 @@ def write_report(run_dir: Path, out_dir: Path) -> ReportResult:
     verdicts = evaluate(run)
     content = build(run, verdicts)
     out_dir = Path(out_dir)
-    html_path = write_text_atomic(out_dir / "report.html", html.render(content))
-    pdf_path = write_bytes_atomic(out_dir / "report.pdf", pdf.render(content))
-    junit_path = write_text_atomic(out_dir / "junit.xml", junit.render(verdicts, run.name))
+    html_path, pdf_path, junit_path = write_all_atomic({  # the three agree, or the previous three stay
+        out_dir / "report.html": html.render(content),
+        out_dir / "report.pdf": pdf.render(content),
+        out_dir / "junit.xml": junit.render(verdicts, run.name),
+    })
     return ReportResult(html_path, pdf_path, junit_path, verdicts, list(content.problems))

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ecoassist import __version__
-from ecoassist.io import write_text_atomic
+from ecoassist.io import check_writable, write_all_atomic, write_text_atomic
 from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.qp import IN_NAMES, N_IN, N_OUT, OUT_NAMES, FilterDesign
 
@@ -379,7 +379,8 @@ def write_ecbf_package(
         "ecbf.h": src.h, "ecbf.c": src.c, "ecbf_test.c": harness,
         "README.md": readme_source(design, params.name, n_reference),
     }
-    paths = {name: write_text_atomic(out_dir / name, text) for name, text in files.items()}
+    write_all_atomic({out_dir / name: text for name, text in files.items()})  # the package whole, or not at all
+    paths = {name: out_dir / name for name in files}
     return {
         "files": paths, "compile_command": HARNESS_COMMAND, "design": design.as_dict(),
         "design_digest": design.digest(), "source_sha256": src.sha256, "n_reference": n_reference,
@@ -405,6 +406,7 @@ def codegen_ecbf_cli(params_name_or_path: str, out_dir: str) -> int:
     from models.parameters import load_parameters
 
     params = load_parameters(params_name_or_path)
+    check_writable(Path(out_dir))
     info = write_ecbf_package(params, Path(out_dir))
     print(f"ECBF filter for parameter set '{params.name}' (design {info['design_digest'][:16]}):")
     for path in info["files"].values():

@@ -13,6 +13,7 @@ from ecoassist.reporting import REQUIREMENTS, Requirement, report_cli, write_rep
 from ecoassist.reporting.data import Episode, RunData, load_run
 from ecoassist.reporting.fmt import gnum, num
 from ecoassist.reporting.requirements import ERROR, FAIL, MISSING, PASS, evaluate
+from pipelines.cli import main
 from tests.reporting.fixtures import SEEDS, WARM_EPISODES, build_run
 
 IDS = [r.id for r in REQUIREMENTS]
@@ -260,7 +261,8 @@ def test_cli_returns_zero_on_fail_and_two_on_a_bad_input(tmp_path, monkeypatch, 
     out = capsys.readouterr().out
     assert "R8  FAIL" in out and "report.html" in out
     assert (tmp_path / "reports" / run.name / "junit.xml").exists()
-    assert report_cli(str(tmp_path / "nope"), None) == 2
+    assert main(["report", "--run", str(tmp_path / "nope")]) == 2  # one line, via the CLI
+    assert "nope: not a run directory" in capsys.readouterr().err
 
 
 def test_number_formatting():
