@@ -8,15 +8,16 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ecoassist.errors import EcoAssistError
+from ecoassist.errors import ConfigError, EcoAssistError
 from models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
 
 def _experiment(args: argparse.Namespace):
-    """The experiment config with the command line's plant options applied."""
-    from pipelines.config import load_experiment
+    """The experiment config with the command line's plant options applied (validated as the file's are)."""
+    from models.config_file import validate
+    from pipelines.config import PlantSection, load_experiment
 
     cfg = load_experiment(getattr(args, "config", None) or DEFAULT_CONFIG)
     plant = {k: v for k, v in (("fmu", getattr(args, "fmu", None)), ("map", getattr(args, "map", None)),
@@ -24,7 +25,8 @@ def _experiment(args: argparse.Namespace):
     if getattr(args, "params", None):
         plant["params"] = args.params
     if plant:
-        cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(update=plant)})
+        section = validate(PlantSection, {**cfg.plant.model_dump(), **plant}, "command line", ConfigError)
+        cfg = cfg.model_copy(update={"plant": section})
     return cfg
 
 

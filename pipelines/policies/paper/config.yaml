@@ -101,7 +101,7 @@ campaign:
   cycles:
   - artemis_urban
   - nycc
-  - wltc_class3b
+  - wltc3b
   - hwfet
   - us06
   masses_kg:
