@@ -26,8 +26,6 @@ MassKg = Annotated[float, Field(ge=1000, le=60000)]
 GradeRad = Annotated[float, Field(ge=-0.15, le=0.15)]
 GapM = Annotated[float, Field(gt=0, le=2000)]
 
-__all__ = ["DriverName", "GapM", "GradeRad", "MassKg"]
-
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)

@@ -42,12 +42,17 @@ def read_text(path: Path, what: str, error: ErrorType) -> str:
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
-    """safe_load that refuses a key given twice in one mapping (YAML keeps the last one, silently)."""
+    """safe_load that refuses a key given twice in one mapping (YAML keeps the last one, silently) and
+    a key that is not a string (YAML reads `on`, `no`, `1` as a boolean or a number)."""
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         seen: set = set()
         for key_node, _ in node.value:
             key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, str):
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key_node.value!r} is read as {type(key).__name__}, not a name; quote it",
+                    key_node.start_mark)
             if key in seen:
                 raise yaml.constructor.ConstructorError(None, None, f"key {key!r} given twice",
                                                         key_node.start_mark)

@@ -13,9 +13,10 @@ import yaml
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
 
 from ecoassist.cycles import CycleName
+from ecoassist.driver import DriverName
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
-from ecoassist.scenario import DriverName, GapM, GradeRad, MassKg, Randomization
+from ecoassist.scenario import GapM, GradeRad, MassKg, Randomization
 from models.config_file import load_yaml_mapping, validate, validated_as
 from models.parameters import load_parameters
 
@@ -169,7 +170,11 @@ class ExperimentConfig(_Strict):
 def load_experiment(path: str | Path) -> ExperimentConfig:
     path = Path(path)
     if not path.suffix and not path.exists():
-        path = CONFIG_DIR / f"{path}.yaml"
+        named = CONFIG_DIR / f"{path}.yaml"
+        if not named.exists():
+            available = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
+            raise ConfigError(f"unknown config {str(path)!r}; available: {available} (or a YAML path)")
+        path = named
     return validate(ExperimentConfig, load_yaml_mapping(path, "config", ConfigError), path, ConfigError)
 
 
