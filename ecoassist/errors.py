@@ -28,8 +28,10 @@ class OutputError(EcoAssistError, OSError):
     """An artifact that cannot be written (read-only or full file system, no permission). Still an
     OSError (errno, filename) for callers that handle those; the message names the artifact."""
 
-    def __init__(self, path: object, exc: OSError) -> None:
-        super().__init__(exc.errno, exc.strerror or str(exc), str(path))
+    @classmethod
+    def of(cls, path: object, exc: OSError) -> "OutputError":
+        # OSError's own arguments (errno, strerror, filename), so that it pickles across processes
+        return cls(exc.errno, exc.strerror or str(exc), str(path))
 
     def __str__(self) -> str:
         return f"{self.filename}: cannot write: {self.strerror}{_HINTS.get(self.errno or 0, '')}"

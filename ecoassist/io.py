@@ -58,10 +58,10 @@ def check_writable(directory: Path) -> None:
     while not p.exists() and p != p.parent:
         p = p.parent
     if not p.is_dir():
-        raise OutputError(target, OSError(errno.ENOTDIR, f"{p} is not a directory"))
+        raise OutputError.of(target, OSError(errno.ENOTDIR, f"{p} is not a directory"))
     if not os.access(p, os.W_OK | os.X_OK):
         code = errno.EROFS if os.statvfs(p).f_flag & os.ST_RDONLY else errno.EACCES
-        raise OutputError(target, OSError(code, os.strerror(code)))
+        raise OutputError.of(target, OSError(code, os.strerror(code)))
 
 
 def _write_temps(writers: Mapping[Path, Writer]) -> list[tuple[Path, Path]]:
@@ -75,7 +75,7 @@ def _write_temps(writers: Mapping[Path, Writer]) -> list[tuple[Path, Path]]:
                 made += _make_parents(path.parent)
                 fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
             except OSError as exc:
-                raise OutputError(path, exc) from None
+                raise OutputError.of(path, exc) from None
             pairs.append((Path(tmp), path))
             try:
                 with os.fdopen(fd, "wb") as fh:
@@ -85,7 +85,7 @@ def _write_temps(writers: Mapping[Path, Writer]) -> list[tuple[Path, Path]]:
                 # the file system's refusal (no filename: a write to the temp); an error of the writer's
                 # own, e.g. reading another file, keeps its type and its filename
                 if exc.filename in (None, tmp) and not isinstance(exc, OutputError):
-                    raise OutputError(path, exc) from None
+                    raise OutputError.of(path, exc) from None
                 raise
     except BaseException:
         for tmp, _ in pairs:
@@ -117,7 +117,7 @@ def _commit(pairs: list[tuple[Path, Path]]) -> None:
         except OSError as exc:
             for t, _ in pairs[k:]:
                 t.unlink(missing_ok=True)
-            raise OutputError(path, exc) from None
+            raise OutputError.of(path, exc) from None
 
 
 def json_default(o: Any) -> Any:
