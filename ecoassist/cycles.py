@@ -20,10 +20,9 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-from pydantic import AfterValidator
 
 from ecoassist.errors import ConfigError
-from models.config_file import read_text
+from models.config_file import checked_on_load, read_text
 from models.parameters import DATA_DIR
 
 CYCLES_DIR = DATA_DIR / "cycles"
@@ -171,13 +170,13 @@ def load_cycle(name_or_path: str | Path, unit: str | None = None) -> DriveCycle:
     return DriveCycle(name=name, time_s=t - t[0], speed_mps=v, source=str(path), grade=grade)
 
 
-def _loadable(name_or_path: str) -> str:
+def _loadable(name_or_path: str) -> None:
     try:
         load_cycle(name_or_path)
     except ConfigError as exc:
         raise ValueError(str(exc)) from None
-    return name_or_path
 
 
-CycleName = Annotated[str, AfterValidator(_loadable)]
-"""A config's cycle: a named cycle or a CSV path, refused at load if unknown or malformed."""
+CycleName = Annotated[str, checked_on_load(_loadable)]
+"""A config's cycle: a named cycle or a CSV path, refused when the config is loaded if it is unknown
+or malformed."""

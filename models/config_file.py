@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
-from pydantic import AfterValidator, BaseModel, ValidationError
+from pydantic import AfterValidator, BaseModel, ValidationError, ValidationInfo
 
 M = TypeVar("M", bound=BaseModel)
 ErrorType = Callable[[str], Exception]
@@ -85,15 +85,33 @@ def load_yaml_mapping(path: Path, what: str, error: ErrorType) -> dict:
 
 
 def validate(model: type[M], raw: Any, source: str | Path, error: ErrorType) -> M:
-    """`model.model_validate(raw)`, a ValidationError turned into one line `source: key: problem`."""
+    """`model.model_validate(raw)` with the checks of the files it names (`checked_on_load`), a
+    ValidationError turned into one line `source: key: problem`."""
     try:
-        return model.model_validate(raw)
+        return model.model_validate(raw, context={_ON_LOAD: True})
     except ValidationError as exc:
         raise error(f"{source}: {format_validation_error(exc, model)}") from None
 
 
 def load_model(model: type[M], path: Path, what: str, error: ErrorType) -> M:
     return validate(model, load_yaml_mapping(path, what, error), path, error)
+
+
+_ON_LOAD = "check the files it names"
+
+
+def checked_on_load(check: Callable[[Any], object]) -> AfterValidator:
+    """A field check that reads the file a value names (a drive cycle, a parameter set; it raises
+    ValueError): run when a config is loaded (`validate`), so that a bad name is refused under its key
+    before anything is written, but not when a loaded config is validated again (sent to a worker
+    process, copied with changes), where its files were checked already."""
+
+    def run(value: Any, info: ValidationInfo) -> Any:
+        if info.context and info.context.get(_ON_LOAD):
+            check(value)
+        return value
+
+    return AfterValidator(run)
 
 
 def validated_as(model: Callable[[], type[BaseModel]]) -> AfterValidator:

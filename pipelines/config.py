@@ -10,14 +10,14 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ecoassist.cycles import CycleName
 from ecoassist.driver import DriverName
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
 from ecoassist.scenario import GapM, GradeRad, MassKg, Randomization
-from models.config_file import load_yaml_mapping, validate, validated_as
+from models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
 from models.parameters import load_parameters
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
@@ -27,11 +27,6 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-def _parameter_set(name_or_path: str) -> str:
-    load_parameters(name_or_path)  # a ParameterError is a ValueError: reported under the key
-    return name_or_path
-
-
 def _mpo_config() -> type[BaseModel]:
     from ecoassist.agents.mpo.config import MPOConfig  # imports torch (the package's agent): only when needed
 
@@ -39,7 +34,7 @@ def _mpo_config() -> type[BaseModel]:
 
 
 class PlantSection(_Strict):
-    params: Annotated[str, AfterValidator(_parameter_set)] = Field(
+    params: Annotated[str, checked_on_load(load_parameters)] = Field(  # its errors are ValueErrors
         "paper", description="parameter set of the built-in truck (name or YAML)")
     fmu: str | None = Field(None, description="a foreign FMU instead of the built-in truck")
     map: str | None = Field(None, description="signal map of the foreign FMU")

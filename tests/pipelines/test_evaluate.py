@@ -36,7 +36,10 @@ workers: 1
 
 def test_campaign_records_each_episode_and_resumes(tmp_path):
     cfg = _cfg(tmp_path)
-    camp = _campaign(tmp_path, CAMPAIGN.format(bad=str(tmp_path / "missing.csv")))
+    gone = tmp_path / "missing.csv"  # valid when the campaign is loaded (it is checked then), gone when it runs
+    gone.write_text("time_s,speed_kmh\n0,0\n1,1\n")
+    camp = _campaign(tmp_path, CAMPAIGN.format(bad=str(gone)))
+    gone.unlink()
     run = tmp_path / "run"
     records = evaluate(cfg, run, camp, progress=False)
     assert len(records) == 4
