@@ -20,6 +20,7 @@ from pydantic import AfterValidator, BaseModel, ValidationError, ValidationInfo
 M = TypeVar("M", bound=BaseModel)
 ErrorType = Callable[[str], Exception]
 _MAX_PROBLEMS = 3
+_ON_LOAD = "check the files it names"  # the validation context of `validate`
 
 
 def read_text(path: Path, what: str, error: ErrorType) -> str:
@@ -96,8 +97,6 @@ def validate(model: type[M], raw: Any, source: str | Path, error: ErrorType) -> 
 def load_model(model: type[M], path: Path, what: str, error: ErrorType) -> M:
     return validate(model, load_yaml_mapping(path, what, error), path, error)
 
-
-_ON_LOAD = "check the files it names"
 
 
 def checked_on_load(check: Callable[[Any], object]) -> AfterValidator:

@@ -229,6 +229,14 @@ def test_output_directory_is_a_file(tmp_path, capsys, command):
     expect_clean_refusal(argv, capsys, names=["notes.txt", "cannot write", "not a directory"], watch=[tmp_path])
 
 
+def test_run_directory_under_a_file(tmp_path, capsys):
+    """An OSError that no writer turned into a line (here: making the run directory) is one line naming
+    the path, from the command line's last resort."""
+    (tmp_path / "notes.txt").write_text("mine\n")
+    expect_clean_refusal(["train", "--out", str(tmp_path / "notes.txt" / "run"), "--steps", "1"], capsys,
+                         names=["notes.txt", "Not a directory"], watch=[tmp_path])
+
+
 class _FullDisk:
     """ecoassist.io's `os`, except that writes into the temp files of the artifacts named `full` fail
     as on a full disk (ENOSPC, no filename), as a real full file system fails them."""
