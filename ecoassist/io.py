@@ -49,6 +49,14 @@ def write_json_atomic(path: Path, obj: Any) -> Path:
     return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
 
 
+def copy_atomic(src: Path, dst: Path) -> None:
+    """Copy a file, or a directory's files (merged into `dst`), each written atomically."""
+    src, dst = Path(src), Path(dst)
+    files = sorted(p for p in src.rglob("*") if p.is_file()) if src.is_dir() else [src]
+    for f in files:
+        write_bytes_atomic(dst / f.relative_to(src) if src.is_dir() else dst, f.read_bytes())
+
+
 def check_writable(directory: Path) -> None:
     """Refuse an output location that cannot be written before long work is spent on its contents:
     the directory, or its nearest existing ancestor, must be a writable directory. (A full disk

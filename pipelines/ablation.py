@@ -69,8 +69,7 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
         i = list(VARIANTS).index(label)
         run_dir = out / f"v{i}"
         vcfg = variant(cfg, VARIANTS[label], f"{cfg.name}-ablation-v{i}")
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "label.txt").write_text(label + "\n")
+        write_text_atomic(run_dir / "label.txt", label + "\n")
         # a variant that sets its own budget keeps it; the others get --steps
         own_budget = "total_steps" in VARIANTS[label].get("training", {})
         for seed in seeds:

@@ -6,11 +6,10 @@ report."""
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
-from ecoassist.io import write_json_atomic
+from ecoassist.io import copy_atomic, write_json_atomic
 from pipelines.config import ExperimentConfig
 from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
 from pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
@@ -36,12 +35,10 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
         pol = src / f"seed{seed}.pt"
         if not pol.exists():
             continue
-        dst = policy_path(run_dir, seed)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(pol, dst)
+        copy_atomic(pol, policy_path(run_dir, seed))
         log_src = src / "train" / f"seed{seed}"
         if log_src.is_dir():
-            shutil.copytree(log_src, run_dir / "train" / f"seed{seed}", dirs_exist_ok=True)
+            copy_atomic(log_src, run_dir / "train" / f"seed{seed}")
         seeds.append(seed)
     return seeds
 

@@ -190,11 +190,10 @@ def read_json(path: Path) -> dict | None:
 
 def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, reset_strategy: str) -> None:
     """plant/foreign.json (+ identification.png) for the report's foreign-FMU section."""
-    import shutil
 
     from fmpy import read_model_description
 
-    from ecoassist.io import write_json_atomic
+    from ecoassist.io import copy_atomic, write_json_atomic
     from ecoassist.plant.signal_map import SignalMap
 
     if setup.params is not None:
@@ -210,8 +209,7 @@ def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir
     spec_path = Path(cfg.plant.vehicle) if cfg.plant.vehicle else None
     fit = read_json(spec_path.with_suffix(".fit.json")) if spec_path else None
     if spec_path and spec_path.with_suffix(".fit.png").exists():
-        (run_dir / "plant").mkdir(parents=True, exist_ok=True)
-        shutil.copy(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
+        copy_atomic(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
     margin = ecbf_margin(cfg.ecbf, setup.spec)
     write_json_atomic(run_dir / "plant" / "foreign.json", {
         "identity": {"path": str(setup.fmu_path), "model_name": md.modelName, "fmi_version": md.fmiVersion,

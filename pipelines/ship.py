@@ -4,21 +4,19 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
-from ecoassist.io import write_text_atomic
+from ecoassist.io import copy_atomic, write_text_atomic
 from pipelines.config import ExperimentConfig, dump_config
 from pipelines.run import shipped_dir
 
 
 def ship(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -> Path:
     dst = shipped_dir(cfg)
-    (dst / "train").mkdir(parents=True, exist_ok=True)
     rows = []
     for seed in seeds:
-        shutil.copy(run_dir / "policies" / f"seed{seed}.pt", dst / f"seed{seed}.pt")
-        shutil.copytree(run_dir / "train" / f"seed{seed}", dst / "train" / f"seed{seed}", dirs_exist_ok=True)
+        copy_atomic(run_dir / "policies" / f"seed{seed}.pt", dst / f"seed{seed}.pt")
+        copy_atomic(run_dir / "train" / f"seed{seed}", dst / "train" / f"seed{seed}")
         s = json.loads((run_dir / "train" / f"seed{seed}" / "summary.json").read_text())
         kept = [v for v in s.get("validation") or [] if v.get("kept")]
         best = (f"{kept[-1]['env_steps']} ({kept[-1]['reward_mean']:.4f}, {kept[-1]['mpg']:.2f} MPG)" if kept
@@ -30,7 +28,7 @@ def ship(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -
     tv = tuned_validation(run_dir)
     tuned = f"{tv['reward_mean']:.4f} (dwell {tv['dwell_s']:g} s)" if tv else "– (no dwell sweep in the run)"
     if (run_dir / "baseline_tuning.json").exists():
-        shutil.copy(run_dir / "baseline_tuning.json", dst / "baseline_tuning.json")
+        copy_atomic(run_dir / "baseline_tuning.json", dst / "baseline_tuning.json")
     run_cfg = run_dir / "config.yaml"  # the resolved config (tuned dwell filled in) if the run has one
     write_text_atomic(dst / "config.yaml", run_cfg.read_text() if run_cfg.exists() else dump_config(cfg))
     write_text_atomic(dst / "TRAINING.md", f"""# Shipped policies: {cfg.name}
