@@ -8,6 +8,7 @@ config above them share it; each loader passes its own error type.
 from __future__ import annotations
 
 import difflib
+import stat
 import types
 import typing
 from collections.abc import Callable
@@ -20,6 +21,7 @@ from pydantic import AfterValidator, BaseModel, ValidationError, ValidationInfo
 M = TypeVar("M", bound=BaseModel)
 ErrorType = Callable[[str], Exception]
 _MAX_PROBLEMS = 3
+_MAX_BYTES = 64 * 2**20  # far above any config or drive cycle
 _ON_LOAD = "check the files it names"  # the validation context of `validate`
 
 
@@ -27,6 +29,11 @@ def read_text(path: Path, what: str, error: ErrorType) -> str:
     """A text file's contents (UTF-8, BOM allowed); a missing, unreadable, binary or non-UTF-8 file is
     one line naming the file (and the line of the first bad byte)."""
     try:
+        st = Path(path).stat()
+        if not stat.S_ISREG(st.st_mode):  # a directory, a FIFO or /dev/zero: never read to the end
+            raise error(f"{path}: not a regular file, so not a {what} file")
+        if st.st_size > _MAX_BYTES:
+            raise error(f"{path}: {st.st_size / 2**20:.0f} MiB, too large for a {what} file")
         data = Path(path).read_bytes()
     except FileNotFoundError:
         raise error(f"{path}: {what} file not found") from None

@@ -149,6 +149,13 @@ def test_unknown_config_name(tmp_path, capsys):
                          names=["unknown config 'papr'", "paper"], watch=[tmp_path])
 
 
+@pytest.mark.parametrize("config", ["/dev/zero", "{tmp}"], ids=["device", "directory"])
+def test_config_that_is_not_a_file(tmp_path, capsys, config):
+    path = config.format(tmp=tmp_path)
+    expect_clean_refusal(["train", "--config", path, "--out", str(tmp_path / "run")], capsys,
+                         names=[path, "not a regular file"], watch=[tmp_path])
+
+
 def test_campaign_file_not_utf8(tmp_path, capsys):
     run, campaign = tmp_path / "run", tmp_path / "campaign.yaml"
     run.mkdir()
