@@ -57,12 +57,14 @@ def copy_atomic(src: Path, dst: Path) -> None:
         write_bytes_atomic(dst / f.relative_to(src) if src.is_dir() else dst, f.read_bytes())
 
 
-def check_writable(directory: Path) -> None:
-    """Refuse an output location that cannot be written before long work is spent on its contents:
-    the directory, or its nearest existing ancestor, must be a writable directory. (A full disk
-    shows only when writing; that is an OutputError too.)"""
-    target = Path(directory)
+def check_writable(path: Path, directory: bool = False) -> None:
+    """Refuse an output location (an artifact's path, or with `directory` the directory for several)
+    that cannot be written before long work is spent on its contents: its nearest existing directory
+    must be writable. (A full disk shows only when writing; that is an OutputError too.)"""
+    target = Path(path)
     p = target.absolute()
+    if p.is_file() and not directory:
+        p = p.parent  # an artifact that exists is replaced within its directory
     while not p.exists() and p != p.parent:
         p = p.parent
     if not p.is_dir():

@@ -317,7 +317,7 @@ def build_fmu(
     model = TruckModel.from_parameters(params)
     variables = variables or rename(truck_variables(params), options.renames)
     guid = compute_guid(params, variables, options)
-    check_writable(Path(out).parent)  # before the compile, not after it
+    check_writable(out)  # before the compile, not after it
     with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
         root = Path(tmpdir) / "fmu"
         src = root / "sources"

@@ -16,7 +16,7 @@ from ecoassist.vehicle_spec import vehicle_spec_files
 
 def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float,
                  mass_range_kg: tuple[float, float] | None = None) -> IdentificationResult:
-    check_writable(out.parent)  # before the experiments, not after them
+    check_writable(out)  # before the experiments, not after them
     with FmuPlant(fmu, signal_map) as plant:
         result = identify(plant, mass_kg, name=f"{fmu.stem} (identified)")
     spec = result.spec

@@ -67,5 +67,7 @@ def test_output_error_is_an_oserror_and_pickles():
 def test_check_writable_looks_at_the_nearest_existing_directory(tmp_path):
     check_writable(tmp_path / "not" / "yet")
     (tmp_path / "f").write_text("")
-    with pytest.raises(OutputError, match="is not a directory"):
-        check_writable(tmp_path / "f" / "sub")
+    check_writable(tmp_path / "f")  # an artifact to replace
+    for path, directory in ((tmp_path / "f" / "sub", False), (tmp_path / "f", True)):
+        with pytest.raises(OutputError, match="is not a directory"):
+            check_writable(path, directory)

@@ -21,7 +21,7 @@ def report_cli(run_dir: str, out_dir: str | None = None) -> int:
     from ecoassist.reporting.data import run_name
 
     out = Path(out_dir) if out_dir else Path("reports") / run_name(run)
-    check_writable(out)
+    check_writable(out, directory=True)
     result = write_report(run, out)
     print(f"report: {result.html}\n        {result.pdf}\n        {result.junit}")
     print(result.summary())

@@ -406,7 +406,7 @@ def codegen_ecbf_cli(params_name_or_path: str, out_dir: str) -> int:
     from models.parameters import load_parameters
 
     params = load_parameters(params_name_or_path)
-    check_writable(Path(out_dir))
+    check_writable(Path(out_dir), directory=True)
     info = write_ecbf_package(params, Path(out_dir))
     print(f"ECBF filter for parameter set '{params.name}' (design {info['design_digest'][:16]}):")
     for path in info["files"].values():
