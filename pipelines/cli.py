@@ -8,16 +8,17 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ecoassist.errors import EcoAssistError
+from ecoassist.errors import ConfigError, EcoAssistError
 from models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
 
 def _experiment(args: argparse.Namespace, campaign: bool = False):
-    """The experiment config with the command line's plant options applied; with `campaign`, its
-    campaign section checked episode by episode (errors name the config file)."""
-    from pipelines.config import load_experiment
+    """The experiment config with the command line's plant options applied (validated as the file's are);
+    with `campaign`, its campaign section checked episode by episode (errors name the config file)."""
+    from models.config_file import validate
+    from pipelines.config import PlantSection, load_experiment
 
     path = getattr(args, "config", None) or DEFAULT_CONFIG
     cfg = load_experiment(path)
@@ -30,7 +31,8 @@ def _experiment(args: argparse.Namespace, campaign: bool = False):
     if getattr(args, "params", None):
         plant["params"] = args.params
     if plant:
-        cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(update=plant)})
+        section = validate(PlantSection, {**cfg.plant.model_dump(), **plant}, "command line", ConfigError)
+        cfg = cfg.model_copy(update={"plant": section})
     return cfg
 
 
@@ -287,6 +289,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return args.handler(args)
     except (EcoAssistError, ParameterError) as exc:
         print(f"ecoassist {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        # the last resort for a file-system error no writer or reader above turned into a line (those
+        # that know which artifact it is do); programming errors keep their traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ecoassist {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ecoassist {args.command}: interrupted", file=sys.stderr)

@@ -7,25 +7,35 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ecoassist.cycles import CycleName
+from ecoassist.driver import DriverName
 from ecoassist.errors import ConfigError
 from ecoassist.reward import RewardConfig
-from ecoassist.scenario import Randomization
-from models.parameters import format_validation_error
+from ecoassist.scenario import GapM, GradeRad, MassKg, Randomization
+from models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
+from models.parameters import load_parameters
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _mpo_config() -> type[BaseModel]:
+    from ecoassist.agents.mpo.config import MPOConfig  # imports torch (the package's agent): only when needed
+
+    return MPOConfig
 
 
 class PlantSection(_Strict):
-    params: str = Field("paper", description="parameter set of the built-in truck (name or YAML)")
+    params: Annotated[str, checked_on_load(load_parameters)] = Field(  # its errors are ValueErrors
+        "paper", description="parameter set of the built-in truck (name or YAML)")
     fmu: str | None = Field(None, description="a foreign FMU instead of the built-in truck")
     map: str | None = Field(None, description="signal map of the foreign FMU")
     vehicle: str | None = Field(None, description="vehicle spec (nominal model) of the foreign FMU")
@@ -70,9 +80,10 @@ class ValidationSection(_Strict):
     """Model selection and baseline tuning: randomized episodes of the training cycle (never an
     evaluation cycle), one per mass, drawn from the training randomization with their own seed."""
 
-    masses_kg: list[float] = Field(default_factory=lambda: [5000.0, 7500.0, 10000.0], min_length=1)
+    masses_kg: list[MassKg] = Field(default_factory=lambda: [5000.0, 7500.0, 10000.0], min_length=1)
     seed: int = Field(1_000_003, ge=0, description="scenario stream of the validation episodes (not a training seed)")
-    driver: str | None = Field("conscientious", description="driver of every validation episode; None: randomized")
+    driver: DriverName | None = Field("conscientious",
+                                      description="driver of every validation episode; None: randomized")
 
 
 class PolicySection(_Strict):
@@ -100,7 +111,7 @@ class PolicySection(_Strict):
 
 
 class TrainingSection(_Strict):
-    cycle: str = "ftp75"
+    cycle: CycleName = "ftp75"
     total_steps: int = Field(200_000, ge=1, description="agent steps")
     agent_period: int = Field(1, ge=1, le=100, description="plant steps per agent action")
     seed: int = 0
@@ -108,7 +119,7 @@ class TrainingSection(_Strict):
     checkpoint_replay: bool = Field(True, description="keep the replay in each checkpoint, so `--resume` learns "
                                     "from the same experience (False: smaller checkpoints; a resumed run refills it)")
     randomization: Randomization = Randomization()
-    initial_gap_m: float = Field(20.0, gt=0)
+    initial_gap_m: GapM = 20.0
     warm_start: WarmStartSection = WarmStartSection()
     validate_every: int = Field(0, ge=0, description="episodes between validations; the best policy is kept (0: last)")
     validation: ValidationSection = ValidationSection()
@@ -116,8 +127,8 @@ class TrainingSection(_Strict):
 
 
 class CampaignDriver(_Strict):
-    name: str
-    initial_gap_m: float = Field(gt=0, le=2000)
+    name: DriverName
+    initial_gap_m: GapM
 
 
 Range = tuple[float, float]
@@ -176,9 +187,9 @@ class RandomizedCampaign(_Strict):
 
 
 class CampaignSection(_Strict):
-    cycles: list[str] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
-    masses_kg: list[float] = Field(default_factory=lambda: [7500.0], min_length=1)
-    grades_rad: list[float] = Field(default_factory=lambda: [0.0], min_length=1)
+    cycles: list[CycleName] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
+    masses_kg: list[MassKg] = Field(default_factory=lambda: [7500.0], min_length=1)
+    grades_rad: list[GradeRad] = Field(default_factory=lambda: [0.0], min_length=1)
     drivers: list[CampaignDriver] = Field(
         default_factory=lambda: [
             CampaignDriver(name="conscientious", initial_gap_m=20.0),
@@ -205,19 +216,22 @@ class CampaignSection(_Strict):
                                                "`evaluate --only KEY`)")
 
 
-def _resolve_cycles(campaign: CampaignSection, path: Path) -> CampaignSection:
-    """The campaign with its cycle files resolved from its file's directory, not from wherever the
-    command runs."""
+def _resolve_cycles(raw: dict, path: Path) -> dict:
+    """A campaign mapping with its cycle files resolved from its file's directory, not from wherever
+    the command runs (before validation, which loads them)."""
     from ecoassist.cycles import NAMED_CYCLES
 
     base = path.parent.absolute()
 
-    def resolve(c: str) -> str:
+    def resolve(c: object) -> object:
+        if not isinstance(c, str):
+            return c
         p = Path(c).expanduser()
         is_file = p.suffix or len(p.parts) > 1  # a bare word is a cycle name, looked up as such
         return c if c in NAMED_CYCLES or p.is_absolute() or not is_file else str(base / p)
 
-    return campaign.model_copy(update={"cycles": [resolve(c) for c in campaign.cycles]})
+    cycles = raw.get("cycles")
+    return {**raw, "cycles": [resolve(c) for c in cycles]} if isinstance(cycles, list) else raw
 
 
 class ExperimentConfig(_Strict):
@@ -226,7 +240,8 @@ class ExperimentConfig(_Strict):
     plant: PlantSection = PlantSection()
     reward: RewardConfig = RewardConfig()
     ecbf: EcbfSection = EcbfSection()
-    agent: dict[str, Any] = Field(default_factory=dict, description="MPO hyperparameters (MPOConfig fields)")
+    agent: Annotated[dict[str, Any], validated_as(_mpo_config)] = Field(
+        default_factory=dict, description="MPO hyperparameters (MPOConfig fields)")
     training: TrainingSection = TrainingSection()
     campaign: CampaignSection = CampaignSection()
 
@@ -234,51 +249,28 @@ class ExperimentConfig(_Strict):
         return hashlib.sha256(json.dumps(self.model_dump(mode="json"), sort_keys=True).encode()).hexdigest()
 
 
-def _load_yaml(path: Path, what: str) -> dict:
-    if not path.exists():
-        raise ConfigError(f"{path}: {what} file not found")
-    try:
-        raw = yaml.safe_load(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not a UTF-8 text file (byte {exc.start})") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark else str(path)
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(f"{where}: not valid YAML: {problem}") from None
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level")
-    return raw
-
-
 def load_experiment(path: str | Path) -> ExperimentConfig:
     path = Path(path)
     if not path.suffix and not path.exists():
-        path = CONFIG_DIR / f"{path}.yaml"
-    raw = _load_yaml(path, "config")
-    try:
-        cfg = ExperimentConfig.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
-    # the campaign section is checked where it is used (`evaluate`, `run`): a run's stored config
-    # stays loadable after a named cycle is renamed
-    return cfg.model_copy(update={"campaign": _resolve_cycles(cfg.campaign, path)})
+        named = CONFIG_DIR / f"{path}.yaml"
+        if not named.exists():
+            available = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
+            raise ConfigError(f"unknown config {str(path)!r}; available: {available} (or a YAML path)")
+        path = named
+    raw = load_yaml_mapping(path, "config", ConfigError)
+    if isinstance(raw.get("campaign"), dict):
+        raw = {**raw, "campaign": _resolve_cycles(raw["campaign"], path)}
+    return validate(ExperimentConfig, raw, path, ConfigError)
 
 
 def load_campaign(path: str | Path) -> CampaignSection:
     path = Path(path)
-    raw = _load_yaml(path, "campaign")
+    raw = load_yaml_mapping(path, "campaign", ConfigError)
     if not raw:
         raise ConfigError(f"{path}: empty campaign")
-    try:
-        campaign = CampaignSection.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: {format_validation_error(exc)}") from None
     from pipelines.campaign import check_campaign
 
-    campaign = _resolve_cycles(campaign, path)
+    campaign = validate(CampaignSection, _resolve_cycles(raw, path), path, ConfigError)
     check_campaign(campaign, str(path))
     return campaign
 

@@ -74,11 +74,13 @@ def codegen_ecbf(cfg: ExperimentConfig, out_dir: Path) -> int:
     section on its plant's nominal model), then its harness built and run when gcc is present."""
     import shutil
 
+    from ecoassist.io import check_writable
     from ecoassist.safety import EcbfFilter, write_ecbf_package
     from ecoassist.safety.codegen import HARNESS_COMMAND, row_descriptions, run_harness
 
     spec, params = vehicle_of(cfg)
     design = EcbfFilter(spec, backend="casadi", **filter_options(cfg.ecbf, spec, cfg.plant.step_s)).design
+    check_writable(out_dir, directory=True)
     info = write_ecbf_package(params or spec, out_dir, design=design)
     print(f"ECBF filter of config '{cfg.name}' for '{spec.name}' (design {info['design_digest'][:16]}), "
           f"{len(design.rows)} row(s):")

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from ecoassist import __version__
-from ecoassist.io import write_text_atomic
+from ecoassist.io import write_all_atomic, write_text_atomic
 from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.qp import IN_NAMES, N_IN, N_OUT, OUT_NAMES, FilterDesign
 
@@ -407,7 +407,8 @@ def write_ecbf_package(
         "ecbf.h": src.h, "ecbf.c": src.c, "ecbf_test.c": harness,
         "README.md": readme_source(design, params.name, n_reference),
     }
-    paths = {name: write_text_atomic(out_dir / name, text) for name, text in files.items()}
+    write_all_atomic({out_dir / name: text for name, text in files.items()})  # the package whole, or not at all
+    paths = {name: out_dir / name for name in files}
     return {
         "files": paths, "compile_command": HARNESS_COMMAND, "design": design.as_dict(),
         "design_digest": design.digest(), "source_sha256": src.sha256, "n_reference": n_reference,
