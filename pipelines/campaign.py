@@ -89,18 +89,18 @@ def check_campaign(campaign: CampaignSection, file: str = "campaign", prefix: st
 
     names: dict[str, str] = {}
     for i, c in enumerate(campaign.cycles):
-        check(f"cycles.{i}", lambda c=c: load_cycle(c))
+        check(f"cycles[{i}]", lambda c=c: load_cycle(c))
         name = Path(c).stem
         if name in names and names[name] != c:
-            raise ConfigError(f"{file}: {prefix}cycles.{i}: {c} and {names[name]} have the same name {name!r} "
+            raise ConfigError(f"{file}: {prefix}cycles[{i}]: {c} and {names[name]} have the same name {name!r} "
                               "(episodes and report rows are keyed by it); rename one of the files")
         names[name] = c
     for i, m in enumerate(campaign.masses_kg):
-        check(f"masses_kg.{i}", lambda m=m: scenario(mass_kg=m))
+        check(f"masses_kg[{i}]", lambda m=m: scenario(mass_kg=m))
     for i, g in enumerate(campaign.grades_rad):
-        check(f"grades_rad.{i}", lambda g=g: scenario(grade_rad=g))
+        check(f"grades_rad[{i}]", lambda g=g: scenario(grade_rad=g))
     for i, d in enumerate(campaign.drivers):
-        check(f"drivers.{i}", lambda d=d: scenario(d.name, initial_gap_m=d.initial_gap_m))
+        check(f"drivers[{i}]", lambda d=d: scenario(d.name, initial_gap_m=d.initial_gap_m))
     episodes = expand(campaign)
     for ep in episodes if campaign.randomized is not None else ():
         check(f"randomized: scenario {ep.index}", lambda ep=ep: scenario_of(ep, 0.1))

@@ -32,16 +32,16 @@ def _evaluate(tmp_path: Path, campaign: str, capsys, names, extra: tuple[str, ..
 
 
 @pytest.mark.parametrize("body, names", [
-    ("cycles: [nycc\n", ["campaign.yaml:3:1", "not valid YAML"]),
-    (b"cycles: [nycc]\n# \xe9t\xe9\n", ["campaign.yaml", "not a UTF-8 text file"]),
-    ("cycles: [artmis_urban]\n", ["campaign.yaml", "cycles.0", "unknown drive cycle 'artmis_urban'"]),
-    ("cycles: [no_such_cycle.csv]\n", ["campaign.yaml", "cycles.0", "no_such_cycle.csv", "not found"]),
-    ("drivers: [{name: sleepy, initial_gap_m: 20}]\n", ["campaign.yaml", "drivers.0", "unknown driver 'sleepy'"]),
-    ("drivers: [{name: distracted, initial_gap_m: 0}]\n", ["campaign.yaml", "drivers.0.initial_gap_m"]),
-    ("masses_kg: [0]\n", ["campaign.yaml", "masses_kg.0", "mass_kg"]),
-    ("masses_kg: [7500, -7500]\n", ["campaign.yaml", "masses_kg.1", "mass_kg"]),
-    ("grades_rad: [0.5]\n", ["campaign.yaml", "grades_rad.0", "grade_rad"]),
-    ("controllers: [baseline, mpc]\n", ["campaign.yaml", "controllers.1"]),
+    ("cycles: [nycc\n", ["campaign.yaml: line 3, column 1", "not valid YAML"]),
+    (b"cycles: [nycc]\n# \xe9t\xe9\n", ["campaign.yaml", "not UTF-8 text"]),
+    ("cycles: [artmis_urban]\n", ["campaign.yaml", "cycles[0]", "unknown drive cycle 'artmis_urban'"]),
+    ("cycles: [no_such_cycle.csv]\n", ["campaign.yaml", "cycles[0]", "no_such_cycle.csv", "not found"]),
+    ("drivers: [{name: sleepy, initial_gap_m: 20}]\n", ["campaign.yaml", "drivers[0]", "got 'sleepy'"]),
+    ("drivers: [{name: distracted, initial_gap_m: 0}]\n", ["campaign.yaml", "drivers[0].initial_gap_m"]),
+    ("masses_kg: [0]\n", ["campaign.yaml", "masses_kg[0]", "greater than or equal to 1000"]),
+    ("masses_kg: [7500, -7500]\n", ["campaign.yaml", "masses_kg[1]", "greater than or equal to 1000"]),
+    ("grades_rad: [0.5]\n", ["campaign.yaml", "grades_rad[0]", "less than or equal to 0.15"]),
+    ("controllers: [baseline, mpc]\n", ["campaign.yaml", "controllers[1]"]),
     ("masses_kg: [7500, 7500.0]\n", ["campaign.yaml", "two episodes would have the key", "listed twice"]),
     ("cycles: [nycc, nycc]\n", ["campaign.yaml", "two episodes would have the key"]),
 ])
@@ -61,19 +61,19 @@ def test_bad_campaign_in_the_experiment_config(tmp_path, capsys):
     (tmp_path / "cfg.yaml").write_text(NO_FILTER + "campaign: {cycles: [nycc], masses_kg: [-1]}\n")
     run = tmp_path / "run"
     expect_clean_refusal(["evaluate", "--run", str(run), "--config", str(tmp_path / "cfg.yaml")], capsys,
-                         names=["cfg.yaml", "campaign.masses_kg.0"], watch=[run])
+                         names=["cfg.yaml", "campaign.masses_kg[0]"], watch=[run])
     assert not run.exists()
 
 
 @pytest.mark.parametrize("text, names", [
-    (CYCLE_HEADER + "0,0\n1,abc\n", ["bad.csv:3", "not numeric"]),
-    (CYCLE_HEADER + "0,0\n1,nan\n2,3\n", ["bad.csv", "non-finite"]),
-    (CYCLE_HEADER + "0,0\n2,5\n1,5\n", ["bad.csv", "not strictly increasing"]),
-    (CYCLE_HEADER + "0,0\n1,500\n", ["bad.csv", "speeds must lie in"]),
-    ("", ["bad.csv", "fewer than two data rows"]),
-    (CYCLE_HEADER, ["bad.csv", "fewer than two data rows"]),
+    (CYCLE_HEADER + "0,0\n1,abc\n", ["bad.csv: line 3", "is not a number"]),
+    (CYCLE_HEADER + "0,0\n1,nan\n2,3\n", ["bad.csv", "not a finite number"]),
+    (CYCLE_HEADER + "0,0\n2,5\n1,5\n", ["bad.csv", "time must increase strictly"]),
+    (CYCLE_HEADER + "0,0\n1,500\n", ["bad.csv", "is outside [0, 70] m/s"]),
+    ("", ["bad.csv", "a drive cycle needs at least two"]),
+    (CYCLE_HEADER, ["bad.csv", "a drive cycle needs at least two"]),
     ("time,speed\n0,0\n1,5\n", ["bad.csv", "cannot tell the speed unit"]),
-    (b"time_s,speed_kmh\n0,0\n1,\xe9\n", ["bad.csv", "not a UTF-8 text file"]),
+    (b"time_s,speed_kmh\n0,0\n1,\xe9\n", ["bad.csv", "not UTF-8 text"]),
 ])
 def test_bad_cycle_file(tmp_path, capsys, text, names):
     """Before: each became a failed episode record (written into the run) and rc 1."""
@@ -81,7 +81,7 @@ def test_bad_cycle_file(tmp_path, capsys, text, names):
     p.parent.mkdir()
     p.write_bytes(text if isinstance(text, bytes) else text.encode())
     _evaluate(tmp_path, GOOD.format(cycle="cycles/bad.csv", workers=1), capsys,
-              ["campaign.yaml", "cycles.0", *names])
+              ["campaign.yaml", "cycles[0]", *names])
 
 
 def test_two_cycle_files_with_one_name(tmp_path, capsys):
@@ -90,7 +90,7 @@ def test_two_cycle_files_with_one_name(tmp_path, capsys):
         (tmp_path / d).mkdir()
         (tmp_path / d / "loop.csv").write_text(CYCLE_HEADER + "0,0\n10,30\n20,0\n")
     camp = GOOD.format(cycle="city_a/loop.csv, city_b/loop.csv", workers=1)
-    _evaluate(tmp_path, camp, capsys, ["campaign.yaml", "cycles.1", "city_a/loop.csv", "city_b/loop.csv",
+    _evaluate(tmp_path, camp, capsys, ["campaign.yaml", "cycles[1]", "city_a/loop.csv", "city_b/loop.csv",
                                        "same name 'loop'"])
 
 
