@@ -25,8 +25,11 @@ ecbf:
   - 2.0
   z0_m: 2.0
   lead_accel: radar
-  braking_row: true
+  braking_row: false
   braking_decel_mps2: 3.5
+  stopping_row: true
+  lead_decel_max_mps2: 8.0
+  delay_s: null
   worst_case_lead_decel_mps2: 5.0
   margin_mps2: null
 agent:
@@ -44,12 +47,14 @@ agent:
   init_alpha_stddev: 1000.0
   epsilon_discrete: 0.0025
   demo_ratio: 0.25
+  compile: true
 training:
   cycle: ftp75
   total_steps: 40000
   agent_period: 5
   seed: 0
   checkpoint_every: 5000
+  checkpoint_replay: true
   randomization:
     mass_kg:
     - 5000.0
