@@ -237,6 +237,8 @@ def _resolve_cycles(raw: dict, path: Path) -> dict:
 class ExperimentConfig(_Strict):
     name: str = "paper"
     description: str = ""
+    shipped_policies: str | None = Field(None, description="the shipped policy set `ecoassist run` evaluates "
+                                         "(pipelines/policies/<this>); default: the config's name")
     plant: PlantSection = PlantSection()
     reward: RewardConfig = RewardConfig()
     ecbf: EcbfSection = EcbfSection()
@@ -257,10 +259,35 @@ def load_experiment(path: str | Path) -> ExperimentConfig:
             available = ", ".join(sorted(p.stem for p in CONFIG_DIR.glob("*.yaml")))
             raise ConfigError(f"unknown config {str(path)!r}; available: {available} (or a YAML path)")
         path = named
-    raw = load_yaml_mapping(path, "config", ConfigError)
+    raw = _with_base(load_yaml_mapping(path, "config", ConfigError), path, ())
     if isinstance(raw.get("campaign"), dict):
         raw = {**raw, "campaign": _resolve_cycles(raw["campaign"], path)}
     return validate(ExperimentConfig, raw, path, ConfigError)
+
+
+def _with_base(raw: dict, path: Path, seen: tuple[Path, ...]) -> dict:
+    """`extends: <config>` (a name in pipelines/configs or a path beside this file): that config's
+    mapping with this one's sections merged over it, key by key; lists and values replace."""
+    base = raw.pop("extends", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: extends: expected a config name or path, got {base!r}")
+    p = Path(base)
+    p = p if p.suffix else CONFIG_DIR / f"{base}.yaml"
+    p = p if p.is_absolute() or not (path.parent / p).exists() else path.parent / p
+    if p.resolve() in seen or p.resolve() == path.resolve():
+        raise ConfigError(f"{path}: extends: {base} extends itself (a cycle)")
+    if not p.exists():
+        raise ConfigError(f"{path}: extends: no config {base!r} ({p} not found)")
+    return _merged(_with_base(load_yaml_mapping(p, "config", ConfigError), p, (*seen, path.resolve())), raw)
+
+
+def _merged(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
 
 
 def load_campaign(path: str | Path) -> CampaignSection:

@@ -21,7 +21,7 @@ SHIPPED = Path(__file__).resolve().parent / "policies"
 
 
 def shipped_dir(cfg: ExperimentConfig) -> Path:
-    return SHIPPED / cfg.name
+    return SHIPPED / (cfg.shipped_policies or cfg.name)
 
 
 def _stage(title: str) -> float:
