@@ -101,7 +101,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
     run_dir = Path(args.run)
     with _locked(args, run_dir):
-        records = evaluate(cfg, run_dir, campaign, workers=args.workers, only=args.only)
+        records = evaluate(cfg, run_dir, campaign, workers=args.workers, only=args.only, engine=args.engine,
+                           address=args.address)
         status = campaign_status(run_dir, campaign)
     print(f"{len(records)} episodes evaluated now; {status.total - status.failed - status.missing} of {status.total} "
           f"done; results in {run_dir / 'eval'}")
@@ -229,6 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="worker processes (default: the campaign's)")
     p.add_argument("--only", nargs="+", metavar="KEY", help="replay just these episodes (their record's key), "
                    "with traces")
+    p.add_argument("--engine", choices=("local", "ray"), default="local", help="local process pool (default) or "
+                   "Ray actors (a local Ray on 127.0.0.1, or the cluster at --address)")
+    p.add_argument("--address", help="a running Ray cluster (e.g. ray://head:10001) for --engine ray")
     _plant_options(p)
     p.set_defaults(handler=_cmd_evaluate)
 

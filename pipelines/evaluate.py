@@ -244,9 +244,11 @@ def _run_pool(todo: list[EpisodeSpec], n_workers: int, init_args: tuple, finish:
 
 
 def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | None = None,
-             workers: int | None = None, progress: bool = True, only: Sequence[str] | None = None) -> list[dict]:
+             workers: int | None = None, progress: bool = True, only: Sequence[str] | None = None,
+             engine: str = "local", address: str | None = None) -> list[dict]:
     """Run the campaign's episodes that are not done yet; returns their records. `only`: just these
-    episodes (by key), driven again whether done or not, with their traces (a replay)."""
+    episodes (by key), driven again whether done or not, with their traces (a replay). `engine`:
+    "local" (a process pool) or "ray" (pipelines/ray_engine.py, on the cluster at `address`)."""
     from pipelines.setup import plant_setup, with_tuned_baseline
 
     campaign = campaign or cfg.campaign
@@ -290,11 +292,12 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     # one current record per key: the records about to be redone (and torn lines) go first
     if redo & records.keys() or episode_log.needs_rewrite(jsonl, torn):
         episode_log.rewrite_log(jsonl, [r for k, r in records.items() if k not in redo])
-    return _run(cfg, run_dir, campaign, todo, len(episodes), tuned, workers, progress)
+    return _run(cfg, run_dir, campaign, todo, len(episodes), tuned, workers, progress, engine, address)
 
 
 def _run(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection, todo: list[EpisodeSpec], total: int,
-         tuned: float | None, workers: int | None, progress: bool) -> list[dict]:
+         tuned: float | None, workers: int | None, progress: bool, engine: str = "local",
+         address: str | None = None) -> list[dict]:
     jsonl = log_path(run_dir)
     jsonl.parent.mkdir(parents=True, exist_ok=True)
     n_workers = max(1, min(workers or campaign.workers, len(todo) or 1))
@@ -312,10 +315,16 @@ def _run(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection, todo: 
 
         if todo:  # in worker processes even for one worker: a crash in the FMU then costs one episode, not the run
             init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json(), tuned)
-            _run_pool(todo, n_workers, init_args, finish)
+            if engine == "ray":
+                from pipelines.ray_engine import run_on_ray
+
+                run_on_ray(todo, n_workers, init_args, finish, address)
+            else:
+                _run_pool(todo, n_workers, init_args, finish)
     wall = time.perf_counter() - t0
     if todo:
-        print(f"{len(todo)} episodes in {wall:.1f} s ({len(todo) / wall * 60:.1f} episodes/min, {n_workers} workers)")
+        print(f"{len(todo)} episodes in {wall:.1f} s ({len(todo) / wall * 60:.1f} episodes/min, {n_workers} workers, "
+              f"{engine})")
     return records
 
 

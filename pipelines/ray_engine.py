@@ -1,0 +1,84 @@
+"""Ray as the evaluation engine (`ecoassist evaluate --engine ray [--address …]`): the episodes of a
+campaign as tasks on Ray actors, one plant per actor, exactly as the local pool's workers run them
+(`evaluate.run_one`), so both engines give the same records. Without an address a local Ray is
+started for the command, bound to 127.0.0.1, without dashboard, and shut down after it; with one,
+the actors run on that cluster. Records stream back as they finish; an actor that dies (a crash in
+the FMU) costs its episode, recorded as failed, and is replaced."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+
+from ecoassist.errors import ConfigError
+from pipelines.campaign import EpisodeSpec
+
+
+class _EpisodeActor:
+    def __init__(self, tmp_root: str | None, init_args: tuple) -> None:
+        from pipelines import evaluate
+
+        if tmp_root is not None and os.path.isdir(tmp_root):  # a local Ray: temp files where the driver removes them
+            tempfile.tempdir = tempfile.mkdtemp(prefix=f"actor{os.getpid()}-", dir=tmp_root)
+        evaluate._init_worker(*init_args)
+
+    def run(self, ep: EpisodeSpec) -> dict:
+        from pipelines import evaluate
+
+        return evaluate.run_one(ep)
+
+
+def run_on_ray(todo: list[EpisodeSpec], n_workers: int, init_args: tuple, finish: Callable[[dict], None],
+               address: str | None = None) -> None:
+    try:
+        import ray
+        from ray.exceptions import RayActorError
+    except ImportError:
+        raise ConfigError("--engine ray: Ray is not installed (pip install 'ray==2.61.0', as `make` does)") from None
+    from pipelines.evaluate import _crash_record
+
+    started = not ray.is_initialized()
+    tmp_root = None
+    if started:
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        if address:
+            ray.init(address=address, log_to_driver=False, logging_level="ERROR")
+        else:
+            tmp_root = tempfile.mkdtemp(prefix="ecoassist-ray-")
+            ray.init(num_cpus=n_workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                     log_to_driver=False, logging_level="ERROR")
+    actor_cls = ray.remote(num_cpus=1, max_restarts=0)(_EpisodeActor)
+    actors: list = []
+    try:
+        actors = [actor_cls.remote(tmp_root, init_args) for _ in range(min(n_workers, len(todo)))]
+        queue, running = list(todo), {}
+
+        def submit(actor) -> None:
+            ep = queue.pop(0)
+            running[actor.run.remote(ep)] = (actor, ep)
+
+        for actor in actors:
+            if queue:
+                submit(actor)
+        while running:
+            (ref,), _ = ray.wait(list(running), num_returns=1)
+            actor, ep = running.pop(ref)
+            try:
+                rec = ray.get(ref)
+            except RayActorError:  # the actor's process died with this episode: record it, replace the actor
+                rec = _crash_record(ep, None, 0.0)
+                actors.remove(actor)
+                actor = actor_cls.remote(tmp_root, init_args)
+                actors.append(actor)
+            finish(rec)
+            if queue:
+                submit(actor)
+    finally:
+        for actor in actors:
+            ray.kill(actor)
+        if started:
+            ray.shutdown()
+        if tmp_root is not None:
+            shutil.rmtree(tmp_root, ignore_errors=True)
