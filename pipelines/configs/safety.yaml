@@ -29,7 +29,7 @@ campaign:
       emergency_brake: 0.6
       brake_decel_mps2: [2.0, 10.0]
       brake_at_closest: 0.5
-      headway_s: [0.6, 2.0]
+      headway_s: [1.0, 3.5]     # fires where the truck follows closer than this (IDM headways: 0.8-2.5 s + jam gap)
       cut_in: 0.2
       cut_in_gap_m: [4.0, 30.0]
       stop_and_go: 0.15
