@@ -23,7 +23,8 @@ def report_cli(run_dir: str, out_dir: str | None = None) -> int:
     out = Path(out_dir) if out_dir else Path("reports") / run_name(run)
     check_writable(out, directory=True)
     result = write_report(run, out)
-    print(f"report: {result.html}\n        {result.pdf}\n        {result.junit}")
+    print(f"report: {result.html}\n        {result.pdf}\n        {result.junit}"
+          + (f"\n        {result.episodes_csv}" if result.episodes_csv else ""))
     print(result.summary())
     for p in result.problems:
         print(f"note: {p}")

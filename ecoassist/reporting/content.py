@@ -20,9 +20,20 @@ from ecoassist.reporting.data import (
     chosen_dwell_row,
     numeric,
 )
-from ecoassist.reporting.fmt import count, gnum, looks_numeric, num, pct, short_hash, value
+from ecoassist.reporting.fmt import count, gnum, num, pct, short_hash, value
 from ecoassist.reporting.requirements import Verdict
-from ecoassist.reporting.stats import Condition, condition_label, conditions, first_ok, pct_change, pick_condition, stat
+from ecoassist.reporting.safety import SafetySection, episodes_csv, safety_section
+from ecoassist.reporting.stats import (
+    Condition,
+    condition_label,
+    conditions,
+    first_ok,
+    pct_change,
+    pick_condition,
+    pick_note,
+    stat,
+)
+from ecoassist.reporting.table import Table
 
 PARAMETER_SETS = {
     "paper": "paper — the paper's Table 1 as printed (C_d = 0.08)",
@@ -45,26 +56,10 @@ EPISODE_METRICS: tuple[tuple[str, str, Any], ...] = (
     ("collisions", "coll.", count), ("min_ttc_s", "min TTC (s)", num), ("shifts_per_km", "shifts/km", num),
     ("interventions", "interv.", count), ("infeasible_steps", "infeas.", count), ("jerk_rms", "jerk (m/s³)", num),
 )
-
-
-@dataclass
-class Table:
-    """Rows of strings; a row shorter than `columns` has its last cell span the remaining columns
-    (used for error messages). `status_col` names the column whose PASS/FAIL/... value is coloured."""
-
-    columns: list[str]
-    rows: list[list[str]]
-    status_col: int | None = None
-    caption: str = ""
-
-    def numeric_columns(self) -> set[int]:
-        """Columns whose every (non-spanning) cell is a number: right-aligned, heading included."""
-        out = set()
-        for j in range(len(self.columns)):
-            cells = [r[j] for r in self.rows if j < len(r) and not (j == len(r) - 1 and len(r) < len(self.columns))]
-            if cells and j != self.status_col and all(looks_numeric(c) for c in cells):
-                out.add(j)
-        return out
+EPISODE_TABLE_MAX = 100  # more episodes than this are not listed in the body, only in episodes.csv
+ERROR_ROWS = 25  # rows of the table of errored episodes
+RANDOMIZED_NOTE = ("a randomized campaign has no paper condition (ARTEMIS Urban at one mass, grade and gap): "
+                   "see the safety section")
 
 
 @dataclass
@@ -144,6 +139,10 @@ class Content:
     dwell_missing: str = ""  # why there is no sweep to show, empty when there is one
     ablation: Table | None = None  # the training recipe's ablation, when the run has one
     training_reference: float | None = None  # the tuned baseline's validation reward
+    safety: SafetySection | None = None  # randomized campaigns, or many episodes
+    conditions: Table | None = None  # a grid campaign's summary by condition
+    errored: Table | None = None  # the episodes that failed (capped), when the episodes are not listed
+    episodes_csv: str = ""  # every episode, written beside the report
 
     @property
     def counts(self) -> dict[str, int]:
@@ -205,9 +204,10 @@ def _table2(run: RunData) -> Table:
     cond = pick_condition(run, "conscientious")
     cols = ["Metric", "Paper: IDM only", "Paper: RL-ECBF", "Ours: baseline", "Ours: baseline_dwell",
             "Ours: baseline_tuned_ecbf", "Ours: rl_ecbf"]
-    if cond is None:
+    if cond is None or run.randomized:
         rows = [[label, *PAPER_TABLE2[k], "MISSING", "MISSING", "MISSING", "MISSING"] for k, label in TABLE2_ROWS]
-        return Table(cols, rows, caption="Conscientious driver: no evaluation episodes (MISSING).")
+        why = RANDOMIZED_NOTE if run.randomized and cond is not None else "no evaluation episodes"
+        return Table(cols, rows, caption=f"Conscientious driver: {why} (MISSING).")
     rows = []
     n_seeds = 0
     for k, label in TABLE2_ROWS:
@@ -227,7 +227,9 @@ def _table2(run: RunData) -> Table:
     chosen = (run.baseline_tuning or {}).get("chosen_dwell_s")
     tuned = (f" baseline_tuned_ecbf: the dwell chosen on the validation episodes ({gnum(chosen)} s), behind the "
              "ECBF." if isinstance(chosen, int | float) else "")
-    cap = (f"Conscientious driver, {condition_label(cond)}. rl_ecbf: mean ± sample std over {n_seeds} seed(s); "
+    why = pick_note(run, "conscientious", cond)
+    cap = (f"Conscientious driver, {condition_label(cond)}{' (' + why + ')' if why else ''}. rl_ecbf: mean ± "
+           f"sample std over {n_seeds} seed(s); "
            f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}")
     return Table(cols, rows, caption=cap)
 
@@ -245,6 +247,9 @@ def _episode_figure(run: RunData, driver: str, title: str) -> EpisodeFigure:
     cond = pick_condition(run, driver)
     if cond is None:
         fig.missing = f"MISSING: no {driver}-driver evaluation episodes."
+        return fig
+    if run.randomized:
+        fig.missing = f"MISSING: {RANDOMIZED_NOTE}."
         return fig
     fig.main = first_ok(run, "rl_ecbf", driver, cond)
     if fig.main is None:
@@ -272,7 +277,9 @@ def _episode_figure(run: RunData, driver: str, title: str) -> EpisodeFigure:
     ov = f"; overlaid: {CONTROLLER_LABELS[fig.overlay.controller]}" if fig.overlay else "; no baseline to overlay"
     stars = (" Red stars: where a run ended in a collision (gap ≤ 0): "
              + ", ".join(s.label.split(": ")[1] for s in fig.stars) + ".") if fig.stars else ""
-    fig.caption = (f"{driver.capitalize()} driver, {condition_label(cond)}; rl_ecbf seed {fig.main.seed} "
+    why = pick_note(run, driver, cond)
+    fig.caption = (f"{driver.capitalize()} driver, {condition_label(cond)}{' (' + why + ')' if why else ''}; "
+                   f"rl_ecbf seed {fig.main.seed} "
                    f"(the seed that validated best in training){ov}. "
                    f"(A) ego and lead speed, gap; (B) torque proposed by the agent and applied after the ECBF "
                    f"(shaded: the filter intervened); (C) gear; (D) driver's demanded vs actual acceleration."
@@ -365,19 +372,74 @@ def _episodes(run: RunData) -> Table:
         return (e.driver, ci, order.get(e.controller, len(order)), e.seed)
 
     rows = []
-    for e in sorted(run.episodes, key=key):
+    listed = len(run.episodes) <= EPISODE_TABLE_MAX
+    for e in sorted(run.episodes, key=key) if listed else ():
         head = [e.key, "OK" if e.ok else "ERROR", e.controller, e.driver, str(e.seed)]
         if e.ok:
             rows.append(head + [f(e.metric(k)) for k, _, f in EPISODE_METRICS])
         else:
             rows.append(head + [str(e.error)])  # spans the metric columns
-    cap = f"{len(run.episodes)} episode(s)"
+    cap = f"{len(run.episodes)} episode(s)" + ("; every one also in episodes.csv beside this report" if listed else
+                                                 f": more than {EPISODE_TABLE_MAX}, so not listed here; every one is "
+                                                 "in episodes.csv beside this report")
     if run.torn_lines:
         cap += f"; {run.torn_lines} torn line(s) of episodes.jsonl ignored"
     if not run.episodes:
         cap = "MISSING: no evaluation episodes (eval/episodes.jsonl)."
     return Table(["Key", "Status", "Controller", "Driver", "Seed", *(h for _, h, _ in EPISODE_METRICS)], rows,
                  status_col=1, caption=cap)
+
+
+def _errored(run: RunData) -> Table | None:
+    """The failed episodes with their messages (capped), for a run whose episodes are not listed."""
+    if len(run.episodes) <= EPISODE_TABLE_MAX:
+        return None
+    bad = [e for e in run.episodes if not e.ok]
+    cap = (f"{len(bad)} of {len(run.episodes)} episode(s) failed" + (f"; the first {ERROR_ROWS} shown, all of "
+                                                                     "them in episodes.csv" if len(bad) > ERROR_ROWS
+                                                                     else "") + ".")
+    return Table(["Key", "Controller", "Error"], [[e.key, e.controller, str(e.error)] for e in bad[:ERROR_ROWS]],
+                 caption=cap if bad else "No episode failed.")
+
+
+CONDITION_METRICS: tuple[tuple[str, str], ...] = (("mpg", "MPG"), ("a_rms", "a_rms (m/s²)"), ("z_min", "Z_min (m)"),
+                                                  ("interventions", "interv."))
+
+
+def _conditions(run: RunData) -> Table | None:
+    """A grid campaign by condition (cycle × mass × grade × gap × driver × controller): means ± std over
+    seeds, collisions and infeasible episodes summed. None for a randomized campaign (each scenario is
+    its own condition: the safety section summarises it) or a run without episodes."""
+    if run.randomized or not run.episodes:
+        return None
+    order = {c: i for i, c in enumerate(CONTROLLERS)}
+    groups: dict[tuple, list[Episode]] = {}
+    for e in run.episodes:
+        groups.setdefault((e.condition, e.driver, e.controller), []).append(e)
+    rows = []
+    for (cond, drv, ctl), eps in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0][0], kv[0][0][1:],
+                                                                        order.get(kv[0][2], len(order)))):
+        ok = [e for e in eps if e.ok]
+        cells = []
+        for k, _ in CONDITION_METRICS:
+            vals = [e.metric(k) for e in ok]
+            cells.append(stat_text(vals, 3 if k == "interventions" else 4))
+        rows.append([cond[0], gnum(cond[1]), gnum(cond[2]), gnum(cond[3]), drv, ctl, str(len(ok)),
+                     str(len(eps) - len(ok)), *cells, count(sum(e.collided for e in ok)),
+                     count(sum(e.metric("infeasible_steps") > 0 for e in ok))])
+    return Table(["Cycle", "Mass (kg)", "Grade (rad)", "Gap₀ (m)", "Driver", "Controller", "Episodes", "Errored",
+                  *(h for _, h in CONDITION_METRICS), "Collisions", "Infeasible ep."], rows,
+                 caption=f"{len(groups)} condition × controller group(s) of {len(run.episodes)} episode(s): mean ± "
+                         "sample std over seeds (one value for the deterministic baselines); Z_min the mean of the "
+                         "episodes' minimum gaps.")
+
+
+def stat_text(vals: list[float], digits: int = 4) -> str:
+    vals = [v for v in vals if math.isfinite(v)]
+    if not vals:
+        return "—"
+    s = num(float(np.mean(vals)), digits)
+    return s + (f" ± {num(float(np.std(vals, ddof=1)), 3)}" if len(vals) > 1 else "")
 
 
 def _num(x: Any) -> float:
@@ -480,4 +542,8 @@ def build(run: RunData, verdicts: list[Verdict]) -> Content:
         dwell_missing=sweep_missing,
         ablation=_ablation(run),
         training_reference=_tuned_validation_reward(run),
+        safety=safety_section(run),
+        conditions=_conditions(run),
+        errored=_errored(run),
+        episodes_csv=episodes_csv(run) if run.episodes else "",
     )

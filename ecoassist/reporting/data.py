@@ -46,6 +46,9 @@ class Episode:
     metrics: dict[str, float]
     trace: str | None
     wall_s: float
+    index: int | None = None  # the scenario's number in a randomized campaign
+    scenario: dict[str, Any] = field(default_factory=dict, compare=False)  # its sampled extras
+    events: tuple[dict[str, Any], ...] = field(default=(), compare=False)  # lead events the world triggered
 
     @property
     def ok(self) -> bool:
@@ -111,6 +114,7 @@ class RunData:
     problems: list[str] = field(default_factory=list)  # what could not be read, for the report
     inputs: list[tuple[str, str]] = field(default_factory=list)  # (relative path, found/missing/unreadable)
     _traces: dict[str, Trace | None] = field(default_factory=dict, repr=False)
+    _index: tuple[tuple[int, int], dict[tuple, list[Episode]]] | None = field(default=None, repr=False)
 
     # -- derived ----------------------------------------------------------------------------------------
 
@@ -143,8 +147,21 @@ class RunData:
         p = (self.manifest or {}).get("parameter_set") or self.cfg("plant", "params")
         return str(p) if p else None
 
+    @property
+    def randomized(self) -> bool:
+        """A randomized campaign (sampled scenarios, each its own condition) rather than a grid."""
+        return bool(self.cfg("campaign", "randomized")) or any(e.index is not None for e in self.episodes)
+
     def select(self, *, controller: str | None = None, driver: str | None = None,
                condition: tuple | None = None) -> list[Episode]:
+        if controller is not None and driver is not None and condition is not None:
+            stamp = (id(self.episodes), len(self.episodes))  # rebuilt when the episodes change
+            if self._index is None or self._index[0] != stamp:
+                index: dict[tuple, list[Episode]] = {}
+                for e in self.episodes:
+                    index.setdefault((e.controller, e.driver, e.condition), []).append(e)
+                self._index = (stamp, index)
+            return list(self._index[1].get((controller, driver, condition), ()))
         return [e for e in self.episodes
                 if (controller is None or e.controller == controller)
                 and (driver is None or e.driver == driver)
@@ -241,6 +258,10 @@ def _episode(rec: dict[str, Any]) -> Episode:
         error=str(err) if err is not None else (None if status == "ok" else "no error message recorded"),
         metrics=m, trace=rec.get("trace") if isinstance(rec.get("trace"), str) else None,
         wall_s=_num(rec.get("wall_s")),
+        index=int(rec["index"]) if isinstance(rec.get("index"), int) else None,
+        scenario=rec["scenario"] if isinstance(rec.get("scenario"), dict) else {},
+        events=tuple(e for e in rec.get("events") or () if isinstance(e, dict)) if isinstance(
+            rec.get("events"), list) else (),
     )
 
 

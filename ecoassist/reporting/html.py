@@ -10,7 +10,7 @@ from html import escape
 
 from plotly.offline import get_plotlyjs
 
-from ecoassist.reporting import figures_html
+from ecoassist.reporting import figures_html, safety_figures
 from ecoassist.reporting.content import Content, EpisodeFigure, Table
 from ecoassist.reporting.requirements import STATUSES
 from ecoassist.reporting.style import CSS, STATUS_COLORS
@@ -20,6 +20,7 @@ SECTIONS = (("cover", "Provenance"), ("requirements", "Requirements"), ("table2"
             ("ecbf", "ECBF"),
             ("fmu", "FMU check"), ("episodes", "Episodes"), ("inputs", "Inputs"))
 FOREIGN = ("foreign", "Foreign FMU")
+SAFETY = ("safety", "Safety")
 
 
 def badge(status: str) -> str:
@@ -146,6 +147,36 @@ def _foreign(c: Content) -> str:
     return "".join(parts)
 
 
+def _safety(c: Content) -> str:
+    s = c.safety
+    assert s is not None
+    fig = _guarded(lambda: safety_figures.html_figure(s))
+    return (f'<p class="envelope">{escape(s.envelope_text)}</p><p class="caption">{escape(s.caption)}</p>'
+            f'<h3>Per controller</h3><div class="scroll">{table(s.summary)}</div>'
+            f'<h3>By lead event</h3>{table(s.by_event)}'
+            f'<h3>Z_min and time-to-collision distributions</h3>{fig}'
+            f'<p class="caption">{escape(safety_figures.CAPTION)}</p>'
+            '<h3>Episodes that collided or were infeasible</h3>'
+            + (f'<div class="scroll">{table(s.failures, "episodes", mono_cols=(0, 7))}</div>' if s.failures.rows
+               else missing(s.failures.caption)))
+
+
+def _episodes(c: Content) -> str:
+    parts = []
+    if c.conditions is not None:
+        parts.append("<h3>By condition</h3>" + f'<div class="scroll">{table(c.conditions)}</div>')
+    if c.episodes.rows:
+        parts.append("<h3>Every episode</h3>"
+                     f'<div class="scroll">{table(c.episodes, "episodes", mono_cols=(0,))}</div>')
+    else:
+        parts.append(missing(c.episodes.caption) if not c.episodes_csv else
+                     f'<p class="caption">{escape(c.episodes.caption)}</p>')
+    if c.errored is not None:
+        parts.append("<h3>Failed episodes</h3>" + (table(c.errored, mono_cols=(0,)) if c.errored.rows
+                                                   else f'<p class="caption">{escape(c.errored.caption)}</p>'))
+    return "".join(parts)
+
+
 def _inputs(c: Content) -> str:
     rows = "".join(f"<tr><td class='mono'>{escape(p)}</td><td>{badge('OK' if s == 'found' else 'MISSING')}"
                    f" {escape(s)}</td></tr>" for p, s in c.inputs.rows)
@@ -155,10 +186,12 @@ def _inputs(c: Content) -> str:
 
 
 def render(c: Content) -> str:
-    nav = "".join(f'<a href="#{sid}">{escape(t)}</a>' for sid, t in SECTIONS + ((FOREIGN,) if c.foreign else ()))
+    nav_items = SECTIONS[:2] + ((SAFETY,) if c.safety else ()) + SECTIONS[2:] + ((FOREIGN,) if c.foreign else ())
+    nav = "".join(f'<a href="#{sid}">{escape(t)}</a>' for sid, t in nav_items)
     sections = [
         _section("cover", "1. Provenance", _summary(c) + kv_table(c.cover)),
         _section("requirements", "2. Requirements", table(c.requirements, "requirements")),
+        *([_section("safety", "2b. Safety at scale", _safety(c))] if c.safety is not None else []),
         _section("table2", "3. Paper Table 2 beside ours", table(c.table2)),
         _section("fig3", f"4a. {c.figures[0].title}", _figure(c.figures[0])),
         _section("fig4", f"4b. {c.figures[1].title}", _figure(c.figures[1])),
@@ -168,9 +201,7 @@ def render(c: Content) -> str:
         _section("fmu", "7. FMU check", _fmu(c)),
         *([_section("foreign", "7b. Foreign FMU: signal map, identification, robust margin", _foreign(c))]
           if c.foreign else []),
-        _section("episodes", "8. Evaluation episodes",
-                 f'<div class="scroll">{table(c.episodes, "episodes", mono_cols=(0,))}</div>' if c.episodes.rows
-                 else missing(c.episodes.caption)),
+        _section("episodes", "8. Evaluation episodes", _episodes(c)),
         _section("inputs", "9. Inputs read", _inputs(c)),
     ]
     return f"""<!DOCTYPE html>

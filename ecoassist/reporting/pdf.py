@@ -11,7 +11,7 @@ from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from ecoassist.reporting import figures_pdf
+from ecoassist.reporting import figures_pdf, safety_figures
 from ecoassist.reporting.content import Content, EpisodeFigure, Table
 from ecoassist.reporting.requirements import STATUSES
 from ecoassist.reporting.style import STATUS_COLORS
@@ -235,6 +235,48 @@ def _figure_or_missing(f: Flow, fc: EpisodeFigure) -> None:
     _figure_page(f, fc.title, lambda: figures_pdf.episode_figure(fc))
 
 
+def _safety(f: Flow, c: Content) -> None:
+    s = c.safety
+    assert s is not None
+    f.new_page()
+    f.heading("Safety at scale")
+    f.para(s.envelope_text, size=8.5)
+    f.para(s.caption, size=7.5, color=MUTED)
+    f.table(s.summary, [1.1, 0.4, 0.6, 0.5, 1.9, 0.7, 0.6, 0.6, 0.7, 0.7, 0.9, 1.9], size=6.5)
+    f.heading("Safety: by lead event", size=11)
+    f.table(s.by_event, [1.2, 1.1, 0.7, 2.4, 0.8, 2.4], size=7)
+    title = "Safety: Z_min and time-to-collision distributions"
+    _figure_page(f, title, lambda: safety_figures.pdf_figure(s, title))
+    f.heading("Safety: episodes that collided or were infeasible", size=11)
+    if s.failures.rows:
+        f.table(s.failures, [2.2, 0.9, 1.2, 2.2, 0.8, 0.55, 0.6, 4.2], size=6, mono_cols=(0, 7))
+    else:
+        f.missing(s.failures.caption)
+
+
+def _episodes(f: Flow, c: Content) -> None:
+    if c.conditions is not None:
+        f.new_page()
+        f.heading("Evaluation episodes by condition")
+        f.table(c.conditions, [1.3, 0.7, 0.6, 0.6, 1.0, 1.3, 0.5, 0.5, 1.0, 1.0, 1.0, 0.8, 0.6, 0.6], size=6.5)
+    if c.episodes.rows:
+        f.new_page()
+        f.heading("Evaluation episodes")
+        f.table(c.episodes, [3.0, 0.7, 1.25, 1.35, 0.45] + [0.8] * 12, size=6.5, mono_cols=(0,))
+    else:
+        f.heading("Evaluation episodes")
+        if c.episodes_csv:
+            f.para(c.episodes.caption, size=8.5)
+        else:
+            f.missing(c.episodes.caption)
+    if c.errored is not None:
+        f.heading("Failed episodes", size=11)
+        if c.errored.rows:
+            f.table(c.errored, [2.5, 1.0, 6.0], size=7, mono_cols=(0,))
+        else:
+            f.para(c.errored.caption, size=8.5)
+
+
 def render(c: Content) -> bytes:
     """Sections with substantial content start a page; MISSING notes flow on, so that a partial run does
     not give a stack of nearly empty pages."""
@@ -246,6 +288,8 @@ def render(c: Content) -> bytes:
         f.new_page()
         f.heading("Requirements")
         f.table(c.requirements, [0.35, 3.0, 0.7, 6.0], size=7.5)
+        if c.safety is not None:
+            _safety(f, c)
         f.heading("Paper Table 2 beside ours")
         f.table(c.table2, [1.1, 1.1, 1.1, 1.2, 1.3, 1.3, 2.9], size=8)
 
@@ -314,13 +358,7 @@ def render(c: Content) -> bytes:
                 _figure_page(f, "Identification experiments",
                              lambda: figures_pdf.image_figure(c.identification_png, "Identification experiments"))
 
-        if c.episodes.rows:
-            f.new_page()
-            f.heading("Evaluation episodes")
-            f.table(c.episodes, [3.0, 0.7, 1.25, 1.35, 0.45] + [0.8] * 12, size=6.5, mono_cols=(0,))
-        else:
-            f.heading("Evaluation episodes")
-            f.missing(c.episodes.caption)
+        _episodes(f, c)
 
         f.heading("Inputs read")
         if c.problems:

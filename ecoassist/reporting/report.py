@@ -19,6 +19,7 @@ class ReportResult:
     junit: Path
     verdicts: list[Verdict]
     problems: list[str]  # what could not be read from the run
+    episodes_csv: Path | None = None  # every episode, one row each (absent for a run without episodes)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -36,9 +37,16 @@ def write_report(run_dir: Path, out_dir: Path) -> ReportResult:
     verdicts = evaluate(run)
     content = build(run, verdicts)
     out_dir = Path(out_dir)
-    html_path, pdf_path, junit_path = write_all_atomic({  # the three agree, or the previous three stay
+    files = {  # they agree, or the previous ones stay
         out_dir / "report.html": html.render(content),
         out_dir / "report.pdf": pdf.render(content),
         out_dir / "junit.xml": junit.render(verdicts, run.name),
-    })
-    return ReportResult(html_path, pdf_path, junit_path, verdicts, list(content.problems))
+    }
+    csv_path = out_dir / "episodes.csv"
+    if content.episodes_csv:
+        files[csv_path] = content.episodes_csv
+    written = write_all_atomic(files)
+    if not content.episodes_csv:
+        csv_path.unlink(missing_ok=True)  # a previous run's list must not pass for this one's
+    return ReportResult(written[0], written[1], written[2], verdicts, list(content.problems),
+                        csv_path if content.episodes_csv else None)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 from ecoassist.reporting.data import FILTERED, Episode, RunData
 from ecoassist.reporting.fmt import count, gnum, num, pct
+from ecoassist.reporting.safety import WITHIN, envelope, in_envelope, lead_events, rate_text
 from ecoassist.reporting.stats import condition_label, conditions, pct_change, stat
 
 PASS, FAIL, MISSING, ERROR = "PASS", "FAIL", "MISSING", "ERROR"
@@ -21,6 +22,7 @@ NOT_SHOWN = "NOT SHOWN"  # a condition that does not exercise a requirement (nev
 STATUSES = (PASS, FAIL, MISSING, ERROR)
 
 Outcome = tuple[str, str]  # (status, evidence)
+MAX_LISTED_CONDITIONS = 6  # beyond this many, per-condition evidence is summarised
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,13 @@ def _per_condition(run: RunData, driver: str, judge: Callable[[tuple], tuple[str
         status, txt = judge(c)
         statuses.append(status)
         parts.append(f"[{condition_label(c)}] {txt}" if len(conds) > 1 else txt)
-    return statuses, "; ".join(parts)
+    if len(conds) <= MAX_LISTED_CONDITIONS:
+        return statuses, "; ".join(parts)
+    # many conditions (a randomized campaign): the tally, and the first few that did not pass
+    tally = ", ".join(f"{statuses.count(s)} {s}" for s in (*STATUSES, NOT_SHOWN) if s in statuses)
+    worst = [i for s in (FAIL, ERROR, MISSING) for i, x in enumerate(statuses) if x == s][:3]
+    return statuses, (f"{len(conds)} conditions: {tally}" + ("; e.g. " + "; ".join(parts[i] for i in worst)
+                                                             if worst else ""))
 
 
 def _vs_baseline(metric: str, unit: str, better: Callable[[float, float], bool],
@@ -196,7 +204,8 @@ def _r6_filter_prevents(run: RunData) -> Outcome:
         unf_hit = [e for e in unf_ok if e.collided]
         # the tuned baseline is judged where it ran, but older campaigns without it are not incomplete
         lacking = [k for k in ("baseline_ecbf", "rl_ecbf") if not by[k][0]] + ([] if unf_ok else ["baseline_dwell/rl"])
-        if filt_hit:
+        if run.randomized and not unf_ok and not errors and not filt_hit:
+            return NOT_SHOWN, "no unfiltered twin sampled for this scenario"  # only a share of them has one        if filt_hit:
             s = FAIL
         elif lacking:
             s = ERROR if errors else MISSING
@@ -279,6 +288,33 @@ def _r9_backtoback(run: RunData) -> Outcome:
     return (PASS if ok else FAIL), ev
 
 
+def _r10_guarantee(run: RunData) -> Outcome:
+    """The filter's stated envelope: no collision of a filtered controller where the lead braked at most
+    at the stated limit (stops beyond it and cut-ins, which start outside the admitted set, are not judged)."""
+    env = envelope(run)
+    lim = env.lead_decel_max_mps2
+    if lim is None:
+        return MISSING, f"the filter has no stopping row ({env.source}): it states no lead-braking limit"
+    eps = [e for e in run.episodes if e.controller in FILTERED]
+    if not eps:
+        return MISSING, "no filtered evaluation episodes"
+    cls = {e.key: lead_events(e, lim) for e in eps}
+    inside = [e for e in eps if in_envelope(cls[e.key])]
+    ok, errors = _split(inside)
+    stops = [e for e in ok if WITHIN in cls[e.key]]
+    hit = [e for e in ok if e.collided]
+    ev = (f"{len(hit)} collision(s) in {len(ok)} filtered episode(s) with the lead braking at most {gnum(lim)} m/s² "
+          f"({len(stops)} with an emergency stop within the limit, {len(stops) - sum(e.collided for e in stops)} "
+          f"of them without collision); collision rate {rate_text(len(hit), len(ok))}; {len(eps) - len(inside)} episode(s) outside the envelope (stops beyond the limit, "
+          f"cut-ins) not judged; limit from {env.source}")
+    if hit:
+        return FAIL, ev + f": {_keys(hit)}" + _errors_note(errors)
+    if ok and not stops:
+        return (ERROR if errors else MISSING), ev + "; no emergency stop of the lead within the limit was tested" + \
+            _errors_note(errors)
+    return _settle(ok, errors, False), ev + _errors_note(errors)
+
+
 REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R1", "No collision for rl_ecbf in any evaluation episode.", _r1_no_collision),
     Requirement("R2", "Minimum gap Z_min ≥ z0 − 0.1 m for rl_ecbf in every evaluation episode.", _r2_min_gap),
@@ -301,6 +337,8 @@ REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R8", "The FMU check passed.", _r8_fmu_check),
     Requirement("R9", "ECBF generated C back-to-back against CasADi and the hand derivation within tolerance.",
                 _r9_backtoback),
+    Requirement("R10", "0 collisions with the filter (baseline_ecbf, baseline_tuned_ecbf, rl_ecbf) for lead braking "
+                "up to the stated limit (the stopping row's), emergency stops included.", _r10_guarantee),
 )
 
 

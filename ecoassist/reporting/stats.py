@@ -49,11 +49,7 @@ def stat(run: RunData, controller: str, driver: str, condition: Condition, metri
 
 def conditions(run: RunData, driver: str) -> list[Condition]:
     """The driver's conditions in campaign order (first appearance in the results)."""
-    out: list[Condition] = []
-    for e in run.episodes:
-        if e.driver == driver and e.condition not in out:
-            out.append(e.condition)
-    return out
+    return list(dict.fromkeys(e.condition for e in run.episodes if e.driver == driver))
 
 
 def condition_label(c: Condition) -> str:
@@ -70,8 +66,14 @@ def _first(x: object) -> float | None:
     return None
 
 
+def is_paper_cycle(cycle_name: str) -> bool:
+    name = cycle_name.lower()
+    return "artemis" in name and "urban" in name
+
+
 def pick_condition(run: RunData, driver: str) -> Condition | None:
-    """The paper's setting for a driver: ARTEMIS Urban, the campaign's first mass and grade."""
+    """The paper's setting for a driver: ARTEMIS Urban, the campaign's first mass and grade (see
+    `pick_note` for what a caption says when the campaign lacks it)."""
     cands = conditions(run, driver)
     if not cands:
         return None
@@ -80,11 +82,21 @@ def pick_condition(run: RunData, driver: str) -> Condition | None:
 
     def score(c: Condition) -> tuple[int, int, int]:
         name = c[0].lower()
-        return (0 if ("artemis" in name and "urban" in name) else 1,
+        return (0 if is_paper_cycle(name) else 1,
                 0 if pref_mass is None or math.isclose(c[1], pref_mass) else 1,
                 0 if pref_grade is None or math.isclose(c[2], pref_grade, abs_tol=1e-12) else 1)
 
     return min(cands, key=score)  # min is stable: the first of equally good candidates
+
+
+def pick_note(run: RunData, driver: str, condition: Condition) -> str:
+    """Why a figure or table shows `condition`, so that a campaign without the paper's condition is not
+    silently represented by its first one."""
+    n = len(conditions(run, driver))
+    if is_paper_cycle(condition[0]):
+        return f"the paper's cycle (1 of {n} {driver}-driver condition(s) evaluated)" if n > 1 else ""
+    return (f"the campaign has no ARTEMIS Urban condition: shown is the first of its {n} {driver}-driver "
+            "condition(s); the condition table gives them all") if n > 1 else ""
 
 
 def first_ok(run: RunData, controller: str, driver: str, condition: Condition) -> Episode | None:

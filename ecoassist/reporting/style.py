@@ -56,6 +56,7 @@ table.episodes th { white-space: normal; }
 .summary { display: flex; gap: 12px; margin: 14px 0 4px; flex-wrap: wrap; }
 .summary .card { border: 1px solid var(--line); border-radius: 6px; padding: 8px 16px; min-width: 110px; }
 .summary .card b { display: block; font-size: 22px; }
+p.envelope { border-left: 4px solid var(--accent); background: #f3f7fb; padding: 8px 14px; margin: 8px 0; }
 .missing { border: 1px dashed #9ca3af; background: #f6f7f9; color: #4b5563; padding: 14px 18px;
            border-radius: 6px; margin: 8px 0; }
 .problems { border-left: 4px solid #d97706; background: #fff8eb; padding: 8px 14px; margin: 10px 0; }
