@@ -244,12 +244,13 @@ def _safety(f: Flow, c: Content) -> None:
     f.para(s.caption, size=7.5, color=MUTED)
     f.table(s.summary, [1.1, 0.4, 0.6, 0.5, 1.9, 0.7, 0.6, 0.6, 0.7, 0.7, 0.9, 1.9], size=6.5)
     f.heading("Safety: by lead event", size=11)
-    f.table(s.by_event, [1.2, 1.1, 0.7, 2.4, 0.8, 2.4], size=7)
+    n = len(s.by_event.columns)
+    f.table(s.by_event, [1.3] + [1.2] * (n - 4) + [1.0, 1.0, 1.2], size=7)
     title = "Safety: Z_min and time-to-collision distributions"
     _figure_page(f, title, lambda: safety_figures.pdf_figure(s, title))
     f.heading("Safety: episodes that collided or were infeasible", size=11)
     if s.failures.rows:
-        f.table(s.failures, [2.2, 0.9, 1.2, 2.2, 0.8, 0.55, 0.6, 4.2], size=6, mono_cols=(0, 7))
+        f.table(s.failures, [2.2, 0.9, 1.2, 2.2, 0.8, 0.65, 0.75, 4.0], size=6, mono_cols=(0, 7))
     else:
         f.missing(s.failures.caption)
 

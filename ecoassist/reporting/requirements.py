@@ -205,7 +205,8 @@ def _r6_filter_prevents(run: RunData) -> Outcome:
         # the tuned baseline is judged where it ran, but older campaigns without it are not incomplete
         lacking = [k for k in ("baseline_ecbf", "rl_ecbf") if not by[k][0]] + ([] if unf_ok else ["baseline_dwell/rl"])
         if run.randomized and not unf_ok and not errors and not filt_hit:
-            return NOT_SHOWN, "no unfiltered twin sampled for this scenario"  # only a share of them has one        if filt_hit:
+            return NOT_SHOWN, "no unfiltered twin sampled for this scenario"  # only a share of them has one
+        if filt_hit:
             s = FAIL
         elif lacking:
             s = ERROR if errors else MISSING
@@ -305,7 +306,8 @@ def _r10_guarantee(run: RunData) -> Outcome:
     hit = [e for e in ok if e.collided]
     ev = (f"{len(hit)} collision(s) in {len(ok)} filtered episode(s) with the lead braking at most {gnum(lim)} m/s² "
           f"({len(stops)} with an emergency stop within the limit, {len(stops) - sum(e.collided for e in stops)} "
-          f"of them without collision); collision rate {rate_text(len(hit), len(ok))}; {len(eps) - len(inside)} episode(s) outside the envelope (stops beyond the limit, "
+          f"of them without collision); collision rate {rate_text(len(hit), len(ok))}; {len(eps) - len(inside)} "
+          f"episode(s) outside the envelope (stops beyond the limit, "
           f"cut-ins) not judged; limit from {env.source}")
     if hit:
         return FAIL, ev + f": {_keys(hit)}" + _errors_note(errors)

@@ -54,6 +54,11 @@ def rate_text(k: int, n: int) -> str:
     return f"{k}/{n} = {_pct(k / n)} (95 % CI {_pct(lo)}–{_pct(hi)})"
 
 
+def short_rate(k: int, n: int) -> str:
+    """'k/n (≤ hi %)', hi the upper bound of the 95 % Wilson interval."""
+    return "—" if n == 0 else f"{k}/{n} (≤ {_pct(wilson_interval(k, n)[1])})"
+
+
 def _pct(x: float) -> str:
     v = 100.0 * x
     return "0 %" if v == 0 else (f"{v:.3g} %" if v < 10 else f"{v:.1f} %")
@@ -84,8 +89,8 @@ def envelope(run: RunData) -> Envelope:
     lim = _float(run.cfg("ecbf", "lead_decel_max_mps2"))
     if math.isfinite(lim):
         return Envelope(lim, "the run's config (ecbf.lead_decel_max_mps2)")
-    return Envelope(DEFAULT_LEAD_DECEL_MAX_MPS2, "the ecbf section's default (the run records no filter "
-                    "design: neither manifest.json nor config.yaml says otherwise)")
+    return Envelope(DEFAULT_LEAD_DECEL_MAX_MPS2, "the ecbf section's default (the run's manifest and config, "
+                    "where present, do not record the stopping row)")
 
 
 def _float(x: object) -> float:
@@ -136,6 +141,16 @@ def in_envelope(classes: Iterable[str]) -> bool:
     limit, nor a cut-in (which puts a new lead at a gap the filter did not admit)."""
     c = set(classes)
     return BEYOND not in c and CUT_IN not in c
+
+
+PRIMARY_ORDER = (BEYOND, CUT_IN, WITHIN, STOP_AND_GO, NONE)  # outside the envelope first
+
+
+def primary_event(classes: Iterable[str]) -> str:
+    """One class per episode, for a split whose rows add up: a stop beyond the limit, else a cut-in (both
+    outside the envelope), else a stop within the limit, else stop-and-go waves, else none."""
+    c = set(classes)
+    return next(x for x in PRIMARY_ORDER if x in c or x == NONE)
 
 
 def describe_events(ep: Episode) -> str:
@@ -237,20 +252,26 @@ def safety_section(run: RunData) -> SafetySection | None:
 
     ev_rows = []
     for cls in EVENT_CLASSES:
+        cells, z_on, z_off, inf_k, inf_n = [], [], [], 0, 0
         for c in ctls:
-            ok = [e for e in by_ctl[c] if e.ok and cls in classes[e.key]]
-            if not ok:
-                continue
-            z = np.array([e.metric("z_min") for e in ok], dtype=float)
-            ev_rows.append([cls, c, count(len(ok)), rate_text(sum(e.collided for e in ok), len(ok)),
-                            num(np.nanmin(z)), rate_text(sum(_infeasible(e) for e in ok), len(ok))
-                            if c in FILTERED else "—"])
+            ok = [e for e in by_ctl[c] if e.ok and primary_event(classes[e.key]) == cls]
+            cells.append(short_rate(sum(e.collided for e in ok), len(ok)))
+            (z_on if c in FILTERED else z_off).extend(e.metric("z_min") for e in ok)
+            if c in FILTERED:
+                inf_k, inf_n = inf_k + sum(_infeasible(e) for e in ok), inf_n + len(ok)
+        if not any(c != "—" for c in cells):
+            continue
+        ev_rows.append([cls, *cells, num(min(z_on)) if z_on else "—", num(min(z_off)) if z_off else "—",
+                        short_rate(inf_k, inf_n)])
     lim_txt = f"{gnum(lim)} m/s²" if lim is not None else "none stated"
-    by_event = Table(["Lead event", "Controller", "Episodes", "Collisions (rate, 95 % Wilson CI)", "Z_min min (m)",
-                      "Infeasible episodes"], ev_rows,
-                     caption=f"By what happened to the lead (the world's triggered events; an episode with "
-                             f"several counts under each): emergency stops at or below the stated limit "
-                             f"({lim_txt}) or beyond it, cut-ins, stop-and-go waves, or none of these.")
+    by_event = Table(["Lead event", *(f"{c}: collisions" for c in ctls), "lowest Z_min, ECBF on (m)",
+                      "lowest Z_min, ECBF off (m)", "infeasible episodes, ECBF on"], ev_rows,
+                     caption=f"By what happened to the lead (the world's triggered events), each episode in one "
+                             f"row: an emergency stop beyond the stated limit ({lim_txt}), else a cut-in (both "
+                             "outside the guarantee's envelope), else a stop within the limit, else stop-and-go "
+                             "waves, else none of these (episodes.csv lists every event of each). Each cell: "
+                             "collisions / episodes and, after ≤, the upper bound of the rate's 95 % Wilson "
+                             "interval.")
     return SafetySection(envelope_text=_envelope_text(run, env, classes), summary=summary, by_event=by_event,
                          failures=_failures(run, classes), distributions=dists, z_limit_m=z_limit,
                          caption=f"{len(run.episodes)} episode(s) of {len(ctls)} controller(s)"
@@ -273,8 +294,8 @@ def _envelope_text(run: RunData, env: Envelope, classes: dict[str, frozenset[str
         delay = f", with an actuator delay of {gnum(env.delay_s)} s" if env.delay_s else ""
         claim = (f"Guarantee: from every state the filter admits (stopping barrier h_s ≥ 0), the truck can stop "
                  f"behind a lead that brakes at any deceleration up to {gnum(lim)} m/s² (taken as at least the "
-                 f"truck's own braking authority{delay}; the limit from {env.source}). It does not cover a lead "
-                 "braking harder, nor a cut-in, which puts a new lead at a gap the filter never admitted.")
+                 f"truck's own braking authority{delay}). It does not cover a lead braking harder, nor a cut-in, "
+                 f"which puts a new lead at a gap the filter never admitted. The limit is from {env.source}.")
     n_within = sum(1 for d in brakes if env.lead_decel_max_mps2 is not None and d <= env.lead_decel_max_mps2 + 1e-9)
     tested = (f"Tested with the filter: {len(filt)} episode(s); {len(brakes)} emergency stop(s) of the lead"
               + (f" at {gnum(min(brakes), 3)}–{gnum(max(brakes), 3)} m/s² ({n_within} within the limit, "

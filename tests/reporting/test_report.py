@@ -44,7 +44,8 @@ def full(tmp_path_factory):
 
 def test_complete_run_passes_everything(full):
     _, result = full
-    assert verdicts_of(result) == dict.fromkeys(IDS, PASS), result.summary()
+    # R10 (the stopping row's guarantee) needs emergency stops of the lead, which the paper's grid lacks
+    assert verdicts_of(result) == dict.fromkeys(IDS, PASS) | {"R10": MISSING}, result.summary()
 
 
 def test_html_is_self_contained_and_names_every_requirement(full):
@@ -75,7 +76,8 @@ def test_junit_has_one_case_per_requirement(full):
     _, result = full
     cases = junit_cases(result.junit)
     assert [c.get("name").split(":")[0] for c in cases] == IDS
-    assert not any(c.find("failure") is not None or c.find("skipped") is not None for c in cases)
+    assert not any(c.find("failure") is not None for c in cases)
+    assert [c.get("name").split(":")[0] for c in cases if c.find("skipped") is not None] == ["R10"]  # no stops
 
 
 def test_episode_log_last_record_wins_and_torn_line_is_ignored(full):
