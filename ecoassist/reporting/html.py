@@ -152,13 +152,13 @@ def _safety(c: Content) -> str:
     assert s is not None
     fig = _guarded(lambda: safety_figures.html_figure(s))
     return (f'<p class="envelope">{escape(s.envelope_text)}</p><p class="caption">{escape(s.caption)}</p>'
-            f'<h3>Per controller</h3><div class="scroll">{table(s.summary)}</div>'
-            f'<h3>By lead event</h3>{table(s.by_event)}'
+            f'<h3>Per controller</h3><div class="scroll">{table(s.summary, "wrap")}</div>'
+            f'<h3>By lead event</h3><div class="scroll">{table(s.by_event, "wrap")}</div>'
             f'<h3>Z_min and time-to-collision distributions</h3>{fig}'
             f'<p class="caption">{escape(safety_figures.CAPTION)}</p>'
             '<h3>Episodes that collided or were infeasible</h3>'
-            + (f'<div class="scroll">{table(s.failures, "episodes", mono_cols=(0, 7))}</div>' if s.failures.rows
-               else missing(s.failures.caption)))
+            + (f'<div class="scroll">{table(s.failures, "episodes failures", mono_cols=(0, 7))}</div>'
+               if s.failures.rows else missing(s.failures.caption)))
 
 
 def _episodes(c: Content) -> str:

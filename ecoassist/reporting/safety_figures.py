@@ -74,7 +74,7 @@ def html_figure(s: SafetySection) -> str:
     fig.update_yaxes(range=[0, 1.02], row=1, col=2)
     fig.update_layout(height=430, template="plotly_white", font=_FONT, hovermode="closest",
                       legend={"orientation": "h", "y": -0.18}, margin={"l": 60, "r": 20, "t": 40, "b": 60})
-    fig.update_annotations(font={"size": 13}, xanchor="left", x=0)
+    fig.update_annotations(font={"size": 13})
     return fig.to_html(full_html=False, include_plotlyjs=False, config=_CONFIG)
 
 

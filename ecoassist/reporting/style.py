@@ -51,6 +51,8 @@ table.episodes { font-size: 12px; }
 table.episodes td:first-child { font-family: "SFMono-Regular", Menlo, Consolas, monospace; font-size: 11px;
                                 max-width: 250px; word-break: normal; overflow-wrap: anywhere; }
 table.episodes th { white-space: normal; }
+table.wrap th { white-space: normal; }
+table.failures td:last-child { word-break: normal; overflow-wrap: anywhere; min-width: 320px; }
 .badge { display: inline-block; padding: 1px 8px; border-radius: 10px; font-weight: 700; font-size: 12px;
          letter-spacing: .02em; }
 .summary { display: flex; gap: 12px; margin: 14px 0 4px; flex-wrap: wrap; }

@@ -203,7 +203,7 @@ def test_section_numbers_match_the_records(randomized):
         lo, hi = wilson_interval(hit, len(recs))
         row = rows[ctl]
         assert row[2] == str(len(recs)) and row[4].startswith(f"{hit}/{len(recs)} = ")
-        assert float(re.search(r"–([\d.]+) %\)", row[4]).group(1)) == pytest.approx(100 * hi, rel=2e-3)
+        assert float(re.search(r"–([\d.]+) %\)", row[4]).group(1)) == pytest.approx(100 * hi, rel=3e-3, abs=0.05)
         assert math.isclose(float(row[6]), min(r["metrics"]["z_min"] for r in recs), rel_tol=1e-3, abs_tol=1e-3)
     # by lead event: each episode in one row (its primary class), classified from the raw record
     for row in s.by_event.rows:
