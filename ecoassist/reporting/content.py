@@ -406,16 +406,32 @@ CONDITION_METRICS: tuple[tuple[str, str], ...] = (("mpg", "MPG"), ("a_rms", "a_r
                                                   ("interventions", "interv."))
 
 
+CONDITION_ROWS_MAX = 240  # beyond this many groups, the table is by cycle × driver × controller
+
+
+def _span(vals: list[float]) -> str:
+    lo, hi = min(vals), max(vals)
+    return gnum(lo) if math.isclose(lo, hi, rel_tol=0, abs_tol=1e-12) else f"{gnum(lo)}–{gnum(hi)}"
+
+
 def _conditions(run: RunData) -> Table | None:
     """A grid campaign by condition (cycle × mass × grade × gap × driver × controller): means ± std over
-    seeds, collisions and infeasible episodes summed. None for a randomized campaign (each scenario is
-    its own condition: the safety section summarises it) or a run without episodes."""
+    seeds, collisions and infeasible episodes summed; a grid too large for that (more than
+    CONDITION_ROWS_MAX groups) by cycle × driver × controller, over its masses, grades and gaps. None for a
+    randomized campaign (each scenario is its own condition: the safety section summarises it) or a run
+    without episodes."""
     if run.randomized or not run.episodes:
         return None
     order = {c: i for i, c in enumerate(CONTROLLERS)}
     groups: dict[tuple, list[Episode]] = {}
     for e in run.episodes:
         groups.setdefault((e.condition, e.driver, e.controller), []).append(e)
+    n_full = len(groups)
+    coarse = n_full > CONDITION_ROWS_MAX
+    if coarse:
+        groups = {}
+        for e in run.episodes:
+            groups.setdefault(((e.cycle_name,), e.driver, e.controller), []).append(e)
     rows = []
     for (cond, drv, ctl), eps in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][0][0], kv[0][0][1:],
                                                                         order.get(kv[0][2], len(order)))):
@@ -424,14 +440,17 @@ def _conditions(run: RunData) -> Table | None:
         for k, _ in CONDITION_METRICS:
             vals = [e.metric(k) for e in ok]
             cells.append(stat_text(vals, 3 if k == "interventions" else 4))
-        rows.append([cond[0], gnum(cond[1]), gnum(cond[2]), gnum(cond[3]), drv, ctl, str(len(ok)),
-                     str(len(eps) - len(ok)), *cells, count(sum(e.collided for e in ok)),
-                     count(sum(e.metric("infeasible_steps") > 0 for e in ok))])
+        where = ([_span([e.mass_kg for e in eps]), _span([e.grade_rad for e in eps]),
+                  _span([e.initial_gap_m for e in eps])] if coarse else [gnum(cond[1]), gnum(cond[2]), gnum(cond[3])])
+        rows.append([cond[0], *where, drv, ctl, str(len(ok)), str(len(eps) - len(ok)), *cells,
+                     count(sum(e.collided for e in ok)), count(sum(e.metric("infeasible_steps") > 0 for e in ok))])
+    over = ("seeds (one value for the deterministic baselines)" if not coarse else
+            f"the group's episodes (its masses, grades and gaps pooled: the {n_full} condition × controller groups "
+            f"are more than {CONDITION_ROWS_MAX} rows; episodes.csv has every episode)")
     return Table(["Cycle", "Mass (kg)", "Grade (rad)", "Gap₀ (m)", "Driver", "Controller", "Episodes", "Errored",
                   *(h for _, h in CONDITION_METRICS), "Collisions", "Infeasible ep."], rows,
-                 caption=f"{len(groups)} condition × controller group(s) of {len(run.episodes)} episode(s): mean ± "
-                         "sample std over seeds (one value for the deterministic baselines); Z_min the mean of the "
-                         "episodes' minimum gaps.")
+                 caption=f"{len(groups)} group(s) of {len(run.episodes)} episode(s): mean ± sample std over {over}; "
+                         "Z_min the mean of the episodes' minimum gaps.")
 
 
 def stat_text(vals: list[float], digits: int = 4) -> str:

@@ -259,7 +259,7 @@ def _episodes(f: Flow, c: Content) -> None:
     if c.conditions is not None:
         f.new_page()
         f.heading("Evaluation episodes by condition")
-        f.table(c.conditions, [1.3, 0.7, 0.6, 0.6, 1.0, 1.3, 0.5, 0.5, 1.0, 1.0, 1.0, 0.8, 0.6, 0.6], size=6.5)
+        f.table(c.conditions, [1.3, 0.8, 0.75, 0.6, 1.0, 1.3, 0.65, 0.6, 1.0, 1.0, 1.0, 0.8, 0.7, 0.7], size=6.5)
     if c.episodes.rows:
         f.new_page()
         f.heading("Evaluation episodes")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import re
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -78,10 +79,32 @@ def synthetic_records(n: int, seed: int = 0) -> list[dict]:
     return out[:n]
 
 
-def test_bench_report_10k_randomized(tmp_path):
+def grid_records(n: int, seed: int = 1) -> list[dict]:
+    """A grid campaign (cycles x masses x grades x drivers x controllers x seeds) as large as n."""
+    rng = np.random.default_rng(seed)
+    out: list[dict] = []
+    ctls = [("baseline", 0), ("baseline_dwell", 0), ("baseline_ecbf", 0), ("baseline_tuned_ecbf", 0)]
+    ctls += [(c, s) for c in ("rl_ecbf", "rl") for s in range(13)]
+    for cycle in CYCLES:
+        for m in np.linspace(3500, 20000, 7):
+            for g in (-0.06, -0.02, 0.02, 0.06):
+                for driver, gap in (("conscientious", 20.0), ("distracted", 350.0)):
+                    for c, s in ctls:
+                        z = float(rng.uniform(1.9, 15) if c.endswith("ecbf") else rng.uniform(-1, 15))
+                        metrics = {"duration_s": 600.0, "mpg": float(rng.normal(10, 1)), "a_rms": 0.3,
+                                   "z_mean": z + 10, "z_min": z, "collisions": int(z <= 0), "min_ttc_s": 3.0,
+                                   "interventions": 10, "intervention_share": 0.05, "infeasible_steps": 0}
+                        out.append({"key": f"{cycle}_m{m:g}_g{g:g}_{driver}_gap{gap:g}_{c}_s{s}", "cycle": cycle,
+                                    "mass_kg": float(m), "grade_rad": g, "driver": driver, "initial_gap_m": gap,
+                                    "controller": c, "seed": s, "status": "ok", "error": None, "metrics": metrics,
+                                    "trace": None, "wall_s": 1.0})
+    return out[:n]
+
+
+def _bench(tmp_path: Path, records: list[dict], title: str):
     run = tmp_path / "run"
     (run / "eval").mkdir(parents=True)
-    (run / "eval" / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in synthetic_records(N_EPISODES)))
+    (run / "eval" / "episodes.jsonl").write_text("\n".join(json.dumps(r) for r in records))
     (run / "manifest.json").write_text(json.dumps({"run": "bench-10k", "ecbf": {
         "stopping_row": True, "lead_decel_max_mps2": 8.0, "gains": [0.8, 2.0], "z0_m": 2.0}}))
 
@@ -106,14 +129,25 @@ def test_bench_report_10k_randomized(tmp_path):
     t_pdf = time.perf_counter() - t
 
     size = {p.name: p.stat().st_size for p in (result.html, result.pdf, result.episodes_csv)}
-    table(f"report of a {N_EPISODES}-episode randomized campaign", [
+    table(title, [
         ("write_report (all)", f"{total:.2f} s (target <= {TARGET_S:g} s)"),
         ("  load run", f"{t_load:.2f} s"), ("  requirements", f"{t_eval:.2f} s"), ("  content", f"{t_build:.2f} s"),
         ("  HTML", f"{t_html:.2f} s"), ("  PDF", f"{t_pdf:.2f} s"),
         *((name, f"{b / 1e6:.2f} MB") for name, b in size.items()),
         ("PDF pages", str(len(re.findall(rb"/Type\s*/Page[^s]", doc)))),
     ])
-    assert content.safety is not None and not content.episodes.rows and len(page) < 8_000_000
-    assert result.episodes_csv is not None and result.episodes_csv.read_text().count("\n") == N_EPISODES + 1
-    assert total <= TARGET_S, f"report took {total:.1f} s for {N_EPISODES} episodes"
+    assert not content.episodes.rows and len(page) < 8_000_000
+    assert result.episodes_csv is not None and result.episodes_csv.read_text().count("\n") == len(records) + 1
+    assert total <= TARGET_S, f"report took {total:.1f} s for {len(records)} episodes"
+    return content
 
+
+def test_bench_report_10k_randomized(tmp_path):
+    content = _bench(tmp_path, synthetic_records(N_EPISODES), f"report of a {N_EPISODES}-episode randomized campaign")
+    assert content.safety is not None and content.conditions is None
+
+
+def test_bench_report_10k_grid(tmp_path):
+    content = _bench(tmp_path, grid_records(N_EPISODES), f"report of a {N_EPISODES}-episode grid campaign")
+    assert content.safety is not None and content.conditions is not None
+    assert len(content.conditions.rows) <= 240  # pooled by cycle x driver x controller

@@ -257,3 +257,16 @@ def test_many_episodes_are_summarised_not_listed(tmp_path):
     assert c.conditions is None and c.safety is not None  # randomized: the safety section summarises
     assert [r[0] for r in c.safety.failures.rows] == ["r000007_nycc_rl_s0"]
     assert c.episodes_csv.count("\n") == len(eps) + 1
+
+
+def test_a_grid_is_summarised_by_condition(tmp_path):
+    from ecoassist.reporting.content import CONDITION_ROWS_MAX, build
+    from tests.reporting.fixtures import build_run
+
+    run = load_run(build_run(tmp_path))
+    c = build(run, evaluate(run))
+    groups = {(e.condition, e.driver, e.controller) for e in run.episodes}
+    assert c.conditions is not None and len(c.conditions.rows) == len(groups) <= CONDITION_ROWS_MAX
+    rl = next(r for r in c.conditions.rows if r[4] == "conscientious" and r[5] == "rl_ecbf")
+    assert rl[6] == "2" and "±" in rl[8]  # two seeds: mean ± std
+    assert c.episodes.rows and c.errored is None  # a small run is still listed episode by episode
