@@ -295,7 +295,9 @@ def _envelope_text(run: RunData, env: Envelope, classes: dict[str, frozenset[str
         claim = (f"Guarantee: from every state the filter admits (stopping barrier h_s ≥ 0), the truck can stop "
                  f"behind a lead that brakes at any deceleration up to {gnum(lim)} m/s² (taken as at least the "
                  f"truck's own braking authority{delay}). It does not cover a lead braking harder, nor a cut-in, "
-                 f"which puts a new lead at a gap the filter never admitted. The limit is from {env.source}.")
+                 f"which puts a new lead at a gap the filter never admitted. The limit is from {env.source}"
+                 + ("; the feasibility map (section ECBF) draws the stopping row's edge." if run.feasibility_png
+                    else "."))
     n_within = sum(1 for d in brakes if env.lead_decel_max_mps2 is not None and d <= env.lead_decel_max_mps2 + 1e-9)
     tested = (f"Tested with the filter: {len(filt)} episode(s); {len(brakes)} emergency stop(s) of the lead"
               + (f" at {gnum(min(brakes), 3)}–{gnum(max(brakes), 3)} m/s² ({n_within} within the limit, "
@@ -306,10 +308,19 @@ def _envelope_text(run: RunData, env: Envelope, classes: dict[str, frozenset[str
     return claim + " " + tested
 
 
-def replay_command(run: RunData, key: str) -> str:
+def _replay_source(run: RunData) -> tuple[str, str]:
+    """The replay command's config argument, and what a caption must say about a placeholder in it."""
     cfg = run.run_dir / "config.yaml"
-    src = f"--config {cfg}" if cfg.exists() else "--campaign CAMPAIGN.yaml"
-    return f"ecoassist evaluate --run {run.run_dir} {src} --only {key}"
+    if cfg.exists():
+        return f"--config {cfg}", ""
+    if run.manifest is not None:  # an `ecoassist run`, whose config the run directory does not hold
+        name = f" ({run.config_name})" if run.config_name else ""
+        return "--config CONFIG.yaml", f"CONFIG.yaml: the experiment config the run was made with{name}"
+    return "--campaign CAMPAIGN.yaml", "CAMPAIGN.yaml: the campaign file the run was evaluated with"
+
+
+def replay_command(run: RunData, key: str) -> str:
+    return f"ecoassist evaluate --run {run.run_dir} {_replay_source(run)[0]} --only {key}"
 
 
 def _failures(run: RunData, classes: dict[str, frozenset[str]]) -> Table:
@@ -327,9 +338,7 @@ def _failures(run: RunData, classes: dict[str, frozenset[str]]) -> Table:
            + (f"; the first {FAILURE_ROWS} shown (filtered collisions inside the envelope first), all of them in "
               "episodes.csv beside this report" if len(bad) > FAILURE_ROWS else "")
            + ". Each replays alone, with its trace, by the command in its row"
-           + ("" if (run.run_dir / "config.yaml").exists() else
-              " (CAMPAIGN.yaml: the campaign file the run was evaluated with; the run directory does not record it)")
-           + ".")
+           + (f" ({note}; the run directory does not record it)" if (note := _replay_source(run)[1]) else "") + ".")
     if not bad:
         cap = "No episode collided or had an infeasible filter step."
     return Table(["Key", "Controller", "Lead events", "What happened", "Collision", "Z_min (m)", "Infeasible steps",
