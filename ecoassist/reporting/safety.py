@@ -61,7 +61,9 @@ def short_rate(k: int, n: int) -> str:
 
 def _pct(x: float) -> str:
     v = 100.0 * x
-    return "0 %" if v == 0 else (f"{v:.3g} %" if v < 10 else f"{v:.1f} %")
+    if v in (0.0, 100.0):
+        return f"{v:.0f} %"
+    return f"{v:.3g} %" if v < 10 else f"{v:.1f} %"
 
 
 # -- the filter's stated envelope -----------------------------------------------------------------------
@@ -214,6 +216,11 @@ def _pctile(x: np.ndarray, q: float) -> float:
     return float(np.percentile(x, q)) if len(x) else math.nan
 
 
+def _lowest(values: Iterable[float]) -> str:
+    finite = [v for v in values if math.isfinite(v)]
+    return num(min(finite)) if finite else "—"
+
+
 def safety_section(run: RunData) -> SafetySection | None:
     if not wants_section(run):
         return None
@@ -239,9 +246,10 @@ def safety_section(run: RunData) -> SafetySection | None:
         filtered = c in FILTERED
         dists.append(Distribution(c, filtered, z[np.isfinite(z)], ttc, int(np.sum(np.isposinf(ttc_all)))))
         rows.append([c, "on" if filtered else "off", count(len(ok)), count(len(eps) - len(ok)), rate_text(hit, len(ok)),
-                     count(int(np.sum(~(z >= z_limit)))), num(np.nanmin(z) if len(z) else math.nan),
+                     count(int(np.sum(~(z >= z_limit)))), _lowest(z.tolist()),
                      num(_pctile(z[np.isfinite(z)], 5)), num(_pctile(ttc, 5)), num(_pctile(ttc, 50)),
-                     (num(float(np.nanmean(share)) * 100.0, 3) + " %") if filtered and len(share) else "—",
+                     (num(float(np.mean(share[np.isfinite(share)])) * 100.0, 3) + " %")
+                     if filtered and np.isfinite(share).any() else "—",
                      rate_text(infeas, len(ok)) if filtered else "—"])
     summary = Table(["Controller", "ECBF", "Episodes", "Errored", "Collisions (rate, 95 % Wilson CI)",
                      f"Z_min < {gnum(z_limit)} m", "Z_min min (m)", "Z_min 5th pct (m)", "min TTC 5th pct (s)",
@@ -261,7 +269,7 @@ def safety_section(run: RunData) -> SafetySection | None:
                 inf_k, inf_n = inf_k + sum(_infeasible(e) for e in ok), inf_n + len(ok)
         if not any(c != "—" for c in cells):
             continue
-        ev_rows.append([cls, *cells, num(min(z_on)) if z_on else "—", num(min(z_off)) if z_off else "—",
+        ev_rows.append([cls, *cells, _lowest(z_on), _lowest(z_off),
                         short_rate(inf_k, inf_n)])
     lim_txt = f"{gnum(lim)} m/s²" if lim is not None else "none stated"
     by_event = Table(["Lead event", *(f"{c}: collisions" for c in ctls), "lowest Z_min, ECBF on (m)",

@@ -9,6 +9,7 @@ import json
 import math
 import re
 import shlex
+import warnings
 from pathlib import Path
 
 import pytest
@@ -270,3 +271,16 @@ def test_a_grid_is_summarised_by_condition(tmp_path):
     rl = next(r for r in c.conditions.rows if r[4] == "conscientious" and r[5] == "rl_ecbf")
     assert rl[6] == "2" and "±" in rl[8]  # two seeds: mean ± std
     assert c.episodes.rows and c.errored is None  # a small run is still listed episode by episode
+
+
+def test_errored_and_odd_episodes_do_not_break_the_section(tmp_path):
+    odd = ep("r000002_nycc_baseline_ecbf_s0")
+    odd = Episode(**{**odd.__dict__, "metrics": {"collisions": 0.0, "duration_s": 30.0, "min_ttc_s": math.inf}})
+    eps = [ep("r000001_nycc_baseline_ecbf_s0", ok=False), odd, ep("r000003_nycc_rl_s0", "rl", collided=True)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        s = safety_section(RunData(run_dir=tmp_path, episodes=eps))
+    rows = {r[0]: r for r in s.summary.rows}
+    assert rows["baseline_ecbf"][2:4] == ["1", "1"] and rows["baseline_ecbf"][6] == "—"
+    assert rows["rl"][4].startswith("1/1 = 100 %")
+    assert [r[0] for r in s.failures.rows] == ["r000003_nycc_rl_s0"]
