@@ -115,6 +115,7 @@ class RunData:
     inputs: list[tuple[str, str]] = field(default_factory=list)  # (relative path, found/missing/unreadable)
     _traces: dict[str, Trace | None] = field(default_factory=dict, repr=False)
     _index: tuple[tuple[int, int], dict[tuple, list[Episode]]] | None = field(default=None, repr=False)
+    _randomized: tuple[tuple[int, int], bool] | None = field(default=None, repr=False)
 
     # -- derived ----------------------------------------------------------------------------------------
 
@@ -150,7 +151,11 @@ class RunData:
     @property
     def randomized(self) -> bool:
         """A randomized campaign (sampled scenarios, each its own condition) rather than a grid."""
-        return bool(self.cfg("campaign", "randomized")) or any(e.index is not None for e in self.episodes)
+        stamp = (id(self.episodes), len(self.episodes))
+        if self._randomized is None or self._randomized[0] != stamp:
+            self._randomized = (stamp, bool(self.cfg("campaign", "randomized"))
+                                or any(e.index is not None for e in self.episodes))
+        return self._randomized[1]
 
     def select(self, *, controller: str | None = None, driver: str | None = None,
                condition: tuple | None = None) -> list[Episode]:
