@@ -1,0 +1,253 @@
+"""`ecoassist bound`: the optimal-control bound on one episode (Tier A, ecoassist/bound/dp.py).
+
+For one cycle, driver and mass: the reference (baseline_ecbf, the tube's centre and the a_rms to
+match) is driven on the FMU; the DP is solved for a sweep of tracking weights λ (the MPG vs a_rms
+front) and, by bisection on λ, at the reference's a_rms; each front point's schedule is re-simulated
+on the FMU behind the filter (an achievable schedule, measured like every controller). Results are
+cached by a hash of the model (FMU GUID, parameters), the cycle's data, the scenario, the filter's
+design, the DP settings and the bound's code, one file per λ, so a rerun or `make run` costs only
+the re-simulations.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ecoassist.bound.dp import DpSettings, Rollout, Solution, Stages, build_stages, decide, rollout, solve
+from ecoassist.bound.powertrain import ArrayPowertrain
+from ecoassist.bound.problem import LeadOnStages, PolicyController, demand_function, torque_limit_function
+from ecoassist.errors import ConfigError
+from ecoassist.io import write_text_atomic
+from ecoassist.scenario import ScenarioConfig, lead_trajectory, scenario
+from pipelines.config import ExperimentConfig
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT_LAMBDAS: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
+CODE_FILES = ("ecoassist/bound/dp.py", "ecoassist/bound/powertrain.py", "ecoassist/bound/problem.py",
+              "pipelines/bound.py", "models/truck.py", "models/engine.py", "ecoassist/driver.py",
+              "ecoassist/safety/qp.py", "ecoassist/safety/derivation.py")
+REFERENCE = "baseline_ecbf"
+
+
+@dataclass
+class BoundProblem:
+    """Everything the DP needs for one episode, assembled once."""
+
+    cfg: ExperimentConfig
+    scenario: ScenarioConfig
+    settings: DpSettings
+    pt: ArrayPowertrain
+    lead: LeadOnStages
+    demand: object
+    torque_limit: object
+    reference: dict  # the reference episode's metrics and trace
+    key: str
+    setup: object
+    safety_filter: object
+
+    def stages(self):
+        ref = self.reference["trace"]
+        n = self.lead.steps_per_stage
+        idx = np.minimum(np.arange(self.lead.n_stages + 1) * n, len(ref["speed"]) - 1)
+        m = self.reference["metrics"]
+        return build_stages(self.settings, self.lead.n_stages, np.diff(self.lead.position_m), ref["speed"][idx],
+                            ref["gap"][idx], self.demand, self.torque_limit, m["fuel_g"] / (m["distance_km"] * 1000),
+                            self.setup.spec.shift_time_s)
+
+
+def _sha(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings, guid: str, design_digest: str,
+                dwell_s: float) -> str:
+    """Hash of what fixes the bound: model (FMU GUID = model + runtime + parameters), parameters,
+    cycle data, scenario, filter design, the reference's dwell, DP settings and the bound's code."""
+    from ecoassist.cycles import load_cycle
+
+    cyc = load_cycle(sc.cycle)
+    parts = {
+        "guid": guid, "params": cfg.plant.model_dump(mode="json"),
+        "cycle": _sha(np.ascontiguousarray(np.stack([cyc.time_s, cyc.speed_mps])).tobytes()),
+        "scenario": sc.model_dump(mode="json"), "ecbf": design_digest, "dwell_s": dwell_s,
+        "settings": settings.model_dump(mode="json"),
+        "code": _sha(b"".join((REPO / f).read_bytes() for f in CODE_FILES)),
+    }
+    return _sha(json.dumps(parts, sort_keys=True).encode())[:16]
+
+
+def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
+                  initial_gap_m: float | None = None) -> BoundProblem:
+    from fmpy import read_model_description
+
+    from ecoassist.controllers import BaselineController
+    from ecoassist.episode import run_episode
+    from ecoassist.world import CarFollowingWorld
+    from models.truck import TruckModel
+    from pipelines.setup import make_filter, plant_setup
+    from pipelines.tune_baseline import continuity_dwell
+
+    setup = plant_setup(cfg)
+    if setup.params is None:
+        raise ConfigError("ecoassist bound needs the built-in truck's symbolic model (plant.fmu is a foreign FMU)")
+    if initial_gap_m is None:
+        gaps = {d.name: d.initial_gap_m for d in cfg.campaign.drivers}
+        initial_gap_m = gaps.get(driver, 20.0)
+    sc = scenario(driver, cycle=cycle, step_s=cfg.plant.step_s, mass_kg=mass_kg, initial_gap_m=initial_gap_m)
+    flt = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec)
+    dwell = continuity_dwell(cfg.campaign, setup.spec)
+    plant = setup.open("bound-reference")
+    try:
+        world = CarFollowingWorld(plant, setup.spec, cfg.reward, flt)
+        ref = run_episode(world, BaselineController(setup.spec, dwell, cfg.plant.step_s), sc)
+    finally:
+        plant.close()
+    lead = LeadOnStages.of(lead_trajectory(sc), settings.stage_s)
+    model = TruckModel.from_parameters(setup.params)
+    guid = read_model_description(str(setup.fmu_path)).guid
+    key = problem_key(cfg, sc, settings, guid, flt.design.digest(), dwell)
+    return BoundProblem(cfg, sc, settings, ArrayPowertrain.of(model, mass_kg, sc.grade_rad), lead,
+                        demand_function(sc, lead), torque_limit_function(flt.design.closed_form, setup.spec, sc, lead),
+                        {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell}, key, setup, flt)
+
+
+def resimulate(p: BoundProblem, st: Stages, sol: Solution, which: int) -> dict:
+    """The DP's policy for λ = sol.lams[which] on the FMU behind the filter: metrics measured like
+    every controller's (the same world, filter, driver and episode runner)."""
+    from ecoassist.episode import run_episode
+    from ecoassist.world import CarFollowingWorld
+
+    lam, last = float(sol.lams[which]), st.n_stages - 1
+
+    def policy(k: int, v: float, z: float, gear: int, phase: int, a_des: float) -> tuple[int, float]:
+        k = min(k, last)
+        t_hi = float(p.torque_limit(k, np.array([v]), np.array([z]))[0])
+        d = decide(p.pt, st, p.settings, lam, sol.values[k + 1, ..., which], k, v, z, gear, phase, a_des, t_hi)
+        return d.gear, d.offset
+
+    plant = p.setup.open("bound-resim")
+    try:
+        world = CarFollowingWorld(plant, p.setup.spec, p.cfg.reward, p.safety_filter)
+        return run_episode(world, PolicyController(p.setup.spec, policy, p.lead.steps_per_stage), p.scenario).metrics
+    finally:
+        plant.close()
+
+
+def _point(p: BoundProblem, r: Rollout, wall_s: float) -> dict:
+    return {"lam": r.lam, "mpg": r.mpg(p.setup.spec.fuel_density_kgpl), "a_rms": r.a_rms, "fuel_g": r.fuel_g,
+            "distance_m": r.distance_m, "shifts": r.shifts, "z_min": r.z_min, "solve_wall_s": wall_s,
+            "gear": r.gear.tolist(), "offset": r.offset.tolist()}
+
+
+class Solver:
+    """Solves λ values in batches (one backward pass for all) and caches each
+    (<cache_dir>/<key>/lam_<λ>.json)."""
+
+    def __init__(self, p: BoundProblem, cache_dir: Path, progress: bool = True, resim: bool = True) -> None:
+        self.p, self.dir, self.progress, self.resim = p, cache_dir / p.key, progress, resim
+        self._stages = None
+        self.seen: dict[float, dict] = {}  # every point returned: the front
+
+    def _path(self, lam: float) -> Path:
+        return self.dir / f"lam_{lam:.6g}.json"
+
+    def points(self, lams) -> list[dict]:
+        lams = [float(f"{lam:.6g}") for lam in lams]
+        todo = [lam for lam in lams if not self._path(lam).exists()]
+        if todo:
+            self._solve(todo)
+        out = [json.loads(self._path(lam).read_text()) for lam in lams]
+        if self.resim and any(q.get("resim") is None for q in out):  # cached without: solve again
+            self._solve([q["lam"] for q in out if q.get("resim") is None])
+            out = [json.loads(self._path(lam).read_text()) for lam in lams]
+        self.seen.update((q["lam"], q) for q in out)
+        return out
+
+    def _solve(self, lams: list[float]) -> None:
+        if self._stages is None:
+            self._stages = self.p.stages()
+        st, p = self._stages, self.p
+        t0 = time.perf_counter()
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=st.n_stages, desc=f"bound DP, λ = {', '.join(f'{x:.3g}' for x in lams)}", unit="stage",
+                       leave=False)
+        sol = solve(p.pt, st, p.settings, lams, None if bar is None else bar.update)
+        if bar is not None:
+            bar.close()
+        wall = time.perf_counter() - t0
+        for i, lam in enumerate(lams):
+            r = rollout(p.pt, st, p.settings, sol, i, 0.0, p.scenario.initial_gap_m, 1, p.demand, p.torque_limit)
+            rec = _point(p, r, wall)
+            rec["resim"] = resimulate(p, st, sol, i) if self.resim else None
+            write_text_atomic(self._path(lam), json.dumps(rec))
+
+
+def at_target(solver: Solver, target_a_rms: float, points: list[dict], rounds: int = 2, per_round: int = 3) -> dict:
+    """The largest-MPG point with a_rms ≤ target: the sweep's bracket refined on log λ, `per_round`
+    λ at a time (a_rms falls as λ grows)."""
+    pts = sorted(points, key=lambda q: q["lam"])
+    ok = [q for q in pts if q["a_rms"] <= target_a_rms]
+    if not ok:
+        raise ConfigError(f"no λ of the sweep reaches a_rms ≤ {target_a_rms:.3f}; add larger λ (--lambdas)")
+    hi = ok[0]
+    lower = [q for q in pts if q["lam"] < hi["lam"]]
+    if not lower:
+        return hi
+    lo = lower[-1]  # a_rms above the target
+    for _ in range(rounds):
+        grid = np.geomspace(lo["lam"], hi["lam"], per_round + 2)[1:-1]
+        for q in solver.points(grid):
+            if q["a_rms"] <= target_a_rms and q["lam"] < hi["lam"]:
+                hi = q
+            elif q["a_rms"] > target_a_rms and q["lam"] > lo["lam"]:
+                lo = q
+    return hi
+
+
+def run_bound(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
+              lambdas: tuple[float, ...], cache_dir: Path, out: Path | None, progress: bool = True,
+              resim: bool = True) -> dict:
+    t0 = time.perf_counter()
+    p = build_problem(cfg, cycle, driver, mass_kg, settings)
+    solver = Solver(p, cache_dir, progress, resim)
+    front = solver.points(lambdas)
+    target = float(p.reference["metrics"]["a_rms"])
+    best = at_target(solver, target, front)
+    del front
+    points = sorted(solver.seen.values(), key=lambda q: q["lam"])
+    ref = p.reference["metrics"]
+    result = {
+        "key": p.key, "cycle": cycle, "driver": driver, "mass_kg": mass_kg,
+        "initial_gap_m": p.scenario.initial_gap_m, "settings": settings.model_dump(mode="json"),
+        "reference": {"controller": REFERENCE, "dwell_s": p.reference["dwell_s"],
+                      **{k: ref[k] for k in ("mpg", "a_rms", "z_min", "shifts", "fuel_g", "distance_km")}},
+        "target_a_rms": target, "at_target": _strip(best), "front": [_strip(q) for q in points],
+        "wall_s": time.perf_counter() - t0,
+    }
+    if out is not None:
+        write_text_atomic(out, json.dumps(result, indent=1))
+    return result
+
+
+def _strip(q: dict) -> dict:
+    return {k: v for k, v in q.items() if k not in ("gear", "offset")}
+
+
+def bound_at(front: list[dict], a_rms: float) -> float:
+    """The front's MPG at an a_rms, linear between its points (the Lagrangian front is the upper
+    convex hull of what the DP can reach); NaN below its smallest a_rms, its largest MPG above."""
+    pts = sorted((q["a_rms"], q["mpg"]) for q in front)
+    xs, ys = np.array([x for x, _ in pts]), np.maximum.accumulate(np.array([y for _, y in pts]))
+    if a_rms < xs[0]:
+        return math.nan
+    return float(np.interp(a_rms, xs, ys))
