@@ -148,6 +148,12 @@ def _cmd_ablation(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bound(args: argparse.Namespace) -> int:
+    from pipelines.bound_cli import bound_cli
+
+    return bound_cli(args, _experiment(args))
+
+
 def _plant_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plant (a foreign FMU instead of the built-in truck)")
     g.add_argument("--fmu", help="FMI 2.0 co-simulation FMU")
@@ -235,6 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mass", type=float, default=7500.0, help="vehicle mass during the experiments [kg]")
     p.add_argument("--mass-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="mass range of the spec [kg]")
     p.set_defaults(handler=_cmd_identify)
+
+    p = sub.add_parser("bound", help="the optimal-control bound on one episode: the most fuel-efficient schedule at "
+                       "a given tracking (Tier A DP), its MPG vs a_rms front, and a run's controllers on it")
+    from pipelines.bound_cli import add_arguments
+
+    add_arguments(p)
+    p.set_defaults(handler=_cmd_bound)
 
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
     p.add_argument("--config", help="experiment config (default: paper.yaml)")

@@ -1,0 +1,50 @@
+"""The bound's panel: the MPG vs a_rms front of the optimal-control bound (ecoassist/bound) with a run's
+controllers placed on it, and the paper's claimed gain drawn relative to the reference baseline.
+Made from the result dict of `ecoassist bound` only (data first, pictures second)."""
+
+from __future__ import annotations
+
+import matplotlib as mpl
+from matplotlib.figure import Figure
+
+from ecoassist.reporting.style import BASE_COLOR, SEED_COLORS
+
+PAPER_GAIN = 0.0634  # the paper's MPG gain of its agent over its baseline (+6.34 %)
+RC = {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7, "axes.grid": True,
+      "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False}
+
+
+def front_figure(result: dict, figsize: tuple[float, float] = (7.5, 4.8)) -> Figure:
+    front = sorted(result["front"], key=lambda q: q["a_rms"])
+    ref = result["reference"]
+    with mpl.rc_context(RC):
+        fig = Figure(figsize=figsize)
+        ax = fig.subplots(gridspec_kw={"left": 0.09, "right": 0.7, "top": 0.9, "bottom": 0.12})
+        ax.plot([q["a_rms"] for q in front], [q["mpg"] for q in front], "-o", color="#1f4e79", ms=3,
+                label="bound, Tier A (DP model)")
+        sims = [q["resim"] for q in front if q.get("resim")]
+        if sims:
+            ax.plot([r["a_rms"] for r in sims], [r["mpg"] for r in sims], "s", color="#1f4e79", mfc="none", ms=4,
+                    label="its policies on the FMU")
+        ax.axhline(ref["mpg"] * (1 + PAPER_GAIN), color="#a01212", ls="--", lw=0.9,
+                   label=f"paper's +{100 * PAPER_GAIN:.2f} % over {ref['controller']}")
+        ax.plot([ref["a_rms"]], [ref["mpg"]], "D", color=BASE_COLOR, ms=5, label=f"{ref['controller']} (reference)")
+        seed = 0
+        for c in result.get("controllers", []):
+            name = c["controller"]
+            if name == ref["controller"]:
+                continue
+            if name.startswith("rl"):
+                color, marker = SEED_COLORS[seed % len(SEED_COLORS)], "o" if name.startswith("rl_ecbf") else "x"
+                seed += 1
+            else:
+                color, marker = BASE_COLOR, "^"
+            ax.plot([c["a_rms"]], [c["mpg"]], marker, color=color, ms=4, label=name)
+        tgt = result["at_target"]
+        ax.plot([tgt["a_rms"]], [tgt["mpg"]], "*", color="#1f4e79", ms=9, label="bound at the reference's a_rms")
+        ax.set_xlabel("a_rms (m/s²)")
+        ax.set_ylabel("MPG")
+        coarse = " (coarse grid)" if result.get("coarse") else ""
+        ax.set_title(f"Optimal-control bound{coarse}: {result['cycle']}, {result['driver']}, {result['mass_kg']:g} kg")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
+    return fig
