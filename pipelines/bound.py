@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ecoassist.bound.dp import DpSettings, Rollout, Solution, Stages, build_stages, decide, rollout, solve
+from ecoassist.bound.front import place
 from ecoassist.bound.powertrain import ArrayPowertrain
 from ecoassist.bound.problem import LeadOnStages, PolicyController, demand_function, torque_limit_function
 from ecoassist.errors import ConfigError
@@ -216,13 +216,13 @@ def at_target(solver: Solver, target_a_rms: float, points: list[dict], rounds: i
 
 def run_bound(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
               lambdas: tuple[float, ...], cache_dir: Path, out: Path | None, progress: bool = True,
-              resim: bool = True) -> dict:
+              resim: bool = True, rounds: int = 2) -> dict:
     t0 = time.perf_counter()
     p = build_problem(cfg, cycle, driver, mass_kg, settings)
     solver = Solver(p, cache_dir, progress, resim)
     front = solver.points(lambdas)
     target = float(p.reference["metrics"]["a_rms"])
-    best = at_target(solver, target, front)
+    best = at_target(solver, target, front, rounds=rounds)
     del front
     points = sorted(solver.seen.values(), key=lambda q: q["lam"])
     ref = p.reference["metrics"]
@@ -243,64 +243,11 @@ def _strip(q: dict) -> dict:
     return {k: v for k, v in q.items() if k not in ("gear", "offset")}
 
 
-def bound_at(front: list[dict], a_rms: float) -> float:
-    """The front's MPG at an a_rms, linear between its points (the Lagrangian front is the upper
-    convex hull of what the DP can reach); NaN below its smallest a_rms, its largest MPG above."""
-    pts = sorted((q["a_rms"], q["mpg"]) for q in front)
-    xs, ys = np.array([x for x, _ in pts]), np.maximum.accumulate(np.array([y for _, y in pts]))
-    if a_rms < xs[0]:
-        return math.nan
-    return float(np.interp(a_rms, xs, ys))
-
-
 # -- placing a run's controllers ------------------------------------------------------------------------
 
 
 def place_controllers(result: dict, run_dir: Path) -> list[dict]:
-    """Every controller of an evaluated run on the bound's episode (same cycle, driver, mass, level road):
-    its MPG and a_rms, the bound at its a_rms, and how far it is from the reference (baseline_ecbf) to
-    the bound at its own tracking: 100 (MPG − MPG_ref) / (bound(a_rms) − MPG_ref)."""
+    """Every controller of an evaluated run on the bound's episode (ecoassist/bound/front.py `place`)."""
     from pipelines.evaluate import load_records
 
-    base = result["reference"]["mpg"]
-    cycle = Path(result["cycle"]).stem if result["cycle"].endswith(".csv") else result["cycle"]
-    rows = []
-    for rec in load_records(run_dir):
-        if (rec.get("status") != "ok" or rec["cycle"] != cycle or rec["driver"] != result["driver"]
-                or abs(rec["mass_kg"] - result["mass_kg"]) > 1e-6 or rec["grade_rad"] != 0.0):
-            continue
-        m = rec["metrics"]
-        b = bound_at(result["front"], m["a_rms"])
-        name = rec["controller"] + (f" (seed {rec['seed']})" if rec["controller"].startswith("rl") else "")
-        way = 100.0 * (m["mpg"] - base) / (b - base) if math.isfinite(b) and b > base else math.nan
-        rows.append({"controller": name, "mpg": m["mpg"], "a_rms": m["a_rms"], "collisions": m["collisions"],
-                     "bound_mpg": b, "beats_bound": bool(math.isfinite(b) and m["mpg"] > b), "way_pct": way})
-    return rows
-
-
-def summary(result: dict, placed: list[dict] | None = None) -> str:
-    ref, tgt = result["reference"], result["at_target"]
-    head = ref["mpg"]
-    lines = [
-        f"bound on {result['cycle']}, {result['driver']}, {result['mass_kg']:g} kg (key {result['key']}, "
-        f"{result['wall_s']:.0f} s)",
-        f"  reference {ref['controller']} (dwell {ref['dwell_s']:g} s): {ref['mpg']:.3f} MPG at a_rms {ref['a_rms']:.3f}",
-        f"  Tier A at a_rms ≤ {result['target_a_rms']:.3f}: {tgt['mpg']:.3f} MPG (DP model, a_rms {tgt['a_rms']:.3f}, "
-        f"λ = {tgt['lam']:.3g}), {100 * (tgt['mpg'] / head - 1):+.2f} % over the reference",
-    ]
-    if tgt.get("resim"):
-        r = tgt["resim"]
-        lines.append(f"    its policy on the FMU behind the filter: {r['mpg']:.3f} MPG, a_rms {r['a_rms']:.3f}, "
-                     f"Z_min {r['z_min']:.2f} m, {r['shifts']} shifts, collisions {r['collisions']}")
-    lines.append(f"  {'λ':>8} {'MPG':>7} {'a_rms':>6} {'shifts':>6}   FMU: {'MPG':>7} {'a_rms':>6} {'Z_min':>6}")
-    for q in result["front"]:
-        r = q.get("resim") or {}
-        lines.append(f"  {q['lam']:>8.3g} {q['mpg']:>7.3f} {q['a_rms']:>6.3f} {q['shifts']:>6d}        "
-                     f"{r.get('mpg', math.nan):>7.3f} {r.get('a_rms', math.nan):>6.3f} {r.get('z_min', math.nan):>6.2f}")
-    if placed:
-        lines.append(f"  {'controller':<24} {'MPG':>7} {'a_rms':>6} {'bound':>7} {'% of the way':>12}")
-        for c in placed:
-            flag = "  BEATS THE BOUND" if c["beats_bound"] else ""
-            lines.append(f"  {c['controller']:<24} {c['mpg']:>7.3f} {c['a_rms']:>6.3f} {c['bound_mpg']:>7.3f} "
-                         f"{c['way_pct']:>11.1f}%{flag}")
-    return "\n".join(lines)
+    return place(result, load_records(run_dir))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from ecoassist.bound.dp import DpSettings
@@ -33,12 +34,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def bound_cli(args: argparse.Namespace, cfg) -> int:
     from ecoassist.reporting.bound_panel import front_figure
-    from pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound, summary
+    from pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound
 
     settings = DpSettings(**COARSE) if args.coarse else DpSettings()
     lambdas = tuple(args.lambdas) if args.lambdas else (COARSE_LAMBDAS if args.coarse else DEFAULT_LAMBDAS)
     stem = f"{Path(args.cycle).stem}_{args.driver}_m{args.mass:g}" + ("_coarse" if args.coarse else "")
-    out = Path(args.output) if args.output else (Path(args.run) if args.run else Path("runs")) / "bound" / f"{stem}.json"
+    default_dir = (Path(args.run) if args.run else Path("runs")) / "bound"
+    out = Path(args.output) if args.output else default_dir / f"{stem}.json"
     result = run_bound(cfg, args.cycle, args.driver, args.mass, settings, lambdas, Path(args.cache), None,
                        resim=not args.no_resim)
     result["coarse"] = bool(args.coarse)
@@ -50,3 +52,33 @@ def bound_cli(args: argparse.Namespace, cfg) -> int:
     print(summary(result, placed))
     print(f"wrote {out} and {out.with_suffix('.png')}")
     return 1 if any(c["beats_bound"] for c in placed) else 0
+
+
+def summary(result: dict, placed: list[dict] | None = None) -> str:
+    ref, tgt = result["reference"], result["at_target"]
+    head = ref["mpg"]
+    lines = [
+        f"bound on {result['cycle']}, {result['driver']}, {result['mass_kg']:g} kg (key {result['key']}, "
+        f"{result['wall_s']:.0f} s)",
+        f"  reference {ref['controller']} (dwell {ref['dwell_s']:g} s): {ref['mpg']:.3f} MPG at a_rms "
+        f"{ref['a_rms']:.3f}",
+        f"  Tier A at a_rms ≤ {result['target_a_rms']:.3f}: {tgt['mpg']:.3f} MPG (DP model, a_rms {tgt['a_rms']:.3f}, "
+        f"λ = {tgt['lam']:.3g}), {100 * (tgt['mpg'] / head - 1):+.2f} % over the reference",
+    ]
+    if tgt.get("resim"):
+        r = tgt["resim"]
+        lines.append(f"    its policy on the FMU behind the filter: {r['mpg']:.3f} MPG, a_rms {r['a_rms']:.3f}, "
+                     f"Z_min {r['z_min']:.2f} m, {r['shifts']} shifts, collisions {r['collisions']}")
+    lines.append(f"  {'λ':>8} {'MPG':>7} {'a_rms':>6} {'shifts':>6}   FMU: {'MPG':>7} {'a_rms':>6} {'Z_min':>6}")
+    for q in result["front"]:
+        r = q.get("resim") or {}
+        nan = math.nan
+        lines.append(f"  {q['lam']:>8.3g} {q['mpg']:>7.3f} {q['a_rms']:>6.3f} {q['shifts']:>6d}        "
+                     f"{r.get('mpg', nan):>7.3f} {r.get('a_rms', nan):>6.3f} {r.get('z_min', nan):>6.2f}")
+    if placed:
+        lines.append(f"  {'controller':<24} {'MPG':>7} {'a_rms':>6} {'bound':>7} {'% of the way':>12}")
+        for c in placed:
+            flag = "  BEATS THE BOUND" if c["beats_bound"] else ""
+            lines.append(f"  {c['controller']:<24} {c['mpg']:>7.3f} {c['a_rms']:>6.3f} {c['bound_mpg']:>7.3f} "
+                         f"{c['way_pct']:>11.1f}%{flag}")
+    return "\n".join(lines)

@@ -144,6 +144,7 @@ class Content:
     dwell_missing: str = ""  # why there is no sweep to show, empty when there is one
     ablation: Table | None = None  # the training recipe's ablation, when the run has one
     training_reference: float | None = None  # the tuned baseline's validation reward
+    bound: list[BoundPanel] = field(default_factory=list)  # the optimal-control bound, one per episode
 
     @property
     def counts(self) -> dict[str, int]:
@@ -151,6 +152,16 @@ class Content:
         for v in self.verdicts:
             out[v.status] = out.get(v.status, 0) + 1
         return out
+
+
+@dataclass
+class BoundPanel:
+    """The bound's front with the run's controllers on it (a PNG from ecoassist/reporting/bound_panel.py)."""
+
+    title: str
+    png: bytes | None
+    table: Table
+    caption: str
 
 
 # -- sections -------------------------------------------------------------------------------------------
@@ -447,6 +458,46 @@ def _foreign(run: RunData) -> list[tuple[str, Table]]:
     return out
 
 
+def bound_records(run: RunData) -> list[dict[str, Any]]:
+    """The run's episodes as the records ecoassist/bound/front.py places."""
+    return [{"cycle": e.cycle, "driver": e.driver, "mass_kg": e.mass_kg, "grade_rad": e.grade_rad,
+             "controller": e.controller, "seed": e.seed, "status": e.status, "metrics": e.metrics}
+            for e in run.episodes]
+
+
+def _bound(run: RunData) -> list[BoundPanel]:
+    import io
+
+    from ecoassist.bound.front import place
+    from ecoassist.reporting.bound_panel import front_figure
+
+    panels = []
+    for res in run.bound:
+        placed = place(res, bound_records(run))
+        ref, tgt = res["reference"], res["at_target"]
+        rows = [[c["controller"], f"{c['mpg']:.3f}", f"{c['a_rms']:.3f}", f"{c['bound_mpg']:.3f}",
+                 pct(100.0 * (c["mpg"] / c["bound_mpg"] - 1.0)), f"{c['way_pct']:.1f} %"] for c in placed]
+        try:
+            buf = io.BytesIO()
+            front_figure({**res, "controllers": placed}).savefig(buf, format="png", dpi=110)
+            png: bytes | None = buf.getvalue()
+        except Exception:  # odd data in one figure must not cost the whole report
+            png = None
+        sim = tgt.get("resim") or {}
+        caption = (f"Tier A bound (DP over gear, shift phase, speed and gap on 0.5 s stages, the driver's IDM in "
+                   f"the loop, the ECBF rows; ecoassist/bound/dp.py): at {ref['controller']}'s a_rms "
+                   f"{res['target_a_rms']:.3f} m/s² the most fuel-efficient schedule gives {tgt['mpg']:.3f} MPG "
+                   f"({pct(100.0 * (tgt['mpg'] / ref['mpg'] - 1.0))} over {ref['mpg']:.3f})"
+                   + (f"; its policy re-simulated on the FMU behind the filter: {sim['mpg']:.3f} MPG at a_rms "
+                      f"{sim['a_rms']:.3f}" if sim else "")
+                   + ". Way to the bound: 100 (MPG − MPG_ref) / (bound at the controller's a_rms − MPG_ref)."
+                   + (" Coarse grid." if res.get("coarse") else ""))
+        panels.append(BoundPanel(f"{res['cycle']}, {res['driver']}, {res['mass_kg']:g} kg", png,
+                                 Table(["controller", "MPG", "a_rms (m/s²)", "bound MPG at its a_rms",
+                                        "vs bound", "way from ref. to bound"], rows), caption))
+    return panels
+
+
 def build(run: RunData, verdicts: list[Verdict]) -> Content:
     curves, train_table, train_missing = _training(run)
     fmu_rows, fmu_info = _fmu_check(run)
@@ -480,4 +531,5 @@ def build(run: RunData, verdicts: list[Verdict]) -> Content:
         dwell_missing=sweep_missing,
         ablation=_ablation(run),
         training_reference=_tuned_validation_reward(run),
+        bound=_bound(run),
     )

@@ -105,6 +105,7 @@ class RunData:
     identification_png: bytes | None = None
     baseline_tuning: dict[str, Any] | None = None  # baseline_tuning.json: the dwell sweep on validation episodes
     ablation: dict[str, Any] | None = None  # ablation.json: the training recipe's ablation (`ecoassist results`)
+    bound: list[dict[str, Any]] = field(default_factory=list)  # bound/*.json: `ecoassist bound` results
     train: list[TrainSeed] = field(default_factory=list)
     episodes: list[Episode] = field(default_factory=list)
     torn_lines: int = 0
@@ -325,6 +326,11 @@ def load_run(run_dir: Path) -> RunData:
     run.baseline_tuning = read("baseline_tuning.json", json_dict)
     if (run_dir / "ablation.json").exists():
         run.ablation = read("ablation.json", json_dict)
+
+    for path in sorted((run_dir / "bound").glob("*.json")) if (run_dir / "bound").is_dir() else []:
+        res = read(f"bound/{path.name}", json_dict)
+        if res is not None and "front" in res and "reference" in res:
+            run.bound.append(res)
 
     train_dir = run_dir / "train"
     seed_dirs = sorted((p for p in train_dir.glob("seed*") if p.is_dir() and _seed_of(p) is not None),

@@ -17,7 +17,7 @@ from ecoassist.reporting.style import CSS, STATUS_COLORS
 
 SECTIONS = (("cover", "Provenance"), ("requirements", "Requirements"), ("table2", "Table 2"),
             ("fig3", "Fig. 3"), ("fig4", "Fig. 4"), ("training", "Training"), ("tuning", "Baseline tuning"),
-            ("ecbf", "ECBF"),
+            ("bound", "Bound"), ("ecbf", "ECBF"),
             ("fmu", "FMU check"), ("episodes", "Episodes"), ("inputs", "Inputs"))
 FOREIGN = ("foreign", "Foreign FMU")
 
@@ -118,6 +118,17 @@ def _dwell(c: Content) -> str:
     return fig + cap + (table(c.dwell_table) if c.dwell_table is not None else "")
 
 
+def _bound(c: Content) -> str:
+    if not c.bound:
+        return missing("MISSING: no bound/*.json (run `ecoassist bound --run RUN`).")
+    parts = []
+    for b in c.bound:
+        img = (f'<img class="figure" alt="bound front" src="data:image/png;base64,{base64.b64encode(b.png).decode()}">'
+               if b.png else missing("ERROR: the front could not be drawn."))
+        parts.append(f"<h3>{escape(b.title)}</h3>{img}<p class='caption'>{escape(b.caption)}</p>{table(b.table)}")
+    return "".join(parts)
+
+
 def _ecbf(c: Content) -> str:
     if c.feasibility_png:
         img = (f'<img class="figure" alt="ECBF feasibility map" '
@@ -164,6 +175,7 @@ def render(c: Content) -> str:
         _section("fig4", f"4b. {c.figures[1].title}", _figure(c.figures[1])),
         _section("training", "5. Training", _training(c)),
         _section("tuning", "5b. Baseline dwell tuned on the validation episodes", _dwell(c)),
+        _section("bound", "5c. Optimal-control bound", _bound(c)),
         _section("ecbf", "6. ECBF safety filter", _ecbf(c)),
         _section("fmu", "7. FMU check", _fmu(c)),
         *([_section("foreign", "7b. Foreign FMU: signal map, identification, robust margin", _foreign(c))]

@@ -274,6 +274,19 @@ def render(c: Content) -> bytes:
         if c.dwell_table is not None:
             f.table(c.dwell_table, [0.8, 1.2, 0.8, 1.0, 0.8, 1.6])
 
+        for b in c.bound:
+            f.new_page()
+            f.heading(f"Optimal-control bound: {b.title}")
+            assert f.fig is not None
+            if b.png:
+                figures_pdf.image_axes(f.fig, b.png, (MARGIN / W, (f.y - 4.6) / H, 6.6 / W, 4.5 / H))
+                f.y -= 4.7
+            f.para(b.caption)
+            f.table(b.table, [2.0, 0.8, 0.9, 1.4, 0.9, 1.5])
+        if not c.bound:
+            f.heading("Optimal-control bound")
+            f.missing("MISSING: no bound/*.json (run `ecoassist bound --run RUN`).")
+
         if c.feasibility_png:
             f.new_page()
             f.heading("ECBF safety filter: feasibility map")

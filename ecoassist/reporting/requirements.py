@@ -279,6 +279,35 @@ def _r9_backtoback(run: RunData) -> Outcome:
     return (PASS if ok else FAIL), ev
 
 
+def _r10_bound(run: RunData) -> Outcome:
+    """Informational: how far rl_ecbf is below the bound at its own a_rms; FAIL when any controller beats the
+    bound (then the bound, not the controller, is wrong)."""
+    from ecoassist.bound.front import place
+    from ecoassist.reporting.content import bound_records
+
+    if not run.bound:
+        return MISSING, "no bound/*.json (run `ecoassist bound --run RUN`)"
+    statuses, parts = [], []
+    for res in run.bound:
+        placed = place(res, bound_records(run))
+        label = f"[{res['cycle']}, {res['driver']}, {res['mass_kg']:g} kg{', coarse' if res.get('coarse') else ''}]"
+        beat = [c["controller"] for c in placed if c["beats_bound"]]
+        rl = [c for c in placed if c["kind"] == "rl_ecbf"]
+        tgt, ref = res["at_target"], res["reference"]
+        txt = (f"{label} bound at {ref['controller']}'s a_rms {res['target_a_rms']:.3f}: {tgt['mpg']:.2f} MPG "
+               f"({pct(100.0 * (tgt['mpg'] / ref['mpg'] - 1.0))} over {ref['mpg']:.2f})")
+        if rl:
+            below = [100.0 * (1.0 - c["mpg"] / c["bound_mpg"]) for c in rl]
+            way = [c["way_pct"] for c in rl]
+            txt += (f"; rl_ecbf ({len(rl)} seeds) within {min(below):.1f}–{max(below):.1f} % of the bound at its "
+                    f"a_rms, {min(way):.1f}–{max(way):.1f} % of the way from {ref['controller']} to it")
+        if beat:
+            txt += f"; BEATEN by {', '.join(beat)}: the bound is wrong"
+        statuses.append(FAIL if beat else (PASS if rl else MISSING))
+        parts.append(txt)
+    return _worst(statuses), "; ".join(parts)
+
+
 REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R1", "No collision for rl_ecbf in any evaluation episode.", _r1_no_collision),
     Requirement("R2", "Minimum gap Z_min ≥ z0 − 0.1 m for rl_ecbf in every evaluation episode.", _r2_min_gap),
@@ -301,6 +330,8 @@ REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R8", "The FMU check passed.", _r8_fmu_check),
     Requirement("R9", "ECBF generated C back-to-back against CasADi and the hand derivation within tolerance.",
                 _r9_backtoback),
+    Requirement("R10", "rl_ecbf within X % of the optimal-control bound at its own tracking (informational; "
+                "FAIL only when a controller beats the bound, which would make the bound wrong).", _r10_bound),
 )
 
 

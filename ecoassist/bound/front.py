@@ -1,0 +1,51 @@
+"""The MPG vs a_rms front of the bound, and controllers placed on it (pure functions of the result dict
+that `ecoassist bound` writes and of evaluation records)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+
+def bound_at(front: list[dict], a_rms: float) -> float:
+    """The front's MPG at an a_rms: linear between its points (each a Lagrangian optimum, so the
+    segments lie on the upper convex hull of what the DP reaches), the running maximum over smaller
+    a_rms (a looser tracking can always do what a tighter one does), its largest MPG beyond its
+    last point; NaN below its smallest a_rms (the DP does not reach that tracking)."""
+    pts = sorted((q["a_rms"], q["mpg"]) for q in front)
+    xs, ys = np.array([x for x, _ in pts]), np.maximum.accumulate(np.array([y for _, y in pts]))
+    if a_rms < xs[0]:
+        return math.nan
+    return float(np.interp(a_rms, xs, ys))
+
+
+def way_pct(mpg: float, reference_mpg: float, bound_mpg: float) -> float:
+    """How far a controller is from the reference to the bound at its own tracking, in %."""
+    if not (math.isfinite(bound_mpg) and bound_mpg > reference_mpg):
+        return math.nan
+    return 100.0 * (mpg - reference_mpg) / (bound_mpg - reference_mpg)
+
+
+def place(result: dict, records: Iterable[dict]) -> list[dict]:
+    """The records (cycle, driver, mass_kg, grade_rad, controller, seed, status, metrics) of the bound's
+    episode on its front: MPG, a_rms, the bound at that a_rms, whether it beats the bound, and the way
+    from the reference (baseline_ecbf) to the bound."""
+    base = result["reference"]["mpg"]
+    cycle = Path(result["cycle"]).stem
+    rows = []
+    for rec in records:
+        if (rec.get("status") != "ok" or not rec.get("metrics") or Path(rec["cycle"]).stem != cycle
+                or rec["driver"] != result["driver"] or abs(rec["mass_kg"] - result["mass_kg"]) > 1e-6
+                or rec["grade_rad"] != 0.0):
+            continue
+        m = rec["metrics"]
+        b = bound_at(result["front"], m["a_rms"])
+        name = rec["controller"] + (f" (seed {rec['seed']})" if rec["controller"].startswith("rl") else "")
+        rows.append({"controller": name, "kind": rec["controller"], "mpg": m["mpg"], "a_rms": m["a_rms"],
+                     "collisions": m["collisions"], "bound_mpg": b,
+                     "beats_bound": bool(m["mpg"] > b) if math.isfinite(b) else False,
+                     "outside_front": not math.isfinite(b), "way_pct": way_pct(m["mpg"], base, b)})
+    return rows

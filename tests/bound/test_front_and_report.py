@@ -1,0 +1,50 @@
+"""The front's interpolation, the placement of controllers on it, the report's panel and its
+informational requirement row (R10), on a hand-made bound result."""
+
+import math
+
+from ecoassist.bound.front import bound_at, place, way_pct
+from ecoassist.reporting.content import _bound
+from ecoassist.reporting.data import Episode, RunData
+from ecoassist.reporting.requirements import FAIL, MISSING, PASS, _r10_bound
+
+RESULT = {
+    "cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "key": "k", "wall_s": 1.0,
+    "reference": {"controller": "baseline_ecbf", "dwell_s": 2.0, "mpg": 10.0, "a_rms": 0.40},
+    "target_a_rms": 0.40, "at_target": {"lam": 1.0, "mpg": 13.0, "a_rms": 0.40, "resim": None},
+    "front": [{"lam": 10.0, "mpg": 11.0, "a_rms": 0.20}, {"lam": 1.0, "mpg": 13.0, "a_rms": 0.40},
+              {"lam": 0.1, "mpg": 14.0, "a_rms": 0.60}],
+}
+
+
+def _episode(controller: str, mpg: float, a_rms: float, seed: int = 0) -> Episode:
+    return Episode(key=f"{controller}{seed}", cycle="artemis_urban", mass_kg=7500.0, grade_rad=0.0,
+                   driver="conscientious", initial_gap_m=20.0, controller=controller, seed=seed, status="ok",
+                   error=None, metrics={"mpg": mpg, "a_rms": a_rms, "collisions": 0}, trace=None, wall_s=0.0)
+
+
+def test_bound_at_interpolates_and_refuses_below_the_front():
+    f = RESULT["front"]
+    assert bound_at(f, 0.30) == 12.0 and bound_at(f, 0.60) == 14.0 and bound_at(f, 0.9) == 14.0
+    assert math.isnan(bound_at(f, 0.1))
+    assert way_pct(11.5, 10.0, 13.0) == 50.0 and math.isnan(way_pct(11.0, 10.0, 9.0))
+
+
+def test_placement_and_report_row(tmp_path):
+    eps = [_episode("baseline_ecbf", 10.0, 0.40), _episode("rl_ecbf", 10.6, 0.30, 0),
+           _episode("rl_ecbf", 11.0, 0.35, 1)]
+    run = RunData(run_dir=tmp_path, episodes=eps, bound=[RESULT])
+    placed = place(RESULT, [{"cycle": e.cycle, "driver": e.driver, "mass_kg": e.mass_kg, "grade_rad": 0.0,
+                             "controller": e.controller, "seed": e.seed, "status": "ok", "metrics": e.metrics}
+                            for e in eps])
+    rl0 = next(c for c in placed if c["controller"] == "rl_ecbf (seed 0)")
+    assert rl0["bound_mpg"] == 12.0 and abs(rl0["way_pct"] - 30.0) < 1e-9 and not rl0["beats_bound"]
+    status, evidence = _r10_bound(run)
+    assert status == PASS and "within" in evidence, evidence
+    panel = _bound(run)[0]
+    assert panel.png and panel.png.startswith(b"\x89PNG") and len(panel.table.rows) == 3
+
+    beaten = RunData(run_dir=tmp_path, episodes=[*eps, _episode("rl_ecbf", 13.5, 0.40, 2)], bound=[RESULT])
+    status, evidence = _r10_bound(beaten)
+    assert status == FAIL and "BEATEN" in evidence
+    assert _r10_bound(RunData(run_dir=tmp_path, episodes=eps))[0] == MISSING

@@ -1,0 +1,42 @@
+"""No controller of a run beats the bound: a small run made here through the project's own evaluate
+path (the baselines and the shipped policies, filtered and not, on the first 150 s of ARTEMIS Urban),
+then the bound's front on the same episode; every controller must lie on or under it."""
+
+import math
+
+from ecoassist.bound.front import bound_at
+from models.parameters import DATA_DIR
+from pipelines.bound import DpSettings, place_controllers, run_bound
+from pipelines.cli import DEFAULT_CONFIG
+from pipelines.config import load_experiment
+from pipelines.evaluate import evaluate
+from pipelines.run import install_shipped_policies, shipped_dir, with_policy_dwell_of
+
+
+def test_no_controller_beats_the_bound(tmp_path, truck_fmu):
+    lines = (DATA_DIR / "cycles" / "artemis_urban_kmh.csv").read_text().splitlines()
+    cycle = tmp_path / "artemis_head_kmh.csv"
+    cycle.write_text("\n".join(lines[:152]) + "\n")  # header + 0..150 s
+    run = tmp_path / "run"
+    cfg = load_experiment(DEFAULT_CONFIG)
+    seeds = install_shipped_policies(cfg, run)[:2]
+    assert seeds, "the shipped policies are part of the repository"
+    cfg = with_policy_dwell_of(cfg, shipped_dir(cfg) / "config.yaml")
+    drivers = [d for d in cfg.campaign.drivers if d.name == "conscientious"]
+    campaign = cfg.campaign.model_copy(update={
+        "cycles": [str(cycle)], "drivers": drivers, "seeds": seeds, "workers": 1,
+        "controllers": ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"]})
+    records = evaluate(cfg, run, campaign, workers=1, progress=False)
+    assert len(records) == 3 + 2 * len(seeds) and all(r["status"] == "ok" for r in records)
+
+    result = run_bound(cfg, str(cycle), "conscientious", 7500.0, DpSettings(), (0.1, 1.0, 10.0, 1000.0),
+                       tmp_path / "cache", None, progress=False, resim=False, rounds=0)
+    placed = place_controllers(result, run)
+    assert len(placed) == len(records)
+    lowest = min(q["a_rms"] for q in result["front"])
+    for c in placed:
+        assert c["a_rms"] >= lowest, f"{c['controller']} tracks better than the bound can: {c}"
+        assert math.isfinite(c["bound_mpg"]) and not c["beats_bound"], f"{c['controller']} beats the bound: {c}"
+        assert c["mpg"] <= bound_at(result["front"], c["a_rms"])
+    ref = next(c for c in placed if c["controller"] == "baseline_ecbf")
+    assert abs(ref["mpg"] - result["reference"]["mpg"]) < 1e-9  # the bound's reference is the run's baseline_ecbf
