@@ -76,9 +76,12 @@ def summary(result: dict, placed: list[dict] | None = None) -> str:
         lines.append(f"  {q['lam']:>8.3g} {q['mpg']:>7.3f} {q['a_rms']:>6.3f} {q['shifts']:>6d}        "
                      f"{r.get('mpg', nan):>7.3f} {r.get('a_rms', nan):>6.3f} {r.get('z_min', nan):>6.2f}")
     if placed:
-        lines.append(f"  {'controller':<24} {'MPG':>7} {'a_rms':>6} {'bound':>7} {'% of the way':>12}")
+        lines.append("  controllers at their own a_rms: the bound there, the shortfall below it, and the way to it from"
+                     " the baseline (IDM only) and from the reference")
+        lines.append(f"  {'controller':<24} {'MPG':>7} {'a_rms':>6} {'bound':>7} {'below':>7} {'way':>7} "
+                     f"{'way ref':>7}")
         for c in placed:
             flag = "  BEATS THE BOUND" if c["beats_bound"] else ""
             lines.append(f"  {c['controller']:<24} {c['mpg']:>7.3f} {c['a_rms']:>6.3f} {c['bound_mpg']:>7.3f} "
-                         f"{c['way_pct']:>11.1f}%{flag}")
+                         f"{c['below_bound_pct']:>6.1f}% {c['way_pct']:>6.1f}% {c['way_from_ref_pct']:>6.1f}%{flag}")
     return "\n".join(lines)

@@ -23,7 +23,7 @@ def bound_at(front: list[dict], a_rms: float) -> float:
 
 
 def way_pct(mpg: float, reference_mpg: float, bound_mpg: float) -> float:
-    """How far a controller is from the reference to the bound at its own tracking, in %."""
+    """How far a controller is on the way from a reference's MPG to the bound at its own tracking, in %."""
     if not (math.isfinite(bound_mpg) and bound_mpg > reference_mpg):
         return math.nan
     return 100.0 * (mpg - reference_mpg) / (bound_mpg - reference_mpg)
@@ -31,21 +31,26 @@ def way_pct(mpg: float, reference_mpg: float, bound_mpg: float) -> float:
 
 def place(result: dict, records: Iterable[dict]) -> list[dict]:
     """The records (cycle, driver, mass_kg, grade_rad, controller, seed, status, metrics) of the bound's
-    episode on its front: MPG, a_rms, the bound at that a_rms, whether it beats the bound, and the way
-    from the reference (baseline_ecbf) to the bound."""
-    base = result["reference"]["mpg"]
+    episode on its front: MPG, a_rms, the bound at that a_rms, the shortfall below it, whether it beats
+    it, and the way to it at its own a_rms, 100 (MPG − MPG_0) / (bound − MPG_0), from two zeros: the
+    literal baseline (IDM only, the paper's baseline: `way_pct`) and the bound's reference
+    (baseline_ecbf: `way_from_ref_pct`)."""
     cycle = Path(result["cycle"]).stem
+    mine = [rec for rec in records
+            if rec.get("status") == "ok" and rec.get("metrics") and Path(rec["cycle"]).stem == cycle
+            and rec["driver"] == result["driver"] and abs(rec["mass_kg"] - result["mass_kg"]) <= 1e-6
+            and rec["grade_rad"] == 0.0]
+    literal = next((r["metrics"]["mpg"] for r in mine if r["controller"] == "baseline"), math.nan)
+    ref = result["reference"]["mpg"]
     rows = []
-    for rec in records:
-        if (rec.get("status") != "ok" or not rec.get("metrics") or Path(rec["cycle"]).stem != cycle
-                or rec["driver"] != result["driver"] or abs(rec["mass_kg"] - result["mass_kg"]) > 1e-6
-                or rec["grade_rad"] != 0.0):
-            continue
+    for rec in mine:
         m = rec["metrics"]
         b = bound_at(result["front"], m["a_rms"])
         name = rec["controller"] + (f" (seed {rec['seed']})" if rec["controller"].startswith("rl") else "")
-        rows.append({"controller": name, "kind": rec["controller"], "mpg": m["mpg"], "a_rms": m["a_rms"],
-                     "collisions": m["collisions"], "bound_mpg": b,
+        rows.append({"controller": name, "kind": rec["controller"], "seed": rec.get("seed", 0), "mpg": m["mpg"],
+                     "a_rms": m["a_rms"], "collisions": m["collisions"], "bound_mpg": b,
+                     "below_bound_pct": 100.0 * (1.0 - m["mpg"] / b) if math.isfinite(b) else math.nan,
                      "beats_bound": bool(m["mpg"] > b) if math.isfinite(b) else False,
-                     "outside_front": not math.isfinite(b), "way_pct": way_pct(m["mpg"], base, b)})
+                     "outside_front": not math.isfinite(b), "way_pct": way_pct(m["mpg"], literal, b),
+                     "way_from_ref_pct": way_pct(m["mpg"], ref, b)})
     return rows

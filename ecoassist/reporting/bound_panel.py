@@ -29,17 +29,18 @@ def front_figure(result: dict, figsize: tuple[float, float] = (7.5, 4.8)) -> Fig
         ax.axhline(ref["mpg"] * (1 + PAPER_GAIN), color="#a01212", ls="--", lw=0.9,
                    label=f"paper's +{100 * PAPER_GAIN:.2f} % over {ref['controller']}")
         ax.plot([ref["a_rms"]], [ref["mpg"]], "D", color=BASE_COLOR, ms=5, label=f"{ref['controller']} (reference)")
-        seed = 0
+        markers = {"baseline": ("v", "#4b5563"), "baseline_dwell": ("^", "#9ca3af"),
+                   "baseline_tuned_ecbf": ("s", "#111827")}
         for c in result.get("controllers", []):
-            name = c["controller"]
-            if name == ref["controller"]:
+            kind = c.get("kind", c["controller"])
+            if kind == ref["controller"]:
                 continue
-            if name.startswith("rl"):
-                color, marker = SEED_COLORS[seed % len(SEED_COLORS)], "o" if name.startswith("rl_ecbf") else "x"
-                seed += 1
+            if kind.startswith("rl"):
+                color = SEED_COLORS[int(c.get("seed", 0)) % len(SEED_COLORS)]
+                marker = "o" if kind == "rl_ecbf" else "x"
             else:
-                color, marker = BASE_COLOR, "^"
-            ax.plot([c["a_rms"]], [c["mpg"]], marker, color=color, ms=4, label=name)
+                marker, color = markers.get(kind, ("^", BASE_COLOR))
+            ax.plot([c["a_rms"]], [c["mpg"]], marker, color=color, ms=4, label=c["controller"])
         tgt = result["at_target"]
         ax.plot([tgt["a_rms"]], [tgt["mpg"]], "*", color="#1f4e79", ms=9, label="bound at the reference's a_rms")
         ax.set_xlabel("a_rms (m/s²)")

@@ -476,7 +476,8 @@ def _bound(run: RunData) -> list[BoundPanel]:
         placed = place(res, bound_records(run))
         ref, tgt = res["reference"], res["at_target"]
         rows = [[c["controller"], f"{c['mpg']:.3f}", f"{c['a_rms']:.3f}", f"{c['bound_mpg']:.3f}",
-                 pct(100.0 * (c["mpg"] / c["bound_mpg"] - 1.0)), f"{c['way_pct']:.1f} %"] for c in placed]
+                 pct(-c["below_bound_pct"]), f"{c['way_pct']:.1f} %", f"{c['way_from_ref_pct']:.1f} %"]
+                for c in placed]
         try:
             buf = io.BytesIO()
             front_figure({**res, "controllers": placed}).savefig(buf, format="png", dpi=110)
@@ -490,11 +491,14 @@ def _bound(run: RunData) -> list[BoundPanel]:
                    f"({pct(100.0 * (tgt['mpg'] / ref['mpg'] - 1.0))} over {ref['mpg']:.3f})"
                    + (f"; its policy re-simulated on the FMU behind the filter: {sim['mpg']:.3f} MPG at a_rms "
                       f"{sim['a_rms']:.3f}" if sim else "")
-                   + ". Way to the bound: 100 (MPG − MPG_ref) / (bound at the controller's a_rms − MPG_ref)."
+                   + ". Way to the bound at the controller's own a_rms: 100 (MPG − MPG_0) / (bound − MPG_0), "
+                     "from MPG_0 = the literal baseline's (IDM only, the paper's baseline) and from "
+                     f"MPG_0 = {ref['controller']}'s."
                    + (" Coarse grid." if res.get("coarse") else ""))
         panels.append(BoundPanel(f"{res['cycle']}, {res['driver']}, {res['mass_kg']:g} kg", png,
                                  Table(["controller", "MPG", "a_rms (m/s²)", "bound MPG at its a_rms",
-                                        "vs bound", "way from ref. to bound"], rows), caption))
+                                        "vs bound", "way from baseline", f"way from {ref['controller']}"], rows),
+                                 caption))
     return panels
 
 

@@ -282,7 +282,7 @@ def render(c: Content) -> bytes:
                 figures_pdf.image_axes(f.fig, b.png, (MARGIN / W, (f.y - 4.6) / H, 6.6 / W, 4.5 / H))
                 f.y -= 4.7
             f.para(b.caption)
-            f.table(b.table, [2.0, 0.8, 0.9, 1.4, 0.9, 1.5])
+            f.table(b.table, [2.0, 0.8, 0.9, 1.4, 0.9, 1.2, 1.4])
         if not c.bound:
             f.heading("Optimal-control bound")
             f.missing("MISSING: no bound/*.json (run `ecoassist bound --run RUN`).")

@@ -297,10 +297,10 @@ def _r10_bound(run: RunData) -> Outcome:
         txt = (f"{label} bound at {ref['controller']}'s a_rms {res['target_a_rms']:.3f}: {tgt['mpg']:.2f} MPG "
                f"({pct(100.0 * (tgt['mpg'] / ref['mpg'] - 1.0))} over {ref['mpg']:.2f})")
         if rl:
-            below = [100.0 * (1.0 - c["mpg"] / c["bound_mpg"]) for c in rl]
+            below = [c["below_bound_pct"] for c in rl]
             way = [c["way_pct"] for c in rl]
             txt += (f"; rl_ecbf ({len(rl)} seeds) within {min(below):.1f}–{max(below):.1f} % of the bound at its "
-                    f"a_rms, {min(way):.1f}–{max(way):.1f} % of the way from {ref['controller']} to it")
+                    f"a_rms, {min(way):.1f}–{max(way):.1f} % of the way from the baseline (IDM only) to it")
         if beat:
             txt += f"; BEATEN by {', '.join(beat)}: the bound is wrong"
         statuses.append(FAIL if beat else (PASS if rl else MISSING))

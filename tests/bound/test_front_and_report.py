@@ -31,18 +31,20 @@ def test_bound_at_interpolates_and_refuses_below_the_front():
 
 
 def test_placement_and_report_row(tmp_path):
-    eps = [_episode("baseline_ecbf", 10.0, 0.40), _episode("rl_ecbf", 10.6, 0.30, 0),
+    eps = [_episode("baseline", 8.0, 0.60), _episode("baseline_ecbf", 10.0, 0.40), _episode("rl_ecbf", 10.6, 0.30, 0),
            _episode("rl_ecbf", 11.0, 0.35, 1)]
     run = RunData(run_dir=tmp_path, episodes=eps, bound=[RESULT])
     placed = place(RESULT, [{"cycle": e.cycle, "driver": e.driver, "mass_kg": e.mass_kg, "grade_rad": 0.0,
                              "controller": e.controller, "seed": e.seed, "status": "ok", "metrics": e.metrics}
                             for e in eps])
     rl0 = next(c for c in placed if c["controller"] == "rl_ecbf (seed 0)")
-    assert rl0["bound_mpg"] == 12.0 and abs(rl0["way_pct"] - 30.0) < 1e-9 and not rl0["beats_bound"]
+    assert rl0["bound_mpg"] == 12.0 and not rl0["beats_bound"]
+    assert abs(rl0["way_from_ref_pct"] - 30.0) < 1e-9 and abs(rl0["way_pct"] - 65.0) < 1e-9  # from 10 and from 8
+    assert abs(rl0["below_bound_pct"] - 100 * (1 - 10.6 / 12.0)) < 1e-9
     status, evidence = _r10_bound(run)
     assert status == PASS and "within" in evidence, evidence
     panel = _bound(run)[0]
-    assert panel.png and panel.png.startswith(b"\x89PNG") and len(panel.table.rows) == 3
+    assert panel.png and panel.png.startswith(b"\x89PNG") and len(panel.table.rows) == 4
 
     beaten = RunData(run_dir=tmp_path, episodes=[*eps, _episode("rl_ecbf", 13.5, 0.40, 2)], bound=[RESULT])
     status, evidence = _r10_bound(beaten)
