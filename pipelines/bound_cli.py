@@ -32,6 +32,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "runs/bound/... without --run); a PNG of the front is written beside it")
 
 
+def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str = "conscientious",
+                  mass_kg: float = 7500.0) -> Path:
+    """`make run`'s stage: the coarse bound of the paper's episode into <run>/bound/ (from the cache when
+    it is current), unless the run already has a bound of that episode (e.g. the full grid's)."""
+    from ecoassist.reporting.bound_panel import front_figure
+    from pipelines.bound import place_controllers, run_bound
+
+    stem = f"{Path(cycle).stem}_{driver}_m{mass_kg:g}"
+    existing = sorted((run_dir / "bound").glob(f"{stem}*.json"))
+    if existing:
+        return existing[0]
+    result = run_bound(cfg, cycle, driver, mass_kg, DpSettings(**COARSE), COARSE_LAMBDAS,
+                       Path("runs") / "bound_cache", None)
+    result["coarse"] = True
+    result["controllers"] = place_controllers(result, run_dir)
+    out = run_dir / "bound" / f"{stem}_coarse.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(result, indent=1))
+    front_figure(result).savefig(out.with_suffix(".png"), dpi=120)
+    print(summary(result, result["controllers"]))
+    return out
+
+
 def bound_cli(args: argparse.Namespace, cfg) -> int:
     from ecoassist.reporting.bound_panel import front_figure
     from pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound

@@ -116,6 +116,12 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         "run": run_dir.name, "ecbf": ecbf, "checkpoints": checkpoints,
         "baseline_tuning": {"path": str(run_dir / TUNING_FILE), "chosen_dwell_s": tuning["chosen_dwell_s"],
                             "sha256": sha256_file(run_dir / TUNING_FILE)}}))
+    if setup.params is not None and "artemis_urban" in campaign.cycles and 7500.0 in campaign.masses_kg:
+        _stage("optimal-control bound (ARTEMIS Urban, conscientious, 7.5 t; coarse grid, cached)")
+        from pipelines.bound_cli import bound_for_run
+
+        bound_for_run(cfg, run_dir)  # the built-in truck's symbolic model only
+
     _stage("report")
     result = write_report(run_dir, report_dir or Path("reports") / run_dir.name)
     print(f"\nreport: {result.html}\n        {result.pdf}\n        {result.junit}")
