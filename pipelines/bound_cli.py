@@ -14,7 +14,7 @@ from ecoassist.io import write_text_atomic
 # A coarse grid for `make run`: a quarter of the nodes and options (about 8x faster); its MPG
 # bound is lower than the default grid's (a coarser DP finds less), so it is stated as coarse.
 COARSE = {"n_speed": 13, "n_gap": 9, "offsets_mps2": (-0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6)}
-COARSE_LAMBDAS = (0.1, 0.3, 1.0, 10.0)
+COARSE_LAMBDAS = (0.3, 1.0, 3.0, 10.0)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,8 +43,9 @@ def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str 
     existing = sorted((run_dir / "bound").glob(f"{stem}*.json"))
     if existing:
         return existing[0]
+    # one refinement round and no re-simulation: about 45 s on a busy 2-core CPU, nothing once cached
     result = run_bound(cfg, cycle, driver, mass_kg, DpSettings(**COARSE), COARSE_LAMBDAS,
-                       Path("runs") / "bound_cache", None)
+                       Path("runs") / "bound_cache", None, resim=False, rounds=1)
     result["coarse"] = True
     result["controllers"] = place_controllers(result, run_dir)
     out = run_dir / "bound" / f"{stem}_coarse.json"
@@ -105,6 +106,10 @@ def summary(result: dict, placed: list[dict] | None = None) -> str:
                      f"{'way ref':>7}")
         for c in placed:
             flag = "  BEATS THE BOUND" if c["beats_bound"] else ""
+            if c["outside_front"]:
+                flag = "  (tracks better than the front reaches: add larger λ)"
+            pcts = " ".join(f"{c[k]:>6.1f}%" if math.isfinite(c[k]) else f"{'—':>7}"
+                            for k in ("below_bound_pct", "way_pct", "way_from_ref_pct"))
             lines.append(f"  {c['controller']:<24} {c['mpg']:>7.3f} {c['a_rms']:>6.3f} {c['bound_mpg']:>7.3f} "
-                         f"{c['below_bound_pct']:>6.1f}% {c['way_pct']:>6.1f}% {c['way_from_ref_pct']:>6.1f}%{flag}")
+                         f"{pcts}{flag}")
     return "\n".join(lines)

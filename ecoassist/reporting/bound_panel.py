@@ -28,6 +28,10 @@ def front_figure(result: dict, figsize: tuple[float, float] = (7.5, 4.8)) -> Fig
                     label="its policies on the FMU")
         ax.axhline(ref["mpg"] * (1 + PAPER_GAIN), color="#a01212", ls="--", lw=0.9,
                    label=f"paper's +{100 * PAPER_GAIN:.2f} % over {ref['controller']}")
+        literal = [c for c in result.get("controllers", []) if c.get("kind") == "baseline"]
+        if literal:  # the paper's own comparison: its agent against IDM only
+            ax.axhline(literal[0]["mpg"] * (1 + PAPER_GAIN), color="#a01212", ls=":", lw=0.9,
+                       label=f"paper's +{100 * PAPER_GAIN:.2f} % over baseline (IDM only)")
         ax.plot([ref["a_rms"]], [ref["mpg"]], "D", color=BASE_COLOR, ms=5, label=f"{ref['controller']} (reference)")
         markers = {"baseline": ("v", "#4b5563"), "baseline_dwell": ("^", "#9ca3af"),
                    "baseline_tuned_ecbf": ("s", "#111827")}
