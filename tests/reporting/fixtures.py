@@ -242,6 +242,22 @@ def baseline_tuning() -> dict:
             "continuity_dwell_s": 2.0, "chosen_dwell_s": TUNING_CHOSEN_S, "rows": rows, "wall_s": 20.0}
 
 
+def write_bound(run: Path) -> None:
+    """An `ecoassist bound` result for the conscientious episode, its front well above every controller."""
+    recs = [json.loads(line) for line in (run / "eval" / "episodes.jsonl").read_text().splitlines()
+            if line.endswith("}")]
+    ok = [r for r in recs if r["status"] == "ok" and r["driver"] == "conscientious"]
+    ref = next(r["metrics"] for r in ok if r["controller"] == "baseline_ecbf")
+    top = 2.0 * max(r["metrics"]["mpg"] for r in ok)
+    front = [{"lam": lam, "mpg": top * f, "a_rms": a, "resim": None}
+             for lam, a, f in ((100.0, 0.001, 1.0), (1.0, ref["a_rms"], 1.2), (0.01, 10.0, 1.3))]
+    (run / "bound").mkdir(exist_ok=True)
+    (run / "bound" / "artemis_urban_conscientious_m7500.json").write_text(json.dumps({
+        "key": "fixture", "cycle": "artemis_urban", "driver": "conscientious", "mass_kg": MASS_KG,
+        "reference": {"controller": "baseline_ecbf", "dwell_s": 2.0, "mpg": ref["mpg"], "a_rms": ref["a_rms"]},
+        "target_a_rms": ref["a_rms"], "at_target": front[1], "front": front, "wall_s": 1.0}))
+
+
 def build_run(root: Path, *, train: bool = True, evaluate: bool = True, ecbf: bool = True, fmu_ok: bool = True,
               tuning: bool = True, collide: set[tuple[str, str, int]] = frozenset(), train_collisions: int = 0,
               errors: dict[tuple[str, str, int], str] | None = None) -> Path:
@@ -265,4 +281,5 @@ def build_run(root: Path, *, train: bool = True, evaluate: bool = True, ecbf: bo
         write_training(run, collisions=train_collisions)
     if evaluate:
         write_eval(run, collide=collide, errors=errors)
+        write_bound(run)
     return run
