@@ -14,12 +14,12 @@ RC = {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize
       "grid.alpha": 0.3, "axes.spines.top": False, "axes.spines.right": False}
 
 
-def front_figure(result: dict, figsize: tuple[float, float] = (7.5, 4.8)) -> Figure:
+def front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Figure:
     front = sorted(result["front"], key=lambda q: q["a_rms"])
     ref = result["reference"]
     with mpl.rc_context(RC):
         fig = Figure(figsize=figsize)
-        ax = fig.subplots(gridspec_kw={"left": 0.09, "right": 0.7, "top": 0.9, "bottom": 0.12})
+        ax = fig.subplots(gridspec_kw={"left": 0.08, "right": 0.68, "top": 0.9, "bottom": 0.12})
         ax.plot([q["a_rms"] for q in front], [q["mpg"] for q in front], "-o", color="#1f4e79", ms=3,
                 label="bound, Tier A (DP model)")
         sims = [q["resim"] for q in front if q.get("resim")]
@@ -27,11 +27,11 @@ def front_figure(result: dict, figsize: tuple[float, float] = (7.5, 4.8)) -> Fig
             ax.plot([r["a_rms"] for r in sims], [r["mpg"] for r in sims], "s", color="#1f4e79", mfc="none", ms=4,
                     label="its policies on the FMU")
         ax.axhline(ref["mpg"] * (1 + PAPER_GAIN), color="#a01212", ls="--", lw=0.9,
-                   label=f"paper's +{100 * PAPER_GAIN:.2f} % over {ref['controller']}")
+                   label=f"paper's +{100 * PAPER_GAIN:.2f} % on {ref['controller']}")
         literal = [c for c in result.get("controllers", []) if c.get("kind") == "baseline"]
         if literal:  # the paper's own comparison: its agent against IDM only
             ax.axhline(literal[0]["mpg"] * (1 + PAPER_GAIN), color="#a01212", ls=":", lw=0.9,
-                       label=f"paper's +{100 * PAPER_GAIN:.2f} % over baseline (IDM only)")
+                       label=f"paper's +{100 * PAPER_GAIN:.2f} % on IDM only")
         ax.plot([ref["a_rms"]], [ref["mpg"]], "D", color=BASE_COLOR, ms=5, label=f"{ref['controller']} (reference)")
         markers = {"baseline": ("v", "#4b5563"), "baseline_dwell": ("^", "#9ca3af"),
                    "baseline_tuned_ecbf": ("s", "#111827")}

@@ -40,3 +40,20 @@ def test_no_controller_beats_the_bound(tmp_path, truck_fmu):
         assert c["mpg"] <= bound_at(result["front"], c["a_rms"])
     ref = next(c for c in placed if c["controller"] == "baseline_ecbf")
     assert abs(ref["mpg"] - result["reference"]["mpg"]) < 1e-9  # the bound's reference is the run's baseline_ecbf
+
+
+def test_resimulated_policy_is_safe_and_close_to_the_dp(tmp_path, truck_fmu):
+    """The DP's policy driven on the FMU behind the filter: collision-free, Z_min at the filter's z0, and
+    within the stated gap of the DP model (MPG within 5 %, a_rms within 0.05 m/s²; on the whole of
+    ARTEMIS Urban the gaps are 2.4 % and 0.04 m/s² at most)."""
+    lines = (DATA_DIR / "cycles" / "artemis_urban_kmh.csv").read_text().splitlines()
+    cycle = tmp_path / "artemis_head_kmh.csv"
+    cycle.write_text("\n".join(lines[:152]) + "\n")
+    cfg = load_experiment(DEFAULT_CONFIG)
+    result = run_bound(cfg, str(cycle), "conscientious", 7500.0, DpSettings(), (0.3, 3.0), tmp_path / "cache", None,
+                       progress=False, resim=True, rounds=0)
+    for q in result["front"]:
+        sim = q["resim"]
+        assert sim["collisions"] == 0 and sim["z_min"] >= cfg.ecbf.z0_m - 0.1, sim
+        assert abs(sim["mpg"] / q["mpg"] - 1.0) <= 0.05, (q["mpg"], sim["mpg"])
+        assert abs(sim["a_rms"] - q["a_rms"]) <= 0.05, (q["a_rms"], sim["a_rms"])
