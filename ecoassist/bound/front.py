@@ -35,11 +35,12 @@ def place(result: dict, records: Iterable[dict]) -> list[dict]:
     it, and the way to it at its own a_rms, 100 (MPG − MPG_0) / (bound − MPG_0), from two zeros: the
     literal baseline (IDM only, the paper's baseline: `way_pct`) and the bound's reference
     (baseline_ecbf: `way_from_ref_pct`)."""
-    cycle = Path(result["cycle"]).stem
+    cycle, gap = Path(result["cycle"]).stem, result.get("initial_gap_m")
     mine = [rec for rec in records
             if rec.get("status") == "ok" and rec.get("metrics") and Path(rec["cycle"]).stem == cycle
             and rec["driver"] == result["driver"] and abs(rec["mass_kg"] - result["mass_kg"]) <= 1e-6
-            and rec["grade_rad"] == 0.0]
+            and rec["grade_rad"] == 0.0
+            and (gap is None or rec.get("initial_gap_m") is None or abs(rec["initial_gap_m"] - gap) <= 1e-6)]
     literal = next((r["metrics"]["mpg"] for r in mine if r["controller"] == "baseline"), math.nan)
     ref = result["reference"]["mpg"]
     rows = []

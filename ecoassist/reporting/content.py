@@ -461,7 +461,8 @@ def _foreign(run: RunData) -> list[tuple[str, Table]]:
 def bound_records(run: RunData) -> list[dict[str, Any]]:
     """The run's episodes as the records ecoassist/bound/front.py places."""
     return [{"cycle": e.cycle, "driver": e.driver, "mass_kg": e.mass_kg, "grade_rad": e.grade_rad,
-             "controller": e.controller, "seed": e.seed, "status": e.status, "metrics": e.metrics}
+             "initial_gap_m": e.initial_gap_m, "controller": e.controller, "seed": e.seed, "status": e.status,
+             "metrics": e.metrics}
             for e in run.episodes]
 
 

@@ -41,6 +41,10 @@ def test_placement_and_report_row(tmp_path):
     assert rl0["bound_mpg"] == 12.0 and not rl0["beats_bound"]
     assert abs(rl0["way_from_ref_pct"] - 30.0) < 1e-9 and abs(rl0["way_pct"] - 65.0) < 1e-9  # from 10 and from 8
     assert abs(rl0["below_bound_pct"] - 100 * (1 - 10.6 / 12.0)) < 1e-9
+    other_gap = [{"cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "grade_rad": 0.0,
+                  "initial_gap_m": 350.0, "controller": "rl_ecbf", "seed": 9, "status": "ok",
+                  "metrics": {"mpg": 99.0, "a_rms": 0.3, "collisions": 0}}]
+    assert place({**RESULT, "initial_gap_m": 20.0}, other_gap) == []  # another initial gap: another episode
     status, evidence = _r10_bound(run)
     assert status == PASS and "within" in evidence, evidence
     panel = _bound(run)[0]
