@@ -69,13 +69,13 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
         i = list(VARIANTS).index(label)
         run_dir = out / f"v{i}"
         vcfg = variant(cfg, VARIANTS[label], f"{cfg.name}-ablation-v{i}")
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "label.txt").write_text(label + "\n")
+        write_text_atomic(run_dir / "label.txt", label + "\n")
         # a variant that sets its own budget keeps it; the others get --steps
         own_budget = "total_steps" in VARIANTS[label].get("training", {})
         for seed in seeds:
             if not (run_dir / "train" / f"seed{seed}" / "summary.json").exists():
-                train(vcfg, run_dir, seed=seed, total_steps=None if own_budget else steps, resume=True,
+                resume = (run_dir / "checkpoints" / f"seed{seed}.pt").exists()  # an interrupted variant goes on
+                train(vcfg, run_dir, seed=seed, total_steps=None if own_budget else steps, resume=resume,
                       progress=False)
         evaluate(vcfg, run_dir, campaign, workers=workers, progress=False)
         runs.append((label, run_dir))

@@ -8,23 +8,31 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ecoassist.errors import EcoAssistError
+from ecoassist.errors import ConfigError, EcoAssistError
 from models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
 
-def _experiment(args: argparse.Namespace):
-    """The experiment config with the command line's plant options applied."""
-    from pipelines.config import load_experiment
+def _experiment(args: argparse.Namespace, campaign: bool = False):
+    """The experiment config with the command line's plant options applied (validated as the file's are);
+    with `campaign`, its campaign section checked episode by episode (errors name the config file)."""
+    from models.config_file import validate
+    from pipelines.config import PlantSection, load_experiment
 
-    cfg = load_experiment(getattr(args, "config", None) or DEFAULT_CONFIG)
+    path = getattr(args, "config", None) or DEFAULT_CONFIG
+    cfg = load_experiment(path)
+    if campaign:
+        from pipelines.campaign import check_campaign
+
+        check_campaign(cfg.campaign, str(path), "campaign.")
     plant = {k: v for k, v in (("fmu", getattr(args, "fmu", None)), ("map", getattr(args, "map", None)),
                                ("vehicle", getattr(args, "vehicle", None))) if v is not None}
     if getattr(args, "params", None):
         plant["params"] = args.params
     if plant:
-        cfg = cfg.model_copy(update={"plant": cfg.plant.model_copy(update=plant)})
+        section = validate(PlantSection, {**cfg.plant.model_dump(), **plant}, "command line", ConfigError)
+        cfg = cfg.model_copy(update={"plant": section})
     return cfg
 
 
@@ -51,23 +59,33 @@ def _cmd_check_fmu(args: argparse.Namespace) -> int:
     out = Path(args.json) if args.json else Path(args.fmu).with_suffix(".check.json")
     write_report(report, out)
     print(f"wrote {out}")
+    if report.crash:
+        print(f"ecoassist check-fmu: error: {report.crash}", file=sys.stderr)
+        return 2
     return 0 if report.passed else 1
 
 
 def _cmd_codegen_ecbf(args: argparse.Namespace) -> int:
-    from ecoassist.safety.codegen import codegen_ecbf_cli
+    from pipelines.ecbf_stage import codegen_ecbf
 
-    return codegen_ecbf_cli(args.params or "paper", args.output)
+    return codegen_ecbf(_experiment(args), Path(args.output))
+
+
+def _locked(args: argparse.Namespace, run_dir: Path):
+    """The run directory held for this command (pipelines/run_lock.py)."""
+    from pipelines.run_lock import run_lock
+
+    return run_lock(run_dir, " ".join(["ecoassist", *args.argv]))
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from pipelines.train import train
+    from pipelines.train import train_seeds
 
     cfg = _experiment(args)
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     seeds = args.seeds if args.seeds else [cfg.training.seed]
-    for seed in seeds:
-        train(cfg, run_dir, seed=seed, total_steps=args.steps, resume=args.resume)
+    with _locked(args, run_dir):
+        train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume)
     if args.ship:
         from pipelines.ship import ship
 
@@ -77,14 +95,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     from pipelines.config import load_campaign
-    from pipelines.evaluate import evaluate
+    from pipelines.evaluate import campaign_status, evaluate
 
-    cfg = _experiment(args)
-    campaign = load_campaign(args.campaign) if args.campaign else None
-    records = evaluate(cfg, Path(args.run), campaign, workers=args.workers)
-    failed = [r for r in records if r["status"] != "ok"]
-    print(f"{len(records)} episodes evaluated, {len(failed)} failed; results in {Path(args.run) / 'eval'}")
-    return 1 if failed else 0
+    cfg = _experiment(args, campaign=not args.campaign)
+    campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
+    run_dir = Path(args.run)
+    with _locked(args, run_dir):
+        records = evaluate(cfg, run_dir, campaign, workers=args.workers, only=args.only)
+        status = campaign_status(run_dir, campaign)
+    print(f"{len(records)} episodes evaluated now; {status.total - status.failed - status.missing} of {status.total} "
+          f"done; results in {run_dir / 'eval'}")
+    if not status.complete:
+        print(f"ecoassist evaluate: error: {run_dir / 'eval'}: {status.failed} episode(s) failed and {status.missing} "
+              f"missing of {status.total}; rerun the same command to retry them", file=sys.stderr)
+    return 0 if status.complete else 1
 
 
 def _cmd_tune_baseline(args: argparse.Namespace) -> int:
@@ -93,7 +117,9 @@ def _cmd_tune_baseline(args: argparse.Namespace) -> int:
 
     cfg = _experiment(args)
     run_dir = Path(args.run) if args.run else Path("runs") / cfg.name
-    rec = tune_baseline(cfg, plant_setup(cfg), run_dir, dwells=tuple(args.dwells or DWELLS), force=args.force)
+    setup = plant_setup(cfg)
+    with _locked(args, run_dir):
+        rec = tune_baseline(cfg, setup, run_dir, dwells=tuple(args.dwells or DWELLS), force=args.force)
     print(f"{'dwell (s)':>9}  {'val. reward':>11}  {'MPG':>6}  {'a_rms':>6}  collisions")
     for r in rec["rows"]:
         mark = "  <- chosen" if r["dwell_s"] == rec["chosen_dwell_s"] else ""
@@ -124,8 +150,10 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pipelines.run import run_main
 
-    return run_main(_experiment(args), train=args.train, out=Path(args.out) if args.out else None,
-                    report_dir=Path(args.report) if args.report else None)
+    cfg = _experiment(args, campaign=True)
+    run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
+    with _locked(args, run_dir):
+        return run_main(cfg, train=args.train, out=run_dir, report_dir=Path(args.report) if args.report else None)
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
@@ -180,9 +208,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="where to write the JSON report (default: beside the FMU)")
     p.set_defaults(handler=_cmd_check_fmu)
 
-    p = sub.add_parser("codegen-ecbf", help="generate the ECBF safety filter as standalone C (ecbf.c/.h, test harness)")
-    p.add_argument("--params", default="paper", help="parameter set name or YAML file")
+    p = sub.add_parser("codegen-ecbf", help="generate the ECBF safety filter the config's loop runs as standalone C "
+                       "(ecbf.c/.h, test harness)")
+    p.add_argument("--config", help=f"experiment config whose ecbf section and plant fix the filter (default "
+                   f"{DEFAULT_CONFIG.name})")
+    p.add_argument("--params", help="parameter set name or YAML file (default: the config's)")
     p.add_argument("-o", "--output", required=True, help="output directory")
+    _plant_options(p)
     p.set_defaults(handler=_cmd_codegen_ecbf)
 
     p = sub.add_parser("train", help="train the MPO agent with the ECBF filter on (FTP-75, randomized)")
@@ -191,6 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default: the config's)")
     p.add_argument("--steps", type=int, help="agent steps (default: the config's)")
     p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
+    p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel, one process each (default 1)")
     p.add_argument("--ship", action="store_true", help="copy the policies to pipelines/policies/<config> for `run`")
     _plant_options(p)
     p.set_defaults(handler=_cmd_train)
@@ -200,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
     p.add_argument("--campaign", help="campaign YAML (default: the config's campaign section)")
     p.add_argument("--workers", type=int, help="worker processes (default: the campaign's)")
+    p.add_argument("--only", nargs="+", metavar="KEY", help="replay just these episodes (their record's key), "
+                   "with traces")
     _plant_options(p)
     p.set_defaults(handler=_cmd_evaluate)
 
@@ -260,11 +295,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # the command line, for the run-directory lock's holder record
     try:
         return args.handler(args)
     except (EcoAssistError, ParameterError) as exc:
         print(f"ecoassist {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        # the last resort for a file-system error no writer or reader above turned into a line (those
+        # that know which artifact it is do); programming errors keep their traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ecoassist {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ecoassist {args.command}: interrupted", file=sys.stderr)

@@ -6,13 +6,14 @@ report."""
 
 from __future__ import annotations
 
-import shutil
+import sys
 import time
 from pathlib import Path
 
-from ecoassist.io import write_json_atomic
+from ecoassist.errors import FmuError
+from ecoassist.io import copy_atomic, write_json_atomic
 from pipelines.config import ExperimentConfig
-from pipelines.evaluate import RL_CONTROLLERS, evaluate, policy_path
+from pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
 from pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
 from pipelines.tune_baseline import TUNING_FILE, tune_baseline
 
@@ -20,7 +21,7 @@ SHIPPED = Path(__file__).resolve().parent / "policies"
 
 
 def shipped_dir(cfg: ExperimentConfig) -> Path:
-    return SHIPPED / cfg.name
+    return SHIPPED / (cfg.shipped_policies or cfg.name)
 
 
 def _stage(title: str) -> float:
@@ -36,12 +37,10 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
         pol = src / f"seed{seed}.pt"
         if not pol.exists():
             continue
-        dst = policy_path(run_dir, seed)
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy(pol, dst)
+        copy_atomic(pol, policy_path(run_dir, seed))
         log_src = src / "train" / f"seed{seed}"
         if log_src.is_dir():
-            shutil.copytree(log_src, run_dir / "train" / f"seed{seed}", dirs_exist_ok=True)
+            copy_atomic(log_src, run_dir / "train" / f"seed{seed}")
         seeds.append(seed)
     return seeds
 
@@ -73,6 +72,8 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     check = check_fmu(setup.fmu_path, setup.map_path)
     print(check.summary())
     write_json_atomic(run_dir / "fmu_check.json", check.to_json())
+    if check.crash:
+        raise FmuError(check.crash)
     write_foreign_plant_record(cfg, setup, run_dir, check.reset_strategy)
 
     _stage("ECBF: derive, generate C, verify back-to-back, feasibility map")
@@ -109,6 +110,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
 
     _stage("evaluation campaign")
     evaluate(cfg, run_dir, campaign)
+    status = campaign_status(run_dir, campaign)
 
     checkpoints = {f"seed{s}": {"path": str(policy_path(run_dir, s)), "sha256": sha256_file(policy_path(run_dir, s))}
                    for s in seeds}
@@ -126,4 +128,9 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     result = write_report(run_dir, report_dir or Path("reports") / run_dir.name)
     print(f"\nreport: {result.html}\n        {result.pdf}\n        {result.junit}")
     print(f"done in {time.perf_counter() - t_start:.0f} s")
+    if not status.complete:
+        print(f"ecoassist run: error: {run_dir / 'eval'}: {status.failed} episode(s) failed and {status.missing} "
+              f"missing of {status.total} (the report marks them); rerun the same command to retry them",
+              file=sys.stderr)
+        return 1
     return 0

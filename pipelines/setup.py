@@ -36,37 +36,47 @@ class PlantSetup:
 
 
 def plant_setup(cfg: ExperimentConfig) -> PlantSetup:
+    spec, params = vehicle_of(cfg)
     p = cfg.plant
-    if p.fmu is None:
+    if params is not None:
         from fmu.builder import ensure_fmu
 
+        return PlantSetup(ensure_fmu(params).path, None, spec, params, p.step_s)
+    return PlantSetup(Path(p.fmu), Path(p.map) if p.map else None, spec, None, p.step_s)
+
+
+def vehicle_of(cfg: ExperimentConfig) -> tuple[VehicleSpec, TruckParameters | None]:
+    """The plant's nominal model (and, for the built-in truck, its parameter set) without building the FMU."""
+    p = cfg.plant
+    if p.fmu is None:
         params = load_parameters(p.params)
-        built = ensure_fmu(params)
-        return PlantSetup(built.path, None, VehicleSpec.from_parameters(params), params, p.step_s)
+        return VehicleSpec.from_parameters(params), params
     from ecoassist.vehicle_spec import load_vehicle_spec
 
     if p.vehicle is None:
         from ecoassist.errors import ConfigError
 
         raise ConfigError("plant.fmu is set but plant.vehicle (the nominal vehicle spec) is missing")
-    return PlantSetup(Path(p.fmu), Path(p.map) if p.map else None, load_vehicle_spec(p.vehicle), None, p.step_s)
+    return load_vehicle_spec(p.vehicle), None
 
 
-def make_filter(ecbf: EcbfSection, spec: VehicleSpec):
+def filter_options(ecbf: EcbfSection, spec: VehicleSpec, step_s: float) -> dict:
+    """The EcbfFilter keywords of a config's ecbf section (the loop, the C package and the checks use these)."""
+    return {
+        "gains": ecbf.gains, "z0": ecbf.z0_m, "lead_accel": ecbf.lead_accel,
+        "worst_case_lead_decel": ecbf.worst_case_lead_decel_mps2, "margin": ecbf_margin(ecbf, spec),
+        "braking_row": ecbf.braking_row, "braking_decel": ecbf.braking_decel_mps2,
+        "stopping_row": ecbf.stopping_row, "lead_decel_max": ecbf.lead_decel_max_mps2,
+        "delay_s": step_s if ecbf.delay_s is None else ecbf.delay_s,
+    }
+
+
+def make_filter(ecbf: EcbfSection, spec: VehicleSpec, step_s: float):
     if not ecbf.enabled:
         return None
     from ecoassist.safety import EcbfFilter
 
-    return EcbfFilter(
-        spec,
-        gains=ecbf.gains,
-        z0=ecbf.z0_m,
-        lead_accel=ecbf.lead_accel,
-        worst_case_lead_decel=ecbf.worst_case_lead_decel_mps2,
-        margin=ecbf_margin(ecbf, spec),
-        braking_row=ecbf.braking_row,
-        braking_decel=ecbf.braking_decel_mps2,
-    )
+    return EcbfFilter(spec, **filter_options(ecbf, spec, step_s))
 
 
 def ecbf_margin(ecbf: EcbfSection, spec: VehicleSpec) -> float:
@@ -106,6 +116,28 @@ def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float 
     p = cfg.training.policy
     return PolicyAdapter(spec, radar_range_m, cfg.training.agent_period, p.mode, p.residual_scale,
                          residual_dwell(cfg, spec), cfg.plant.step_s, p.dwell_factors)
+
+
+def load_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, state: dict | None = None):
+    """The MPO agent of a policy file or checkpoint (or its `state`, already read), refused with one line
+    naming the file unless it fits this experiment's adapter: its observation (so its policy mode) and
+    its action."""
+    from ecoassist.adapter import action_space, observation_names
+    from ecoassist.agents.mpo import MPOAgent
+    from ecoassist.agents.mpo.checkpoint import SpaceMismatch, read_checkpoint
+    from ecoassist.errors import CheckpointError
+
+    adapter = make_adapter(cfg, spec)
+    try:
+        return MPOAgent.from_checkpoint(read_checkpoint(path) if state is None else state, path,
+                                        observation_space=adapter.observation_space, action_space=action_space())
+    except SpaceMismatch as exc:
+        n = exc.found.shape[0] if exc.part == "observation" and exc.found.shape else None
+        other = [m for m in ("plain", "residual") if m != adapter.mode and len(observation_names(m)) == n]
+        if not other:
+            raise
+        raise CheckpointError(f"{path}: a policy of the {other[0]} mode ({n} observations), but the config's training."
+                              f"policy.mode is {adapter.mode} ({len(adapter.obs_names)} observations)") from None
 
 
 def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_filter, train: bool = True):
@@ -190,11 +222,10 @@ def read_json(path: Path) -> dict | None:
 
 def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, reset_strategy: str) -> None:
     """plant/foreign.json (+ identification.png) for the report's foreign-FMU section."""
-    import shutil
 
     from fmpy import read_model_description
 
-    from ecoassist.io import write_json_atomic
+    from ecoassist.io import copy_atomic, write_json_atomic
     from ecoassist.plant.signal_map import SignalMap
 
     if setup.params is not None:
@@ -210,8 +241,7 @@ def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir
     spec_path = Path(cfg.plant.vehicle) if cfg.plant.vehicle else None
     fit = read_json(spec_path.with_suffix(".fit.json")) if spec_path else None
     if spec_path and spec_path.with_suffix(".fit.png").exists():
-        (run_dir / "plant").mkdir(parents=True, exist_ok=True)
-        shutil.copy(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
+        copy_atomic(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
     margin = ecbf_margin(cfg.ecbf, setup.spec)
     write_json_atomic(run_dir / "plant" / "foreign.json", {
         "identity": {"path": str(setup.fmu_path), "model_name": md.modelName, "fmi_version": md.fmiVersion,

@@ -12,12 +12,14 @@ Without a lead in radar range the filter has nothing to protect and passes the t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
+from ecoassist.errors import EcoAssistError
 from ecoassist.safety.codegen import CLibrary, compiled_library, evaluate, sources
 from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.qp import N_IN, FilterDesign
@@ -27,6 +29,25 @@ LeadAccel = Literal["radar", "worst_case"]
 Backend = Literal["c", "casadi"]
 # A step counts as an intervention when the applied torque differs from the proposal by more than this.
 INTERVENTION_TOL_NM = 1e-6
+# the filter's inputs, in the C API's order (qp.N_IN)
+INPUT_NAMES = ("gap", "speed", "lead_speed", "lead_accel", "mass", "grade", "proposed torque", "torque_min",
+               "torque_max")
+
+
+class NonFiniteInputError(EcoAssistError):
+    """A NaN or infinite input to the filter: refused, since no constraint holds for it."""
+
+
+def _refuse_non_finite(state: WorldState, values: tuple[float, ...], names: tuple[str, ...]) -> None:
+    """The slow path of the per-step test `math.isfinite(sum(values))`: which input, and refuse it."""
+    for name, v in zip(names, values, strict=True):
+        if not math.isfinite(v):
+            where = "the controller's proposal (a policy with NaN or infinite weights?)" if name == "proposed torque" \
+                else "the world state"
+            raise NonFiniteInputError(
+                f"ECBF filter: non-finite input {name} = {v} at t={state.time_s:.3f} s (step {state.step}), from "
+                f"{where}; refused rather than passed on to the plant"
+            )
 
 
 class CasadiReference:
@@ -71,26 +92,29 @@ class EcbfFilter:
         poles: tuple[float, ...] | None = None,
         braking_row: bool = False,
         braking_decel: float | None = None,
+        stopping_row: bool = False,
+        lead_decel_max: float = 8.0,
+        delay_s: float = 0.0,
         backend: Backend = "c",
         build_dir=None,
     ) -> None:
         self._args = (spec_or_params, dict(gains=gains, z0=z0, lead_accel=lead_accel,
                                            worst_case_lead_decel=worst_case_lead_decel, margin=margin, poles=poles,
-                                           braking_row=braking_row, braking_decel=braking_decel, backend=backend,
-                                           build_dir=build_dir))
+                                           braking_row=braking_row, braking_decel=braking_decel,
+                                           stopping_row=stopping_row, lead_decel_max=lead_decel_max, delay_s=delay_s,
+                                           backend=backend, build_dir=build_dir))
         if lead_accel not in ("radar", "worst_case"):
             raise SafetyError(f"lead_accel must be 'radar' or 'worst_case', got {lead_accel!r}")
         if backend not in ("c", "casadi"):
             raise SafetyError(f"backend must be 'c' or 'casadi', got {backend!r}")
         if not worst_case_lead_decel > 0:
             raise SafetyError(f"worst_case_lead_decel must be positive, got {worst_case_lead_decel}")
-        if braking_decel is None:
-            brakes = getattr(spec_or_params, "brakes", None)
-            braking_decel = (brakes.max_deceleration_mps2 if brakes is not None
-                             else spec_or_params.brake_max_deceleration_mps2)
+        brakes = getattr(spec_or_params, "brakes", None)
+        brake_decel = brakes.max_deceleration_mps2 if brakes is not None else spec_or_params.brake_max_deceleration_mps2
         self.design = FilterDesign.of(
             spec_or_params, gains=None if poles is not None else gains, poles=poles, z0=z0, margin_mps2=margin,
-            braking_row=braking_row, braking_decel_mps2=braking_decel,
+            braking_row=braking_row, braking_decel_mps2=brake_decel if braking_decel is None else braking_decel,
+            stopping_row=stopping_row, lead_decel_mps2=lead_decel_max, brake_decel_mps2=brake_decel, delay_s=delay_s,
         )
         self.lead_accel = lead_accel
         self.worst_case_lead_decel = float(worst_case_lead_decel)
@@ -108,15 +132,18 @@ class EcbfFilter:
 
     def project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
         if not state.lead_visible:
+            if not math.isfinite(torque_nm):  # passed through: the torque is all there is to check
+                _refuse_non_finite(state, (torque_nm,), INPUT_NAMES[6:7])
             return FilterOutcome(torque_nm)
         v_l = state.lead_speed
         if self.lead_accel == "radar":
             a_l = state.lead_accel_est
         else:
             a_l = -self.worst_case_lead_decel if v_l > 0.0 else 0.0
-        t, h, bound, infeasible, slack = self._eval(
-            (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
-        )
+        x = (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
+        if not math.isfinite(sum(x)):
+            _refuse_non_finite(state, x, INPUT_NAMES)
+        t, h, bound, infeasible, slack = self._eval(x)
         return FilterOutcome(t, h, bound, abs(t - torque_nm) > INTERVENTION_TOL_NM, infeasible > 0.5, slack)
 
     # -- many states ------------------------------------------------------------------------------
@@ -171,7 +198,9 @@ class EcbfFilter:
             "code_sha256": self.code_sha256, "design_sha256": d.digest(), "gains": list(self.ecbf.gains),
             "poles": [-p for p in self.ecbf.poles], "z0_m": d.z0, "margin_mps2": d.margin_mps2,
             "lead_accel": self.lead_accel, "worst_case_lead_decel_mps2": self.worst_case_lead_decel,
-            "braking_row": d.braking_row, "relative_degree": self.ecbf.relative_degree, "backend": self.backend,
+            "braking_row": d.braking_row, "stopping_row": d.stopping_row,
+            **({"lead_decel_max_mps2": d.lead_decel_mps2, "delay_s": d.delay_s} if d.stopping_row else {}),
+            "relative_degree": self.ecbf.relative_degree, "backend": self.backend,
             "library": str(self.library_path) if self.library_path else None,
         }
 

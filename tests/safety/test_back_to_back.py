@@ -15,7 +15,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from ecoassist.safety import EcbfFilter, codegen_ecbf_cli, write_ecbf_package
+from ecoassist.safety import EcbfFilter, write_ecbf_package
 from ecoassist.safety.codegen import HARNESS_COMMAND, CLibrary, reference_states, run_harness
 from ecoassist.world import WorldState
 
@@ -181,10 +181,21 @@ def test_the_harness_catches_a_mismatch(paper_params, tmp_path):
     assert proc.returncode == 1 and "MISMATCH" in proc.stdout
 
 
-def test_codegen_cli(tmp_path, capsys):
-    assert codegen_ecbf_cli("paper", str(tmp_path / "out")) == 0
+def test_codegen_cli_emits_the_filter_the_loop_runs(tmp_path, capsys):
+    """`codegen-ecbf` (default: the paper config) writes the design `ecoassist run` runs, rows described."""
+    from pipelines.cli import DEFAULT_CONFIG, main
+    from pipelines.config import load_experiment
+    from pipelines.setup import make_filter, vehicle_of
+
+    assert main(["codegen-ecbf", "-o", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out
     assert "wrote" in out and "ecbf.c" in out and "harness: closed form" in out and "OK" in out
+    cfg = load_experiment(DEFAULT_CONFIG)
+    loop = make_filter(cfg.ecbf, vehicle_of(cfg)[0], cfg.plant.step_s)
+    header = (tmp_path / "out" / "ecbf.h").read_text()
+    assert f'#define ECBF_DESIGN "{loop.design.digest()}"' in header
+    assert len(loop.design.rows) == 2 and "(2) stopping row" in header and "(3)" not in header
+    assert "stopping row" in (tmp_path / "out" / "README.md").read_text()
 
 
 def test_back_to_back_summary_and_manifest(spec, ecbf_c):
@@ -203,3 +214,29 @@ def test_the_filter_pickles_for_worker_processes(spec, ecbf_c):
 
     f = pickle.loads(pickle.dumps(EcbfFilter(spec, lead_accel="worst_case", margin=0.2)))
     assert f.lead_accel == "worst_case" and f.design.margin_mps2 == 0.2 and f.library_path.is_file()
+
+
+@pytest.mark.parametrize("backend", ["c", "casadi"])
+@pytest.mark.parametrize("column", range(8))  # every input but T_max, which may be +inf
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_input_fails_closed(spec, backend, column, bad):
+    """NaN or ±inf in a state, the lead's acceleration, mass, grade, the proposal or the braking limit:
+    the braking limit (0 when it is itself not finite), flagged infeasible, in the generated C and in
+    CasADi, for the paper design and the default one (stopping row)."""
+    t_min = -spec.brake_limit_nm(7500.0)
+    x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 5000.0, t_min, 20000.0]])
+    for kwargs in ({}, {"stopping_row": True}):
+        f = EcbfFilter(spec, backend=backend, **kwargs)
+        assert f.evaluate_inputs(x)[0, 3] == 0.0  # the good state passes
+        bad_x = x.copy()
+        bad_x[0, column] = bad
+        out = f.evaluate_inputs(bad_x)[0]
+        assert out[3] == 1.0 and out[4] == np.inf
+        assert out[0] == (t_min if column != 7 else 0.0)
+
+
+def test_an_infinite_traction_limit_is_a_valid_input(spec):
+    x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 5000.0, -spec.brake_limit_nm(7500.0), np.inf]])
+    for backend in ("c", "casadi"):
+        out = EcbfFilter(spec, backend=backend, stopping_row=True).evaluate_inputs(x)[0]
+        assert out[3] == 0.0 and out[0] <= 5000.0
