@@ -101,7 +101,7 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
         gaps = {d.name: d.initial_gap_m for d in cfg.campaign.drivers}
         initial_gap_m = gaps.get(driver, 20.0)
     sc = scenario(driver, cycle=cycle, step_s=cfg.plant.step_s, mass_kg=mass_kg, initial_gap_m=initial_gap_m)
-    flt = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec)
+    flt = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec, setup.step_s)
     dwell = continuity_dwell(cfg.campaign, setup.spec)
     plant = setup.open("bound-reference")
     try:
