@@ -1,0 +1,115 @@
+"""The `ecoassist bound` subcommand's arguments and body (kept beside pipelines/bound.py so that
+pipelines/cli.py gains one parser entry only)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from ecoassist.bound.dp import DpSettings
+from ecoassist.io import write_text_atomic
+
+# A coarse grid for `make run`: a quarter of the nodes and options (about 8x faster); its MPG
+# bound is lower than the default grid's (a coarser DP finds less), so it is stated as coarse.
+COARSE = {"n_speed": 13, "n_gap": 9, "offsets_mps2": (-0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6)}
+COARSE_LAMBDAS = (0.3, 1.0, 3.0, 10.0)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="experiment config (default: paper.yaml)")
+    p.add_argument("--cycle", default="artemis_urban", help="drive cycle (name or CSV; default artemis_urban)")
+    p.add_argument("--driver", default="conscientious", help="driver preset (default conscientious)")
+    p.add_argument("--mass", type=float, default=7500.0, help="vehicle mass [kg] (default 7500)")
+    p.add_argument("--run", help="an evaluated run whose controllers are placed on the front (and where the "
+                   "result goes: <run>/bound/)")
+    p.add_argument("--lambdas", type=float, nargs="+", help="tracking weights of the sweep [g per (m/s²)² s]")
+    p.add_argument("--coarse", action="store_true", help="a coarse grid (fast, lower bound; for `make run`)")
+    p.add_argument("--no-resim", action="store_true", help="skip re-simulating each point's policy on the FMU")
+    p.add_argument("--cache", default="runs/bound_cache", help="cache directory (default runs/bound_cache)")
+    p.add_argument("-o", "--output", help="result JSON (default <run>/bound/<cycle>_<driver>_m<mass>.json, or "
+                   "runs/bound/... without --run); a PNG of the front is written beside it")
+
+
+def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str = "conscientious",
+                  mass_kg: float = 7500.0) -> Path:
+    """`make run`'s stage: the coarse bound of the paper's episode into <run>/bound/ (from the cache when
+    it is current), unless the run already has a bound of that episode (e.g. the full grid's)."""
+    from ecoassist.reporting.bound_panel import front_figure
+    from pipelines.bound import place_controllers, run_bound
+
+    stem = f"{Path(cycle).stem}_{driver}_m{mass_kg:g}"
+    existing = sorted((run_dir / "bound").glob(f"{stem}*.json"))
+    if existing:
+        return existing[0]
+    # one refinement round and no re-simulation: about 45 s on a busy 2-core CPU, nothing once cached
+    result = run_bound(cfg, cycle, driver, mass_kg, DpSettings(**COARSE), COARSE_LAMBDAS,
+                       Path("runs") / "bound_cache", None, resim=False, rounds=1)
+    result["coarse"] = True
+    result["controllers"] = place_controllers(result, run_dir)
+    out = run_dir / "bound" / f"{stem}_coarse.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(result, indent=1))
+    front_figure(result).savefig(out.with_suffix(".png"), dpi=120)
+    print(summary(result, result["controllers"]))
+    return out
+
+
+def bound_cli(args: argparse.Namespace, cfg) -> int:
+    from ecoassist.reporting.bound_panel import front_figure
+    from pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound
+
+    settings = DpSettings(**COARSE) if args.coarse else DpSettings()
+    lambdas = tuple(args.lambdas) if args.lambdas else (COARSE_LAMBDAS if args.coarse else DEFAULT_LAMBDAS)
+    stem = f"{Path(args.cycle).stem}_{args.driver}_m{args.mass:g}" + ("_coarse" if args.coarse else "")
+    default_dir = (Path(args.run) if args.run else Path("runs")) / "bound"
+    out = Path(args.output) if args.output else default_dir / f"{stem}.json"
+    result = run_bound(cfg, args.cycle, args.driver, args.mass, settings, lambdas, Path(args.cache), None,
+                       resim=not args.no_resim)
+    result["coarse"] = bool(args.coarse)
+    placed = place_controllers(result, Path(args.run)) if args.run else []
+    result["controllers"] = placed
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(result, indent=1))
+    front_figure(result).savefig(out.with_suffix(".png"), dpi=120)
+    print(summary(result, placed))
+    print(f"wrote {out} and {out.with_suffix('.png')}")
+    return 1 if any(c["beats_bound"] for c in placed) else 0
+
+
+def summary(result: dict, placed: list[dict] | None = None) -> str:
+    ref, tgt = result["reference"], result["at_target"]
+    head = ref["mpg"]
+    lines = [
+        f"bound on {result['cycle']}, {result['driver']}, {result['mass_kg']:g} kg (key {result['key']}, "
+        f"{result['wall_s']:.0f} s)",
+        f"  reference {ref['controller']} (dwell {ref['dwell_s']:g} s): {ref['mpg']:.3f} MPG at a_rms "
+        f"{ref['a_rms']:.3f}",
+        f"  Tier A at a_rms ≤ {result['target_a_rms']:.3f}: {tgt['mpg']:.3f} MPG (DP model, a_rms {tgt['a_rms']:.3f}, "
+        f"λ = {tgt['lam']:.3g}), {100 * (tgt['mpg'] / head - 1):+.2f} % over the reference",
+    ]
+    if tgt.get("resim"):
+        r = tgt["resim"]
+        lines.append(f"    its policy on the FMU behind the filter: {r['mpg']:.3f} MPG, a_rms {r['a_rms']:.3f}, "
+                     f"Z_min {r['z_min']:.2f} m, {r['shifts']} shifts, collisions {r['collisions']}")
+    lines.append(f"  {'λ':>8} {'MPG':>7} {'a_rms':>6} {'shifts':>6}   FMU: {'MPG':>7} {'a_rms':>6} {'Z_min':>6}")
+    for q in result["front"]:
+        r = q.get("resim") or {}
+        nan = math.nan
+        lines.append(f"  {q['lam']:>8.3g} {q['mpg']:>7.3f} {q['a_rms']:>6.3f} {q['shifts']:>6d}        "
+                     f"{r.get('mpg', nan):>7.3f} {r.get('a_rms', nan):>6.3f} {r.get('z_min', nan):>6.2f}")
+    if placed:
+        lines.append("  controllers at their own a_rms: the bound there, the shortfall below it, and the way to it from"
+                     " the baseline (IDM only) and from the reference")
+        lines.append(f"  {'controller':<24} {'MPG':>7} {'a_rms':>6} {'bound':>7} {'below':>7} {'way':>7} "
+                     f"{'way ref':>7}")
+        for c in placed:
+            flag = "  BEATS THE BOUND" if c["beats_bound"] else ""
+            if c["outside_front"]:
+                flag = "  (tracks better than the front reaches: add larger λ)"
+            pcts = " ".join(f"{c[k]:>6.1f}%" if math.isfinite(c[k]) else f"{'—':>7}"
+                            for k in ("below_bound_pct", "way_pct", "way_from_ref_pct"))
+            lines.append(f"  {c['controller']:<24} {c['mpg']:>7.3f} {c['a_rms']:>6.3f} {c['bound_mpg']:>7.3f} "
+                         f"{pcts}{flag}")
+    return "\n".join(lines)
