@@ -6,7 +6,7 @@ import math
 from ecoassist.bound.front import bound_at, place, way_pct
 from ecoassist.reporting.content import _bound
 from ecoassist.reporting.data import Episode, RunData
-from ecoassist.reporting.requirements import FAIL, MISSING, PASS, _r10_bound
+from ecoassist.reporting.requirements import FAIL, MISSING, PASS, _r11_bound
 
 RESULT = {
     "cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "key": "k", "wall_s": 1.0,
@@ -45,12 +45,12 @@ def test_placement_and_report_row(tmp_path):
                   "initial_gap_m": 350.0, "controller": "rl_ecbf", "seed": 9, "status": "ok",
                   "metrics": {"mpg": 99.0, "a_rms": 0.3, "collisions": 0}}]
     assert place({**RESULT, "initial_gap_m": 20.0}, other_gap) == []  # another initial gap: another episode
-    status, evidence = _r10_bound(run)
+    status, evidence = _r11_bound(run)
     assert status == PASS and "within" in evidence, evidence
     panel = _bound(run)[0]
     assert panel.png and panel.png.startswith(b"\x89PNG") and len(panel.table.rows) == 4
 
     beaten = RunData(run_dir=tmp_path, episodes=[*eps, _episode("rl_ecbf", 13.5, 0.40, 2)], bound=[RESULT])
-    status, evidence = _r10_bound(beaten)
+    status, evidence = _r11_bound(beaten)
     assert status == FAIL and "BEATEN" in evidence
-    assert _r10_bound(RunData(run_dir=tmp_path, episodes=eps))[0] == MISSING
+    assert _r11_bound(RunData(run_dir=tmp_path, episodes=eps))[0] == MISSING
