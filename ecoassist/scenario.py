@@ -216,7 +216,9 @@ def with_emergency_stop(v: np.ndarray, dt: float, brake: LeadBrake) -> np.ndarra
     stands = np.zeros(int(round(brake.hold_s / dt)))
     stops = np.flatnonzero(v[k:] <= 0.0)
     rest = v[k + stops[0]:] if len(stops) else np.zeros(0)
-    return np.concatenate([v[: k + 1], ramp, stands, rest])
+    out = np.concatenate([v[: k + 1], ramp, stands, rest])
+    # no standstill left to resume from: the lead stands until the profile's end (never a shorter episode)
+    return np.concatenate([out, np.zeros(max(0, len(v) - len(out)))])
 
 
 def with_waves(v: np.ndarray, dt: float, wave: StopAndGo) -> np.ndarray:

@@ -163,7 +163,8 @@ def _cmd_results(args: argparse.Namespace) -> int:
     ablation = []
     if args.ablation:
         ablation = [("full recipe (the run's own seeds)", Path(args.run)), *ablation_runs(Path(args.ablation))]
-    print(results(Path(args.run), ablation, Path(args.readme) if args.readme else None))
+    print(results(Path(args.run), ablation, Path(args.readme) if args.readme else None,
+                  Path(args.safety) if args.safety else None))
     return 0
 
 
@@ -260,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "optionally written into a README between <!-- results:begin/end --> markers")
     p.add_argument("--run", required=True, help="evaluated run directory")
     p.add_argument("--ablation", metavar="DIR", help="an `ecoassist ablation` output directory for the ablation table")
+    p.add_argument("--safety", metavar="RUN", help="an evaluated safety campaign (e.g. runs/safety) for the safety "
+                   "tables (between <!-- safety:begin/end -->)")
     p.add_argument("--readme", help="file whose marked sections are replaced (e.g. README.md)")
     p.set_defaults(handler=_cmd_results)
 

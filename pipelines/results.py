@@ -168,7 +168,24 @@ def replace_between(text: str, name: str, body: str, path: Path) -> str:
     return pattern.sub(lambda m: m.group(1) + body.rstrip() + "\n" + m.group(2), text)
 
 
-def results(run_dir: Path, ablation: Sequence[tuple[str, Path]] = (), readme: Path | None = None) -> str:
+def safety_tables(run_dir: Path) -> str:
+    """The safety campaign's summary (the report's safety section) as Markdown: the envelope, collisions
+    per controller, and by what happened to the lead."""
+    from ecoassist.reporting.data import load_run
+    from ecoassist.reporting.safety import safety_section
+
+    sec = safety_section(load_run(run_dir))
+    if sec is None:
+        raise ConfigError(f"{run_dir}: no safety section (a randomized campaign, or at least 50 episodes, is needed)")
+    # controller, ECBF, episodes, collisions, Z_min min, TTC 5th percentile, interventions, infeasible
+    keep = (0, 1, 2, 4, 6, 8, 10, 11)
+    summary = markdown_table([sec.summary.columns[i] for i in keep], [[r[i] for i in keep] for r in sec.summary.rows])
+    return (f"{sec.caption} {sec.envelope_text}\n\n{summary}\n\n{sec.by_event.caption}\n\n"
+            f"{markdown_table(sec.by_event.columns, sec.by_event.rows)}\n")
+
+
+def results(run_dir: Path, ablation: Sequence[tuple[str, Path]] = (), readme: Path | None = None,
+            safety: Path | None = None) -> str:
     """The Markdown tables; an ablation is also stored in the run (ablation.json) for its report."""
     body = f"{campaign_tables(run_dir)}\n\n**Training** (`{run_dir}`)\n\n{training_table(run_dir)}\n"
     abl = ""
@@ -177,9 +194,12 @@ def results(run_dir: Path, ablation: Sequence[tuple[str, Path]] = (), readme: Pa
         write_json_atomic(run_dir / "ablation.json", {"columns": ABLATION_COLUMNS, "rows": rows,
                                                       "runs": {label: str(p) for label, p in ablation}})
         abl = markdown_table(ABLATION_COLUMNS, rows) + "\n"
+    saf = safety_tables(safety) if safety is not None else ""
     if readme is not None:
         text = replace_between(readme.read_text(), "results", body, readme)
         if abl:
             text = replace_between(text, "ablation", abl, readme)
+        if saf:
+            text = replace_between(text, "safety", saf, readme)
         write_text_atomic(readme, text)
-    return body + ("\n" + abl if abl else "")
+    return body + ("\n" + abl if abl else "") + ("\n" + saf if saf else "")

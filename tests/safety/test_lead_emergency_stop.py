@@ -126,3 +126,11 @@ def test_triggered_events_fire_once_where_they_say(truck_fmu, paper_params):
     assert c["time_s"] == pytest.approx(100.0) and c["gap_before_m"] > 8.0
     assert tr["gap"][j] == pytest.approx(8.0, abs=0.5) and abs(tr["lead_speed"][j] - tr["lead_speed"][j - 1]) < 0.5
     assert r.metrics["collisions"] == 0
+
+
+def test_a_stop_with_no_standstill_left_keeps_the_lead_standing_to_the_end():
+    """A lead that stops where its cycle has no later standstill stands for the rest of the episode (it
+    used to end the trajectory early: the world then held the lead's last position with its last speed)."""
+    v = np.full(50, 10.0)
+    out = with_emergency_stop(v, 1.0, LeadBrake(time_s=5.0, decel_mps2=5.0, hold_s=3.0))
+    assert len(out) == len(v) and np.all(out[7:] == 0.0)
