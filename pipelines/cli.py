@@ -85,7 +85,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     seeds = args.seeds if args.seeds else [cfg.training.seed]
     with _locked(args, run_dir):
-        train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume)
+        train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume,
+                    engine=args.engine, address=args.address)
     if args.ship:
         from pipelines.ship import ship
 
@@ -226,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="agent steps (default: the config's)")
     p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
     p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel, one process each (default 1)")
+    p.add_argument("--engine", choices=("local", "ray"), default="local", help="local processes (default) or Ray "
+                   "tasks (a local Ray on 127.0.0.1, or the cluster at --address; the run directory must be shared)")
+    p.add_argument("--address", help="a running Ray cluster for --engine ray")
     p.add_argument("--ship", action="store_true", help="copy the policies to pipelines/policies/<config> for `run`")
     _plant_options(p)
     p.set_defaults(handler=_cmd_train)

@@ -431,12 +431,21 @@ def _train_in_worker(cfg_json: str, run_dir: str, seed: int, total_steps: int | 
 
 
 def train_seeds(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], workers: int = 1,
-                total_steps: int | None = None, resume: bool = False) -> list[dict]:
+                total_steps: int | None = None, resume: bool = False, engine: str = "local",
+                address: str | None = None) -> list[dict]:
     """Train the seeds one after another, or with workers > 1 in that many worker processes (one torch
-    thread each; they die with this process). The baseline's dwell sweep, which the seeds share, is
-    then done first, here, so that they do not each run it."""
-    if workers <= 1 or len(seeds) <= 1:
+    thread each; they die with this process), or as Ray tasks (`engine="ray"`, on the cluster at
+    `address`). The baseline's dwell sweep, which the seeds share, is then done first, here, so that
+    they do not each run it."""
+    if engine != "ray" and (workers <= 1 or len(seeds) <= 1):
         return [train(cfg, run_dir, seed=s, total_steps=total_steps, resume=resume) for s in seeds]
+    if engine == "ray":
+        from pipelines.ray_engine import train_on_ray
+
+        if not resume:
+            with_tuned_baseline(cfg, plant_setup(cfg), run_dir)
+        return train_on_ray(cfg.model_dump_json(), str(Path(run_dir).absolute()), seeds, max(workers, 1),
+                            total_steps, resume, address)
     import os
     import shutil
     import tempfile

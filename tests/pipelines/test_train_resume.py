@@ -116,29 +116,32 @@ def test_kill_9_then_resume_loses_at_most_one_interval(tmp_path, truck_fmu):
 
 
 def test_seeds_trained_in_parallel_workers_match_one_after_another(tmp_path):
-    """`train --seeds 0 1 --workers 2`: the same policies and logs as one seed after the other."""
+    """`train --seeds 0 1 --workers 2` (processes or Ray tasks): the same policies and logs as one seed
+    after the other."""
     import json
 
     from pipelines.cli import main
     from tests.pipelines.tiny_training import tiny_config
 
     cfg = tiny_config(tmp_path, total_steps=80)
-    for name, workers in (("serial", "1"), ("parallel", "2")):
-        assert main(["train", "--config", str(cfg), "--seeds", "0", "1", "--workers", workers,
-                     "--out", str(tmp_path / name)]) == 0
+    runs = (("serial", ["--workers", "1"]), ("parallel", ["--workers", "2"]),
+            ("ray", ["--engine", "ray", "--workers", "2"]))
+    for name, extra in runs:
+        assert main(["train", "--config", str(cfg), "--seeds", "0", "1", *extra, "--out", str(tmp_path / name)]) == 0
     import torch
 
     def without_wall_time(path: Path) -> list[dict]:
         return [{k: v for k, v in row.items() if k != "wall_s"} for row in csv.DictReader(path.open())]
 
     for seed in (0, 1):
-        a, b = (json.loads((tmp_path / n / "train" / f"seed{seed}" / "summary.json").read_text())
-                for n in ("serial", "parallel"))
-        assert a["validation"] == b["validation"] and a["learner_steps"] == b["learner_steps"]
-        nets = [torch.load(tmp_path / n / "policies" / f"seed{seed}.pt", weights_only=True)["networks"]
-                for n in ("serial", "parallel")]
-        for part in nets[0]:
-            for name, tensor in nets[0][part].items():
-                assert torch.equal(tensor, nets[1][part][name]), (seed, part, name)
-        assert (without_wall_time(tmp_path / "serial" / "train" / f"seed{seed}" / "episodes.csv")
-                == without_wall_time(tmp_path / "parallel" / "train" / f"seed{seed}" / "episodes.csv"))
+        for other in ("parallel", "ray"):
+            a, b = (json.loads((tmp_path / n / "train" / f"seed{seed}" / "summary.json").read_text())
+                    for n in ("serial", other))
+            assert a["validation"] == b["validation"] and a["learner_steps"] == b["learner_steps"]
+            nets = [torch.load(tmp_path / n / "policies" / f"seed{seed}.pt", weights_only=True)["networks"]
+                    for n in ("serial", other)]
+            for part in nets[0]:
+                for name, tensor in nets[0][part].items():
+                    assert torch.equal(tensor, nets[1][part][name]), (other, seed, part, name)
+            assert (without_wall_time(tmp_path / "serial" / "train" / f"seed{seed}" / "episodes.csv")
+                    == without_wall_time(tmp_path / other / "train" / f"seed{seed}" / "episodes.csv"))
