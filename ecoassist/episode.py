@@ -19,7 +19,8 @@ from ecoassist.world import CarFollowingWorld
 
 COLUMNS = (
     "time_s", "speed", "lead_speed", "gap", "lead_visible", "accel", "a_des", "torque_proposed", "torque_applied",
-    "wheel_torque", "gear", "gear_request", "shift_in_progress", "fuel_rate", "fuel_mass", "distance", "engine_speed",
+    "wheel_torque", "gear", "gear_request", "gear_refused", "shift_in_progress", "fuel_rate", "fuel_mass", "distance",
+    "engine_speed",
     "engine_torque", "engine_max_torque", "grade", "h", "bound", "intervened", "infeasible", "reward", "r_accel",
     "r_fuel", "r_torque", "r_gear", "r_power_reserve",
 )
@@ -52,7 +53,8 @@ def run_episode(world: CarFollowingWorld, controller: Controller, cfg: ScenarioC
         f, t = out.filter, out.terms
         rows.append((
             s.time_s, s.speed, s.lead_speed, s.gap, s.lead_visible, s.accel, out.a_des_answered, out.proposed_torque,
-            out.applied_torque, s.wheel_torque, s.gear, cmd.gear, s.shift_in_progress, s.fuel_rate, s.fuel_mass,
+            out.applied_torque, s.wheel_torque, s.gear, cmd.gear, s.gear_refused, s.shift_in_progress, s.fuel_rate,
+            s.fuel_mass,
             s.distance, s.engine_speed, s.engine_torque, s.engine_max_torque, s.grade,
             f.h if f else nan, f.bound if f else nan, f.intervened if f else False, f.infeasible if f else False,
             t.total, t.accel, t.fuel, t.torque, t.gear, t.power_reserve,

@@ -11,7 +11,8 @@ MILE_M = 1609.344
 
 
 def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kgpl: float) -> dict[str, float]:
-    """MPG, L/100 km, a_rms, gaps, time-to-collision, shifts, filter interventions, jerk."""
+    """MPG, L/100 km, a_rms, gaps, time-to-collision, shifts, gear requests the plant refused, filter
+    interventions, jerk."""
     n = len(trace["time_s"])
     if n == 0:
         raise ValueError("empty trace")
@@ -26,6 +27,9 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
     accel_err = trace["accel"] - trace["a_des"]
     jerk = np.diff(trace["accel"]) / step_s if n > 1 else np.zeros(1)
     shifts = int(np.count_nonzero(np.diff(trace["gear"])))
+    # a refused request counts once, however long the controller keeps asking for it
+    refused = np.asarray(trace["gear_refused"], dtype=bool) if "gear_refused" in trace else np.zeros(n, bool)
+    refusals = int(np.count_nonzero(refused & ~np.concatenate([[False], refused[:-1]])))
     intervened = trace["intervened"].astype(bool)
     delta_t = np.abs(trace["torque_proposed"] - trace["torque_applied"])
     km = dist_m / 1000.0
@@ -44,6 +48,7 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
         "min_ttc_s": float(np.min(ttc)) if ttc.size else math.inf,  # before any collision
         "shifts": shifts,
         "shifts_per_km": shifts / km if km > 0 else math.nan,
+        "gear_refusals": refusals,
         "interventions": int(np.count_nonzero(intervened)),
         "intervention_share": float(np.mean(intervened)),
         "intervention_mean_abs_dT": float(np.mean(delta_t[intervened])) if intervened.any() else 0.0,

@@ -56,6 +56,7 @@ class WorldState:
     accel: float = 0.0
     gear: int = 1
     shift_in_progress: bool = False
+    gear_refused: bool = False  # the plant refused the gear request this step (over-speed, lugging); False if unmapped
     mass: float = 7500.0
     grade: float = 0.0
     distance: float = 0.0
@@ -225,7 +226,7 @@ class CarFollowingWorld:
     @staticmethod
     def _read_plant(s: WorldState, o) -> None:
         (s.speed, s.accel, s.distance, s.engine_speed, s.engine_torque, s.engine_max_torque, s.fuel_rate,
-         s.fuel_mass, s.wheel_torque, s.gear, s.shift_in_progress, _) = o.snapshot()
+         s.fuel_mass, s.wheel_torque, s.gear, s.shift_in_progress, s.gear_refused) = o.snapshot()
 
     def _fire_events(self, s: WorldState, k: int) -> None:
         """Triggered lead events due at step k (the truck's state is the step's new one)."""

@@ -1,7 +1,8 @@
 """`ecoassist results`: the README's results tables, generated from runs so they cannot drift.
 
-- The results of one run: per cycle and driver, every controller's MPG, a_rms, Z_min, shifts and
-  collisions (RL: mean ± std over seeds, and whether every seed dominates the tuned baseline);
+- The results of one run: per cycle and driver, every controller's MPG, a_rms, Z_min, shifts, refused
+  gear requests and collisions (RL: mean ± std over seeds, and whether every seed dominates the tuned
+  baseline);
   the training table (per seed: the kept policy's validation reward against the tuned baseline's).
 - The ablation of several runs (`--ablation label=RUN ...`): per run, validation reward and ARTEMIS
   Urban MPG / a_rms of rl_ecbf over its seeds.
@@ -84,7 +85,8 @@ def campaign_tables(run_dir: Path) -> str:
         rows = [r for r in recs if (Path(r["cycle"]).stem, r["driver"], r["mass_kg"]) == (cyc, drv, mass)]
         by = {c: [r["metrics"] for r in rows if r["controller"] == c] for c in BASELINES + RL}
         lines = [f"**{cyc}, {drv} driver, {mass / 1000:g} t**", "",
-                 "| controller | MPG | a_rms (m/s²) | Z_min (m) | shifts | collisions |", "|---|---|---|---|---|---|"]
+                 "| controller | MPG | a_rms (m/s²) | Z_min (m) | shifts | gears refused | collisions |",
+                 "|---|---|---|---|---|---|---|"]
         for c in BASELINES + RL:
             ms = by[c]
             if not ms:
@@ -92,6 +94,7 @@ def campaign_tables(run_dir: Path) -> str:
             d = 1 if c in RL else 2
             lines.append(f"| {c} | {_pm([m['mpg'] for m in ms], d + 1)} | {_pm([m['a_rms'] for m in ms], 3)} | "
                          f"{_pm([m['z_min'] for m in ms], d)} | {_pm([m['shifts'] for m in ms], 0)} | "
+                         f"{_pm([m.get('gear_refusals') for m in ms], 0)} | "
                          f"{sum(int(m['collisions']) for m in ms)} of {len(ms)} |")
         tuned, rl = by[TUNED], by["rl_ecbf"]
         if tuned and rl:

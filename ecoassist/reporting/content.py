@@ -414,7 +414,7 @@ def _errored(run: RunData) -> Table | None:
 
 
 CONDITION_METRICS: tuple[tuple[str, str], ...] = (("mpg", "MPG"), ("a_rms", "a_rms (m/s²)"), ("z_min", "Z_min (m)"),
-                                                  ("interventions", "interv."))
+                                                  ("interventions", "interv."), ("gear_refusals", "gears refused"))
 
 
 CONDITION_ROWS_MAX = 240  # beyond this many groups, the table is by cycle × driver × controller
@@ -450,7 +450,7 @@ def _conditions(run: RunData) -> Table | None:
         cells = []
         for k, _ in CONDITION_METRICS:
             vals = [e.metric(k) for e in ok]
-            cells.append(stat_text(vals, 3 if k == "interventions" else 4))
+            cells.append(stat_text(vals, 3 if k in ("interventions", "gear_refusals") else 4))
         where = ([_span([e.mass_kg for e in eps]), _span([e.grade_rad for e in eps]),
                   _span([e.initial_gap_m for e in eps])] if coarse else [gnum(cond[1]), gnum(cond[2]), gnum(cond[3])])
         rows.append([cond[0], *where, drv, ctl, str(len(ok)), str(len(eps) - len(ok)), *cells,

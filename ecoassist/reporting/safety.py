@@ -356,8 +356,8 @@ def _failures(run: RunData, classes: dict[str, frozenset[str]]) -> Table:
 # -- the full list, as a file beside the report ---------------------------------------------------------
 
 CSV_METRICS = ("duration_s", "distance_km", "mpg", "l_per_100km", "a_rms", "z_mean", "z_min", "collisions",
-               "min_ttc_s", "shifts_per_km", "interventions", "intervention_share", "infeasible_steps", "jerk_rms",
-               "reward_mean")
+               "min_ttc_s", "shifts_per_km", "gear_refusals", "interventions", "intervention_share", "infeasible_steps",
+               "jerk_rms", "reward_mean")
 
 
 def episodes_csv(run: RunData, episodes: Sequence[Episode] | None = None) -> str:
