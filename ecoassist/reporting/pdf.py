@@ -113,6 +113,8 @@ class Flow:
     def table(self, t: Table, weights: list[float], size: float = 7.5, x: float = MARGIN,
               width: float | None = None, mono_cols: tuple[int, ...] = (), kv: bool = False) -> None:
         width = width or (W - 2 * MARGIN)
+        if len(weights) != len(t.columns):
+            raise ValueError(f"table {t.columns[:2]}…: {len(weights)} column weights for {len(t.columns)} columns")
         ws = [width * w / sum(weights) for w in weights]
         pad = 0.05
         line_h = size * LINESPACING / 72
@@ -259,7 +261,8 @@ def _episodes(f: Flow, c: Content) -> None:
     if c.conditions is not None:
         f.new_page()
         f.heading("Evaluation episodes by condition")
-        f.table(c.conditions, [1.3, 0.8, 0.75, 0.6, 1.0, 1.3, 0.65, 0.6, 1.0, 1.0, 1.0, 0.8, 0.7, 0.7], size=6.5)
+        f.table(c.conditions, [1.3, 0.75, 0.7, 0.6, 1.0, 1.3, 0.6, 0.55, 1.0, 1.0, 1.0, 0.75, 0.75, 0.65, 0.65],
+                size=6.2)
     if c.episodes.rows:
         f.new_page()
         f.heading("Evaluation episodes")
