@@ -1,9 +1,9 @@
-"""Ray as the evaluation engine (`ecoassist evaluate --engine ray [--address …]`): the episodes of a
+"""Ray as the engine (`ecoassist evaluate|train --engine ray [--address …]`). Evaluation: the episodes of a
 campaign as tasks on Ray actors, one plant per actor, exactly as the local pool's workers run them
 (`evaluate.run_one`), so both engines give the same records. Without an address a local Ray is
 started for the command, bound to 127.0.0.1, without dashboard, and shut down after it; with one,
 the actors run on that cluster. Records stream back as they finish; an actor that dies (a crash in
-the FMU) costs its episode, recorded as failed, and is replaced."""
+the FMU) costs its episode, recorded as failed, and is replaced. Training: each seed a Ray task."""
 
 from __future__ import annotations
 
