@@ -100,6 +100,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     cfg = _experiment(args, campaign=not args.campaign)
     campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
+    if args.allow_other_plant:
+        campaign = campaign.model_copy(update={"allow_other_plant": True})
     run_dir = Path(args.run)
     with _locked(args, run_dir):
         records = evaluate(cfg, run_dir, campaign, workers=args.workers, only=args.only, engine=args.engine,
@@ -153,6 +155,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from pipelines.run import run_main
 
     cfg = _experiment(args, campaign=True)
+    if args.allow_other_plant:
+        cfg = cfg.model_copy(update={"campaign": cfg.campaign.model_copy(update={"allow_other_plant": True})})
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     with _locked(args, run_dir):
         return run_main(cfg, train=args.train, out=run_dir, report_dir=Path(args.report) if args.report else None)
@@ -244,6 +248,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--engine", choices=("local", "ray"), default="local", help="local process pool (default) or "
                    "Ray actors (a local Ray on 127.0.0.1, or the cluster at --address)")
     p.add_argument("--address", help="a running Ray cluster (e.g. ray://head:10001) for --engine ray")
+    p.add_argument("--allow-other-plant", action="store_true", help="evaluate policies trained on another plant "
+                   "(refused otherwise)")
     _plant_options(p)
     p.set_defaults(handler=_cmd_evaluate)
 
@@ -300,6 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train", action="store_true", help="retrain the policies from scratch instead of the shipped ones")
     p.add_argument("--out", help="run directory (default runs/<config name>)")
     p.add_argument("--report", help="report directory (default reports/<run name>)")
+    p.add_argument("--allow-other-plant", action="store_true", help="evaluate shipped or trained policies on a "
+                   "plant other than the one they were trained on (refused otherwise)")
     _plant_options(p)
     p.set_defaults(handler=_cmd_run)
     return parser

@@ -211,6 +211,8 @@ class CampaignSection(_Strict):
     workers: int = Field(2, ge=1, le=64)
     randomized: RandomizedCampaign | None = Field(None, description="sampled scenarios instead of the grid of "
                                                   "cycles x masses x grades x drivers")
+    allow_other_plant: bool = Field(False, description="evaluate policies trained on another plant (their "
+                                    "fingerprint differs) instead of refusing them")
     traces: Literal["all", "failures"] = Field("all", description="write every episode's trace, or only those that "
                                                "collide, brake infeasibly or fail (any one is re-created by "
                                                "`evaluate --only KEY`)")

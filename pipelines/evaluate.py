@@ -113,7 +113,8 @@ def _controller(ep: EpisodeSpec):
         import torch
 
         torch.set_num_threads(1)  # one worker per core
-        _WORKER["policies"][path] = load_policy(path, cfg, spec)
+        _WORKER["policies"][path] = load_policy(path, cfg, spec,
+                                                allow_other_plant=_WORKER["campaign"].allow_other_plant)
 
     ctl = PolicyController(_WORKER["policies"][path], make_adapter(cfg, spec), name=ep.controller)
     return ctl, ep.controller == "rl_ecbf"
@@ -275,7 +276,8 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     from pipelines.setup import load_policy
 
     for seed in sorted({e.seed for e in episodes if e.controller in RL_CONTROLLERS and e.key not in done}):
-        load_policy(policy_path(run_dir, seed), cfg, setup.spec)  # a policy that does not fit: refused now
+        # a policy that does not fit, or was trained on another plant: refused now
+        load_policy(policy_path(run_dir, seed), cfg, setup.spec, allow_other_plant=campaign.allow_other_plant)
     # everything is checked: from here on the run directory is written
     if any(e.controller in RL_CONTROLLERS for e in episodes):
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training

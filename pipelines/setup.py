@@ -118,19 +118,38 @@ def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float 
                          residual_dwell(cfg, spec), cfg.plant.step_s, p.dwell_factors)
 
 
-def load_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, state: dict | None = None):
+def plant_fingerprint(spec: VehicleSpec) -> dict:
+    """What a policy was trained on, as far as it shapes what the policy learnt: the vehicle's name,
+    gears and driveline (a residual policy of a 10-gear truck has the same spaces as one of a 6-gear one)."""
+    return {"vehicle": spec.name, "gears": spec.n_gears, "gear_ratios": [round(r, 9) for r in spec.gear_ratios],
+            "final_drive": round(spec.final_drive_ratio, 9), "wheel_radius_m": round(spec.wheel_radius_m, 9)}
+
+
+def _describe_plant(fp: dict) -> str:
+    return f"'{fp.get('vehicle')}', {fp.get('gears')} gears, ratios {fp.get('gear_ratios')}"
+
+
+def load_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, state: dict | None = None,
+                allow_other_plant: bool = False):
     """The MPO agent of a policy file or checkpoint (or its `state`, already read), refused with one line
-    naming the file unless it fits this experiment's adapter: its observation (so its policy mode) and
-    its action."""
+    naming the file unless it fits this experiment's adapter (its observation, so its policy mode, and
+    its action) and was trained on this plant (its fingerprint; a file without one, from before the
+    fingerprints, is taken as it is), unless `allow_other_plant`."""
     from ecoassist.adapter import action_space, observation_names
     from ecoassist.agents.mpo import MPOAgent
     from ecoassist.agents.mpo.checkpoint import SpaceMismatch, read_checkpoint
     from ecoassist.errors import CheckpointError
 
     adapter = make_adapter(cfg, spec)
+    state = read_checkpoint(path) if state is None else state
+    trained_on = (state.get("extra") or {}).get("plant") if isinstance(state.get("extra"), dict) else None
+    if trained_on is not None and trained_on != plant_fingerprint(spec) and not allow_other_plant:
+        raise CheckpointError(f"{path}: trained on another plant ({_describe_plant(trained_on)}), not on this one "
+                              f"({_describe_plant(plant_fingerprint(spec))}): evaluate it on its own plant, train one "
+                              "for this plant, or pass --allow-other-plant")
     try:
-        return MPOAgent.from_checkpoint(read_checkpoint(path) if state is None else state, path,
-                                        observation_space=adapter.observation_space, action_space=action_space())
+        return MPOAgent.from_checkpoint(state, path, observation_space=adapter.observation_space,
+                                        action_space=action_space())
     except SpaceMismatch as exc:
         n = exc.found.shape[0] if exc.part == "observation" and exc.found.shape else None
         other = [m for m in ("plain", "residual") if m != adapter.mode and len(observation_names(m)) == n]

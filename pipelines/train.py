@@ -37,6 +37,7 @@ from pipelines.setup import (
     make_env,
     make_filter,
     manifest,
+    plant_fingerprint,
     plant_setup,
     residual_dwell,
     sha256_file,
@@ -234,7 +235,8 @@ class Validator:
 
     def keep(self, agent) -> None:
         """Write the kept policy (again) from the agent at its step."""
-        agent.save(self.path, include_demos=False, extra={"validation": self.kept})
+        agent.save(self.path, include_demos=False,
+                   extra={"validation": self.kept, "plant": plant_fingerprint(self.setup.spec)})
 
 
 RESUME_MAY_CHANGE = ("name", "description", "campaign", "training.total_steps", "training.seed",
@@ -353,7 +355,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         t0 = time.perf_counter()
 
         def training_state() -> dict:
-            return {"training": {"log": env.training_state(),
+            return {"plant": plant_fingerprint(setup.spec), "training": {"log": env.training_state(),
                                  "validator": validator.state_dict() if validator is not None else None,
                                  "warm_start": warm, "wall_time_s": wall_before + time.perf_counter() - t0,
                                  "resumes": resumes}}
@@ -402,7 +404,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
             validator(agent)
         save_checkpoint()  # the finished state: a resume of a finished run has nothing to redo
         if validator is None or validator.kept is None:
-            agent.save(policy, include_demos=False)
+            agent.save(policy, include_demos=False, extra={"plant": plant_fingerprint(setup.spec)})
         wall = wall_before + time.perf_counter() - t0
     summary = {
         "seed": seed,

@@ -1,0 +1,50 @@
+"""A policy records the plant it was trained on; evaluating it on another plant is refused with one line
+unless asked for (a 10-gear truck's residual policy has the same spaces as a 6-gear one's)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from ecoassist.errors import CheckpointError
+from ecoassist.vehicle import VehicleSpec
+from models.parameters import load_parameters
+from pipelines.cli import main
+from pipelines.config import load_experiment
+from pipelines.setup import load_policy, plant_fingerprint
+from tests.bad_input.harness import expect_clean_refusal
+from tests.pipelines.tiny_training import tiny_config
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fp")
+    cfg = tiny_config(tmp, total_steps=80)
+    assert main(["train", "--config", str(cfg), "--out", str(tmp / "run")]) == 0
+    return tmp, cfg, tmp / "run" / "policies" / "seed0.pt"
+
+
+def test_the_policy_records_its_plant_and_another_plant_is_refused(trained):
+    _, cfg_path, policy = trained
+    cfg = load_experiment(cfg_path)
+    paper = VehicleSpec.from_parameters(load_parameters("paper"))
+    oem = VehicleSpec.from_parameters(load_parameters("oem_demo"))
+    state = torch.load(policy, weights_only=True)
+    assert state["extra"]["plant"] == plant_fingerprint(paper)
+    load_policy(policy, cfg, paper)
+    with pytest.raises(CheckpointError, match=r"seed0\.pt: trained on another plant \('paper', 10 gears.*'oem_demo', "
+                                              r"6 gears.*--allow-other-plant"):
+        load_policy(policy, cfg, oem)
+    assert load_policy(policy, cfg, oem, allow_other_plant=True) is not None
+
+
+def test_evaluate_refuses_a_policy_of_another_plant_unless_asked(trained, capsys):
+    tmp, cfg_path, policy = trained
+    state = torch.load(policy, weights_only=True)
+    state["extra"]["plant"] = {**state["extra"]["plant"], "vehicle": "someone_elses", "gears": 6}
+    torch.save(state, policy)
+    run = tmp / "run"
+    expect_clean_refusal(["evaluate", "--run", str(run), "--config", str(cfg_path)], capsys,
+                         names=["seed0.pt", "trained on another plant", "'someone_elses', 6 gears"],
+                         watch=[run / "eval"])
+    assert main(["evaluate", "--run", str(run), "--config", str(cfg_path), "--allow-other-plant"]) == 0
