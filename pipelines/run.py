@@ -29,6 +29,24 @@ def _stage(title: str) -> float:
     return time.perf_counter()
 
 
+def check_shipped_plant(cfg: ExperimentConfig, spec) -> None:
+    """The shipped policies were trained on the plant of their resolved config (beside them): refuse them
+    for another plant (their own files may predate the fingerprints), unless the campaign allows it."""
+    from ecoassist.errors import CheckpointError
+    from pipelines.config import load_experiment
+    from pipelines.setup import plant_fingerprint, vehicle_of
+
+    trained = shipped_dir(cfg) / "config.yaml"
+    if cfg.campaign.allow_other_plant or not trained.exists():
+        return
+    theirs, ours = plant_fingerprint(vehicle_of(load_experiment(trained))[0]), plant_fingerprint(spec)
+    if theirs != ours:
+        raise CheckpointError(f"{shipped_dir(cfg)}: the shipped policies were trained on another plant "
+                              f"('{theirs['vehicle']}', {theirs['gears']} gears), not on this one "
+                              f"('{ours['vehicle']}', {ours['gears']} gears): train for this plant "
+                              "(`ecoassist run --train`), or pass --allow-other-plant")
+
+
 def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
     """Copy the shipped policies and their training logs into the run; returns the seeds found."""
     src = shipped_dir(cfg)
@@ -92,6 +110,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         if seeds:
             print(f"the run's own policies for seeds {seeds} ({run_dir / 'policies'})")
         else:
+            check_shipped_plant(cfg, setup.spec)
             seeds = install_shipped_policies(cfg, run_dir)
             print(f"shipped policies for seeds {seeds} from {shipped_dir(cfg)}" if seeds else
                   f"no shipped policies in {shipped_dir(cfg)}: evaluating the baselines only (RL rows MISSING)")

@@ -48,3 +48,18 @@ def test_evaluate_refuses_a_policy_of_another_plant_unless_asked(trained, capsys
                          names=["seed0.pt", "trained on another plant", "'someone_elses', 6 gears"],
                          watch=[run / "eval"])
     assert main(["evaluate", "--run", str(run), "--config", str(cfg_path), "--allow-other-plant"]) == 0
+
+
+def test_shipped_policies_are_refused_for_another_plant():
+    """`run --fmu … --vehicle …` on a foreign truck with the default config: the shipped paper policies
+    (trained on the built-in truck, per their config beside them) are refused, not evaluated silently."""
+    from pipelines.run import check_shipped_plant
+
+    cfg = load_experiment("pipelines/configs/paper.yaml")
+    check_shipped_plant(cfg, VehicleSpec.from_parameters(load_parameters("paper")))
+    oem = VehicleSpec.from_parameters(load_parameters("oem_demo"))
+    with pytest.raises(CheckpointError, match=r"policies/paper: the shipped policies were trained on another plant "
+                                              r"\('paper', 10 gears\), not on this one \('oem_demo', 6 gears\)"):
+        check_shipped_plant(cfg, oem)
+    allowed = cfg.model_copy(update={"campaign": cfg.campaign.model_copy(update={"allow_other_plant": True})})
+    check_shipped_plant(allowed, oem)
