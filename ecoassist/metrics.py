@@ -56,3 +56,13 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
         "jerk_rms": float(np.sqrt(np.mean(jerk**2))),
         "reward_mean": float(np.mean(trace["reward"])),
     }
+
+
+GAP_TOL_M = 0.1  # a gap below the barrier's z0 by more than this is worth a look (and a kept trace)
+
+
+def noteworthy(metrics: dict, z0_m: float) -> bool:
+    """An episode worth its trace even where a campaign keeps only failures: a collision, a step where
+    the filter could not meet its rows, or a gap below the barrier's z0 by more than GAP_TOL_M."""
+    return bool(metrics.get("collisions") or metrics.get("infeasible_steps")
+                or metrics.get("z_min", math.inf) < z0_m - GAP_TOL_M)

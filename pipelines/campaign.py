@@ -102,8 +102,9 @@ def check_campaign(campaign: CampaignSection, file: str = "campaign", prefix: st
     for i, d in enumerate(campaign.drivers):
         check(f"drivers[{i}]", lambda d=d: scenario(d.name, initial_gap_m=d.initial_gap_m))
     episodes = expand(campaign)
-    for ep in episodes if campaign.randomized is not None else ():
-        check(f"randomized: scenario {ep.index}", lambda ep=ep: scenario_of(ep, 0.1))
+    if campaign.randomized is not None:  # each sampled scenario once (its controllers share it)
+        for ep in {e.index: e for e in episodes}.values():
+            check(f"randomized: scenario {ep.index}", lambda ep=ep: scenario_of(ep, 0.1))
     dup = [k for k, n in Counter(e.key for e in episodes).items() if n > 1]
     if dup:
         raise ConfigError(f"{file}: {prefix.rstrip('.') or 'campaign'}: two episodes would have the key {dup[0]!r} "

@@ -29,6 +29,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ecoassist.errors import ConfigError
+from ecoassist.metrics import noteworthy
 from pipelines import episode_log
 from pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
 from pipelines.config import CampaignSection, ExperimentConfig
@@ -119,13 +120,6 @@ def _controller(ep: EpisodeSpec):
     ctl = PolicyController(_WORKER["policies"][path], make_adapter(cfg, spec), name=ep.controller)
     return ctl, ep.controller == "rl_ecbf"
 
-
-
-def noteworthy(metrics: dict, z0_m: float, tol_m: float = 0.1) -> bool:
-    """An episode whose trace is kept even when a campaign keeps only failures: a collision, a step
-    where the filter could not meet its rows, or a gap below the barrier's z0 by more than tol_m."""
-    return bool(metrics.get("collisions") or metrics.get("infeasible_steps")
-                or metrics.get("z_min", math.inf) < z0_m - tol_m)
 
 
 def run_one(ep: EpisodeSpec) -> dict:

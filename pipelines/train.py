@@ -441,11 +441,11 @@ def train_seeds(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], workers:
     they do not each run it."""
     if engine != "ray" and (workers <= 1 or len(seeds) <= 1):
         return [train(cfg, run_dir, seed=s, total_steps=total_steps, resume=resume) for s in seeds]
+    if not resume:
+        with_tuned_baseline(cfg, plant_setup(cfg), run_dir)
     if engine == "ray":
         from pipelines.ray_engine import train_on_ray
 
-        if not resume:
-            with_tuned_baseline(cfg, plant_setup(cfg), run_dir)
         return train_on_ray(cfg.model_dump_json(), str(Path(run_dir).absolute()), seeds, max(workers, 1),
                             total_steps, resume, address)
     import os
@@ -455,8 +455,6 @@ def train_seeds(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], workers:
 
     from pipelines.workers import CTX, init_worker_process
 
-    if not resume:
-        with_tuned_baseline(cfg, plant_setup(cfg), run_dir)
     tmp_root = tempfile.mkdtemp(prefix="ecoassist-train-")
     try:
         with ProcessPoolExecutor(min(workers, len(seeds)), mp_context=CTX, initializer=init_worker_process,

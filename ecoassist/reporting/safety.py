@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ecoassist.metrics import GAP_TOL_M
 from ecoassist.reporting.data import CONTROLLERS, FILTERED, Episode, RunData
 from ecoassist.reporting.fmt import count, gnum, num
 from ecoassist.reporting.table import Table
@@ -22,7 +23,6 @@ Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 MIN_EPISODES = 50  # a grid campaign this large gets the section too
 FAILURE_ROWS = 25  # rows of the table of episodes that collided or were infeasible
 DEFAULT_LEAD_DECEL_MAX_MPS2 = 8.0  # the ecbf section's default (pipelines/config.py EcbfSection)
-GAP_TOL_M = 0.1  # as pipelines/evaluate.py `noteworthy`: a gap below z0 - 0.1 m is worth a trace
 
 # lead-event classes of an episode, from what the world triggered (an episode may have several)
 NONE, WITHIN, BEYOND, CUT_IN, STOP_AND_GO = "none", "stop within limit", "stop beyond limit", "cut-in", "stop-and-go"
