@@ -22,11 +22,11 @@ import fmpy
 
 from ecoassist.errors import EcoAssistError
 from ecoassist.io import check_writable, write_atomic
-from models import truck as truck_module
-from models.parameters import TruckParameters
-from models.truck import PARAM_NAMES, TruckModel
-from models.units import UNITS
-from models.variables import Variable, truck_variables
+from ecoassist.models import truck as truck_module
+from ecoassist.models.parameters import TruckParameters
+from ecoassist.models.truck import PARAM_NAMES, TruckModel
+from ecoassist.models.units import UNITS
+from ecoassist.models.variables import Variable, truck_variables
 
 FMU_DIR = Path(__file__).resolve().parent
 RUNTIME_DIR = FMU_DIR / "runtime"
@@ -311,7 +311,7 @@ def build_fmu(
     variables: list[Variable] | None = None,
 ) -> BuildResult:
     """Build the truck FMU of a parameter set into `out` (written atomically)."""
-    from models.variables import rename
+    from ecoassist.models.variables import rename
 
     options = options or FmuOptions()
     model = TruckModel.from_parameters(params)
@@ -354,7 +354,7 @@ def fmu_guid(path: Path) -> str | None:
 
 def ensure_fmu(params: TruckParameters, out: Path | None = None, options: FmuOptions | None = None) -> BuildResult:
     """Build unless `out` already holds the FMU of exactly this model, parameter set and runtime."""
-    from models.variables import rename
+    from ecoassist.models.variables import rename
 
     options = options or FmuOptions()
     out = out or default_fmu_path(params)
@@ -366,8 +366,8 @@ def ensure_fmu(params: TruckParameters, out: Path | None = None, options: FmuOpt
 
 def variant_options(name: str) -> tuple[TruckParameters, FmuOptions]:
     """Parameter set and FMU options of a variant in models/variants.py."""
-    from models.parameters import load_parameters
-    from models.variants import VARIANTS
+    from ecoassist.models.parameters import load_parameters
+    from ecoassist.models.variants import VARIANTS
 
     if name not in VARIANTS:
         raise BuildError(f"unknown variant {name!r}; variants: {', '.join(VARIANTS)}")

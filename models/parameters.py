@@ -14,7 +14,7 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from models.config_file import load_model
+from ecoassist.models.config_file import load_model
 
 MODELS_DIR = Path(__file__).resolve().parent
 DATA_DIR = MODELS_DIR / "data"

@@ -19,8 +19,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from models.engine import EngineMaps, load_engine_maps
-from models.parameters import TruckParameters
+from ecoassist.models.engine import EngineMaps, load_engine_maps
+from ecoassist.models.parameters import TruckParameters
 
 # Runtime parameters of the symbolic functions, in this order (the FMU exposes each as a parameter).
 PARAM_NAMES: tuple[str, ...] = (

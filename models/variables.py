@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Literal
 
-from models.parameters import TruckParameters
-from models.truck import PARAM_NAMES, TruckModel, param_values
+from ecoassist.models.parameters import TruckParameters
+from ecoassist.models.truck import PARAM_NAMES, TruckModel, param_values
 
 VarType = Literal["Real", "Integer", "Boolean"]
 Causality = Literal["parameter", "input", "output", "local"]

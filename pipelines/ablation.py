@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ecoassist.io import write_text_atomic
-from pipelines.config import CampaignDriver, ExperimentConfig
+from ecoassist.pipelines.config import CampaignDriver, ExperimentConfig
 
 # label -> {section: {key: value}} (nested sections by dotted name)
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
@@ -51,8 +51,8 @@ def variant(cfg: ExperimentConfig, overrides: dict[str, dict[str, Any]], name: s
 
 def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | None, labels: list[str] | None = None,
              workers: int = 1) -> list[tuple[str, Path]]:
-    from pipelines.evaluate import evaluate
-    from pipelines.train import train
+    from ecoassist.pipelines.evaluate import evaluate
+    from ecoassist.pipelines.train import train
 
     chosen = labels or list(VARIANTS)
     unknown = [x for x in chosen if x not in VARIANTS]

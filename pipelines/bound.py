@@ -25,13 +25,13 @@ from ecoassist.bound.powertrain import ArrayPowertrain
 from ecoassist.bound.problem import LeadOnStages, PolicyController, demand_function, torque_limit_function
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_text_atomic
-from ecoassist.scenario import ScenarioConfig, lead_trajectory, scenario
-from pipelines.config import ExperimentConfig
+from ecoassist.pipelines.config import ExperimentConfig
+from ecoassist.world.scenario import ScenarioConfig, lead_trajectory, scenario
 
 REPO = Path(__file__).resolve().parent.parent
 DEFAULT_LAMBDAS: tuple[float, ...] = (0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0)
 CODE_FILES = ("ecoassist/bound/dp.py", "ecoassist/bound/powertrain.py", "ecoassist/bound/problem.py",
-              "pipelines/bound.py", "models/truck.py", "models/engine.py", "ecoassist/driver.py",
+              "pipelines/bound.py", "models/truck.py", "models/engine.py", "ecoassist/world/driver.py",
               "ecoassist/safety/qp.py", "ecoassist/safety/derivation.py")
 REFERENCE = "baseline_ecbf"
 
@@ -70,7 +70,7 @@ def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings,
                 dwell_s: float) -> str:
     """Hash of what fixes the bound: model (FMU GUID = model + runtime + parameters), parameters,
     cycle data, scenario, filter design, the reference's dwell, DP settings and the bound's code."""
-    from ecoassist.cycles import load_cycle
+    from ecoassist.world.cycles import load_cycle
 
     cyc = load_cycle(sc.cycle)
     parts = {
@@ -87,12 +87,12 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
                   initial_gap_m: float | None = None) -> BoundProblem:
     from fmpy import read_model_description
 
-    from ecoassist.controllers import BaselineController
-    from ecoassist.episode import run_episode
-    from ecoassist.world import CarFollowingWorld
-    from models.truck import TruckModel
-    from pipelines.setup import make_filter, plant_setup
-    from pipelines.tune_baseline import continuity_dwell
+    from ecoassist.models.truck import TruckModel
+    from ecoassist.pipelines.setup import make_filter, plant_setup
+    from ecoassist.pipelines.tune_baseline import continuity_dwell
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.controllers import BaselineController
+    from ecoassist.world.episode import run_episode
 
     setup = plant_setup(cfg)
     if setup.params is None:
@@ -121,8 +121,8 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
 def resimulate(p: BoundProblem, st: Stages, sol: Solution, which: int) -> dict:
     """The DP's policy for λ = sol.lams[which] on the FMU behind the filter: metrics measured like
     every controller's (the same world, filter, driver and episode runner)."""
-    from ecoassist.episode import run_episode
-    from ecoassist.world import CarFollowingWorld
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.episode import run_episode
 
     lam, last = float(sol.lams[which]), st.n_stages - 1
 
@@ -248,6 +248,6 @@ def _strip(q: dict) -> dict:
 
 def place_controllers(result: dict, run_dir: Path) -> list[dict]:
     """Every controller of an evaluated run on the bound's episode (ecoassist/bound/front.py `place`)."""
-    from pipelines.evaluate import load_records
+    from ecoassist.pipelines.evaluate import load_records
 
     return place(result, load_records(run_dir))

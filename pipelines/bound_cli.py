@@ -36,8 +36,8 @@ def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str 
                   mass_kg: float = 7500.0) -> Path:
     """`make run`'s stage: the coarse bound of the paper's episode into <run>/bound/ (from the cache when
     it is current), unless the run already has a bound of that episode (e.g. the full grid's)."""
+    from ecoassist.pipelines.bound import place_controllers, run_bound
     from ecoassist.reporting.bound_panel import front_figure
-    from pipelines.bound import place_controllers, run_bound
 
     stem = f"{Path(cycle).stem}_{driver}_m{mass_kg:g}"
     existing = sorted((run_dir / "bound").glob(f"{stem}*.json"))
@@ -57,8 +57,8 @@ def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str 
 
 
 def bound_cli(args: argparse.Namespace, cfg) -> int:
+    from ecoassist.pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound
     from ecoassist.reporting.bound_panel import front_figure
-    from pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound
 
     settings = DpSettings(**COARSE) if args.coarse else DpSettings()
     lambdas = tuple(args.lambdas) if args.lambdas else (COARSE_LAMBDAS if args.coarse else DEFAULT_LAMBDAS)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ecoassist.errors import ConfigError
-from pipelines.config import CampaignSection
+from ecoassist.pipelines.config import CampaignSection
 
 RL_CONTROLLERS = ("rl_ecbf", "rl")
 
@@ -65,8 +65,8 @@ def expand(campaign: CampaignSection) -> list[EpisodeSpec]:
 
 def scenario_of(ep: EpisodeSpec, step_s: float):
     """The ScenarioConfig an episode drives (its grid values, then its sampled extras)."""
-    from ecoassist.driver import driver_preset
-    from ecoassist.scenario import scenario
+    from ecoassist.world.driver import driver_preset
+    from ecoassist.world.scenario import scenario
 
     extras = ep.extras
     driver = driver_preset(ep.driver, **extras.pop("driver_params", {}))
@@ -78,8 +78,8 @@ def check_campaign(campaign: CampaignSection, file: str = "campaign", prefix: st
     """The campaign's episodes, after checking what every worker would build from them before it
     drives: each cycle loads, each mass, grade, driver and gap makes a scenario, and no two episodes
     share a key (their records and traces would overwrite each other)."""
-    from ecoassist.cycles import load_cycle
-    from ecoassist.scenario import scenario
+    from ecoassist.world.cycles import load_cycle
+    from ecoassist.world.scenario import scenario
 
     def check(key: str, build: Callable[[], object]) -> None:
         try:
@@ -114,7 +114,7 @@ def check_campaign(campaign: CampaignSection, file: str = "campaign", prefix: st
 
 def _standstill_starts(cycle: str, window_s: float | None) -> np.ndarray:
     """Times (s, on 1 s) where the cycle stands still and, where possible, a whole window remains."""
-    from ecoassist.cycles import load_cycle
+    from ecoassist.world.cycles import load_cycle
 
     c = load_cycle(cycle).resample(1.0)
     t, v = np.arange(len(c.speed_mps)), c.speed_mps

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ecoassist.errors import ConfigError, EcoAssistError
-from models.parameters import ParameterError
+from ecoassist.models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
@@ -17,13 +17,13 @@ DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 def _experiment(args: argparse.Namespace, campaign: bool = False):
     """The experiment config with the command line's plant options applied (validated as the file's are);
     with `campaign`, its campaign section checked episode by episode (errors name the config file)."""
-    from models.config_file import validate
-    from pipelines.config import PlantSection, load_experiment
+    from ecoassist.models.config_file import validate
+    from ecoassist.pipelines.config import PlantSection, load_experiment
 
     path = getattr(args, "config", None) or DEFAULT_CONFIG
     cfg = load_experiment(path)
     if campaign:
-        from pipelines.campaign import check_campaign
+        from ecoassist.pipelines.campaign import check_campaign
 
         check_campaign(cfg.campaign, str(path), "campaign.")
     plant = {k: v for k, v in (("fmu", getattr(args, "fmu", None)), ("map", getattr(args, "map", None)),
@@ -37,8 +37,8 @@ def _experiment(args: argparse.Namespace, campaign: bool = False):
 
 
 def _cmd_build_fmu(args: argparse.Namespace) -> int:
-    from fmu.builder import BUILD_DIR, build_fmu, default_fmu_path, variant_options
-    from models.parameters import load_parameters
+    from ecoassist.fmu.builder import BUILD_DIR, build_fmu, default_fmu_path, variant_options
+    from ecoassist.models.parameters import load_parameters
 
     if args.variant:
         params, options = variant_options(args.variant)
@@ -66,20 +66,20 @@ def _cmd_check_fmu(args: argparse.Namespace) -> int:
 
 
 def _cmd_codegen_ecbf(args: argparse.Namespace) -> int:
-    from pipelines.ecbf_stage import codegen_ecbf
+    from ecoassist.pipelines.ecbf_stage import codegen_ecbf
 
     return codegen_ecbf(_experiment(args), Path(args.output))
 
 
 def _locked(args: argparse.Namespace, run_dir: Path):
     """The run directory held for this command (pipelines/run_lock.py)."""
-    from pipelines.run_lock import run_lock
+    from ecoassist.pipelines.run_lock import run_lock
 
     return run_lock(run_dir, " ".join(["ecoassist", *args.argv]))
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from pipelines.train import train_seeds
+    from ecoassist.pipelines.train import train_seeds
 
     cfg = _experiment(args)
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
@@ -88,15 +88,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
         train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume,
                     engine=args.engine, address=args.address)
     if args.ship:
-        from pipelines.ship import ship
+        from ecoassist.pipelines.ship import ship
 
         print(f"shipped to {ship(cfg, run_dir, seeds, 'ecoassist ' + ' '.join(sys.argv[1:]))}")
     return 0
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from pipelines.config import load_campaign
-    from pipelines.evaluate import campaign_status, evaluate
+    from ecoassist.pipelines.config import load_campaign
+    from ecoassist.pipelines.evaluate import campaign_status, evaluate
 
     cfg = _experiment(args, campaign=not args.campaign)
     campaign = load_campaign(args.campaign) if args.campaign else cfg.campaign
@@ -116,8 +116,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_baseline(args: argparse.Namespace) -> int:
-    from pipelines.setup import plant_setup
-    from pipelines.tune_baseline import DWELLS, tune_baseline
+    from ecoassist.pipelines.setup import plant_setup
+    from ecoassist.pipelines.tune_baseline import DWELLS, tune_baseline
 
     cfg = _experiment(args)
     run_dir = Path(args.run) if args.run else Path("runs") / cfg.name
@@ -139,7 +139,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from pipelines.identify import identify_fmu
+    from ecoassist.pipelines.identify import identify_fmu
 
     r = identify_fmu(Path(args.fmu), Path(args.map) if args.map else None, Path(args.output), args.mass,
                      tuple(args.mass_range) if args.mass_range else None)
@@ -152,7 +152,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from pipelines.run import run_main
+    from ecoassist.pipelines.run import run_main
 
     cfg = _experiment(args, campaign=True)
     if args.allow_other_plant:
@@ -163,7 +163,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
-    from pipelines.results import ablation_runs, results
+    from ecoassist.pipelines.results import ablation_runs, results
 
     ablation = []
     if args.ablation:
@@ -174,7 +174,7 @@ def _cmd_results(args: argparse.Namespace) -> int:
 
 
 def _cmd_ablation(args: argparse.Namespace) -> int:
-    from pipelines.ablation import ablation
+    from ecoassist.pipelines.ablation import ablation
 
     cfg = _experiment(args)
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.name}-ablation"
@@ -184,7 +184,7 @@ def _cmd_ablation(args: argparse.Namespace) -> int:
 
 
 def _cmd_bound(args: argparse.Namespace) -> int:
-    from pipelines.bound_cli import bound_cli
+    from ecoassist.pipelines.bound_cli import bound_cli
 
     return bound_cli(args, _experiment(args))
 
@@ -296,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bound", help="the optimal-control bound on one episode: the most fuel-efficient schedule at "
                        "a given tracking (Tier A DP), its MPG vs a_rms front, and a run's controllers on it")
-    from pipelines.bound_cli import add_arguments
+    from ecoassist.pipelines.bound_cli import add_arguments
 
     add_arguments(p)
     p.set_defaults(handler=_cmd_bound)

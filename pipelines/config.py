@@ -12,13 +12,13 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ecoassist.cycles import CycleName
-from ecoassist.driver import DriverName
 from ecoassist.errors import ConfigError
-from ecoassist.reward import RewardConfig
-from ecoassist.scenario import GapM, GradeRad, MassKg, Randomization
-from models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
-from models.parameters import load_parameters
+from ecoassist.models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
+from ecoassist.models.parameters import load_parameters
+from ecoassist.world.cycles import CycleName
+from ecoassist.world.driver import DriverName
+from ecoassist.world.reward import RewardConfig
+from ecoassist.world.scenario import GapM, GradeRad, MassKg, Randomization
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -87,7 +87,7 @@ class ValidationSection(_Strict):
 
 
 class PolicySection(_Strict):
-    """How the policy meets the world (ecoassist/adapter.py): the paper's plain torque and gear
+    """How the policy meets the world (ecoassist/world/adapter.py): the paper's plain torque and gear
     steps, or a residual correction of the anti-chatter baseline (Kerbel et al. 2022)."""
 
     mode: Literal["plain", "residual"] = "plain"
@@ -221,7 +221,7 @@ class CampaignSection(_Strict):
 def _resolve_cycles(raw: dict, path: Path) -> dict:
     """A campaign mapping with its cycle files resolved from its file's directory, not from wherever
     the command runs (before validation, which loads them)."""
-    from ecoassist.cycles import NAMED_CYCLES
+    from ecoassist.world.cycles import NAMED_CYCLES
 
     base = path.parent.absolute()
 
@@ -297,7 +297,7 @@ def load_campaign(path: str | Path) -> CampaignSection:
     raw = load_yaml_mapping(path, "campaign", ConfigError)
     if not raw:
         raise ConfigError(f"{path}: empty campaign")
-    from pipelines.campaign import check_campaign
+    from ecoassist.pipelines.campaign import check_campaign
 
     campaign = validate(CampaignSection, _resolve_cycles(raw, path), path, ConfigError)
     check_campaign(campaign, str(path))

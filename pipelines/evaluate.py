@@ -29,11 +29,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from ecoassist.errors import ConfigError
-from ecoassist.metrics import noteworthy
-from pipelines import episode_log
-from pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
-from pipelines.config import CampaignSection, ExperimentConfig
-from pipelines.workers import CTX, init_worker_process
+from ecoassist.pipelines import episode_log
+from ecoassist.pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
+from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
+from ecoassist.pipelines.workers import CTX, init_worker_process
+from ecoassist.world.metrics import noteworthy
 
 TUNED = "baseline_tuned_ecbf"  # the dwell chosen on the validation episodes (pipelines/tune_baseline.py)
 
@@ -74,7 +74,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None) -> None:
-    from pipelines.setup import make_filter, plant_setup
+    from ecoassist.pipelines.setup import make_filter, plant_setup
 
     cfg = ExperimentConfig.model_validate_json(cfg_json)
     setup = plant_setup(cfg)
@@ -86,7 +86,7 @@ def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s:
 
 def _baseline_dwell(controller: str) -> float | None:
     """The dwell a baseline controller runs with; None for the RL controllers."""
-    from pipelines.tune_baseline import continuity_dwell
+    from ecoassist.pipelines.tune_baseline import continuity_dwell
 
     if controller == "baseline":
         return 0.0
@@ -100,8 +100,8 @@ def _baseline_dwell(controller: str) -> float | None:
 
 
 def _controller(ep: EpisodeSpec):
-    from ecoassist.controllers import BaselineController, PolicyController
-    from pipelines.setup import load_policy, make_adapter
+    from ecoassist.pipelines.setup import load_policy, make_adapter
+    from ecoassist.world.controllers import BaselineController, PolicyController
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
     dwell = _baseline_dwell(ep.controller)
@@ -125,8 +125,8 @@ def _controller(ep: EpisodeSpec):
 def run_one(ep: EpisodeSpec) -> dict:
     """The episode's record; what the episode raises is recorded in it, but a trace that cannot be
     written (a full disk) stops the campaign: that is the run directory's fault, not the episode's."""
-    from ecoassist.episode import run_episode
-    from ecoassist.world import CarFollowingWorld
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.episode import run_episode
 
     t0 = time.perf_counter()
     rec = {"key": ep.key, **ep.record(), "status": "ok", "error": None, "metrics": None, "trace": None}
@@ -244,7 +244,7 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     """Run the campaign's episodes that are not done yet; returns their records. `only`: just these
     episodes (by key), driven again whether done or not, with their traces (a replay). `engine`:
     "local" (a process pool) or "ray" (pipelines/ray_engine.py, on the cluster at `address`)."""
-    from pipelines.setup import plant_setup, with_tuned_baseline
+    from ecoassist.pipelines.setup import plant_setup, with_tuned_baseline
 
     campaign = campaign or cfg.campaign
     run_dir = Path(run_dir)
@@ -267,7 +267,7 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
                       and e.key not in done and not policy_path(run_dir, e.seed).exists()})
     if missing:
         raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
-    from pipelines.setup import load_policy
+    from ecoassist.pipelines.setup import load_policy
 
     for seed in sorted({e.seed for e in episodes if e.controller in RL_CONTROLLERS and e.key not in done}):
         # a policy that does not fit, or was trained on another plant: refused now
@@ -277,7 +277,7 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
     tuned = None
     if any(e.controller == TUNED for e in episodes):
-        from pipelines.tune_baseline import tune_baseline
+        from ecoassist.pipelines.tune_baseline import tune_baseline
 
         tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
         # a tuned-baseline episode driven with another dwell (the sweep was redone since) is driven again
@@ -312,7 +312,7 @@ def _run(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection, todo: 
         if todo:  # in worker processes even for one worker: a crash in the FMU then costs one episode, not the run
             init_args = (cfg.model_dump_json(), str(run_dir), campaign.model_dump_json(), tuned)
             if engine == "ray":
-                from pipelines.ray_engine import run_on_ray
+                from ecoassist.pipelines.ray_engine import run_on_ray
 
                 run_on_ray(todo, n_workers, init_args, finish, address)
             else:

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ecoassist.identify import IdentificationResult, identify
 from ecoassist.io import check_writable, json_default, write_all_atomic
 from ecoassist.plant import FmuPlant
-from ecoassist.vehicle_spec import vehicle_spec_files
+from ecoassist.vehicle.files import vehicle_spec_files
+from ecoassist.vehicle.identify import IdentificationResult, identify
 
 
 def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float,

@@ -14,19 +14,19 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 from ecoassist.errors import ConfigError
-from pipelines.campaign import EpisodeSpec
+from ecoassist.pipelines.campaign import EpisodeSpec
 
 
 class _EpisodeActor:
     def __init__(self, tmp_root: str | None, init_args: tuple) -> None:
-        from pipelines import evaluate
+        from ecoassist.pipelines import evaluate
 
         if tmp_root is not None and os.path.isdir(tmp_root):  # a local Ray: temp files where the driver removes them
             tempfile.tempdir = tempfile.mkdtemp(prefix=f"actor{os.getpid()}-", dir=tmp_root)
         evaluate._init_worker(*init_args)
 
     def run(self, ep: EpisodeSpec) -> dict:
-        from pipelines import evaluate
+        from ecoassist.pipelines import evaluate
 
         return evaluate.run_one(ep)
 
@@ -60,7 +60,7 @@ def ray_session(n_workers: int, address: str | None) -> Iterator[tuple[object, s
 
 def run_on_ray(todo: list[EpisodeSpec], n_workers: int, init_args: tuple, finish: Callable[[dict], None],
                address: str | None = None) -> None:
-    from pipelines.evaluate import _crash_record
+    from ecoassist.pipelines.evaluate import _crash_record
 
     with ray_session(n_workers, address) as (ray, tmp_root):
         from ray.exceptions import RayActorError
@@ -100,7 +100,7 @@ def train_on_ray(cfg_json: str, run_dir: str, seeds: list[int], n_workers: int, 
                  resume: bool, address: str | None = None) -> list[dict]:
     """Each seed a Ray task (`train --engine ray`); on a cluster the run directory must be on storage
     every node sees."""
-    from pipelines.train import _train_in_worker
+    from ecoassist.pipelines.train import _train_in_worker
 
     with ray_session(n_workers, address) as (ray, _):
         task = ray.remote(num_cpus=1, max_retries=0)(_train_in_worker)

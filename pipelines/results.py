@@ -23,8 +23,8 @@ import numpy as np
 
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_json_atomic, write_text_atomic
+from ecoassist.pipelines.evaluate import load_records
 from ecoassist.reporting.data import chosen_dwell_row
-from pipelines.evaluate import load_records
 
 BASELINES = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf")
 RL = ("rl_ecbf", "rl")

@@ -12,10 +12,10 @@ from pathlib import Path
 
 from ecoassist.errors import FmuError
 from ecoassist.io import copy_atomic, write_json_atomic
-from pipelines.config import ExperimentConfig
-from pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
-from pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
-from pipelines.tune_baseline import TUNING_FILE, tune_baseline
+from ecoassist.pipelines.config import ExperimentConfig
+from ecoassist.pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
+from ecoassist.pipelines.setup import manifest, plant_setup, sha256_file, write_foreign_plant_record
+from ecoassist.pipelines.tune_baseline import TUNING_FILE, tune_baseline
 
 SHIPPED = Path(__file__).resolve().parent / "policies"
 
@@ -33,8 +33,8 @@ def check_shipped_plant(cfg: ExperimentConfig, spec) -> None:
     """The shipped policies were trained on the plant of their resolved config (beside them): refuse them
     for another plant (their own files may predate the fingerprints), unless the campaign allows it."""
     from ecoassist.errors import CheckpointError
-    from pipelines.config import load_experiment
-    from pipelines.setup import plant_fingerprint, vehicle_of
+    from ecoassist.pipelines.config import load_experiment
+    from ecoassist.pipelines.setup import plant_fingerprint, vehicle_of
 
     trained = shipped_dir(cfg) / "config.yaml"
     if cfg.campaign.allow_other_plant or not trained.exists():
@@ -66,7 +66,7 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
 def with_policy_dwell_of(cfg: ExperimentConfig, trained_config: Path) -> ExperimentConfig:
     """cfg with the baseline dwell the policies were trained with (their resolved config), where cfg
     leaves it to the tuning."""
-    from pipelines.config import load_experiment
+    from ecoassist.pipelines.config import load_experiment
 
     if cfg.training.policy.baseline_dwell_s is not None or not trained_config.exists():
         return cfg
@@ -77,9 +77,9 @@ def with_policy_dwell_of(cfg: ExperimentConfig, trained_config: Path) -> Experim
 
 def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None,
              report_dir: Path | None = None) -> int:
+    from ecoassist.pipelines.ecbf_stage import ecbf_artifacts
     from ecoassist.plant.check import check_fmu
     from ecoassist.reporting import write_report
-    from pipelines.ecbf_stage import ecbf_artifacts
 
     t_start = time.perf_counter()
     run_dir = out or Path("runs") / cfg.name
@@ -98,7 +98,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     ecbf = ecbf_artifacts(cfg, setup, run_dir / "ecbf")
 
     if train:
-        from pipelines.train import train as train_run
+        from ecoassist.pipelines.train import train as train_run
 
         _stage("training from scratch")
         seeds = list(cfg.campaign.seeds)
@@ -139,7 +139,7 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
                             "sha256": sha256_file(run_dir / TUNING_FILE)}}))
     if setup.params is not None and "artemis_urban" in campaign.cycles and 7500.0 in campaign.masses_kg:
         _stage("optimal-control bound (ARTEMIS Urban, conscientious, 7.5 t; coarse grid, cached)")
-        from pipelines.bound_cli import bound_for_run
+        from ecoassist.pipelines.bound_cli import bound_for_run
 
         bound_for_run(cfg, run_dir)  # the built-in truck's symbolic model only
 

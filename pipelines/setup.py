@@ -12,13 +12,13 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
-from ecoassist.adapter import PolicyAdapter
-from ecoassist.env import EcoAssistEnv
+from ecoassist.models.parameters import TruckParameters, load_parameters
+from ecoassist.pipelines.config import EcbfSection, ExperimentConfig
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import ScenarioConfig, scenario
-from ecoassist.vehicle import VehicleSpec
-from models.parameters import TruckParameters, load_parameters
-from pipelines.config import EcbfSection, ExperimentConfig
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.adapter import PolicyAdapter
+from ecoassist.world.env import EcoAssistEnv
+from ecoassist.world.scenario import ScenarioConfig, scenario
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -39,7 +39,7 @@ def plant_setup(cfg: ExperimentConfig) -> PlantSetup:
     spec, params = vehicle_of(cfg)
     p = cfg.plant
     if params is not None:
-        from fmu.builder import ensure_fmu
+        from ecoassist.fmu.builder import ensure_fmu
 
         return PlantSetup(ensure_fmu(params).path, None, spec, params, p.step_s)
     return PlantSetup(Path(p.fmu), Path(p.map) if p.map else None, spec, None, p.step_s)
@@ -51,7 +51,7 @@ def vehicle_of(cfg: ExperimentConfig) -> tuple[VehicleSpec, TruckParameters | No
     if p.fmu is None:
         params = load_parameters(p.params)
         return VehicleSpec.from_parameters(params), params
-    from ecoassist.vehicle_spec import load_vehicle_spec
+    from ecoassist.vehicle.files import load_vehicle_spec
 
     if p.vehicle is None:
         from ecoassist.errors import ConfigError
@@ -91,7 +91,7 @@ def training_scenario(cfg: ExperimentConfig) -> ScenarioConfig:
 def residual_dwell(cfg: ExperimentConfig, spec: VehicleSpec) -> float:
     """Dwell of the baseline the policy starts from (residual mode: corrects; plain: is cloned from).
     Unresolved (None), the campaign's continuity dwell; `with_tuned_baseline` resolves it first."""
-    from pipelines.tune_baseline import continuity_dwell
+    from ecoassist.pipelines.tune_baseline import continuity_dwell
 
     d = cfg.training.policy.baseline_dwell_s
     return continuity_dwell(cfg.campaign, spec) if d is None else d
@@ -104,7 +104,7 @@ def with_tuned_baseline(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path)
     p = cfg.training.policy
     if p.baseline_dwell_s is not None:
         return cfg
-    from pipelines.tune_baseline import tune_baseline
+    from ecoassist.pipelines.tune_baseline import tune_baseline
 
     dwell = float(tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"])
     return cfg.model_copy(update={"training": cfg.training.model_copy(
@@ -135,10 +135,10 @@ def load_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, state: dic
     naming the file unless it fits this experiment's adapter (its observation, so its policy mode, and
     its action) and was trained on this plant (its fingerprint; a file without one, from before the
     fingerprints, is taken as it is), unless `allow_other_plant`."""
-    from ecoassist.adapter import action_space, observation_names
     from ecoassist.agents.mpo import MPOAgent
     from ecoassist.agents.mpo.checkpoint import SpaceMismatch, read_checkpoint
     from ecoassist.errors import CheckpointError
+    from ecoassist.world.adapter import action_space, observation_names
 
     adapter = make_adapter(cfg, spec)
     state = read_checkpoint(path) if state is None else state

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 from ecoassist.io import copy_atomic, write_text_atomic
-from pipelines.config import ExperimentConfig, dump_config
-from pipelines.run import shipped_dir
+from ecoassist.pipelines.config import ExperimentConfig, dump_config
+from ecoassist.pipelines.run import shipped_dir
 
 
 def ship(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -> Path:
@@ -23,7 +23,7 @@ def ship(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -
                 else "final")
         rows.append(f"| {seed} | {s['total_steps']} | {s['learner_steps']} | {s['episodes']} | {s['collisions']} | "
                     f"{s['wall_time_s'] / 60:.1f} | {best} | `{s['policy_sha256'][:16]}` |")
-    from pipelines.results import tuned_validation
+    from ecoassist.pipelines.results import tuned_validation
 
     tv = tuned_validation(run_dir)
     tuned = f"{tv['reward_mean']:.4f} (dwell {tv['dwell_s']:g} s)" if tv else "– (no dwell sweep in the run)"

@@ -29,9 +29,8 @@ import numpy as np
 
 from ecoassist.errors import CheckpointError, ConfigError
 from ecoassist.io import remove_stale_temps, write_json_atomic, write_text_atomic
-from ecoassist.metrics import GALLON_L, MILE_M
-from pipelines.config import ExperimentConfig, dump_config, load_experiment
-from pipelines.setup import (
+from ecoassist.pipelines.config import ExperimentConfig, dump_config, load_experiment
+from ecoassist.pipelines.setup import (
     load_policy,
     make_adapter,
     make_env,
@@ -43,6 +42,7 @@ from pipelines.setup import (
     sha256_file,
     with_tuned_baseline,
 )
+from ecoassist.world.metrics import GALLON_L, MILE_M
 
 EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "return", "reward_mean", "collision",
                    "distance_km", "fuel_g", "mpg", "interventions", "infeasible", "driver", "mass_kg",
@@ -170,7 +170,7 @@ class Validator:
     always knows the policy on disk)."""
 
     def __init__(self, cfg: ExperimentConfig, setup, plant, policy_path: Path, before_keep: Callable[[], None]) -> None:
-        from pipelines.validation import validation_scenarios
+        from ecoassist.pipelines.validation import validation_scenarios
 
         self.cfg, self.setup, self.plant, self.path, self.before_keep = cfg, setup, plant, policy_path, before_keep
         self.filter = make_filter(cfg.ecbf, setup.spec, setup.step_s)
@@ -190,9 +190,9 @@ class Validator:
         return next((r for r in reversed(self.history) if r.get("kept")), None)
 
     def __call__(self, agent) -> None:
-        from ecoassist.controllers import PolicyController
-        from ecoassist.episode import run_episode
-        from ecoassist.world import CarFollowingWorld
+        from ecoassist.world.car_following import CarFollowingWorld
+        from ecoassist.world.controllers import PolicyController
+        from ecoassist.world.episode import run_episode
 
         if self.history and self.history[-1]["env_steps"] == agent.env_steps:
             return  # validated at this step already (e.g. before a resume)
@@ -377,11 +377,11 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         else:
             ws = cfg.training.warm_start
             if cfg.training.policy.mode == "residual":
-                from pipelines.warm_start import start_at_baseline
+                from ecoassist.pipelines.warm_start import start_at_baseline
 
                 start_at_baseline(agent, cfg.training.policy.follow_probability)
             if ws.enabled:
-                from pipelines.warm_start import warm_start
+                from ecoassist.pipelines.warm_start import warm_start
 
                 warm = _plain(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), ws.clone_steps,
                                          ws.critic_steps, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
@@ -444,7 +444,7 @@ def train_seeds(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], workers:
     if not resume:
         with_tuned_baseline(cfg, plant_setup(cfg), run_dir)
     if engine == "ray":
-        from pipelines.ray_engine import train_on_ray
+        from ecoassist.pipelines.ray_engine import train_on_ray
 
         return train_on_ray(cfg.model_dump_json(), str(Path(run_dir).absolute()), seeds, max(workers, 1),
                             total_steps, resume, address)
@@ -453,7 +453,7 @@ def train_seeds(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], workers:
     import tempfile
     from concurrent.futures import ProcessPoolExecutor
 
-    from pipelines.workers import CTX, init_worker_process
+    from ecoassist.pipelines.workers import CTX, init_worker_process
 
     tmp_root = tempfile.mkdtemp(prefix="ecoassist-train-")
     try:

@@ -21,9 +21,9 @@ import numpy as np
 
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_json_atomic
-from pipelines.config import CampaignSection, ExperimentConfig
-from pipelines.setup import PlantSetup, make_filter, read_json, sha256_file
-from pipelines.validation import validation_scenarios
+from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
+from ecoassist.pipelines.setup import PlantSetup, make_filter, read_json, sha256_file
+from ecoassist.pipelines.validation import validation_scenarios
 
 DWELLS = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
 TUNING_FILE = "baseline_tuning.json"
@@ -38,9 +38,9 @@ def continuity_dwell(campaign: CampaignSection, spec) -> float:
 
 
 def _episode(plant, setup: PlantSetup, cfg: ExperimentConfig, safety_filter, dwell: float, sc) -> dict:
-    from ecoassist.controllers import BaselineController
-    from ecoassist.episode import run_episode
-    from ecoassist.world import CarFollowingWorld
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.controllers import BaselineController
+    from ecoassist.world.episode import run_episode
 
     world = CarFollowingWorld(plant, setup.spec, cfg.reward, safety_filter)
     m = run_episode(world, BaselineController(setup.spec, dwell, cfg.plant.step_s), sc).metrics

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ecoassist.scenario import ScenarioConfig, scenario
-from pipelines.config import ExperimentConfig
+from ecoassist.pipelines.config import ExperimentConfig
+from ecoassist.world.scenario import ScenarioConfig, scenario
 
 
 def validation_scenarios(cfg: ExperimentConfig) -> list[ScenarioConfig]:

@@ -32,10 +32,10 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from ecoassist.adapter import gear_mask, torque_scale
 from ecoassist.agents.mpo.agent import episode_seed
-from ecoassist.controllers import BaselineController
-from ecoassist.env import EcoAssistEnv
+from ecoassist.world.adapter import gear_mask, torque_scale
+from ecoassist.world.controllers import BaselineController
+from ecoassist.world.env import EcoAssistEnv
 
 DETERMINISTIC_LOG_MU = 1e4  # log-probability of a deterministic behaviour's action: π/μ = 0
 CLONE_STREAM, DEMO_STREAM = 1, 2  # scenario streams of the warm start, apart from training's (stream 0)

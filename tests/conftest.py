@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from fmu.builder import ensure_fmu
-from models.parameters import load_parameters
+from ecoassist.fmu.builder import ensure_fmu
+from ecoassist.models.parameters import load_parameters
 
 
 @pytest.fixture(scope="session")

@@ -6,7 +6,7 @@ The problem, for a tracking weight λ [g per (m/s²)²·s]:
     min  Σ_k  fuel_k + λ (a_k − a_des,k)² Δt  −  f̄ · (extra distance at the end)
 
 over the gear requests and accelerations of the stages k (Δt = 0.5 s, the agent's step), where
-a_des,k = IDM(v_k, v_l,k, z_k) (ecoassist/driver.py) is the demand of the truck's *own* state, so
+a_des,k = IDM(v_k, v_l,k, z_k) (ecoassist/world/driver.py) is the demand of the truck's *own* state, so
 falling behind makes the driver ask for more, as in the closed loop. f̄ is the reference's fuel per
 metre: the end term makes fuel and distance trade as in MPG.
 
@@ -345,7 +345,7 @@ class Rollout:
     fuel: np.ndarray = field(default_factory=lambda: np.empty(0))  # (K,) g per stage
 
     def mpg(self, fuel_density_kgpl: float) -> float:
-        from ecoassist.metrics import GALLON_L, MILE_M
+        from ecoassist.world.metrics import GALLON_L, MILE_M
 
         litres = self.fuel_g / 1000.0 / fuel_density_kgpl
         return (self.distance_m / MILE_M) / (litres / GALLON_L)

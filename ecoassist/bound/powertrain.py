@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.truck import TruckModel, resistance_force
+from ecoassist.models.truck import TruckModel, resistance_force
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 as array functions of (stage, speed, gap), and the schedule controller that drives a DP schedule on
 the plant (the re-simulation).
 
-The demand is the project's IDM (ecoassist/driver.py), evaluated point by point; the torque limit
+The demand is the project's IDM (ecoassist/world/driver.py), evaluated point by point; the torque limit
 is the filter's own closed-form function (ecoassist/safety/qp.py) with the proposal set to +inf, so
 its answer is the largest torque the ECBF rows allow (the braking limit where they are infeasible,
 as the filter commands).
@@ -15,12 +15,12 @@ from functools import partial
 
 import numpy as np
 
-from ecoassist.controllers import Command
-from ecoassist.driver import idm_acceleration
 from ecoassist.safety.codegen import evaluate
-from ecoassist.scenario import LeadTrajectory, ScenarioConfig
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import WorldState
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import WorldState
+from ecoassist.world.controllers import Command
+from ecoassist.world.driver import idm_acceleration
+from ecoassist.world.scenario import LeadTrajectory, ScenarioConfig
 
 HUGE_TORQUE_NM = 1e12
 

@@ -10,9 +10,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from ecoassist.models.parameters import TruckParameters
+from ecoassist.models.truck import INPUT_NAMES, PARAM_NAMES, TruckModel, param_values
 from ecoassist.plant.base import PlantInfo
-from models.parameters import TruckParameters
-from models.truck import INPUT_NAMES, PARAM_NAMES, TruckModel, param_values
 
 
 @dataclass

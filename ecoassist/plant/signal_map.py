@@ -23,8 +23,8 @@ import yaml
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 from ecoassist.errors import SignalMapError
+from ecoassist.models.units import conversion, lookup
 from ecoassist.plant.signals import BY_NAME, SIGNALS, Signal
-from models.units import conversion, lookup
 
 _CAUSALITY = {"input": ("input",), "output": ("output",), "parameter": ("parameter",)}
 _ENTRY_KEYS = {"variable", "unit", "factor", "offset"}

@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ecoassist.metrics import GAP_TOL_M
 from ecoassist.reporting.data import CONTROLLERS, FILTERED, Episode, RunData
 from ecoassist.reporting.fmt import count, gnum, num
 from ecoassist.reporting.table import Table
+from ecoassist.world.metrics import GAP_TOL_M
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 MIN_EPISODES = 50  # a grid campaign this large gets the section too

@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ecoassist.errors import EcoAssistError
-from models.truck import vehicle_acceleration
+from ecoassist.models.truck import vehicle_acceleration
 
 DEFAULT_GAINS: tuple[float, float] = (0.8, 2.0)
 DEFAULT_Z0_M = 2.0

@@ -23,7 +23,7 @@ from ecoassist.errors import EcoAssistError
 from ecoassist.safety.codegen import CLibrary, compiled_library, evaluate, sources
 from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.qp import N_IN, FilterDesign
-from ecoassist.world import FilterOutcome, WorldState
+from ecoassist.world.car_following import FilterOutcome, WorldState
 
 LeadAccel = Literal["radar", "worst_case"]
 Backend = Literal["c", "casadi"]

@@ -20,7 +20,7 @@ import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from pipelines.cli import main
+from ecoassist.pipelines.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -79,8 +79,8 @@ def expect_clean_refusal(argv: Sequence[str], capsys, names: Sequence[str] = (),
 
 def run_cli_subprocess(argv: Sequence[str], cwd: Path | None = None, timeout: float = 600,
                        env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
-    """`python -m ecoassist argv` as its own process, with this checkout first on the path."""
+    """`python -m ecoassist.pipelines argv` as its own process, with this checkout first on the path."""
     full_env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
                 **(env or {})}
-    return subprocess.run([sys.executable, "-m", "ecoassist", *argv], cwd=cwd or REPO, capture_output=True,
+    return subprocess.run([sys.executable, "-m", "ecoassist.pipelines", *argv], cwd=cwd or REPO, capture_output=True,
                           text=True, timeout=timeout, env=full_env)

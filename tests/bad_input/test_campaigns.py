@@ -96,7 +96,7 @@ def test_two_cycle_files_with_one_name(tmp_path, capsys):
 
 def test_relative_cycle_resolves_from_the_campaign_file(tmp_path, monkeypatch, capsys):
     """Before: from the working directory, so another file of that name was driven silently."""
-    from pipelines.config import load_campaign
+    from ecoassist.pipelines.config import load_campaign
 
     (tmp_path / "campaigns").mkdir()
     (tmp_path / "campaigns" / "loop.csv").write_text(CYCLE_HEADER + "0,0\n10,30\n20,0\n")
@@ -110,10 +110,10 @@ def test_relative_cycle_resolves_from_the_campaign_file(tmp_path, monkeypatch, c
 @pytest.fixture(scope="module")
 def paper_fmu_and_spec(tmp_path_factory):
     """The built-in truck as a 'foreign' FMU, with its nominal spec written as a vehicle spec file."""
-    from ecoassist.vehicle import VehicleSpec
-    from ecoassist.vehicle_spec import save_vehicle_spec
-    from fmu.builder import ensure_fmu
-    from models.parameters import load_parameters
+    from ecoassist.fmu.builder import ensure_fmu
+    from ecoassist.models.parameters import load_parameters
+    from ecoassist.vehicle.files import save_vehicle_spec
+    from ecoassist.vehicle.spec import VehicleSpec
 
     params = load_parameters("paper")
     spec = VehicleSpec.from_parameters(params)

@@ -16,7 +16,7 @@ import torch
 from gymnasium import spaces
 
 from ecoassist.agents.mpo import MPOAgent, MPOConfig
-from pipelines.cli import main
+from ecoassist.pipelines.cli import main
 from tests.bad_input.harness import expect_clean_refusal
 from tests.pipelines.tiny_training import tiny_config
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import ecoassist.io
-from models.parameters import PARAMS_DIR
+from ecoassist.models.parameters import PARAMS_DIR
 from tests.bad_input.harness import expect_clean_refusal
 from tests.reporting.fixtures import build_run
 

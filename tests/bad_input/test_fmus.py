@@ -76,7 +76,7 @@ def test_two_mapped_signals_on_aliased_variables(inputs, capsys):
 
 def test_an_input_aliased_with_a_parameter_is_reported(inputs, capsys):
     """Not mapped, so the plant is not ambiguous, but check-fmu reports it (and fails)."""
-    from pipelines.cli import main
+    from ecoassist.pipelines.cli import main
 
     fmu = make_fmu(inputs, "alias_in", variables=VARIABLES.replace('name="road_grade" valueReference="1"',
                                                                     'name="road_grade" valueReference="0"'))
@@ -189,8 +189,8 @@ def test_a_segfault_is_one_line_from_the_real_process(inputs):
 def test_check_fmu_and_failed_opens_leave_no_temp_dir(inputs, capsys):
     """A passing check, a check of an FMU that fails, and FmuPlant opens that fail after extraction."""
     from ecoassist.errors import EcoAssistError
+    from ecoassist.pipelines.cli import main
     from ecoassist.plant import FmuPlant
-    from pipelines.cli import main
 
     ok = make_fmu(inputs, "ok")
     m = _map(inputs, BASE)

@@ -10,8 +10,8 @@ import time
 
 import pytest
 
-from pipelines.config import load_campaign, load_experiment
-from pipelines.evaluate import evaluate
+from ecoassist.pipelines.config import load_campaign, load_experiment
+from ecoassist.pipelines.evaluate import evaluate
 from tests.benchmarks.conftest import table
 
 pytest.importorskip("ray")

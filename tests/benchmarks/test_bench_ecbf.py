@@ -12,8 +12,8 @@ import scipy.sparse as sp
 
 from ecoassist.safety import EcbfFilter, write_ecbf_package
 from ecoassist.safety.codegen import CLibrary, reference_states, run_harness
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import WorldState
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import WorldState
 from tests.benchmarks.conftest import best_of, table
 
 N_BATCH = 10_000

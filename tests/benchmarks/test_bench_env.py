@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ecoassist.controllers import BaselineController
-from ecoassist.env import EcoAssistEnv
-from ecoassist.episode import run_episode
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import scenario
-from ecoassist.vehicle import VehicleSpec
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.controllers import BaselineController
+from ecoassist.world.env import EcoAssistEnv
+from ecoassist.world.episode import run_episode
+from ecoassist.world.scenario import scenario
 from tests.benchmarks.conftest import best_of, table
 
 N = 5000

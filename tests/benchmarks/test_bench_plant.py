@@ -11,8 +11,8 @@ import fmpy
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from ecoassist.cycles import load_cycle
 from ecoassist.plant import FmuPlant
+from ecoassist.world.cycles import load_cycle
 from tests.benchmarks.conftest import best_of, table
 
 N = 20_000

@@ -2,8 +2,8 @@
 
 import json
 
-from models.parameters import DATA_DIR
-from pipelines.cli import main
+from ecoassist.models.parameters import DATA_DIR
+from ecoassist.pipelines.cli import main
 
 
 def test_bound_command_writes_result_and_figure_and_reuses_the_cache(tmp_path, truck_fmu, capsys):

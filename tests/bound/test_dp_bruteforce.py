@@ -7,10 +7,10 @@ import pytest
 from ecoassist.bound.dp import DpSettings, build_stages, rollout, solve, stage_options, terminal_value
 from ecoassist.bound.powertrain import ArrayPowertrain
 from ecoassist.bound.problem import LeadOnStages, demand_function, torque_limit_function
+from ecoassist.models.truck import TruckModel
 from ecoassist.safety.qp import FilterDesign
-from ecoassist.scenario import lead_trajectory, scenario
-from ecoassist.vehicle import VehicleSpec
-from models.truck import TruckModel
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.scenario import lead_trajectory, scenario
 
 LAM = 2.0
 V0, GEAR0 = 5.0, 3

@@ -5,12 +5,12 @@ then the bound's front on the same episode; every controller must lie on or unde
 import math
 
 from ecoassist.bound.front import bound_at
-from models.parameters import DATA_DIR
-from pipelines.bound import DpSettings, place_controllers, run_bound
-from pipelines.cli import DEFAULT_CONFIG
-from pipelines.config import load_experiment
-from pipelines.evaluate import evaluate
-from pipelines.run import install_shipped_policies, shipped_dir, with_policy_dwell_of
+from ecoassist.models.parameters import DATA_DIR
+from ecoassist.pipelines.bound import DpSettings, place_controllers, run_bound
+from ecoassist.pipelines.cli import DEFAULT_CONFIG
+from ecoassist.pipelines.config import load_experiment
+from ecoassist.pipelines.evaluate import evaluate
+from ecoassist.pipelines.run import install_shipped_policies, shipped_dir, with_policy_dwell_of
 
 
 def test_no_controller_beats_the_bound(tmp_path, truck_fmu):

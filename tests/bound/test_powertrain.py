@@ -3,8 +3,8 @@
 import numpy as np
 
 from ecoassist.bound.powertrain import ArrayPowertrain
-from models.parameters import load_parameters
-from models.truck import TruckModel, param_values
+from ecoassist.models.parameters import load_parameters
+from ecoassist.models.truck import TruckModel, param_values
 
 
 def test_array_powertrain_matches_casadi_model():

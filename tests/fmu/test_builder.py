@@ -10,10 +10,10 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from ecoassist.cycles import load_cycle
-from fmu.builder import FmuOptions, build_fmu, compute_guid
-from models.parameters import load_parameters
-from models.variables import truck_variables
+from ecoassist.fmu.builder import FmuOptions, build_fmu, compute_guid
+from ecoassist.models.parameters import load_parameters
+from ecoassist.models.variables import truck_variables
+from ecoassist.world.cycles import load_cycle
 
 
 def test_validate_fmu_finds_no_problem(truck_fmu):

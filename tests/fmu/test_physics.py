@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from models.engine import RPM_TO_RADPS
+from ecoassist.models.engine import RPM_TO_RADPS
 
 M, RW, CD, A, RHO, F, G = 7500.0, 0.498, 0.08, 7.71, 1.225, 0.015, 9.81
 RATIOS = np.array([11.706, 8.20, 6.06, 4.49, 3.32, 2.46, 1.82, 1.35, 1.00, 0.74]) * 4.33

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ecoassist.cycles import load_cycle
 from ecoassist.plant import FmuPlant
 from ecoassist.plant.reference import ReferencePlant
+from ecoassist.world.cycles import load_cycle
 
 # RK4 at 25 ms against CVODES at rtol 1e-10, over the first 300 s of FTP-75 with a tracking
 # controller, shifts, launches, braking to standstill and a grade profile: measured 6.5e-4 m/s,

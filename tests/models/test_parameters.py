@@ -3,9 +3,9 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from models.engine import RPM_TO_RADPS
-from models.parameters import ParameterError, load_parameters
-from models.truck import TruckModel
+from ecoassist.models.engine import RPM_TO_RADPS
+from ecoassist.models.parameters import ParameterError, load_parameters
+from ecoassist.models.truck import TruckModel
 
 
 def test_paper_set_is_table_1_exactly():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from ecoassist.errors import ConfigError
-from pipelines.config import load_experiment
+from ecoassist.pipelines.config import load_experiment
 
 
 def test_a_config_extends_another_section_by_section(tmp_path):

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-import ecoassist.episode
 import ecoassist.io
-from pipelines import episode_log
-from pipelines.cli import main
-from pipelines.config import load_campaign, load_experiment
-from pipelines.evaluate import campaign_status, evaluate, log_path
+import ecoassist.world.episode
+from ecoassist.pipelines import episode_log
+from ecoassist.pipelines.cli import main
+from ecoassist.pipelines.config import load_campaign, load_experiment
+from ecoassist.pipelines.evaluate import campaign_status, evaluate, log_path
 from tests.bad_input.harness import REPO, expect_clean_refusal
 
 CFG = "name: t\necbf: {enabled: false}\n"
@@ -68,7 +68,7 @@ def test_kill_9_mid_campaign_then_rerun(tmp_path):
     cfg, camp, run = _files(tmp_path, workers=2)
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    argv = [sys.executable, "-m", "ecoassist", "evaluate", "--run", str(run), "--config", str(cfg),
+    argv = [sys.executable, "-m", "ecoassist.pipelines", "evaluate", "--run", str(run), "--config", str(cfg),
             "--campaign", str(camp)]
     proc = subprocess.Popen(argv, cwd=REPO, env=_env(tmp), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
@@ -125,7 +125,7 @@ def test_second_process_on_a_locked_run_is_refused(tmp_path, capsys, command):
         holder.kill()
         holder.wait()
     # killed with -9, the holder leaves no stale lock: the run can be taken at once
-    from pipelines.run_lock import run_lock
+    from ecoassist.pipelines.run_lock import run_lock
 
     with run_lock(run, "test"):
         assert json.loads((run / ".lock").read_text())["pid"] == os.getpid()
@@ -133,7 +133,7 @@ def test_second_process_on_a_locked_run_is_refused(tmp_path, capsys, command):
 
 
 def test_lock_leaves_no_half_made_run_directory(tmp_path):
-    from pipelines.run_lock import run_lock
+    from ecoassist.pipelines.run_lock import run_lock
 
     with pytest.raises(RuntimeError), run_lock(tmp_path / "new" / "run"):
         raise RuntimeError("a config that fails after loading")
@@ -181,7 +181,7 @@ def test_a_crashing_worker_costs_only_its_episode(tmp_path, monkeypatch, capsys)
     import faulthandler
     import tempfile
 
-    real = ecoassist.episode.run_episode
+    real = ecoassist.world.episode.run_episode
 
     def crash(world, ctl, sc):
         if sc.mass_kg == 6000:
@@ -192,7 +192,7 @@ def test_a_crashing_worker_costs_only_its_episode(tmp_path, monkeypatch, capsys)
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(tmp))
-    monkeypatch.setattr(ecoassist.episode, "run_episode", crash)  # the forked workers inherit it
+    monkeypatch.setattr(ecoassist.world.episode, "run_episode", crash)  # the forked workers inherit it
     cfg, camp, run = _files(tmp_path, masses=MASSES[:4], workers=2)
     assert main(["evaluate", "--run", str(run), "--config", str(cfg), "--campaign", str(camp)]) == 1
     err = [ln for ln in capsys.readouterr().err.splitlines() if "error:" in ln]

@@ -7,10 +7,10 @@ import json
 import pytest
 
 from ecoassist.errors import ConfigError
-from pipelines.cli import main
-from pipelines.config import load_campaign, load_experiment
-from pipelines.episode_log import read_log
-from pipelines.evaluate import campaign_status, evaluate, expand, log_path
+from ecoassist.pipelines.cli import main
+from ecoassist.pipelines.config import load_campaign, load_experiment
+from ecoassist.pipelines.episode_log import read_log
+from ecoassist.pipelines.evaluate import campaign_status, evaluate, expand, log_path
 
 NO_FILTER = "ecbf: {enabled: false}\nname: t\n"
 
@@ -56,9 +56,9 @@ def test_campaign_records_each_episode_and_resumes(tmp_path):
 
 def test_failed_episodes_are_retried_and_superseded(tmp_path, monkeypatch, capsys):
     """done means status ok: a rerun drives the failed episodes again, and their error records go."""
-    import ecoassist.episode
+    import ecoassist.world.episode
 
-    real = ecoassist.episode.run_episode
+    real = ecoassist.world.episode.run_episode
 
     def flaky(world, ctl, sc):
         if sc.mass_kg == 9000:
@@ -66,11 +66,11 @@ def test_failed_episodes_are_retried_and_superseded(tmp_path, monkeypatch, capsy
         return real(world, ctl, sc)
 
     cfg, camp, run = _cfg(tmp_path), _campaign(tmp_path, CAMPAIGN), tmp_path / "run"
-    monkeypatch.setattr(ecoassist.episode, "run_episode", flaky)
+    monkeypatch.setattr(ecoassist.world.episode, "run_episode", flaky)
     first = evaluate(cfg, run, camp, progress=False)
     assert sorted(r["status"] for r in first) == ["error", "error", "ok", "ok"]
     assert campaign_status(run, camp) == type(campaign_status(run, camp))(total=4, ok=2, failed=2)
-    monkeypatch.setattr(ecoassist.episode, "run_episode", real)
+    monkeypatch.setattr(ecoassist.world.episode, "run_episode", real)
     again = evaluate(cfg, run, camp, progress=False)
     assert sorted(r["key"] for r in again) == sorted(r["key"] for r in first if r["status"] == "error")
     lines = log_path(run).read_text().splitlines()
@@ -79,12 +79,12 @@ def test_failed_episodes_are_retried_and_superseded(tmp_path, monkeypatch, capsy
 
 
 def test_cli_exits_non_zero_while_episodes_fail(tmp_path, monkeypatch, capsys):
-    import ecoassist.episode
+    import ecoassist.world.episode
 
     def broken(world, ctl, sc):
         raise RuntimeError("no")
 
-    monkeypatch.setattr(ecoassist.episode, "run_episode", broken)
+    monkeypatch.setattr(ecoassist.world.episode, "run_episode", broken)
     (tmp_path / "campaign.yaml").write_text(CAMPAIGN)
     (tmp_path / "cfg.yaml").write_text(NO_FILTER)
     argv = ["evaluate", "--run", str(tmp_path / "run"), "--config", str(tmp_path / "cfg.yaml"),

@@ -8,9 +8,9 @@ import json
 
 import pytest
 
-from fmu.builder import BUILD_DIR, ensure_fmu, variant_options
-from models.signal_maps import OEM_DEMO_MAP
-from pipelines.cli import main
+from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.models.signal_maps import OEM_DEMO_MAP
+from ecoassist.pipelines.cli import main
 
 TINY_AGENT = "{hidden_sizes: [32, 32], batch_size: 32, num_samples: 4, learning_starts: 100, retrace_steps: 5}"
 

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from ecoassist.errors import CheckpointError
-from ecoassist.vehicle import VehicleSpec
-from models.parameters import load_parameters
-from pipelines.cli import main
-from pipelines.config import load_experiment
-from pipelines.setup import load_policy, plant_fingerprint
+from ecoassist.models.parameters import load_parameters
+from ecoassist.pipelines.cli import main
+from ecoassist.pipelines.config import load_experiment
+from ecoassist.pipelines.setup import load_policy, plant_fingerprint
+from ecoassist.vehicle.spec import VehicleSpec
 from tests.bad_input.harness import expect_clean_refusal
 from tests.pipelines.tiny_training import tiny_config
 
@@ -53,7 +53,7 @@ def test_evaluate_refuses_a_policy_of_another_plant_unless_asked(trained, capsys
 def test_shipped_policies_are_refused_for_another_plant():
     """`run --fmu … --vehicle …` on a foreign truck with the default config: the shipped paper policies
     (trained on the built-in truck, per their config beside them) are refused, not evaluated silently."""
-    from pipelines.run import check_shipped_plant
+    from ecoassist.pipelines.run import check_shipped_plant
 
     cfg = load_experiment("pipelines/configs/paper.yaml")
     check_shipped_plant(cfg, VehicleSpec.from_parameters(load_parameters("paper")))

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import json
 
-from pipelines.campaign import expand
-from pipelines.cli import main
-from pipelines.config import load_campaign
-from pipelines.episode_log import read_log
-from pipelines.evaluate import log_path
+from ecoassist.pipelines.campaign import expand
+from ecoassist.pipelines.cli import main
+from ecoassist.pipelines.config import load_campaign
+from ecoassist.pipelines.episode_log import read_log
+from ecoassist.pipelines.evaluate import log_path
 
 RANDOMIZED = """cycles: [nycc, artemis_urban]
 controllers: [baseline_ecbf]

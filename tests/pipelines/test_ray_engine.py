@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from pipelines.cli import main
-from pipelines.episode_log import read_log
-from pipelines.evaluate import log_path
+from ecoassist.pipelines.cli import main
+from ecoassist.pipelines.episode_log import read_log
+from ecoassist.pipelines.evaluate import log_path
 
 pytest.importorskip("ray")
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 
 from ecoassist.errors import ConfigError
-from pipelines.ablation import VARIANTS, variant
-from pipelines.config import load_experiment
-from pipelines.results import results
+from ecoassist.pipelines.ablation import VARIANTS, variant
+from ecoassist.pipelines.config import load_experiment
+from ecoassist.pipelines.results import results
 
 
 def _metrics(mpg: float, a_rms: float) -> dict:
@@ -84,7 +84,7 @@ def test_ablation_variants_change_only_what_they_say():
 
 
 def test_a_broken_ablation_listing_or_summary_is_one_clear_error(tmp_path):
-    from pipelines.results import ablation_runs
+    from ecoassist.pipelines.results import ablation_runs
 
     with pytest.raises(ConfigError, match="no ablation here"):
         ablation_runs(tmp_path)
@@ -100,7 +100,7 @@ def test_a_broken_ablation_listing_or_summary_is_one_clear_error(tmp_path):
 def test_dwell_options_must_bracket_the_baselines_own():
     from pydantic import ValidationError
 
-    from pipelines.config import PolicySection
+    from ecoassist.pipelines.config import PolicySection
 
     assert PolicySection(dwell_factors=(0.5, 2.0)).dwell_factors == (0.5, 2.0)
     for bad in [(0.0, 2.0), (1.5, 2.0), (0.5, 0.8)]:

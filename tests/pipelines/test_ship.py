@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import json
 
-import pipelines.run as run_mod
-from pipelines.config import ExperimentConfig
-from pipelines.ship import ship
+import ecoassist.pipelines.run as run_mod
+from ecoassist.pipelines.config import ExperimentConfig
+from ecoassist.pipelines.ship import ship
 
 
 def test_ship_then_install(tmp_path, monkeypatch):
@@ -40,8 +40,8 @@ def test_ship_then_install(tmp_path, monkeypatch):
 
 
 def test_shipped_policies_are_evaluated_with_the_dwell_they_were_trained_with(tmp_path):
-    from pipelines.config import dump_config, load_experiment
-    from pipelines.run import with_policy_dwell_of
+    from ecoassist.pipelines.config import dump_config, load_experiment
+    from ecoassist.pipelines.run import with_policy_dwell_of
 
     cfg = load_experiment("pipelines/configs/paper.yaml")
     assert cfg.training.policy.baseline_dwell_s is None  # the tuning decides, at training time

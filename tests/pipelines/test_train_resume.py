@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from ecoassist.agents.mpo.checkpoint import read_checkpoint
-from pipelines.cli import main
+from ecoassist.pipelines.cli import main
 from tests.bad_input.harness import REPO
 from tests.pipelines.tiny_training import tiny_config
 
@@ -60,8 +60,8 @@ def test_resume_at_an_episode_end_continues_exactly(tmp_path, truck_fmu, capsys)
 
 def _start(argv: list[str]) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    return subprocess.Popen([sys.executable, "-m", "ecoassist", *argv], cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen([sys.executable, "-m", "ecoassist.pipelines", *argv], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def test_kill_9_then_resume_loses_at_most_one_interval(tmp_path, truck_fmu):
@@ -91,7 +91,7 @@ def test_kill_9_then_resume_loses_at_most_one_interval(tmp_path, truck_fmu):
     history_at_kill = training["validator"]["history"]
     assert history_at_kill and training["warm_start"] is not None
 
-    resumed = subprocess.run([sys.executable, "-m", "ecoassist", "train", "--config", cfg, "--out", str(run),
+    resumed = subprocess.run([sys.executable, "-m", "ecoassist.pipelines", "train", "--config", cfg, "--out", str(run),
                               "--resume"], cwd=REPO, capture_output=True, text=True, timeout=120,
                              env={**os.environ, "PYTHONPATH": str(REPO)})
     assert resumed.returncode == 0, resumed.stderr
@@ -120,7 +120,7 @@ def test_seeds_trained_in_parallel_workers_match_one_after_another(tmp_path):
     after the other."""
     import json
 
-    from pipelines.cli import main
+    from ecoassist.pipelines.cli import main
     from tests.pipelines.tiny_training import tiny_config
 
     cfg = tiny_config(tmp_path, total_steps=80)

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import ConfigError
+from ecoassist.pipelines import tune_baseline as tb
+from ecoassist.pipelines.cli import main
+from ecoassist.pipelines.config import load_campaign, load_experiment
+from ecoassist.pipelines.evaluate import evaluate, load_records
+from ecoassist.pipelines.setup import plant_setup
 from ecoassist.reporting.data import read_csv_columns
-from pipelines import tune_baseline as tb
-from pipelines.cli import main
-from pipelines.config import load_campaign, load_experiment
-from pipelines.evaluate import evaluate, load_records
-from pipelines.setup import plant_setup
 
 DWELLS = (0.5, 2.0, 6.0)
 

@@ -9,14 +9,19 @@ import csv
 import torch
 
 from ecoassist.agents.mpo import MPOAgent, MPOConfig
-from ecoassist.controllers import BaselineController
-from ecoassist.cycles import load_cycle
-from ecoassist.env import EcoAssistEnv
+from ecoassist.pipelines.train import TrainingLog
+from ecoassist.pipelines.warm_start import (
+    DETERMINISTIC_LOG_MU,
+    add_demonstrations,
+    baseline_demonstrations,
+    behaviour_clone,
+)
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import Randomization, scenario
-from ecoassist.vehicle import VehicleSpec
-from pipelines.train import TrainingLog
-from pipelines.warm_start import DETERMINISTIC_LOG_MU, add_demonstrations, baseline_demonstrations, behaviour_clone
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.controllers import BaselineController
+from ecoassist.world.cycles import load_cycle
+from ecoassist.world.env import EcoAssistEnv
+from ecoassist.world.scenario import Randomization, scenario
 
 
 def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
@@ -53,7 +58,7 @@ def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch
     """The critic-only phase leaves the cloned actor and the duals where they were: with the actor
     still, each KL is 0 < ε, and learning α then would drive it to its floor, so the first MPO steps
     afterwards would be unconstrained."""
-    import pipelines.warm_start as ws
+    import ecoassist.pipelines.warm_start as ws
 
     cloned: list[torch.Tensor] = []
 

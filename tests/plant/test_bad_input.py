@@ -7,8 +7,8 @@ import zipfile
 import pytest
 
 from ecoassist.errors import FmuError, PlantError, SignalMapError
+from ecoassist.pipelines.cli import main
 from ecoassist.plant import FmuPlant, SignalMap
-from pipelines.cli import main
 from tests.fixtures.fmus import make_fmu
 
 

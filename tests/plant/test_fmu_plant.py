@@ -62,7 +62,7 @@ def test_check_fmu_passes_on_the_truck(truck_fmu):
 
 
 def test_ftp75_episode_runs_whole(plant):
-    from ecoassist.cycles import load_cycle
+    from ecoassist.world.cycles import load_cycle
 
     cyc = load_cycle("ftp75").resample(0.1)
     o = plant.reset()

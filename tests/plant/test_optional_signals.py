@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import ConfigError, SignalMapError
+from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant
 from ecoassist.plant.check import check_fmu
 from ecoassist.plant.signals import BY_NAME, OUTPUTS, SIGNALS
-from fmu.builder import BUILD_DIR, ensure_fmu, variant_options
-from models.signal_maps import OEM_DEMO_MAP
 
 README = Path(__file__).resolve().parents[2] / "README.md"
 
@@ -85,12 +85,12 @@ def test_branching_restores_the_derived_outputs(truck_fmu, tmp_path):
 
 
 def test_the_world_refuses_the_power_reserve_term_without_engine_signals(oem_fmu, readme_map, tmp_path):
-    from ecoassist.controllers import BaselineController
-    from ecoassist.episode import run_episode
-    from ecoassist.reward import RewardConfig
-    from ecoassist.scenario import scenario
-    from ecoassist.vehicle import VehicleSpec
-    from ecoassist.world import CarFollowingWorld
+    from ecoassist.vehicle.spec import VehicleSpec
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.controllers import BaselineController
+    from ecoassist.world.episode import run_episode
+    from ecoassist.world.reward import RewardConfig
+    from ecoassist.world.scenario import scenario
 
     params, _ = variant_options("oem_demo")
     spec = VehicleSpec.from_parameters(params)
@@ -112,7 +112,7 @@ def test_the_world_refuses_the_power_reserve_term_without_engine_signals(oem_fmu
 
 
 def test_identify_says_which_signals_it_needs(oem_fmu, readme_map):
-    from ecoassist.identify import identify
+    from ecoassist.vehicle.identify import identify
 
     with FmuPlant(oem_fmu, readme_map) as plant:
         with pytest.raises(SignalMapError, match=r"my_map\.yaml: identification needs engine_torque, which the plant "

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ecoassist.metrics import episode_metrics
+from ecoassist.world.metrics import episode_metrics
 
 STEP_S = 0.1
 FUEL_DENSITY = 0.832  # kg/L

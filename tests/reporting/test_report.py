@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from ecoassist.pipelines.cli import main
 from ecoassist.reporting import REQUIREMENTS, Requirement, report_cli, write_report
 from ecoassist.reporting.data import Episode, RunData, load_run
 from ecoassist.reporting.fmt import gnum, num
 from ecoassist.reporting.requirements import ERROR, FAIL, MISSING, PASS, evaluate
-from pipelines.cli import main
 from tests.reporting.fixtures import SEEDS, WARM_EPISODES, build_run
 
 IDS = [r.id for r in REQUIREMENTS]

@@ -164,7 +164,7 @@ randomized:
 
 @pytest.fixture(scope="module")
 def randomized(tmp_path_factory):
-    from pipelines.cli import main
+    from ecoassist.pipelines.cli import main
 
     root = tmp_path_factory.mktemp("randomized")
     (root / "campaign.yaml").write_text(CAMPAIGN)
@@ -236,7 +236,7 @@ def test_report_has_the_section_and_the_full_list_beside_it(randomized):
 
 
 def test_a_replay_command_of_the_table_replays(randomized, tmp_path):
-    from pipelines.cli import main
+    from ecoassist.pipelines.cli import main
 
     root, run_dir, _, _ = randomized
     s = safety_section(load_run(run_dir))

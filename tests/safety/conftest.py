@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 
 from ecoassist.safety import EcbfFilter
-from ecoassist.vehicle import VehicleSpec
+from ecoassist.vehicle.spec import VehicleSpec
 
 
 @pytest.fixture(scope="session")

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ecoassist.pipelines.config import EcbfSection, load_experiment
+from ecoassist.pipelines.setup import make_env, make_filter
 from ecoassist.plant import FmuPlant
-from ecoassist.vehicle import VehicleSpec
-from pipelines.config import EcbfSection, load_experiment
-from pipelines.setup import make_env, make_filter
+from ecoassist.vehicle.spec import VehicleSpec
 
 
 def _run(truck_fmu, paper_params, ecbf: EcbfSection, episode: int) -> tuple[bool, float]:

@@ -17,7 +17,7 @@ import pytest
 
 from ecoassist.safety import EcbfFilter, write_ecbf_package
 from ecoassist.safety.codegen import HARNESS_COMMAND, CLibrary, reference_states, run_harness
-from ecoassist.world import WorldState
+from ecoassist.world.car_following import WorldState
 
 N_STATES = 20_000
 REL_TOL = 1e-9
@@ -183,9 +183,9 @@ def test_the_harness_catches_a_mismatch(paper_params, tmp_path):
 
 def test_codegen_cli_emits_the_filter_the_loop_runs(tmp_path, capsys):
     """`codegen-ecbf` (default: the paper config) writes the design `ecoassist run` runs, rows described."""
-    from pipelines.cli import DEFAULT_CONFIG, main
-    from pipelines.config import load_experiment
-    from pipelines.setup import make_filter, vehicle_of
+    from ecoassist.pipelines.cli import DEFAULT_CONFIG, main
+    from ecoassist.pipelines.config import load_experiment
+    from ecoassist.pipelines.setup import make_filter, vehicle_of
 
     assert main(["codegen-ecbf", "-o", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecoassist.controllers import BaselineController
-from ecoassist.episode import run_episode
 from ecoassist.safety import EcbfFilter
-from ecoassist.scenario import scenario
-from ecoassist.world import CarFollowingWorld
+from ecoassist.world.car_following import CarFollowingWorld
+from ecoassist.world.controllers import BaselineController
+from ecoassist.world.episode import run_episode
+from ecoassist.world.scenario import scenario
 
 Z0_M = 2.0
 Z_TOL_M = 1e-3

@@ -6,6 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from ecoassist.models.truck import vehicle_acceleration
 from ecoassist.safety import EcbfFilter, SafetyError, derive_ecbf, gains_from_poles, truck_ecbf
 from ecoassist.safety.derivation import (
     ControlSystem,
@@ -16,7 +17,6 @@ from ecoassist.safety.derivation import (
     guarantee_coefficients,
     vehicle_constants,
 )
-from models.truck import vehicle_acceleration
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from dataclasses import replace
 import pytest
 
 from ecoassist.safety.filter import NonFiniteInputError
-from ecoassist.world import WorldState
+from ecoassist.world.car_following import WorldState
 
 
 def _state(**kw) -> WorldState:
@@ -39,8 +39,8 @@ def test_a_nan_state_is_refused(ecbf_c):
 def test_a_policy_proposing_nan_stops_the_episode_at_its_first_step(truck_fmu, spec, ecbf_c):
     """Through the world: the first NaN proposal is refused, with its time (not 54.7 s later by the FMU)."""
     from ecoassist.plant import FmuPlant
-    from ecoassist.scenario import scenario
-    from ecoassist.world import CarFollowingWorld
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.scenario import scenario
 
     with FmuPlant(truck_fmu) as plant:
         world = CarFollowingWorld(plant, spec, safety_filter=ecbf_c)

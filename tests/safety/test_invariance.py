@@ -20,7 +20,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ecoassist.world import WorldState
+from ecoassist.world.car_following import WorldState
 
 H_TOL_M = 1e-3
 DT, SUBSTEPS, N_STEPS = 0.1, 4, 150

@@ -10,15 +10,15 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from ecoassist.controllers import BaselineController, Command
-from ecoassist.episode import EpisodeResult, run_episode
 from ecoassist.errors import ConfigError
+from ecoassist.pipelines.config import load_experiment
+from ecoassist.pipelines.setup import make_filter
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import LeadBrake, scenario, with_emergency_stop
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import CarFollowingWorld, WorldState
-from pipelines.config import load_experiment
-from pipelines.setup import make_filter
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import CarFollowingWorld, WorldState
+from ecoassist.world.controllers import BaselineController, Command
+from ecoassist.world.episode import EpisodeResult, run_episode
+from ecoassist.world.scenario import LeadBrake, scenario, with_emergency_stop
 
 Z0 = 2.0
 WINDOW_S = 400.0
@@ -31,7 +31,7 @@ def test_emergency_stop_profile():
     # cycle from its next standstill (index 5) on
     np.testing.assert_allclose(out, [0, 5, 10, 6, 2, 0, 0, 0, 0, 0, 3, 6])
     assert np.all(np.diff(out) >= -4.0 - 1e-12)
-    from ecoassist.scenario import StopAndGo, with_waves
+    from ecoassist.world.scenario import StopAndGo, with_waves
 
     w = with_waves(np.full(61, 10.0), 1.0, StopAndGo(time_s=10, period_s=20, depth=0.5, waves=2))
     assert w[:10].tolist() == [10.0] * 10 and w[51:].tolist() == [10.0] * 10  # outside the two waves
@@ -99,7 +99,7 @@ def test_the_filter_stops_the_truck_behind_a_lead_braking_at_the_limit(truck_fmu
 def test_triggered_events_fire_once_where_they_say(truck_fmu, paper_params):
     """A headway-triggered emergency stop fires at the first step the truck follows that close; a cut-in
     moves the lead to its gap without changing its speed; stop-and-go waves slow the lead down."""
-    from ecoassist.scenario import CutIn, StopAndGo
+    from ecoassist.world.scenario import CutIn, StopAndGo
 
     spec = VehicleSpec.from_parameters(paper_params)
     cfg = load_experiment("pipelines/configs/paper.yaml")

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 import torch
 
-from ecoassist.adapter import PolicyAdapter
 from ecoassist.agents.mpo import MPOAgent, MPOConfig
-from ecoassist.controllers import BaselineController, PolicyController
-from ecoassist.env import EcoAssistEnv
-from ecoassist.episode import run_episode
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import scenario
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import CarFollowingWorld
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.adapter import PolicyAdapter
+from ecoassist.world.car_following import CarFollowingWorld
+from ecoassist.world.controllers import BaselineController, PolicyController
+from ecoassist.world.env import EcoAssistEnv
+from ecoassist.world.episode import run_episode
+from ecoassist.world.scenario import scenario
 
 SCENARIO = scenario(cycle="nycc", mass_kg=8000.0, grade_rad=0.01, lead_noise_mps=0.5, seed=3)
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from ecoassist.controllers import BaselineController
-from ecoassist.driver import driver_preset
-from ecoassist.episode import run_episode
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import ScenarioConfig, scenario
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import CarFollowingWorld
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import CarFollowingWorld
+from ecoassist.world.controllers import BaselineController
+from ecoassist.world.driver import driver_preset
+from ecoassist.world.episode import run_episode
+from ecoassist.world.scenario import ScenarioConfig, scenario
 
 
 @pytest.fixture(scope="module")

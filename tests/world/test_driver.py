@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from ecoassist.driver import MAX_DEMANDED_DECEL_MPS2, PRESETS, driver_preset, idm_acceleration
 from ecoassist.errors import ConfigError
+from ecoassist.world.driver import MAX_DEMANDED_DECEL_MPS2, PRESETS, driver_preset, idm_acceleration
 
 
 def test_idm_matches_hand_computation():

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from ecoassist.adapter import MARKOV_OBS, PAPER_OBS, command_from_action, gear_mask
-from ecoassist.env import EcoAssistEnv
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import Randomization, scenario
-from ecoassist.vehicle import VehicleSpec
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.adapter import MARKOV_OBS, PAPER_OBS, command_from_action, gear_mask
+from ecoassist.world.env import EcoAssistEnv
+from ecoassist.world.scenario import Randomization, scenario
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ecoassist.metrics import GALLON_L, MILE_M, episode_metrics
+from ecoassist.world.metrics import GALLON_L, MILE_M, episode_metrics
 
 
 def _trace(**over):

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ecoassist.controllers import BaselineController, Command
-from ecoassist.episode import run_episode
-from ecoassist.metrics import episode_metrics
 from ecoassist.plant import FmuPlant
-from ecoassist.scenario import scenario
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import CarFollowingWorld, WorldState
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import CarFollowingWorld, WorldState
+from ecoassist.world.controllers import BaselineController, Command
+from ecoassist.world.episode import run_episode
+from ecoassist.world.metrics import episode_metrics
+from ecoassist.world.scenario import scenario
 
 
 class DownshiftPest:

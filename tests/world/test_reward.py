@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecoassist.reward import (
+from ecoassist.world.reward import (
     PowerReserveModel,
     RewardConfig,
     fit_logistic,

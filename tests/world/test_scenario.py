@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import ConfigError
-from ecoassist.scenario import (
+from ecoassist.world.scenario import (
     Randomization,
     ScenarioConfig,
     lead_trajectory,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecoassist.cycles import NAMED_CYCLES, load_cycle
 from ecoassist.errors import ConfigError
+from ecoassist.world.cycles import NAMED_CYCLES, load_cycle
 
 # duration s, distance km, max speed km/h (models/data/PROVENANCE.md)
 EXPECTED = {

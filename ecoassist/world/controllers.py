@@ -8,8 +8,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import WorldState
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import WorldState
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ class Policy(Protocol):
 
 class PolicyController:
     """A trained policy (e.g. an MPOAgent) as a controller, through the same `PolicyAdapter` as the
-    training env (ecoassist/adapter.py): deterministic actions every `adapter.agent_period` plant
+    training env (ecoassist/world/adapter.py): deterministic actions every `adapter.agent_period` plant
     steps, the decision held in between."""
 
     def __init__(self, policy: Policy, adapter, name: str = "rl") -> None:

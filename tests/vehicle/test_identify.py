@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecoassist.identify import identify
+from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.vehicle_spec import load_vehicle_spec, save_vehicle_spec
-from fmu.builder import BUILD_DIR, ensure_fmu, variant_options
-from models.signal_maps import OEM_DEMO_MAP
+from ecoassist.vehicle.files import load_vehicle_spec, save_vehicle_spec
+from ecoassist.vehicle.identify import identify
+from ecoassist.vehicle.spec import VehicleSpec
 
 
 @pytest.fixture(scope="module")
@@ -73,11 +73,11 @@ def test_bad_vehicle_spec_names_key(tmp_path):
 def test_distracted_driver_on_the_oem_fmu_with_the_robust_ecbf(result, oem_fmu):
     """With the identified nominal model and its residual as the margin, the filter keeps the
     distracted driver clear on the foreign FMU; without any filter the same driver collides."""
-    from ecoassist.controllers import BaselineController
-    from ecoassist.episode import run_episode
     from ecoassist.safety import EcbfFilter
-    from ecoassist.scenario import scenario
-    from ecoassist.world import CarFollowingWorld
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.controllers import BaselineController
+    from ecoassist.world.episode import run_episode
+    from ecoassist.world.scenario import scenario
 
     spec = result.spec
     sc = scenario("distracted", initial_gap_m=150.0)

@@ -35,9 +35,9 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 
-from ecoassist.controllers import BaselineController, Command
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import WorldState
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.car_following import WorldState
+from ecoassist.world.controllers import BaselineController, Command
 
 PAPER_OBS = ("v", "v_rel", "a_des", "a", "z", "n_g", "m_v", "theta", "f")
 MARKOV_OBS = ("shifting", "T_prev")

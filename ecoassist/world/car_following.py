@@ -13,12 +13,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from ecoassist.driver import idm_acceleration
 from ecoassist.errors import ConfigError
 from ecoassist.plant.base import Plant
 from ecoassist.plant.signals import ENGINE_OUTPUTS
-from ecoassist.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
-from ecoassist.scenario import (
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.driver import idm_acceleration
+from ecoassist.world.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
+from ecoassist.world.scenario import (
     CutIn,
     LeadBrake,
     LeadTrajectory,
@@ -27,7 +28,6 @@ from ecoassist.scenario import (
     lead_trajectory,
     shifted_from,
 )
-from ecoassist.vehicle import VehicleSpec
 
 
 @dataclass

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecoassist.vehicle import VehicleSpec
-from models.truck import TruckModel, param_values, resistance_force
+from ecoassist.models.truck import TruckModel, param_values, resistance_force
+from ecoassist.vehicle.spec import VehicleSpec
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_powertrain_matches_casadi(model_and_spec, paper_params):
 def test_launch_gear_max_follows_the_vecto_start_gear_rule(model_and_spec, paper_params):
     """Paper set: 4th is the highest gear whose engine turns above idle at VECTO's 2 m/s start speed
     (5th: 551 rpm); its torque reserve at 10 t and 0.6 m/s^2 is ample. oem_demo: 2nd (3rd: 426 rpm)."""
-    from models.parameters import load_parameters
+    from ecoassist.models.parameters import load_parameters
 
     model, spec = model_and_spec
     assert model.launch_gear_max == spec.launch_gear_max == 4
@@ -63,7 +63,7 @@ def test_no_traction_in_a_slipping_gear_above_the_launch_gear(model_and_spec):
 
 
 def test_the_baseline_launches_in_a_launch_gear(model_and_spec):
-    from ecoassist.controllers import BaselineController
+    from ecoassist.world.controllers import BaselineController
 
     _, spec = model_and_spec
     baseline = BaselineController(spec)

@@ -15,10 +15,10 @@ from typing import Annotated
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from ecoassist.cycles import load_cycle
-from ecoassist.driver import DriverName, DriverParams, driver_preset
 from ecoassist.errors import ConfigError
-from models.config_file import load_model, validate
+from ecoassist.models.config_file import load_model, validate
+from ecoassist.world.cycles import load_cycle
+from ecoassist.world.driver import DriverName, DriverParams, driver_preset
 
 # The ranges a scenario accepts, shared by every config that names scenario values (training
 # randomization, validation, campaigns), so that a value out of range is refused where it is written.

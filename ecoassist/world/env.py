@@ -1,6 +1,6 @@
 """`EcoAssistEnv`: the car-following world as a gymnasium env for the agent.
 
-Observation and action are the `PolicyAdapter`'s (ecoassist/adapter.py), in the plain mode (the
+Observation and action are the `PolicyAdapter`'s (ecoassist/world/adapter.py), in the plain mode (the
 paper's: normalized wheel torque u in [-1, 1] and a gear change down/hold/up, Discrete(3)) or the
 residual mode (a bounded torque correction of the anti-chatter baseline and a choice of its
 dwell), as a Tuple or a Dict. Infeasible gear options are masked; the mask is in `info["action_mask"]`, and a masked
@@ -17,12 +17,12 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
-from ecoassist.adapter import Mode, PolicyAdapter, action_space
 from ecoassist.plant.base import Plant
-from ecoassist.reward import PowerReserveModel, RewardConfig
-from ecoassist.scenario import Randomization, ScenarioConfig
-from ecoassist.vehicle import VehicleSpec
-from ecoassist.world import CarFollowingWorld, SafetyFilter, WorldState
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.adapter import Mode, PolicyAdapter, action_space
+from ecoassist.world.car_following import CarFollowingWorld, SafetyFilter, WorldState
+from ecoassist.world.reward import PowerReserveModel, RewardConfig
+from ecoassist.world.scenario import Randomization, ScenarioConfig
 
 
 class EcoAssistEnv(gym.Env):

@@ -30,9 +30,9 @@ import numpy as np
 from scipy.interpolate import griddata
 
 from ecoassist.errors import PlantError, SignalMapError
+from ecoassist.models.engine import RPM_TO_RADPS
 from ecoassist.plant.base import Plant
-from ecoassist.vehicle import Grid1D, Grid2D, VehicleSpec
-from models.engine import RPM_TO_RADPS
+from ecoassist.vehicle.spec import Grid1D, Grid2D, VehicleSpec
 
 SETTLE_S = 1.5
 # the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque

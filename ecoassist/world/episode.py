@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ecoassist.controllers import Controller
 from ecoassist.io import write_text_atomic
-from ecoassist.metrics import episode_metrics
-from ecoassist.scenario import ScenarioConfig
-from ecoassist.world import CarFollowingWorld
+from ecoassist.world.car_following import CarFollowingWorld
+from ecoassist.world.controllers import Controller
+from ecoassist.world.metrics import episode_metrics
+from ecoassist.world.scenario import ScenarioConfig
 
 COLUMNS = (
     "time_s", "speed", "lead_speed", "gap", "lead_visible", "accel", "a_des", "torque_proposed", "torque_applied",

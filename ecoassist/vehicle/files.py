@@ -30,9 +30,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_all_atomic
-from ecoassist.vehicle import Grid1D, Grid2D, VehicleSpec
-from models.config_file import load_model
-from models.engine import RPM_TO_RADPS
+from ecoassist.models.config_file import load_model
+from ecoassist.models.engine import RPM_TO_RADPS
+from ecoassist.vehicle.spec import Grid1D, Grid2D, VehicleSpec
 
 
 class VehicleSpecFile(BaseModel):

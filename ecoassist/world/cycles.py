@@ -22,8 +22,8 @@ from typing import Annotated
 import numpy as np
 
 from ecoassist.errors import ConfigError
-from models.config_file import checked_on_load, read_text
-from models.parameters import DATA_DIR
+from ecoassist.models.config_file import checked_on_load, read_text
+from ecoassist.models.parameters import DATA_DIR
 
 CYCLES_DIR = DATA_DIR / "cycles"
 NAMED_CYCLES: dict[str, str] = {

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.engine import EngineMaps
-from models.parameters import TruckParameters
-from models.truck import TruckModel
+from ecoassist.models.engine import EngineMaps
+from ecoassist.models.parameters import TruckParameters
+from ecoassist.models.truck import TruckModel
 
 
 @dataclass(frozen=True)
