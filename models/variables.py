@@ -55,7 +55,7 @@ _PARAM_META: dict[str, tuple[str, str, float | None, float | None]] = {
 
 
 def truck_variables(params: TruckParameters) -> list[Variable]:
-    """The built-in truck's variables with FMI names = canonical names (DESIGN.md), SI units."""
+    """The built-in truck's variables with FMI names = canonical names (docs/ARCHITECTURE.md), SI units."""
     n = params.n_gears
     pv = param_values(params)
     out: list[Variable] = []

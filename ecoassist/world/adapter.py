@@ -17,8 +17,8 @@ Two modes (`mode`):
   2 = long (hold longer), short and long being `dwell_factors` times its own; an option that would
   give the same gear as the baseline's own is masked. Bounded dwells, not a free veto or a free
   "shift now": with those, MPO learnt to veto every shift (each one-step veto looks better while
-  the policy is expected to shift later) or to chatter, and lost 0.1-0.3 of validation reward
-  (measured); every deterministic policy over bounded dwells is a state-dependent mix of sensible
+  the policy is expected to shift later) or to chatter, and lost validation reward (README,
+  "Training: what we found"); every deterministic policy over bounded dwells is a state-dependent mix of sensible
   baselines. The observation adds the baseline's proposal (its torque, the gear step of each
   option, its dwell timer), so the policy sees what it corrects. With u = 0 and option 1 the
   adapter *is* the baseline: a residual policy starts where the baseline is.

@@ -29,7 +29,7 @@ def test_baseline_conscientious_no_collision(world, dwell, record_property):
     assert m["collisions"] == 0 and m["steps"] == 9930
     assert 3 < m["mpg"] < 20 and m["a_rms"] > 0
     if dwell == 0:
-        assert m["shifts"] > 500  # the literal per-step greedy chatters (DESIGN.md)
+        assert m["shifts"] > 500  # the literal per-step greedy chatters (README, "Baselines")
     else:
         assert m["shifts"] < 300 and m["a_rms"] < 0.6
 
