@@ -88,7 +88,7 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
     from fmpy import read_model_description
 
     from ecoassist.models.truck import TruckModel
-    from ecoassist.pipelines.setup import make_filter, plant_setup
+    from ecoassist.pipelines.assembly import make_filter, plant_setup
     from ecoassist.pipelines.tune_baseline import continuity_dwell
     from ecoassist.world.car_following import CarFollowingWorld
     from ecoassist.world.controllers import BaselineController

@@ -116,7 +116,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_baseline(args: argparse.Namespace) -> int:
-    from ecoassist.pipelines.setup import plant_setup
+    from ecoassist.pipelines.assembly import plant_setup
     from ecoassist.pipelines.tune_baseline import DWELLS, tune_baseline
 
     cfg = _experiment(args)

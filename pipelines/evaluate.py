@@ -74,7 +74,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(cfg_json: str, run_dir: str, campaign_json: str, tuned_dwell_s: float | None = None) -> None:
-    from ecoassist.pipelines.setup import make_filter, plant_setup
+    from ecoassist.pipelines.assembly import make_filter, plant_setup
 
     cfg = ExperimentConfig.model_validate_json(cfg_json)
     setup = plant_setup(cfg)
@@ -100,7 +100,7 @@ def _baseline_dwell(controller: str) -> float | None:
 
 
 def _controller(ep: EpisodeSpec):
-    from ecoassist.pipelines.setup import load_policy, make_adapter
+    from ecoassist.pipelines.assembly import load_policy, make_adapter
     from ecoassist.world.controllers import BaselineController, PolicyController
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
@@ -244,7 +244,7 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     """Run the campaign's episodes that are not done yet; returns their records. `only`: just these
     episodes (by key), driven again whether done or not, with their traces (a replay). `engine`:
     "local" (a process pool) or "ray" (pipelines/ray_engine.py, on the cluster at `address`)."""
-    from ecoassist.pipelines.setup import plant_setup, with_tuned_baseline
+    from ecoassist.pipelines.assembly import plant_setup, with_tuned_baseline
 
     campaign = campaign or cfg.campaign
     run_dir = Path(run_dir)
@@ -267,7 +267,7 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
                       and e.key not in done and not policy_path(run_dir, e.seed).exists()})
     if missing:
         raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
-    from ecoassist.pipelines.setup import load_policy
+    from ecoassist.pipelines.assembly import load_policy
 
     for seed in sorted({e.seed for e in episodes if e.controller in RL_CONTROLLERS and e.key not in done}):
         # a policy that does not fit, or was trained on another plant: refused now

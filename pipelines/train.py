@@ -30,7 +30,7 @@ import numpy as np
 from ecoassist.errors import CheckpointError, ConfigError
 from ecoassist.io import remove_stale_temps, write_json_atomic, write_text_atomic
 from ecoassist.pipelines.config import ExperimentConfig, dump_config, load_experiment
-from ecoassist.pipelines.setup import (
+from ecoassist.pipelines.assembly import (
     load_policy,
     make_adapter,
     make_env,

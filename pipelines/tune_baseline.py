@@ -22,7 +22,7 @@ import numpy as np
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_json_atomic
 from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
-from ecoassist.pipelines.setup import PlantSetup, make_filter, read_json, sha256_file
+from ecoassist.pipelines.assembly import PlantSetup, make_filter, read_json, sha256_file
 from ecoassist.pipelines.validation import validation_scenarios
 
 DWELLS = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ecoassist.pipelines.config import EcbfSection, load_experiment
-from ecoassist.pipelines.setup import make_env, make_filter
+from ecoassist.pipelines.assembly import make_env, make_filter
 from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.spec import VehicleSpec
 
