@@ -1,7 +1,7 @@
-"""Atomic file writes: a temp file beside the target, then a rename, so that a crash, a full disk or a
-bad input never leaves a half-written artifact in place of a good one. A write that fails for the
-file system's reasons (read-only, full, no permission) raises OutputError naming the artifact;
-artifacts that belong together are written all or none (`write_all_atomic`)."""
+"""Reading and writing artifacts. Writes are atomic: a temp file beside the target, then a rename, so
+that a crash, a full disk or a bad input never leaves a half-written artifact in place of a good one.
+A write that fails for the file system's reasons (read-only, full, no permission) raises OutputError
+naming the artifact; artifacts that belong together are written all or none (`write_all_atomic`)."""
 
 from __future__ import annotations
 
@@ -55,6 +55,15 @@ def write_text_atomic(path: Path, text: str) -> Path:
 
 def write_json_atomic(path: Path, obj: Any) -> Path:
     return write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=False, default=json_default) + "\n")
+
+
+def read_json_or_none(path: Path) -> Any:
+    """An artifact's JSON, or None when it is missing or unreadable (an optional record, or a cache that
+    is recomputed)."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
 
 
 def copy_atomic(src: Path, dst: Path) -> None:

@@ -1,15 +1,10 @@
 """Assembling a run from its config: the plant (built-in truck FMU or a foreign FMU through its
-signal map), the nominal vehicle spec, the ECBF filter and the env. Every command that runs a plant
-goes through here, so all of them accept the same plant options."""
+signal map), the nominal vehicle spec, the ECBF filter, the policy's adapter, the env and the policy.
+Every command that runs a plant goes through here, so all of them accept the same plant options."""
 
 from __future__ import annotations
 
-import hashlib
-import json
-import platform
-import subprocess
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 
 from ecoassist.models.parameters import TruckParameters, load_parameters
@@ -19,8 +14,6 @@ from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.adapter import PolicyAdapter
 from ecoassist.world.env import EcoAssistEnv
 from ecoassist.world.scenario import ScenarioConfig, scenario
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 @dataclass
@@ -174,103 +167,3 @@ def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_f
         baseline_dwell_s=residual_dwell(cfg, spec),
         dwell_factors=p.dwell_factors,
     )
-
-
-def sha256_file(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-def git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True, timeout=5)
-        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "") if out.returncode == 0 else "unknown"
-    except (OSError, subprocess.TimeoutExpired):
-        return "unknown"
-
-
-def versions() -> dict[str, str]:
-    import casadi
-    import fmpy
-    import gymnasium
-    import numpy
-
-    import ecoassist
-
-    out = {"python": platform.python_version(), "ecoassist": ecoassist.__version__, "casadi": casadi.__version__,
-           "fmpy": fmpy.__version__, "numpy": numpy.__version__, "gymnasium": gymnasium.__version__}
-    try:
-        import torch
-
-        out["torch"] = torch.__version__
-    except ImportError:  # pragma: no cover
-        pass
-    return out
-
-
-def manifest(cfg: ExperimentConfig, setup: PlantSetup, extra: dict | None = None) -> dict:
-    from fmpy import read_model_description
-
-    md = read_model_description(str(setup.fmu_path))
-    out = {
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "git_commit": git_commit(),
-        "versions": versions(),
-        "config_name": cfg.name,
-        "config_sha256": cfg.digest(),
-        "parameter_set": setup.params.name if setup.params else None,
-        "fmu": {
-            "path": str(setup.fmu_path),
-            "guid": md.guid,
-            "sha256": sha256_file(setup.fmu_path),
-            "model_name": md.modelName,
-            "generation_tool": md.generationTool,
-            "signal_map": str(setup.map_path) if setup.map_path else None,
-        },
-    }
-    out.update(extra or {})
-    return out
-
-
-def read_json(path: Path) -> dict | None:
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-
-
-def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, reset_strategy: str) -> None:
-    """plant/foreign.json (+ identification.png) for the report's foreign-FMU section."""
-
-    from fmpy import read_model_description
-
-    from ecoassist.io import copy_atomic, write_json_atomic
-    from ecoassist.plant.signal_map import SignalMap
-
-    if setup.params is not None:
-        return  # the built-in truck
-    md = read_model_description(str(setup.fmu_path))
-    smap = SignalMap.load(setup.map_path) if setup.map_path else SignalMap.identity(md)
-    variables = smap.resolve(md, setup.fmu_path)
-    rows = []
-    for name, var in variables.items():
-        m = smap.entries[name]
-        rows.append({"signal": name, "variable": var.name, "unit": m.unit or "", "declared_unit": var.unit or "",
-                     "factor": m.factor, "offset": m.offset, "causality": var.causality, "type": var.type})
-    spec_path = Path(cfg.plant.vehicle) if cfg.plant.vehicle else None
-    fit = read_json(spec_path.with_suffix(".fit.json")) if spec_path else None
-    if spec_path and spec_path.with_suffix(".fit.png").exists():
-        copy_atomic(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
-    margin = ecbf_margin(cfg.ecbf, setup.spec)
-    write_json_atomic(run_dir / "plant" / "foreign.json", {
-        "identity": {"path": str(setup.fmu_path), "model_name": md.modelName, "fmi_version": md.fmiVersion,
-                     "guid": md.guid, "sha256": sha256_file(setup.fmu_path), "generation_tool": md.generationTool,
-                     "gears": len(setup.spec.gear_ratios)},
-        "signal_map": rows,
-        "reset_strategy": reset_strategy,
-        "vehicle_spec": str(spec_path) if spec_path else None,
-        "identification": fit,
-        "margin_mps2": margin,
-        "margin_source": "config ecbf.margin_mps2" if cfg.ecbf.margin_mps2 is not None else
-        "the vehicle spec's acceleration residual (identification: 99.5 % quantile of |a_FMU - a_nominal|)",
-    })

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from ecoassist.io import write_json_atomic
-from ecoassist.pipelines.config import ExperimentConfig
 from ecoassist.pipelines.assembly import PlantSetup, ecbf_margin, filter_options, make_filter, vehicle_of
+from ecoassist.pipelines.config import ExperimentConfig
 
 TOLERANCE = 1e-9  # relative to max(|T|, 1 N·m): the same arithmetic in C and CasADi, up to rounding
 

@@ -12,9 +12,10 @@ from pathlib import Path
 
 from ecoassist.errors import FmuError
 from ecoassist.io import copy_atomic, write_json_atomic
+from ecoassist.pipelines.assembly import plant_setup
 from ecoassist.pipelines.config import ExperimentConfig
 from ecoassist.pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
-from ecoassist.pipelines.assembly import manifest, plant_setup, sha256_file, write_foreign_plant_record
+from ecoassist.pipelines.provenance import manifest, sha256_file, write_foreign_plant_record
 from ecoassist.pipelines.tune_baseline import TUNING_FILE, tune_baseline
 
 SHIPPED = Path(__file__).resolve().parent / "policies"
@@ -33,8 +34,8 @@ def check_shipped_plant(cfg: ExperimentConfig, spec) -> None:
     """The shipped policies were trained on the plant of their resolved config (beside them): refuse them
     for another plant (their own files may predate the fingerprints), unless the campaign allows it."""
     from ecoassist.errors import CheckpointError
-    from ecoassist.pipelines.config import load_experiment
     from ecoassist.pipelines.assembly import plant_fingerprint, vehicle_of
+    from ecoassist.pipelines.config import load_experiment
 
     trained = shipped_dir(cfg) / "config.yaml"
     if cfg.campaign.allow_other_plant or not trained.exists():

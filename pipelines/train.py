@@ -29,19 +29,18 @@ import numpy as np
 
 from ecoassist.errors import CheckpointError, ConfigError
 from ecoassist.io import remove_stale_temps, write_json_atomic, write_text_atomic
-from ecoassist.pipelines.config import ExperimentConfig, dump_config, load_experiment
 from ecoassist.pipelines.assembly import (
     load_policy,
     make_adapter,
     make_env,
     make_filter,
-    manifest,
     plant_fingerprint,
     plant_setup,
     residual_dwell,
-    sha256_file,
     with_tuned_baseline,
 )
+from ecoassist.pipelines.config import ExperimentConfig, dump_config, load_experiment
+from ecoassist.pipelines.provenance import manifest, sha256_file
 from ecoassist.world.metrics import GALLON_L, MILE_M
 
 EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "return", "reward_mean", "collision",

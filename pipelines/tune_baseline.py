@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from ecoassist.errors import ConfigError
-from ecoassist.io import write_json_atomic
+from ecoassist.io import read_json_or_none, write_json_atomic
+from ecoassist.pipelines.assembly import PlantSetup, make_filter
 from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
-from ecoassist.pipelines.assembly import PlantSetup, make_filter, read_json, sha256_file
+from ecoassist.pipelines.provenance import sha256_file
 from ecoassist.pipelines.validation import validation_scenarios
 
 DWELLS = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
@@ -104,7 +105,7 @@ def tune_baseline(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, dwell
     """The stored sweep of the run if its key matches, else a new sweep written (atomically) in its place."""
     path = Path(run_dir) / TUNING_FILE
     key = tuning_key(cfg, setup, dwells)
-    old = read_json(path)
+    old = read_json_or_none(path)
     if not force and isinstance(old, dict) and old.get("key") == key and "chosen_dwell_s" in old:
         print(f"baseline dwell: {old['chosen_dwell_s']:g} s (reusing {path})")
         return old

@@ -11,7 +11,7 @@ import pytest
 
 import ecoassist.io
 from ecoassist.errors import EcoAssistError, OutputError
-from ecoassist.io import check_writable, write_all_atomic, write_atomic
+from ecoassist.io import check_writable, read_json_or_none, write_all_atomic, write_atomic, write_json_atomic
 
 
 def test_a_failing_writer_leaves_the_previous_file_and_no_temp(tmp_path):
@@ -71,3 +71,10 @@ def test_check_writable_looks_at_the_nearest_existing_directory(tmp_path):
     for path, directory in ((tmp_path / "f" / "sub", False), (tmp_path / "f", True)):
         with pytest.raises(OutputError, match="is not a directory"):
             check_writable(path, directory)
+
+
+def test_an_optional_json_artifact_reads_as_none_when_missing_or_broken(tmp_path):
+    assert read_json_or_none(tmp_path / "absent.json") is None
+    (tmp_path / "broken.json").write_text("{not json")
+    assert read_json_or_none(tmp_path / "broken.json") is None
+    assert read_json_or_none(write_json_atomic(tmp_path / "good.json", {"a": [1, 2]})) == {"a": [1, 2]}

@@ -11,8 +11,8 @@ import time
 import torch
 
 from ecoassist.agents.mpo import MPOAgent, MPOConfig
-from ecoassist.pipelines.config import load_experiment
 from ecoassist.pipelines.assembly import make_env, make_filter, plant_setup
+from ecoassist.pipelines.config import load_experiment
 from tests.benchmarks.conftest import table
 
 # The agent section of pipelines/configs/paper.yaml before issue 11 (commit 0854057)

@@ -8,9 +8,9 @@ import torch
 
 from ecoassist.errors import CheckpointError
 from ecoassist.models.parameters import load_parameters
+from ecoassist.pipelines.assembly import load_policy, plant_fingerprint
 from ecoassist.pipelines.cli import main
 from ecoassist.pipelines.config import load_experiment
-from ecoassist.pipelines.assembly import load_policy, plant_fingerprint
 from ecoassist.vehicle.spec import VehicleSpec
 from tests.bad_input.harness import expect_clean_refusal
 from tests.pipelines.tiny_training import tiny_config

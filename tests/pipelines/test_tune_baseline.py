@@ -11,10 +11,10 @@ import pytest
 
 from ecoassist.errors import ConfigError
 from ecoassist.pipelines import tune_baseline as tb
+from ecoassist.pipelines.assembly import plant_setup
 from ecoassist.pipelines.cli import main
 from ecoassist.pipelines.config import load_campaign, load_experiment
 from ecoassist.pipelines.evaluate import evaluate, load_records
-from ecoassist.pipelines.assembly import plant_setup
 from ecoassist.reporting.data import read_csv_columns
 
 DWELLS = (0.5, 2.0, 6.0)

@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ecoassist.pipelines.config import EcbfSection, load_experiment
 from ecoassist.pipelines.assembly import make_env, make_filter
+from ecoassist.pipelines.config import EcbfSection, load_experiment
 from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.spec import VehicleSpec
 

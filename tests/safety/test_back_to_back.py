@@ -183,9 +183,9 @@ def test_the_harness_catches_a_mismatch(paper_params, tmp_path):
 
 def test_codegen_cli_emits_the_filter_the_loop_runs(tmp_path, capsys):
     """`codegen-ecbf` (default: the paper config) writes the design `ecoassist run` runs, rows described."""
+    from ecoassist.pipelines.assembly import make_filter, vehicle_of
     from ecoassist.pipelines.cli import DEFAULT_CONFIG, main
     from ecoassist.pipelines.config import load_experiment
-    from ecoassist.pipelines.assembly import make_filter, vehicle_of
 
     assert main(["codegen-ecbf", "-o", str(tmp_path / "out")]) == 0
     out = capsys.readouterr().out

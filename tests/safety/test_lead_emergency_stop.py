@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import ConfigError
-from ecoassist.pipelines.config import load_experiment
 from ecoassist.pipelines.assembly import make_filter
+from ecoassist.pipelines.config import load_experiment
 from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.car_following import CarFollowingWorld, WorldState
