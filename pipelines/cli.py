@@ -133,9 +133,9 @@ def _cmd_tune_baseline(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from ecoassist.reporting import report_cli
+    from ecoassist.pipelines.report import report_run
 
-    return report_cli(args.run, args.out)
+    return report_run(Path(args.run), Path(args.out) if args.out else None)
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:

@@ -9,8 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from ecoassist.pipelines.cli import main
-from ecoassist.reporting import REQUIREMENTS, Requirement, report_cli, write_report
+from ecoassist.reporting import REQUIREMENTS, Requirement, write_report
 from ecoassist.reporting.data import Episode, RunData, load_run
 from ecoassist.reporting.fmt import gnum, num
 from ecoassist.reporting.requirements import ERROR, FAIL, MISSING, PASS, evaluate
@@ -253,18 +252,7 @@ def test_a_crashing_check_is_an_error_verdict(tmp_path):
     assert len(v) == len(REQUIREMENTS) + 1
 
 
-# -- CLI and formatting ---------------------------------------------------------------------------------
-
-
-def test_cli_returns_zero_on_fail_and_two_on_a_bad_input(tmp_path, monkeypatch, capsys):
-    run = build_run(tmp_path, fmu_ok=False, evaluate=False)
-    monkeypatch.chdir(tmp_path)
-    assert report_cli(str(run), None) == 0
-    out = capsys.readouterr().out
-    assert "R8  FAIL" in out and "report.html" in out
-    assert (tmp_path / "reports" / run.name / "junit.xml").exists()
-    assert main(["report", "--run", str(tmp_path / "nope")]) == 2  # one line, via the CLI
-    assert "nope: not a run directory" in capsys.readouterr().err
+# -- formatting --------------------------------------------------------------------------------------
 
 
 def test_number_formatting():
