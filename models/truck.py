@@ -100,6 +100,11 @@ def resistance_force(v, mass, grade, frontal_area, drag_coefficient, air_density
     return aero + mass * gravity * rolling_resistance * ca.cos(grade) + mass * gravity * ca.sin(grade)
 
 
+def brake_limit_nm(mass, brake_max_deceleration, wheel_radius):
+    """Most negative wheel torque the service brakes can apply, m a_brake,max r_w (a positive number)."""
+    return mass * brake_max_deceleration * wheel_radius
+
+
 def vehicle_acceleration(v, wheel_torque, mass, grade, p: dict):
     """m dv/dt = T_w / r_w − F_r (paper eq. 8): control-affine in the wheel torque."""
     f_r = resistance_force(
@@ -210,7 +215,7 @@ class TruckModel:
         t_command = drive * ca.fmin(ca.fmax(t_cmd, t_low), t_max)
         t_engine = t_command if lagged_torque is None else drive * ca.fmin(ca.fmax(lagged_torque, t_low), t_max)
         t_from_engine = ca.if_else(t_engine >= 0, t_engine * ratio * eta, t_engine * ratio / eta)
-        brake_limit = p["vehicle_mass"] * p["brake_max_deceleration"] * p["wheel_radius"]
+        brake_limit = brake_limit_nm(p["vehicle_mass"], p["brake_max_deceleration"], p["wheel_radius"])
         t_brake = ca.fmax(ca.fmin(torque_request - t_from_engine, 0.0), -brake_limit)
         fuel_cut = ca.logic_and(locked, t_engine <= t_drag)
         fuel = ca.if_else(fuel_cut, 0.0, self.fuel_map(omega, t_engine))

@@ -33,7 +33,7 @@ import torch
 from torch.nn import functional as F
 
 from ecoassist.agents.mpo.agent import episode_seed
-from ecoassist.world.adapter import gear_mask, torque_scale
+from ecoassist.world.adapter import gear_mask
 from ecoassist.world.controllers import BaselineController
 from ecoassist.world.env import EcoAssistEnv
 
@@ -79,7 +79,7 @@ def baseline_demonstrations(env, baseline: BaselineController | None, n_steps: i
             cmd = baseline.act(s)
             wanted = s.gear if s.shift_in_progress else baseline.best_gear(
                 s.speed, s.gear, spec.wheel_torque_for(s.a_des, s.speed, s.mass, s.grade))
-            u = math.atanh(float(np.clip(cmd.torque_nm / torque_scale(s, spec), -0.995, 0.995)))
+            u = math.atanh(float(np.clip(cmd.torque_nm / spec.brake_limit_nm(s.mass), -0.995, 0.995)))
             option = _option(int(np.sign(cmd.gear - s.gear)), gear_mask(s, spec))
             label = _option(int(np.sign(wanted - s.gear)), mask)
         next_obs, r, term, trunc, info = env.step((np.array([math.tanh(u)], dtype=np.float32), option))

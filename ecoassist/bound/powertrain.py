@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ecoassist.models.truck import TruckModel, resistance_force
+from ecoassist.models.truck import TruckModel, brake_limit_nm, resistance_force
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class ArrayPowertrain:
         return cls(
             ratios=model.total_ratios(), launch_gear_max=model.launch_gear_max, eta=p.transmission.efficiency,
             wheel_radius_m=v.wheel_radius_m, mass_kg=mass_kg, grade_rad=grade_rad,
-            brake_limit_nm=mass_kg * p.brakes.max_deceleration_mps2 * v.wheel_radius_m,
+            brake_limit_nm=brake_limit_nm(mass_kg, p.brakes.max_deceleration_mps2, v.wheel_radius_m),
             idle_radps=m.idle_speed_radps, governor_radps=m.governor_speed_radps, grid_speed=m.grid_speed_radps,
             full_load=m.full_load_nm, motoring=m.motoring_nm, grid_torque=m.grid_torque_nm, fuel_gps=m.fuel_gps,
             vehicle=dict(frontal_area=v.frontal_area_m2, drag_coefficient=v.drag_coefficient,

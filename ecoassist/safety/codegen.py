@@ -23,6 +23,7 @@ import numpy as np
 
 from ecoassist import __version__
 from ecoassist.io import write_all_atomic, write_text_atomic
+from ecoassist.models.truck import brake_limit_nm
 from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.qp import IN_NAMES, N_IN, N_OUT, OUT_NAMES, FilterDesign
 
@@ -230,7 +231,7 @@ def reference_states(spec_or_params, n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
     v_h = rng.uniform(0.0, 25.0, n)
     mass = rng.uniform(m_lo, m_hi, n)
-    t_min = -mass * decel * r_w
+    t_min = -brake_limit_nm(mass, decel, r_w)
     t_max = rng.uniform(2e3, 6e4, n)
     return np.column_stack([
         rng.uniform(0.0, 120.0, n), v_h, np.clip(v_h + rng.uniform(-15.0, 8.0, n), 0.0, None),

@@ -15,7 +15,7 @@ import numpy as np
 
 from ecoassist.models.engine import EngineMaps
 from ecoassist.models.parameters import TruckParameters
-from ecoassist.models.truck import TruckModel
+from ecoassist.models.truck import TruckModel, brake_limit_nm
 
 
 @dataclass(frozen=True)
@@ -153,8 +153,8 @@ class VehicleSpec:
         return self.wheel_radius_m * (mass * accel + self.resistance(v, mass, grade))
 
     def brake_limit_nm(self, mass: float) -> float:
-        """Most negative wheel torque the service brakes can apply (a positive number)."""
-        return mass * self.brake_max_deceleration_mps2 * self.wheel_radius_m
+        """Most negative wheel torque the service brakes can apply at this mass (a positive number)."""
+        return brake_limit_nm(mass, self.brake_max_deceleration_mps2, self.wheel_radius_m)
 
     # -- powertrain ------------------------------------------------------------------------------
 

@@ -62,11 +62,6 @@ def _bounded(x: float) -> float:
     return OBS_BOUND if x > OBS_BOUND else -OBS_BOUND if x < -OBS_BOUND else x
 
 
-def torque_scale(s: WorldState, spec: VehicleSpec) -> float:
-    """Wheel torque of u = 1: the brake limit's magnitude at this mass."""
-    return s.mass * spec.brake_max_deceleration_mps2 * spec.wheel_radius_m
-
-
 def observation(s: WorldState, spec: VehicleSpec, radar_range: float) -> np.ndarray:
     """The Markov observation of the plain mode (module docstring)."""
     visible = s.lead_visible
@@ -81,7 +76,7 @@ def observation(s: WorldState, spec: VehicleSpec, radar_range: float) -> np.ndar
         s.grade / GRADE_SCALE,
         1.0 if visible else 0.0,
         1.0 if s.shift_in_progress else 0.0,
-        _bounded(s.last_applied_torque / torque_scale(s, spec)),
+        _bounded(s.last_applied_torque / spec.brake_limit_nm(s.mass)),
     )
     return np.array(values, dtype=np.float32)
 
@@ -103,7 +98,7 @@ def command_from_action(
     masked = not mask[gear_index]
     delta = 0 if masked else GEAR_DELTAS[gear_index]
     u = min(max(float(u), -1.0), 1.0)
-    return Command(u * torque_scale(s, spec), s.gear + delta), masked
+    return Command(u * spec.brake_limit_nm(s.mass), s.gear + delta), masked
 
 
 def split_action(action: Any) -> tuple[float, int]:
@@ -170,7 +165,7 @@ class PolicyAdapter:
             return obs
         short, own, long = self._proposal(s)
         timer = min(self.baseline.since_shift, self.dwell_steps[2]) / max(self.dwell_steps[2], 1)
-        extra = (_bounded(own.torque_nm / torque_scale(s, self.spec)), float(short.gear - s.gear),
+        extra = (_bounded(own.torque_nm / self.spec.brake_limit_nm(s.mass)), float(short.gear - s.gear),
                  float(own.gear - s.gear), float(long.gear - s.gear), timer)
         return np.concatenate([obs, np.array(extra, np.float32)])
 
@@ -201,6 +196,7 @@ class PolicyAdapter:
             assert self._cmd is not None, "decide() before command()"
             return self._cmd
         base = self._proposal(s)[self._option]
-        torque = base.torque_nm + self._u * self.residual_scale * torque_scale(s, self.spec)
-        lo, hi = -self.spec.brake_limit_nm(s.mass), self.spec.max_traction_nm(s.speed, base.gear)
+        brake = self.spec.brake_limit_nm(s.mass)  # also the torque of u = 1
+        torque = base.torque_nm + self._u * self.residual_scale * brake
+        lo, hi = -brake, self.spec.max_traction_nm(s.speed, base.gear)
         return Command(min(max(torque, lo), hi), base.gear)
