@@ -25,17 +25,19 @@ from ecoassist.pipelines.assembly import PlantSetup, make_filter
 from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
 from ecoassist.pipelines.provenance import sha256_file
 from ecoassist.pipelines.validation import validation_scenarios
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.controllers import anti_chatter_dwell_s
 
 DWELLS = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0)
 TUNING_FILE = "baseline_tuning.json"
 METRICS = ("reward_mean", "mpg", "a_rms", "collisions")
 
 
-def continuity_dwell(campaign: CampaignSection, spec) -> float:
-    """The dwell of `baseline_dwell` / `baseline_ecbf`: campaign.baseline_dwell_s, default max(2 s, 2 x shift
-    time), kept for continuity with earlier results."""
+def continuity_dwell(campaign: CampaignSection, spec: VehicleSpec) -> float:
+    """The dwell of `baseline_dwell` / `baseline_ecbf`: campaign.baseline_dwell_s, default the anti-chatter
+    rule's, kept for continuity with earlier results."""
     d = campaign.baseline_dwell_s
-    return max(2.0, 2.0 * spec.shift_time_s) if d is None else float(d)
+    return anti_chatter_dwell_s(spec) if d is None else float(d)
 
 
 def _episode(plant, setup: PlantSetup, cfg: ExperimentConfig, safety_filter, dwell: float, sc) -> dict:

@@ -26,6 +26,12 @@ class Controller(Protocol):
     def act(self, state: WorldState) -> Command: ...
 
 
+def anti_chatter_dwell_s(spec: VehicleSpec) -> float:
+    """The anti-chatter rule's minimum dwell after a shift, max(2 s, 2 x shift time): a gear is held at
+    least twice as long as its shift interrupted traction."""
+    return max(2.0, 2.0 * spec.shift_time_s)
+
+
 class BaselineController:
     """Inverse-model torque that delivers the driver's a_des, and each step the feasible gear with
     the lowest fuel rate from the engine map (the scheme of Yoon et al. 2020), with full knowledge
