@@ -22,6 +22,10 @@ PARAMS_DIR = MODELS_DIR / "params"
 
 Positive = Annotated[float, Field(gt=0)]
 
+# The vehicle mass wherever none is given: a parameter set's, a scenario's, the paper's evaluation
+# episode's (within the paper's 5-10 t).
+DEFAULT_MASS_KG = 7500.0
+
 
 class ParameterError(ValueError):
     """A parameter file that cannot be used; the message names the file and the key."""
@@ -32,7 +36,7 @@ class _Strict(BaseModel):
 
 
 class VehicleParams(_Strict):
-    mass_kg: float = Field(7500.0, gt=0, description="default vehicle mass")
+    mass_kg: float = Field(DEFAULT_MASS_KG, gt=0, description="default vehicle mass")
     mass_min_kg: Positive = 5000.0
     mass_max_kg: Positive = 10000.0
     frontal_area_m2: Positive

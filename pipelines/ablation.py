@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from ecoassist.io import write_text_atomic
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.pipelines.config import CampaignDriver, ExperimentConfig
 
 # label -> {section: {key: value}} (nested sections by dotted name)
@@ -61,7 +62,7 @@ def ablation(cfg: ExperimentConfig, out: Path, seeds: list[int], steps: int | No
 
         raise ConfigError(f"unknown ablation variant(s) {unknown}; known: {list(VARIANTS)}")
     campaign = cfg.campaign.model_copy(update={
-        "cycles": ["artemis_urban"], "masses_kg": [7500.0], "grades_rad": [0.0],
+        "cycles": ["artemis_urban"], "masses_kg": [DEFAULT_MASS_KG], "grades_rad": [0.0],
         "drivers": [CampaignDriver(name="conscientious", initial_gap_m=20.0)], "controllers": ["rl_ecbf"],
         "seeds": seeds, "workers": workers})
     runs = []

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ecoassist.bound.dp import DpSettings
 from ecoassist.io import write_text_atomic
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 
 # A coarse grid for `make run`: a quarter of the nodes and options (about 8x faster); its MPG
 # bound is lower than the default grid's (a coarser DP finds less), so it is stated as coarse.
@@ -21,7 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
     p.add_argument("--cycle", default="artemis_urban", help="drive cycle (name or CSV; default artemis_urban)")
     p.add_argument("--driver", default="conscientious", help="driver preset (default conscientious)")
-    p.add_argument("--mass", type=float, default=7500.0, help="vehicle mass [kg] (default 7500)")
+    p.add_argument("--mass", type=float, default=DEFAULT_MASS_KG,
+                   help=f"vehicle mass [kg] (default {DEFAULT_MASS_KG:g})")
     p.add_argument("--run", help="an evaluated run whose controllers are placed on the front (and where the "
                    "result goes: <run>/bound/)")
     p.add_argument("--lambdas", type=float, nargs="+", help="tracking weights of the sweep [g per (m/s²)² s]")
@@ -33,7 +35,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str = "conscientious",
-                  mass_kg: float = 7500.0) -> Path:
+                  mass_kg: float = DEFAULT_MASS_KG) -> Path:
     """`make run`'s stage: the coarse bound of the paper's episode into <run>/bound/ (from the cache when
     it is current), unless the run already has a bound of that episode (e.g. the full grid's)."""
     from ecoassist.pipelines.bound import place_controllers, run_bound

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ecoassist.errors import ConfigError, EcoAssistError
-from ecoassist.models.parameters import ParameterError
+from ecoassist.models.parameters import DEFAULT_MASS_KG, ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")
     p.add_argument("--map", help="signal map YAML")
     p.add_argument("-o", "--output", required=True, help="vehicle spec YAML to write")
-    p.add_argument("--mass", type=float, default=7500.0, help="vehicle mass during the experiments [kg]")
+    p.add_argument("--mass", type=float, default=DEFAULT_MASS_KG, help="vehicle mass during the experiments [kg]")
     p.add_argument("--mass-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="mass range of the spec [kg]")
     p.set_defaults(handler=_cmd_identify)
 

@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 from ecoassist.errors import ConfigError
 from ecoassist.models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
-from ecoassist.models.parameters import load_parameters
+from ecoassist.models.parameters import DEFAULT_MASS_KG, load_parameters
 from ecoassist.world.cycles import CycleName
 from ecoassist.world.driver import DriverName
 from ecoassist.world.reward import RewardConfig
@@ -188,7 +188,7 @@ class RandomizedCampaign(_Strict):
 
 class CampaignSection(_Strict):
     cycles: list[CycleName] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
-    masses_kg: list[MassKg] = Field(default_factory=lambda: [7500.0], min_length=1)
+    masses_kg: list[MassKg] = Field(default_factory=lambda: [DEFAULT_MASS_KG], min_length=1)
     grades_rad: list[GradeRad] = Field(default_factory=lambda: [0.0], min_length=1)
     drivers: list[CampaignDriver] = Field(
         default_factory=lambda: [

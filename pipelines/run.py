@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ecoassist.errors import FmuError
 from ecoassist.io import copy_atomic, write_json_atomic
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.pipelines.assembly import plant_setup
 from ecoassist.pipelines.config import ExperimentConfig
 from ecoassist.pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
@@ -138,8 +139,9 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         "run": run_dir.name, "ecbf": ecbf, "checkpoints": checkpoints,
         "baseline_tuning": {"path": str(run_dir / TUNING_FILE), "chosen_dwell_s": tuning["chosen_dwell_s"],
                             "sha256": sha256_file(run_dir / TUNING_FILE)}}))
-    if setup.params is not None and "artemis_urban" in campaign.cycles and 7500.0 in campaign.masses_kg:
-        _stage("optimal-control bound (ARTEMIS Urban, conscientious, 7.5 t; coarse grid, cached)")
+    if setup.params is not None and "artemis_urban" in campaign.cycles and DEFAULT_MASS_KG in campaign.masses_kg:
+        _stage(f"optimal-control bound (ARTEMIS Urban, conscientious, {DEFAULT_MASS_KG / 1000:g} t; coarse grid, "
+               "cached)")
         from ecoassist.pipelines.bound_cli import bound_for_run
 
         bound_for_run(cfg, run_dir)  # the built-in truck's symbolic model only

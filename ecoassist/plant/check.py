@@ -32,6 +32,7 @@ from fmpy.validation import validate_fmu
 from ecoassist import errors
 from ecoassist.errors import EcoAssistError
 from ecoassist.io import write_json_atomic
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.plant.archive import open_fmu
 from ecoassist.plant.fmu_plant import FmuPlant
 from ecoassist.plant.signal_map import SignalMap
@@ -93,7 +94,7 @@ class FmuCheckReport:
         return "\n".join(lines)
 
 
-def manoeuvre_inputs(step_size: float, n_gears: int, mass_kg: float = 7500.0) -> list[tuple[float, int]]:
+def manoeuvre_inputs(step_size: float, n_gears: int, mass_kg: float = DEFAULT_MASS_KG) -> list[tuple[float, int]]:
     """Wheel torque and gear requests at `step_size` over the standard 60 s manoeuvre."""
     out = []
     for k in range(int(round(MANOEUVRE_S / step_size))):
@@ -229,7 +230,7 @@ def _dynamic_checks(fmu_path: Path, smap: SignalMap | None, work: Path,
     trace.check(CHECKS[0])
     plant = FmuPlant(fmu_path, smap, step_size=0.1, workdir=work, call_trace=trace)
     try:
-        mass = 7500.0 if plant.info.has_mass_parameter else None
+        mass = DEFAULT_MASS_KG if plant.info.has_mass_parameter else None
         inputs = manoeuvre_inputs(0.1, plant.info.n_gears)
 
         trace.check("reset equivalence")

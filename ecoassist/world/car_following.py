@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from ecoassist.errors import ConfigError
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.plant.base import Plant
 from ecoassist.plant.signals import ENGINE_OUTPUTS
 from ecoassist.vehicle.spec import VehicleSpec
@@ -57,7 +58,7 @@ class WorldState:
     gear: int = 1
     shift_in_progress: bool = False
     gear_refused: bool = False  # the plant refused the gear request this step (over-speed, lugging); False if unmapped
-    mass: float = 7500.0
+    mass: float = DEFAULT_MASS_KG
     grade: float = 0.0
     distance: float = 0.0
     lead_visible: bool = True

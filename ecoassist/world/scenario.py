@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.models.config_file import load_model, validate
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.world.cycles import load_cycle
 from ecoassist.world.driver import DriverName, DriverParams, driver_preset
 
@@ -68,7 +69,7 @@ class ScenarioConfig(_Strict):
     step_s: float = Field(0.1, gt=0, le=1.0, description="plant step")
     initial_gap_m: GapM = Field(20.0, description="gap to the lead at t = 0")
     radar_range_m: float = Field(350.0, gt=0, le=1000)
-    mass_kg: MassKg = 7500.0
+    mass_kg: MassKg = DEFAULT_MASS_KG
     grade_rad: GradeRad = Field(0.0, description="constant road grade")
     grade_profile: list[tuple[float, float]] | None = Field(
         None, description="(distance m, grade rad) points, linearly interpolated; overrides grade_rad"

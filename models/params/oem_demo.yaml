@@ -5,7 +5,6 @@
 name: oem_demo
 description: "OEM stand-in: 6-speed VECTO MT, final drive 4.18, r_w 0.43 m, f 0.0075, C_d 0.63, torque lag 0.3 s"
 vehicle:
-  mass_kg: 7500            # default within the paper's 5-10 t
   mass_min_kg: 5000
   mass_max_kg: 10000
   frontal_area_m2: 7.71

@@ -4,7 +4,6 @@
 name: paper
 description: "Paper Table 1: A 7.71 m2, C_d 0.08 (as printed), r_w 0.498 m, f 0.015, mass 5-10 t, radar 350 m"
 vehicle:
-  mass_kg: 7500            # default within the paper's 5-10 t
   mass_min_kg: 5000
   mass_max_kg: 10000
   frontal_area_m2: 7.71

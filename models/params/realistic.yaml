@@ -3,7 +3,6 @@
 name: realistic
 description: "Paper Table 1 with a realistic C_d of 0.63 (CdA 4.86 m2, near VECTO class-2 rigid truck 4.83 m2)"
 vehicle:
-  mass_kg: 7500            # default within the paper's 5-10 t
   mass_min_kg: 5000
   mass_max_kg: 10000
   frontal_area_m2: 7.71
