@@ -124,9 +124,15 @@ def test_unknown_name_or_impossible_value(tmp_path, capsys, config, names):
     _train(tmp_path, config, capsys, names)
 
 
-def test_parameter_file_named_by_the_config(tmp_path, capsys):
+def _paper_with_a_negative_mass(tmp_path: Path) -> Path:
+    """The paper parameter set, its mass (the default, so not in the file) given as -7500 kg."""
     params = tmp_path / "heavy.yaml"
-    params.write_text((PARAMS_DIR / "paper.yaml").read_text().replace("mass_kg: 7500 ", "mass_kg: -7500 "))
+    params.write_text((PARAMS_DIR / "paper.yaml").read_text().replace("\nvehicle:\n", "\nvehicle:\n  mass_kg: -7500\n"))
+    return params
+
+
+def test_parameter_file_named_by_the_config(tmp_path, capsys):
+    params = _paper_with_a_negative_mass(tmp_path)
     _train(tmp_path, f"plant:\n  params: {params}\n", capsys, ["plant.params", "heavy.yaml", "vehicle.mass_kg",
                                                                 "-7500"])
 
@@ -138,8 +144,7 @@ def test_unknown_parameter_set_on_the_command_line(tmp_path, capsys):
 
 @pytest.mark.parametrize("command", [["build-fmu"], ["codegen-ecbf", "-o", "OUT"]])
 def test_negative_mass_in_a_parameter_file(tmp_path, capsys, command):
-    params = tmp_path / "heavy.yaml"
-    params.write_text((PARAMS_DIR / "paper.yaml").read_text().replace("mass_kg: 7500 ", "mass_kg: -7500 "))
+    params = _paper_with_a_negative_mass(tmp_path)
     argv = [str(tmp_path / "out") if a == "OUT" else a for a in command] + ["--params", str(params)]
     expect_clean_refusal(argv, capsys, names=["heavy.yaml", "vehicle.mass_kg", "-7500"], watch=[tmp_path])
 
