@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ecoassist.errors import ConfigError, EcoAssistError
-from ecoassist.models.parameters import ParameterError
+from ecoassist.models.parameters import DEFAULT_MASS_KG, ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
@@ -116,7 +116,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_tune_baseline(args: argparse.Namespace) -> int:
-    from ecoassist.pipelines.setup import plant_setup
+    from ecoassist.pipelines.assembly import plant_setup
     from ecoassist.pipelines.tune_baseline import DWELLS, tune_baseline
 
     cfg = _experiment(args)
@@ -133,9 +133,9 @@ def _cmd_tune_baseline(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from ecoassist.reporting import report_cli
+    from ecoassist.pipelines.report import report_run
 
-    return report_cli(args.run, args.out)
+    return report_run(Path(args.run), Path(args.out) if args.out else None)
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -290,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")
     p.add_argument("--map", help="signal map YAML")
     p.add_argument("-o", "--output", required=True, help="vehicle spec YAML to write")
-    p.add_argument("--mass", type=float, default=7500.0, help="vehicle mass during the experiments [kg]")
+    p.add_argument("--mass", type=float, default=DEFAULT_MASS_KG, help="vehicle mass during the experiments [kg]")
     p.add_argument("--mass-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="mass range of the spec [kg]")
     p.set_defaults(handler=_cmd_identify)
 
