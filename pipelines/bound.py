@@ -112,9 +112,10 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
     lead = LeadOnStages.of(lead_trajectory(sc), settings.stage_s)
     model = TruckModel.from_parameters(setup.params)
     guid = read_model_description(str(setup.fmu_path)).guid
-    key = problem_key(cfg, sc, settings, guid, flt.design.digest(), dwell)
+    eq = flt.equations
+    key = problem_key(cfg, sc, settings, guid, eq.digest(), dwell)
     return BoundProblem(cfg, sc, settings, ArrayPowertrain.of(model, mass_kg, sc.grade_rad), lead,
-                        demand_function(sc, lead), torque_limit_function(flt.design.closed_form, setup.spec, sc, lead),
+                        demand_function(sc, lead), torque_limit_function(eq.closed_form, setup.spec, sc, lead),
                         {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell}, key, setup, flt)
 
 

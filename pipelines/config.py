@@ -7,7 +7,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -15,10 +15,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from ecoassist.errors import ConfigError
 from ecoassist.models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
 from ecoassist.models.parameters import load_parameters
+from ecoassist.safety.design import PAPER_ECBF, BrakingRow, EcbfDesign, LeadAccel, StoppingRow
 from ecoassist.world.cycles import CycleName
 from ecoassist.world.driver import DriverName
 from ecoassist.world.reward import RewardConfig
 from ecoassist.world.scenario import GapM, GradeRad, MassKg, Randomization
+
+if TYPE_CHECKING:
+    from ecoassist.vehicle.spec import VehicleSpec
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -43,24 +47,40 @@ class PlantSection(_Strict):
 
 
 class EcbfSection(_Strict):
+    """The safety filter of the experiment; `design` resolves it into the one EcbfDesign the loop, the C
+    package and the feasibility map all use. Defaults: those of ecoassist/safety/design.py."""
+
     enabled: bool = True
-    gains: tuple[float, float] = (0.8, 2.0)
-    z0_m: float = Field(2.0, ge=0, le=50)
-    lead_accel: Literal["radar", "worst_case"] = "radar"
+    gains: tuple[float, float] = PAPER_ECBF.gains
+    z0_m: float = Field(PAPER_ECBF.z0_m, ge=0, le=50)
+    lead_accel: LeadAccel = PAPER_ECBF.lead_accel
     braking_row: bool = Field(False, description="add the closing-speed braking-distance barrier (Ames et al. "
                               "2014): safe against a lead that holds its speed, not one that brakes")
-    braking_decel_mps2: float = Field(3.5, gt=0, le=12, description="deceleration of the braking-distance row")
+    braking_decel_mps2: float = Field(BrakingRow.decel_mps2, gt=0, le=12,
+                                      description="deceleration of the braking-distance row")
     stopping_row: bool = Field(True, description="add the stopping barrier: from every admitted state the truck "
                                "can stop behind a lead that brakes up to lead_decel_max_mps2 (safety/derivation.py)")
-    lead_decel_max_mps2: float = Field(8.0, gt=0, le=15, description="the hardest lead braking the stopping row "
-                                       "is safe against (taken as at least the truck's own braking limit)")
+    lead_decel_max_mps2: float = Field(StoppingRow.lead_decel_mps2, gt=0, le=15, description="the hardest lead "
+                                       "braking the stopping row is safe against (taken as at least the truck's own "
+                                       "braking limit)")
     delay_s: float | None = Field(None, ge=0, le=2, description="delay of the stopping row (the truck travels "
                                   "v_h·delay before braking); default: one plant step (the filter's sample-and-hold)")
-    worst_case_lead_decel_mps2: float = Field(5.0, gt=0, le=15)
+    worst_case_lead_decel_mps2: float = Field(PAPER_ECBF.worst_case_lead_decel_mps2, gt=0, le=15)
     margin_mps2: float | None = Field(
         None, ge=0, le=5, description="robust margin for model mismatch; default: the vehicle spec's identified "
         "acceleration residual (0 for the built-in truck)"
     )
+
+    def design(self, spec: VehicleSpec, step_s: float) -> EcbfDesign:
+        """The filter this section describes on a plant of nominal model `spec` stepped every step_s."""
+        return EcbfDesign(
+            gains=self.gains, z0_m=self.z0_m,
+            margin_mps2=spec.acceleration_residual_mps2 if self.margin_mps2 is None else self.margin_mps2,
+            braking=BrakingRow(self.braking_decel_mps2) if self.braking_row else None,
+            stopping=StoppingRow(self.lead_decel_max_mps2, step_s if self.delay_s is None else self.delay_s)
+            if self.stopping_row else None,
+            lead_accel=self.lead_accel, worst_case_lead_decel_mps2=self.worst_case_lead_decel_mps2,
+        )
 
 
 class WarmStartSection(_Strict):

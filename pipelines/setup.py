@@ -60,27 +60,13 @@ def vehicle_of(cfg: ExperimentConfig) -> tuple[VehicleSpec, TruckParameters | No
     return load_vehicle_spec(p.vehicle), None
 
 
-def filter_options(ecbf: EcbfSection, spec: VehicleSpec, step_s: float) -> dict:
-    """The EcbfFilter keywords of a config's ecbf section (the loop, the C package and the checks use these)."""
-    return {
-        "gains": ecbf.gains, "z0": ecbf.z0_m, "lead_accel": ecbf.lead_accel,
-        "worst_case_lead_decel": ecbf.worst_case_lead_decel_mps2, "margin": ecbf_margin(ecbf, spec),
-        "braking_row": ecbf.braking_row, "braking_decel": ecbf.braking_decel_mps2,
-        "stopping_row": ecbf.stopping_row, "lead_decel_max": ecbf.lead_decel_max_mps2,
-        "delay_s": step_s if ecbf.delay_s is None else ecbf.delay_s,
-    }
-
-
 def make_filter(ecbf: EcbfSection, spec: VehicleSpec, step_s: float):
+    """The ECBF filter of a config's ecbf section (None when disabled)."""
     if not ecbf.enabled:
         return None
     from ecoassist.safety import EcbfFilter
 
-    return EcbfFilter(spec, **filter_options(ecbf, spec, step_s))
-
-
-def ecbf_margin(ecbf: EcbfSection, spec: VehicleSpec) -> float:
-    return spec.acceleration_residual_mps2 if ecbf.margin_mps2 is None else ecbf.margin_mps2
+    return EcbfFilter(spec, ecbf.design(spec, step_s))
 
 
 def training_scenario(cfg: ExperimentConfig) -> ScenarioConfig:
@@ -261,7 +247,7 @@ def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir
     fit = read_json(spec_path.with_suffix(".fit.json")) if spec_path else None
     if spec_path and spec_path.with_suffix(".fit.png").exists():
         copy_atomic(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
-    margin = ecbf_margin(cfg.ecbf, setup.spec)
+    margin = cfg.ecbf.design(setup.spec, setup.step_s).margin_mps2
     write_json_atomic(run_dir / "plant" / "foreign.json", {
         "identity": {"path": str(setup.fmu_path), "model_name": md.modelName, "fmi_version": md.fmiVersion,
                      "guid": md.guid, "sha256": sha256_file(setup.fmu_path), "generation_tool": md.generationTool,

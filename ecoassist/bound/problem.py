@@ -15,7 +15,7 @@ from functools import partial
 
 import numpy as np
 
-from ecoassist.safety.codegen import evaluate
+from ecoassist.safety.qp import evaluate
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.car_following import WorldState
 from ecoassist.world.controllers import Command

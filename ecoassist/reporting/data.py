@@ -14,6 +14,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ecoassist.safety.design import PAPER_ECBF
+
 Trace = dict[str, np.ndarray]
 
 CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
@@ -140,9 +142,9 @@ class RunData:
     @property
     def z0_m(self) -> float:
         try:
-            return float(self.cfg("ecbf", "z0_m", default=2.0))
+            return float(self.cfg("ecbf", "z0_m", default=PAPER_ECBF.z0_m))
         except (TypeError, ValueError):
-            return 2.0
+            return PAPER_ECBF.z0_m
 
     @property
     def parameter_set(self) -> str | None:

@@ -17,12 +17,12 @@ import numpy as np
 from ecoassist.reporting.data import CONTROLLERS, FILTERED, Episode, RunData
 from ecoassist.reporting.fmt import count, gnum, num
 from ecoassist.reporting.table import Table
+from ecoassist.safety.design import StoppingRow
 from ecoassist.world.metrics import GAP_TOL_M
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile
 MIN_EPISODES = 50  # a grid campaign this large gets the section too
 FAILURE_ROWS = 25  # rows of the table of episodes that collided or were infeasible
-DEFAULT_LEAD_DECEL_MAX_MPS2 = 8.0  # the ecbf section's default (pipelines/config.py EcbfSection)
 
 # lead-event classes of an episode, from what the world triggered (an episode may have several)
 NONE, WITHIN, BEYOND, CUT_IN, STOP_AND_GO = "none", "stop within limit", "stop beyond limit", "cut-in", "stop-and-go"
@@ -91,7 +91,7 @@ def envelope(run: RunData) -> Envelope:
     lim = _float(run.cfg("ecbf", "lead_decel_max_mps2"))
     if math.isfinite(lim):
         return Envelope(lim, "the run's config (ecbf.lead_decel_max_mps2)")
-    return Envelope(DEFAULT_LEAD_DECEL_MAX_MPS2, "the ecbf section's default (the run's manifest and config, "
+    return Envelope(StoppingRow.lead_decel_mps2, "the ecbf section's default (the run's manifest and config, "
                     "where present, do not record the stopping row)")
 
 

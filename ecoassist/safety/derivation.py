@@ -34,17 +34,11 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ecoassist.errors import EcoAssistError
 from ecoassist.models.truck import vehicle_acceleration
+from ecoassist.safety.design import DEFAULT_GAINS, DEFAULT_Z0_M, SafetyError
 
-DEFAULT_GAINS: tuple[float, float] = (0.8, 2.0)
-DEFAULT_Z0_M = 2.0
 # The keys of models.truck's parameter dict that the longitudinal equation reads.
 VEHICLE_KEYS = ("frontal_area", "drag_coefficient", "air_density", "rolling_resistance", "wheel_radius", "gravity")
-
-
-class SafetyError(EcoAssistError):
-    """A model, barrier or gain vector from which no ECBF with a guarantee can be built."""
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,10 @@
 """Where the ECBF can be met with the brakes: the share of states over the operating envelope in which
-no torque in [T_min, T_max] satisfies the row (the filter then brakes at T_min and flags the step).
+no torque in [T_min, T_max] satisfies the filter's rows (the filter then brakes at T_min and flags the
+step). The map evaluates the filter of the design it is given, every row of it.
 
-The row a_l + F_r/m − T/(m r_w) ≥ −k1 h − k2 ḣ + margin is infeasible exactly when even T_min falls
-short, i.e. when the relative deceleration it demands exceeds the brakes plus the driving resistance.
+Each row bounds the torque from above, so a state is infeasible exactly when even T_min falls short of
+some row: for the gap row a_l + F_r/m − T/(m r_w) ≥ −k1 h − k2 ḣ + margin, when the relative
+deceleration it demands exceeds the brakes plus the driving resistance.
 States: gap z, closing speed c = v_h − v_l, own speed v_h (v_l = v_h − c within the speed range), mass,
 grade, and the lead's acceleration a_l. Each map cell is one (z, c); its value is the infeasible share
 over the speeds v_h for which the state exists.
@@ -18,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ecoassist.io import write_bytes_atomic, write_json_atomic, write_text_atomic
+from ecoassist.safety.design import PAPER_ECBF, EcbfDesign
 from ecoassist.safety.filter import EcbfFilter
 
 
@@ -74,20 +77,20 @@ def _min_feasible_gap(z: np.ndarray, c: np.ndarray, count: np.ndarray, closing: 
 STOPPING_EDGE_LEAD_SPEEDS = (10.0, 20.0)  # m/s: the lead speeds whose stopping-row edge each panel draws
 
 
-def stopping_edge_gap(spec, closing: np.ndarray, lead_speed: float, grade: float, z0: float, lead_decel: float,
-                      delay_s: float, margin: float = 0.0) -> np.ndarray:
-    """The gap where the stopping row's barrier is zero (derivation.stopping_barrier), for a lead speed:
-    z = z0 + τ v_h + v_h² / (2 a_b) − v_l² / (2 a_L), v_h = v_l + closing; NaN where v_h < 0."""
+def stopping_edge_gap(spec, design: EcbfDesign, closing: np.ndarray, lead_speed: float, grade: float) -> np.ndarray:
+    """The gap where the design's stopping row's barrier is zero (derivation.stopping_barrier), for a lead
+    speed: z = z0 + τ v_h + v_h² / (2 a_b) − v_l² / (2 a_L), v_h = v_l + closing; NaN where v_h < 0."""
+    s, z0 = design.stopping, design.z0_m
     a_b = spec.brake_max_deceleration_mps2 + spec.gravity_mps2 * (
-        spec.rolling_resistance * np.cos(grade) + np.sin(grade)) - margin
-    a_lead = max(lead_decel, a_b)
+        spec.rolling_resistance * np.cos(grade) + np.sin(grade)) - design.margin_mps2
+    a_lead = max(s.lead_decel_mps2, a_b)
     v_h = lead_speed + closing
-    z = z0 + delay_s * v_h + v_h**2 / (2 * a_b) - lead_speed**2 / (2 * a_lead)
+    z = z0 + s.delay_s * v_h + v_h**2 / (2 * a_b) - lead_speed**2 / (2 * a_lead)
     return np.where(v_h >= 0, np.maximum(z, z0), np.nan)
 
 
-def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0: float, brake: float,
-                spec=None, stopping: tuple[float, float, float] | None = None) -> bytes:
+def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, design: EcbfDesign, brake: float,
+                spec) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -99,6 +102,7 @@ def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0:
     # zoom on the gaps where anything is infeasible (beyond: all feasible)
     worst = max(z[np.flatnonzero(np.nan_to_num(s).max(axis=0) > 0)].max(initial=0.0) for s in shares.values())
     z_max = float(min(env.gap_m[1], max(20.0, 10.0 * np.ceil(1.5 * worst / 10.0))))
+    z0 = design.z0_m
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 2.9 * rows), sharex=True, sharey=True, squeeze=False)
     im = None
     for i, grade in enumerate(env.grades_rad):
@@ -110,9 +114,9 @@ def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0:
                     label=r"guarantee edge $\dot h + p_1 h = 0$")
             ax.plot(zz, np.sqrt(2.0 * brake * (zz - z0)).clip(max=env.closing_mps[1]), "b-", lw=1.0,
                     label=f"braking distance at {brake:g} m/s²")
-            if stopping is not None:  # the stopping row admits the states right of its edge
+            if design.stopping is not None:  # the stopping row admits the states right of its edge
                 for v_l, style in zip(STOPPING_EDGE_LEAD_SPEEDS, ("g-.", "g:"), strict=True):
-                    ax.plot(stopping_edge_gap(spec, c, v_l, grade, z0, *stopping), c, style, lw=1.2,
+                    ax.plot(stopping_edge_gap(spec, design, c, v_l, grade), c, style, lw=1.2,
                             label=f"stopping row edge, lead at {v_l:g} m/s")
             ax.set_xlim(env.gap_m[0], z_max)
             ax.set_title(f"m = {mass / 1000:g} t, grade = {grade * 100:g} %", fontsize=9)
@@ -122,7 +126,7 @@ def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0:
                 ax.set_ylabel("closing speed v_h − v_l [m/s]")
     axes[0, 0].legend(fontsize=7, loc="lower right")
     fig.colorbar(im, ax=axes, shrink=0.8, label="infeasible share over v_h")
-    fig.suptitle(f"ECBF row infeasible within the braking limit, lead acceleration {lead_accel:g} m/s² "
+    fig.suptitle(f"ECBF rows infeasible within the braking limit, lead acceleration {lead_accel:g} m/s² "
                  f"(all feasible beyond {z_max:g} m)")
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -133,27 +137,25 @@ def _figure_png(env: Envelope, shares: dict, lead_accel: float, pole: float, z0:
 def feasibility_map(
     spec,
     out_dir: Path,
-    gains: tuple[float, ...] = (0.8, 2.0),
-    z0: float = 2.0,
-    margin: float = 0.0,
+    design: EcbfDesign = PAPER_ECBF,
     envelope: Envelope | None = None,
     backend: str = "c",
     figures: bool = True,
-    stopping: tuple[float, float] | None = None,
 ) -> dict:
-    """The infeasible share over the envelope, written to out_dir (atomically):
+    """The infeasible share of the filter of `design` (all its rows) over the envelope, written to out_dir
+    (atomically):
 
     - feasibility.csv: one row per (mass, grade, a_l, gap, closing speed) cell;
     - feasibility.json: the flat summary (for the report's key/value table);
     - feasibility_detail.json: the same per mass and grade, with the smallest feasible gap per closing speed;
     - feasibility.png (the first lead acceleration, a level lead by default), feasibility_al<a_l>.png (the others).
 
-    Returns {"paths", "summary", "detail"}. "In the guaranteed set" means h ≥ 0 and ḣ + p₁h ≥ 0.
-    `stopping` = (lead deceleration limit, delay) of the stopping row, when the filter has one: its edge
-    is drawn (the row itself is feasible wherever the brakes give a_b, by construction).
+    Returns {"paths", "summary", "detail"}. "In the guaranteed set" means h ≥ 0 and ḣ + p₁h ≥ 0 (the gap
+    row's). With a stopping row, the figures draw its edge.
     """
     env = envelope or Envelope()
-    filt = EcbfFilter(spec, gains=gains, z0=z0, margin=margin, backend=backend)
+    filt = EcbfFilter(spec, design, backend)
+    z0, b, s = design.z0_m, design.braking, design.stopping
     out_dir = Path(out_dir)
     pole = filt.fastest_pole
     brake = spec.brake_max_deceleration_mps2
@@ -166,10 +168,11 @@ def feasibility_map(
 
     rows: list[tuple] = []
     summary: dict = {
-        "gains K_alpha": ", ".join(f"{k:g}" for k in filt.ecbf.gains), "z0_m": z0, "margin_mps2": margin,
-        "fastest_pole_per_s": round(pole, 6), "brake_decel_mps2": brake,
-        **({"stopping row": f"safe against lead braking up to {stopping[0]:g} m/s², delay {stopping[1]:g} s"}
-           if stopping is not None else {}),
+        "gains K_alpha": ", ".join(f"{k:g}" for k in filt.gap_row.gains), "z0_m": z0,
+        "margin_mps2": design.margin_mps2, "fastest_pole_per_s": round(pole, 6), "brake_decel_mps2": brake,
+        **({"braking row": f"braking distance at {b.decel_mps2:g} m/s²"} if b is not None else {}),
+        **({"stopping row": f"safe against lead braking up to {s.lead_decel_mps2:g} m/s², delay {s.delay_s:g} s"}
+           if s is not None else {}),
         "envelope": (f"gap {env.gap_m[0]:g}-{env.gap_m[1]:g} m, closing {env.closing_mps[0]:g}-{env.closing_mps[1]:g}"
                      f" m/s, speed {env.speed_mps[0]:g}-{env.speed_mps[1]:g} m/s, mass "
                      f"{', '.join(f'{m / 1000:g}' for m in env.masses_kg)} t, grade "
@@ -213,8 +216,7 @@ def feasibility_map(
         }
         if figures:
             name = "feasibility.png" if n == 0 else f"feasibility_al{a_l:g}.png"
-            png = _figure_png(env, shares, a_l, pole, z0, brake, spec,
-                              None if stopping is None else (*stopping, margin))
+            png = _figure_png(env, shares, a_l, pole, design, brake, spec)
             paths[name] = write_bytes_atomic(out_dir / name, png)
     buf = io.StringIO()
     w = csv.writer(buf)

@@ -4,7 +4,7 @@ plant step, and a batched evaluation over many states.
 The lead's acceleration a_l enters the row as a measured disturbance:
 - "radar": the world's radar-based estimate (`WorldState.lead_accel_est`, a first-order low-pass of
   the lead's speed difference, 0.5 s); it lags a sudden brake application by about its time constant.
-- "worst_case": the lead is assumed to brake at `worst_case_lead_decel` whenever it moves
+- "worst_case": the lead is assumed to brake at the design's `worst_case_lead_decel_mps2` whenever it moves
   (a_l = −a_l,max for v_l > 0, 0 at standstill): conservative, no estimate needed.
 
 Without a lead in radar range the filter has nothing to protect and passes the torque through.
@@ -14,18 +14,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import casadi as ca
 import numpy as np
 
 from ecoassist.errors import EcoAssistError
-from ecoassist.safety.codegen import CLibrary, compiled_library, evaluate, sources
+from ecoassist.safety.codegen.build import compiled_library
+from ecoassist.safety.codegen.loader import CLibrary
+from ecoassist.safety.codegen.package import reference_states
+from ecoassist.safety.codegen.templates import sources
 from ecoassist.safety.derivation import SafetyError
-from ecoassist.safety.qp import N_IN, FilterDesign
+from ecoassist.safety.design import PAPER_ECBF, EcbfDesign
+from ecoassist.safety.qp import N_IN, FilterEquations, evaluate
 from ecoassist.world.car_following import FilterOutcome, WorldState
 
-LeadAccel = Literal["radar", "worst_case"]
 Backend = Literal["c", "casadi"]
 # A step counts as an intervention when the applied torque differs from the proposal by more than this.
 INTERVENTION_TOL_NM = 1e-6
@@ -74,59 +78,27 @@ class BatchResult:
 
 
 class EcbfFilter:
-    """T* = argmin ½(T − T_a)² s.t. the ECBF row and T_min ≤ T ≤ T_max, in C (default) or CasADi.
+    """T* = argmin ½(T − T_a)² s.t. the design's rows and T_min ≤ T ≤ T_max, in C (default) or CasADi."""
 
-    gains K_α (or poles, placed for the integrator chain), z0 [m], margin [m/s²] added to the row's
-    right-hand side (robustness to model mismatch), and optionally the braking-distance row
-    (Ames et al. 2014; then the QP runs through qrqp).
-    """
-
-    def __init__(
-        self,
-        spec_or_params,
-        gains: tuple[float, ...] | None = (0.8, 2.0),
-        z0: float = 2.0,
-        lead_accel: LeadAccel = "radar",
-        worst_case_lead_decel: float = 5.0,
-        margin: float = 0.0,
-        poles: tuple[float, ...] | None = None,
-        braking_row: bool = False,
-        braking_decel: float | None = None,
-        stopping_row: bool = False,
-        lead_decel_max: float = 8.0,
-        delay_s: float = 0.0,
-        backend: Backend = "c",
-        build_dir=None,
-    ) -> None:
-        self._args = (spec_or_params, dict(gains=gains, z0=z0, lead_accel=lead_accel,
-                                           worst_case_lead_decel=worst_case_lead_decel, margin=margin, poles=poles,
-                                           braking_row=braking_row, braking_decel=braking_decel,
-                                           stopping_row=stopping_row, lead_decel_max=lead_decel_max, delay_s=delay_s,
-                                           backend=backend, build_dir=build_dir))
-        if lead_accel not in ("radar", "worst_case"):
-            raise SafetyError(f"lead_accel must be 'radar' or 'worst_case', got {lead_accel!r}")
+    def __init__(self, spec_or_params, design: EcbfDesign = PAPER_ECBF, backend: Backend = "c",
+                 build_dir: Path | None = None) -> None:
         if backend not in ("c", "casadi"):
             raise SafetyError(f"backend must be 'c' or 'casadi', got {backend!r}")
-        if not worst_case_lead_decel > 0:
-            raise SafetyError(f"worst_case_lead_decel must be positive, got {worst_case_lead_decel}")
-        brakes = getattr(spec_or_params, "brakes", None)
-        brake_decel = brakes.max_deceleration_mps2 if brakes is not None else spec_or_params.brake_max_deceleration_mps2
-        self.design = FilterDesign.of(
-            spec_or_params, gains=None if poles is not None else gains, poles=poles, z0=z0, margin_mps2=margin,
-            braking_row=braking_row, braking_decel_mps2=brake_decel if braking_decel is None else braking_decel,
-            stopping_row=stopping_row, lead_decel_mps2=lead_decel_max, brake_decel_mps2=brake_decel, delay_s=delay_s,
-        )
-        self.lead_accel = lead_accel
-        self.worst_case_lead_decel = float(worst_case_lead_decel)
-        self.ecbf = self.design.ecbf  # derives and checks the model, the relative degree and the gains
+        self._args = (spec_or_params, design, backend, build_dir)
+        self.design = design
+        self.equations = FilterEquations.of(spec_or_params, design)
+        self.gap_row = self.equations.gap_row  # derives and checks the model, the relative degree and the gains
         self.backend = backend
-        src = sources(self.design, getattr(spec_or_params, "name", "custom"))
+        src = sources(self.equations, getattr(spec_or_params, "name", "custom"))
         self.code_sha256 = src.sha256  # of the generated C (both backends evaluate the same Functions)
         self.library_path = compiled_library(src, build_dir) if backend == "c" else None
         self._eval: CLibrary | CasadiReference = (
             CLibrary(self.library_path, qp=False) if self.library_path is not None
-            else CasadiReference(self.design.default_function)
+            else CasadiReference(self.equations.default_function)
         )
+        # the loop reads these at every step
+        self._worst_case = design.lead_accel == "worst_case"
+        self._worst_case_decel = design.worst_case_lead_decel_mps2
 
     # -- the loop -----------------------------------------------------------------------------------
 
@@ -136,10 +108,10 @@ class EcbfFilter:
                 _refuse_non_finite(state, (torque_nm,), INPUT_NAMES[6:7])
             return FilterOutcome(torque_nm)
         v_l = state.lead_speed
-        if self.lead_accel == "radar":
-            a_l = state.lead_accel_est
+        if self._worst_case:
+            a_l = -self._worst_case_decel if v_l > 0.0 else 0.0
         else:
-            a_l = -self.worst_case_lead_decel if v_l > 0.0 else 0.0
+            a_l = state.lead_accel_est
         x = (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
         if not math.isfinite(sum(x)):
             _refuse_non_finite(state, x, INPUT_NAMES)
@@ -150,9 +122,9 @@ class EcbfFilter:
 
     def lead_accel_used(self, lead_speed: np.ndarray, lead_accel_est: np.ndarray) -> np.ndarray:
         """The a_l the filter puts into the row, from the radar estimate or the worst-case bound."""
-        if self.lead_accel == "radar":
-            return np.asarray(lead_accel_est, dtype=float)
-        return np.where(np.asarray(lead_speed) > 0.0, -self.worst_case_lead_decel, 0.0)
+        if self._worst_case:
+            return np.where(np.asarray(lead_speed) > 0.0, -self._worst_case_decel, 0.0)
+        return np.asarray(lead_accel_est, dtype=float)
 
     def inputs(self, gap, speed, lead_speed, lead_accel_est, mass, grade, torque, torque_min, torque_max) -> np.ndarray:
         """The n × N_IN input matrix of the C API (arguments broadcast against each other)."""
@@ -181,47 +153,39 @@ class EcbfFilter:
     def in_guaranteed_set(self, gap: float, speed: float, lead_speed: float, tol: float = 0.0) -> bool:
         """h ≥ 0 and ḣ + p_1 h ≥ 0 (p_1 the fastest pole): from here the ECBF keeps h ≥ 0 while the row
         stays feasible (see derivation.Ecbf.in_guaranteed_set)."""
-        return self.ecbf.in_guaranteed_set([gap, speed, lead_speed], tol=tol)
+        return self.gap_row.in_guaranteed_set([gap, speed, lead_speed], tol=tol)
 
     @property
     def fastest_pole(self) -> float:
-        return self.ecbf.poles[0]
+        return self.gap_row.poles[0]
 
     def __reduce__(self):
         # ctypes handles do not pickle: a worker process rebuilds the filter (the library is cached)
-        return _rebuild, self._args
+        return EcbfFilter, self._args
 
     def manifest(self) -> dict:
         """What a run records about its filter (the report's "ECBF code sha256", gains, z0)."""
-        d = self.design
+        d, e = self.design, self.gap_row
         return {
-            "code_sha256": self.code_sha256, "design_sha256": d.digest(), "gains": list(self.ecbf.gains),
-            "poles": [-p for p in self.ecbf.poles], "z0_m": d.z0, "margin_mps2": d.margin_mps2,
-            "lead_accel": self.lead_accel, "worst_case_lead_decel_mps2": self.worst_case_lead_decel,
-            "braking_row": d.braking_row, "stopping_row": d.stopping_row,
-            **({"lead_decel_max_mps2": d.lead_decel_mps2, "delay_s": d.delay_s} if d.stopping_row else {}),
-            "relative_degree": self.ecbf.relative_degree, "backend": self.backend,
+            "code_sha256": self.code_sha256, "design_sha256": self.equations.digest(), "gains": list(e.gains),
+            "poles": [-p for p in e.poles], "z0_m": d.z0_m, "margin_mps2": d.margin_mps2,
+            "lead_accel": d.lead_accel, "worst_case_lead_decel_mps2": d.worst_case_lead_decel_mps2,
+            "braking_row": d.braking is not None, "stopping_row": d.stopping is not None,
+            **({"lead_decel_max_mps2": d.stopping.lead_decel_mps2, "delay_s": d.stopping.delay_s}
+               if d.stopping is not None else {}),
+            "relative_degree": e.relative_degree, "backend": self.backend,
             "library": str(self.library_path) if self.library_path else None,
         }
 
     def __repr__(self) -> str:
-        d = self.design
-        return (f"EcbfFilter(gains={self.ecbf.gains}, z0={d.z0}, lead_accel={self.lead_accel!r}, "
-                f"margin={d.margin_mps2}, braking_row={d.braking_row}, backend={self.backend!r})")
+        return f"EcbfFilter({self.design!r}, backend={self.backend!r})"
 
 
-
-def _rebuild(spec_or_params, kwargs: dict) -> EcbfFilter:
-    return EcbfFilter(spec_or_params, **kwargs)
-
-
-def back_to_back(spec, n_states: int = 10_000, seed: int = 0, **filter_kwargs) -> dict:
+def back_to_back(spec, n_states: int = 10_000, seed: int = 0, design: EcbfDesign = PAPER_ECBF) -> dict:
     """The generated C (ctypes) against the CasADi evaluation, and the closed form against qrqp, on random
     states: a flat dict for the report (ecbf/backtoback.json). Errors relative to max(|reference|, 1)."""
-    from ecoassist.safety.codegen import reference_states
-
-    c = EcbfFilter(spec, **filter_kwargs)
-    ref = EcbfFilter(spec, backend="casadi", **filter_kwargs)
+    c = EcbfFilter(spec, design)
+    ref = EcbfFilter(spec, design, backend="casadi")
     x = reference_states(spec, n_states, seed)
     out_c, out_ref = c.evaluate_inputs(x), ref.evaluate_inputs(x)
     rel = lambda a, b: float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1.0)))  # noqa: E731
@@ -232,7 +196,7 @@ def back_to_back(spec, n_states: int = 10_000, seed: int = 0, **filter_kwargs) -
         "share_intervened": float(np.mean(np.abs(out_c[:, 0] - x[:, 6]) > INTERVENTION_TOL_NM)),
         "share_infeasible": float(np.mean(out_c[:, 3])),
     }
-    if not c.design.braking_row:  # one row: both paths solve the same QP
+    if c.design.braking is None:  # one row: both paths solve the same QP
         qp = CLibrary(c.library_path, qp=True).batch(x)
         out["max_rel_error_qrqp_vs_closed_form"] = rel(qp[:, 0], out_c[:, 0])
     return out

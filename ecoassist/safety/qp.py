@@ -23,15 +23,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
 import casadi as ca
+import numpy as np
 
 from ecoassist.safety.derivation import (
-    DEFAULT_GAINS,
-    DEFAULT_Z0_M,
     ControlSystem,
     Ecbf,
     SafetyError,
@@ -43,6 +42,7 @@ from ecoassist.safety.derivation import (
     vehicle_constants,
     worst_case_lead,
 )
+from ecoassist.safety.design import BrakingRow, EcbfDesign
 
 IN_NAMES: tuple[str, ...] = (
     "gap_m", "speed_mps", "lead_speed_mps", "lead_accel_mps2", "mass_kg", "grade_rad",
@@ -152,37 +152,29 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
     return ca.Function(name, [inp], [out], ["in"], ["out"])
 
 
-# --- the truck's filter design ------------------------------------------------------------------------
+# --- the truck's filter: a design on a vehicle -------------------------------------------------------
+
+
+def braking_limit_mps2(spec_or_params) -> float:
+    """The service brakes' deceleration of a VehicleSpec or TruckParameters."""
+    brakes = getattr(spec_or_params, "brakes", None)
+    return brakes.max_deceleration_mps2 if brakes is not None else spec_or_params.brake_max_deceleration_mps2
 
 
 @dataclass(frozen=True)
-class FilterDesign:
-    """Everything that fixes the filter's equations; the generated C embeds these numbers."""
+class FilterEquations:
+    """An EcbfDesign on a vehicle: its rows, the CasADi Functions and the digest. Everything that fixes
+    the filter's equations; the generated C embeds these numbers."""
 
     vehicle: tuple[tuple[str, float], ...]
-    z0: float = DEFAULT_Z0_M
-    gains: tuple[float, ...] | None = DEFAULT_GAINS
-    poles: tuple[float, ...] | None = None
-    margin_mps2: float = 0.0
-    braking_row: bool = False
-    braking_decel_mps2: float = 5.0
-    braking_gain: float = 1.0
-    # The stopping row (derivation.stopping_barrier): safe against a lead braking up to lead_decel_mps2.
-    stopping_row: bool = False
-    lead_decel_mps2: float = 8.0
-    brake_decel_mps2: float = 5.0  # the service brakes' deceleration (the vehicle's braking limit)
-    delay_s: float = 0.0
-    stopping_gain: float = 1.0
+    brake_decel_mps2: float  # the service brakes' deceleration (the vehicle's braking limit)
+    design: EcbfDesign
 
     @classmethod
-    def of(cls, spec_or_params, **kwargs) -> FilterDesign:
-        v = spec_or_params if isinstance(spec_or_params, Mapping) else vehicle_constants(spec_or_params)
-        if kwargs.get("poles") is not None:
-            kwargs.setdefault("gains", None)
-        for key in ("gains", "poles"):
-            if kwargs.get(key) is not None:
-                kwargs[key] = tuple(float(x) for x in kwargs[key])
-        return cls(vehicle=tuple(sorted((k, float(x)) for k, x in v.items())), **kwargs)
+    def of(cls, spec_or_params, design: EcbfDesign) -> FilterEquations:
+        v = vehicle_constants(spec_or_params)
+        return cls(tuple(sorted((k, float(x)) for k, x in v.items())), float(braking_limit_mps2(spec_or_params)),
+                   design)
 
     @property
     def vehicle_dict(self) -> dict[str, float]:
@@ -193,25 +185,25 @@ class FilterDesign:
         return car_following_system(self.vehicle_dict)
 
     @cached_property
-    def ecbf(self) -> Ecbf:
-        if self.z0 < 0:
-            raise SafetyError(f"z0 = {self.z0} m: the minimum gap cannot be negative")
-        return derive_ecbf(self.system, gap_barrier(self.system, self.z0), self.gains, self.poles, self.margin_mps2)
+    def gap_row(self) -> Ecbf:
+        """The paper's row, h = z − z0: derives and checks the model, the relative degree and the gains."""
+        d = self.design
+        return derive_ecbf(self.system, gap_barrier(self.system, d.z0_m), d.gains, margin=d.margin_mps2)
 
     @cached_property
     def rows(self) -> tuple[Ecbf, ...]:
-        rows = [self.ecbf]
-        if self.braking_row:
-            if self.braking_decel_mps2 <= 0 or self.braking_gain <= 0:
-                raise SafetyError("the braking-distance row needs a positive deceleration and gain")
-            hb = braking_barrier(self.system, self.z0, self.braking_decel_mps2)
-            rows.append(derive_ecbf(self.system, hb, (self.braking_gain,)))
-        if self.stopping_row:
-            if min(self.lead_decel_mps2, self.brake_decel_mps2, self.stopping_gain) <= 0 or self.delay_s < 0:
-                raise SafetyError("the stopping row needs positive decelerations and gain and a delay >= 0")
-            hs = stopping_barrier(self.system, self.vehicle_dict, self.z0, self.brake_decel_mps2,
-                                  self.lead_decel_mps2, self.delay_s, self.margin_mps2)
-            rows.append(worst_case_lead(derive_ecbf(self.system, hs, (self.stopping_gain,)), self.lead_decel_mps2))
+        d = self.design
+        rows = [self.gap_row]
+        if d.braking is not None:
+            hb = braking_barrier(self.system, d.z0_m, d.braking.decel_mps2)
+            rows.append(derive_ecbf(self.system, hb, (d.braking.gain,)))
+        if d.stopping is not None:
+            if self.brake_decel_mps2 <= 0:
+                raise SafetyError("the stopping row needs a vehicle with a positive braking limit")
+            s = d.stopping
+            hs = stopping_barrier(self.system, self.vehicle_dict, d.z0_m, self.brake_decel_mps2, s.lead_decel_mps2,
+                                  s.delay_s, d.margin_mps2)
+            rows.append(worst_case_lead(derive_ecbf(self.system, hs, (s.gain,)), s.lead_decel_mps2))
         return tuple(rows)
 
     @cached_property
@@ -234,15 +226,25 @@ class FilterDesign:
         return self.closed_form if self.system.u.numel() == 1 else self.qp
 
     def as_dict(self) -> dict:
+        """The digest's record. The braking row's parameters appear whether it is on or not (its defaults
+        when off), as they always have: the digests of recorded designs stay valid."""
+        d, e = self.design, self.gap_row
+        b, s = d.braking or BrakingRow(), d.stopping
         return {
-            "vehicle": self.vehicle_dict, "z0_m": self.z0, "gains": list(self.ecbf.gains),
-            "poles": [-p for p in self.ecbf.poles], "margin_mps2": self.margin_mps2, "braking_row": self.braking_row,
-            "braking_decel_mps2": self.braking_decel_mps2, "braking_gain": self.braking_gain,
-            **({"stopping_row": True, "lead_decel_mps2": self.lead_decel_mps2,
-                "brake_decel_mps2": self.brake_decel_mps2, "delay_s": self.delay_s,
-                "stopping_gain": self.stopping_gain} if self.stopping_row else {}),
-            "relative_degree": self.ecbf.relative_degree,
+            "vehicle": self.vehicle_dict, "z0_m": d.z0_m, "gains": list(e.gains),
+            "poles": [-p for p in e.poles], "margin_mps2": d.margin_mps2, "braking_row": d.braking is not None,
+            "braking_decel_mps2": b.decel_mps2, "braking_gain": b.gain,
+            **({"stopping_row": True, "lead_decel_mps2": s.lead_decel_mps2,
+                "brake_decel_mps2": self.brake_decel_mps2, "delay_s": s.delay_s,
+                "stopping_gain": s.gain} if s is not None else {}),
+            "relative_degree": e.relative_degree,
         }
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+
+
+def evaluate(f: ca.Function, inputs: np.ndarray) -> np.ndarray:
+    """A CasADi filter Function over the rows of `inputs` (n × N_IN) -> n × N_OUT."""
+    inputs = np.atleast_2d(np.asarray(inputs, dtype=float))
+    return np.asarray(f.map(inputs.shape[0])(inputs.T)).T.reshape(inputs.shape[0], N_OUT)

@@ -1,34 +1,17 @@
-"""The ECBF filter as standalone C: CasADi generates the closed form and the qrqp path, a small
-hand-written API wraps them (ecbf.h), and a harness checks the C against reference vectors computed
-here in Python and times it.
-
-The same C runs in our loop: `compiled_library` builds it once into a shared library, cached by the
-sha256 of the sources and the compile command under fmu/build/ecbf/<hash>/, and `CLibrary` calls it
-through ctypes.
-"""
+"""The text of the standalone C package for one filter: ecbf.h (the API, with the rows and constants
+spelled out), ecbf.c (CasADi's code for the closed form and the qrqp path, wrapped by a small
+hand-written API), the harness ecbf_test.c (reference vectors computed in Python) and README.md.
+Pure functions of the filter's equations: the same design gives the same bytes."""
 
 from __future__ import annotations
-
-import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
-from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from ecoassist import __version__
-from ecoassist.io import write_all_atomic, write_text_atomic
-from ecoassist.safety.derivation import SafetyError
-from ecoassist.safety.qp import IN_NAMES, N_IN, N_OUT, OUT_NAMES, FilterDesign
+from ecoassist.safety.codegen.build import HARNESS_COMMAND, EcbfSources
+from ecoassist.safety.qp import IN_NAMES, N_IN, N_OUT, OUT_NAMES, FilterEquations
 
-BUILD_DIR = Path(__file__).resolve().parents[2] / "fmu" / "build" / "ecbf"
-CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
-HARNESS_COMMAND = "gcc -std=c99 -Wall -Wextra -Werror -O2 ecbf.c ecbf_test.c -o ecbf_test -lm"
 # The harness accepts the C when every output is within this of the Python reference, relative to
 # max(|reference|, 1): both evaluate the same expression graph in double precision, so they agree to
 # a few ulps; the floor of 1 keeps near-zero outputs (h at the boundary) from inflating the ratio.
@@ -59,40 +42,41 @@ def _macro(name: str) -> str:
     return name.upper()
 
 
-def casadi_source(design: FilterDesign) -> str:
+def casadi_source(eq: FilterEquations) -> str:
     """CasADi's C for the closed form, the qrqp path and its fallback (one translation unit)."""
     cg = ca.CodeGenerator("ecbf_casadi.c", {"with_header": False})
-    for f in (design.closed_form, design.qp, design.fallback):
+    for f in (eq.closed_form, eq.qp, eq.fallback):
         cg.add(f)
     return cg.dump()
 
 
-def row_descriptions(design: FilterDesign) -> list[str]:
+def row_descriptions(eq: FilterEquations) -> list[str]:
     """One line per row the filter enforces, in the order of the rows (plain text for C comments and Markdown)."""
-    e = design.ecbf
+    e = eq.gap_row
     k = ", ".join(f"{g:g}" for g in e.gains)
     lines = [f"ECBF row (paper eq. 13-16): a_l + F_r(v_h, m, theta)/m - T/(m r_w) >= -k1 (z - z0) - k2 (v_l - v_h)"
              f" + margin, h = z - z0, K_alpha = [{k}]"]
-    if design.braking_row:
-        lines.append(f"braking-distance row: h_b = z - z0 - max(v_h - v_l, 0)^2 / (2 * {design.braking_decel_mps2:g})"
-                     f", dh_b/dt >= -{design.braking_gain:g} h_b (safe against a lead that holds its speed)")
-    if design.stopping_row:
+    b, s = eq.design.braking, eq.design.stopping
+    if b is not None:
+        lines.append(f"braking-distance row: h_b = z - z0 - max(v_h - v_l, 0)^2 / (2 * {b.decel_mps2:g})"
+                     f", dh_b/dt >= -{b.gain:g} h_b (safe against a lead that holds its speed)")
+    if s is not None:
         lines.append(
-            f"stopping row: h_s = z - z0 - {design.delay_s:g} v_h + v_l^2 / (2 a_L) - v_h^2 / (2 a_b), "
-            f"dh_s/dt >= -{design.stopping_gain:g} h_s with the lead braking at its worst"
-            f" (a_l = -{design.lead_decel_mps2:g}),"
-            f" a_b = {design.brake_decel_mps2:g} + g (f cos(theta) + sin(theta)) - margin,"
-            f" a_L = max({design.lead_decel_mps2:g}, a_b): from h_s >= 0 the truck can stop behind a lead"
-            f" braking at up to {design.lead_decel_mps2:g} m/s^2")
+            f"stopping row: h_s = z - z0 - {s.delay_s:g} v_h + v_l^2 / (2 a_L) - v_h^2 / (2 a_b), "
+            f"dh_s/dt >= -{s.gain:g} h_s with the lead braking at its worst"
+            f" (a_l = -{s.lead_decel_mps2:g}),"
+            f" a_b = {eq.brake_decel_mps2:g} + g (f cos(theta) + sin(theta)) - margin,"
+            f" a_L = max({s.lead_decel_mps2:g}, a_b): from h_s >= 0 the truck can stop behind a lead"
+            f" braking at up to {s.lead_decel_mps2:g} m/s^2")
     return lines
 
 
-def header_source(design: FilterDesign, params_name: str) -> str:
-    e = design.ecbf
+def header_source(eq: FilterEquations, params_name: str) -> str:
+    e = eq.gap_row
     k = ", ".join(f"{g:g}" for g in e.gains)
     poles = ", ".join(f"-{p:.6g}" for p in e.poles)
-    veh = ", ".join(f"{n} = {v:g}" for n, v in design.vehicle)
-    rows = "\n".join(f" *   ({i + 1}) {line}" for i, line in enumerate(row_descriptions(design)))
+    veh = ", ".join(f"{n} = {v:g}" for n, v in eq.vehicle)
+    rows = "\n".join(f" *   ({i + 1}) {line}" for i, line in enumerate(row_descriptions(eq)))
     ins = "\n".join(f" *   in[{i}]  {_macro('ecbf_in_' + n):<24} {_IN_DOC[n]}" for i, n in enumerate(IN_NAMES))
     outs = "\n".join(f" *   out[{i}] {_macro('ecbf_out_' + n):<24} {_OUT_DOC[n]}" for i, n in enumerate(OUT_NAMES))
     idx = "\n".join(
@@ -101,14 +85,14 @@ def header_source(design: FilterDesign, params_name: str) -> str:
     )
     return f"""/* ecbf.h: exponential control barrier function (ECBF) safety filter for a truck following a lead.
  * Generated by EcoAssist {__version__} with CasADi {ca.__version__} for the parameter set '{params_name}'
- * (design {design.digest()[:16]}). Do not edit; regenerate with `ecoassist codegen-ecbf`.
+ * (design {eq.digest()[:16]}). Do not edit; regenerate with `ecoassist codegen-ecbf`.
  *
  *   T* = argmin 1/2 (T - T_a)^2  s.t.  every row below, T_min <= T <= T_max
 {rows}
  *   F_r = 1/2 rho A c_d v_h^2 + m g f cos(theta) + m g sin(theta)
  *
  * (Hailemichael et al., eq. 13-16; h = z - z0 has relative degree 2, derived from the symbolic model.)
- * Constants: z0 = {design.z0:g} m, K_alpha = [{k}] (poles {poles} 1/s), margin = {design.margin_mps2:g} m/s^2;
+ * Constants: z0 = {eq.design.z0_m:g} m, K_alpha = [{k}] (poles {poles} 1/s), margin = {eq.design.margin_mps2:g} m/s^2;
  * {veh}.
  * Both entry points enforce every row: ecbf_filter in closed form (exact), ecbf_filter_qp with qrqp.
  * When no torque in [T_min, T_max] satisfies the rows, both return T* = T_min and flag the step; a
@@ -133,7 +117,7 @@ extern "C" {{
 #define ECBF_N_IN {N_IN}
 #define ECBF_N_OUT {N_OUT}
 {idx}
-#define ECBF_DESIGN "{design.digest()}"
+#define ECBF_DESIGN "{eq.digest()}"
 
 /* One state: the exact closed form of the QP (one input, every row). */
 int ecbf_filter(const double in[ECBF_N_IN], double out[ECBF_N_OUT]);
@@ -166,7 +150,7 @@ def _call(prefix: str, fn: str) -> str:
     )
 
 
-def c_source(design: FilterDesign, params_name: str) -> str:
+def c_source(eq: FilterEquations, params_name: str) -> str:
     """ecbf.c: CasADi's code (its unused `mem`/`iw` parameters silenced) and the hand-written API."""
     return f"""/* ecbf.c: ECBF safety filter for the parameter set '{params_name}' (see ecbf.h). Generated by EcoAssist.
  * CasADi's code first (its unused `mem` parameters silenced), then the API of ecbf.h. */
@@ -176,16 +160,16 @@ def c_source(design: FilterDesign, params_name: str) -> str:
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #endif
-{casadi_source(design)}
+{casadi_source(eq)}
 #if defined(__GNUC__)
 #pragma GCC diagnostic pop
 #endif
 
 /* --- the API of ecbf.h over CasADi's calling convention ------------------------------------------ */
 
-{_work_arrays("ECBF_CF", design.closed_form)}
-{_work_arrays("ECBF_QP", design.qp)}
-{_work_arrays("ECBF_FB", design.fallback)}
+{_work_arrays("ECBF_CF", eq.closed_form)}
+{_work_arrays("ECBF_QP", eq.qp)}
+{_work_arrays("ECBF_FB", eq.fallback)}
 
 int ecbf_filter(const double in[ECBF_N_IN], double out[ECBF_N_OUT]) {{
 {_call("ECBF_CF", "ecbf_closed_form")}}}
@@ -214,35 +198,6 @@ int ecbf_filter_qp_batch(long n, const double *in, double *out) {{
   return 0;
 }}
 """
-
-
-# --- reference vectors and the harness ----------------------------------------------------------------
-
-
-def reference_states(spec_or_params, n: int, seed: int = 0) -> np.ndarray:
-    """n random filter inputs (N_IN columns) over the envelope, a mix of free, active and infeasible steps."""
-    p = spec_or_params
-    if hasattr(p, "brakes"):  # TruckParameters
-        decel, m_lo, m_hi, r_w = (p.brakes.max_deceleration_mps2, p.vehicle.mass_min_kg, p.vehicle.mass_max_kg,
-                                  p.vehicle.wheel_radius_m)
-    else:  # VehicleSpec
-        decel, m_lo, m_hi, r_w = p.brake_max_deceleration_mps2, p.mass_min_kg, p.mass_max_kg, p.wheel_radius_m
-    rng = np.random.default_rng(seed)
-    v_h = rng.uniform(0.0, 25.0, n)
-    mass = rng.uniform(m_lo, m_hi, n)
-    t_min = -mass * decel * r_w
-    t_max = rng.uniform(2e3, 6e4, n)
-    return np.column_stack([
-        rng.uniform(0.0, 120.0, n), v_h, np.clip(v_h + rng.uniform(-15.0, 8.0, n), 0.0, None),
-        rng.uniform(-5.0, 2.0, n), mass, rng.uniform(-0.08, 0.08, n),
-        rng.uniform(1.1 * t_min, 1.1 * t_max), t_min, t_max,
-    ])
-
-
-def evaluate(f: ca.Function, inputs: np.ndarray) -> np.ndarray:
-    """A CasADi filter Function over the rows of `inputs` (n × N_IN) -> n × N_OUT."""
-    inputs = np.atleast_2d(np.asarray(inputs, dtype=float))
-    return np.asarray(f.map(inputs.shape[0])(inputs.T)).T.reshape(inputs.shape[0], N_OUT)
 
 
 def _c_matrix(name: str, a: np.ndarray) -> str:
@@ -328,10 +283,10 @@ int main(int argc, char **argv) {{
 """
 
 
-def readme_source(design: FilterDesign, params_name: str, n_ref: int) -> str:
-    e = design.ecbf
+def readme_source(eq: FilterEquations, params_name: str, n_ref: int) -> str:
+    e, d = eq.gap_row, eq.design
     poles = ", ".join(f"-{p:.6g}" for p in e.poles)
-    rows = "\n".join(f"{i + 1}. {line}" for i, line in enumerate(row_descriptions(design)))
+    rows = "\n".join(f"{i + 1}. {line}" for i, line in enumerate(row_descriptions(eq)))
     return f"""# ECBF safety filter, parameter set `{params_name}` (generated)
 
 Files: `ecbf.h` (API, inputs and outputs with units, the constants), `ecbf.c` (CasADi-generated code
@@ -344,7 +299,7 @@ The harness prints the largest relative deviation from the reference and ns per 
 entry points, and exits 1 on a mismatch (tolerance {HARNESS_REL_TOL:g}). C99, libm only, no allocation,
 re-entrant.
 
-The filter enforces {len(design.rows)} row(s):
+The filter enforces {len(eq.rows)} row(s):
 
 {rows}
 
@@ -355,144 +310,15 @@ The filter enforces {len(design.rows)} row(s):
 - A non-finite input (NaN, inf; T_max may be +inf) fails closed: T* = T_min, `infeasible` = 1,
   `slack` = inf (T* = 0 if T_min itself is not finite).
 
-Design: z0 = {design.z0:g} m, K_alpha = {list(e.gains)} (poles {poles} 1/s), margin {design.margin_mps2:g} m/s^2,
+Design: z0 = {d.z0_m:g} m, K_alpha = {list(e.gains)} (poles {poles} 1/s), margin {d.margin_mps2:g} m/s^2,
 relative degree {e.relative_degree} of h = z - z0 (computed from the model).
 The guarantee h >= 0 needs, at the start, h >= 0 and (v_l - v_h) + {e.poles[0]:.6g} * h >= 0, and enough
 braking authority along the way; call it at the plant's communication rate.
-Design hash: `{design.digest()}`.
+Design hash: `{eq.digest()}`.
 """
 
 
-@dataclass(frozen=True)
-class EcbfSources:
-    c: str
-    h: str
+def sources(eq: FilterEquations, params_name: str) -> EcbfSources:
+    return EcbfSources(c=c_source(eq, params_name), h=header_source(eq, params_name))
 
-    @property
-    def sha256(self) -> str:
-        return hashlib.sha256((self.c + "\0" + self.h + "\0" + " ".join(CFLAGS)).encode()).hexdigest()
-
-
-def sources(design: FilterDesign, params_name: str) -> EcbfSources:
-    return EcbfSources(c=c_source(design, params_name), h=header_source(design, params_name))
-
-
-def write_ecbf_package(
-    params,
-    out_dir: Path,
-    gains: tuple[float, ...] | None = (0.8, 2.0),
-    z0: float = 2.0,
-    poles: tuple[float, ...] | None = None,
-    margin_mps2: float = 0.0,
-    braking_row: bool = False,
-    n_reference: int = 200,
-    seed: int = 0,
-    braking_decel_mps2: float | None = None,
-    design: FilterDesign | None = None,
-) -> dict:
-    """Write ecbf.c, ecbf.h, ecbf_test.c and README.md for a parameter set (or a VehicleSpec of a foreign
-    FMU) into out_dir: the filter `design` (e.g. `EcbfFilter.design`, what the loop runs), or one made of
-    the keywords. Everything is generated in memory first and each file written atomically.
-    """
-    if design is None:
-        decel = braking_decel_mps2 or (params.brakes.max_deceleration_mps2 if hasattr(params, "brakes")
-                                       else params.brake_max_deceleration_mps2)
-        design = FilterDesign.of(params, gains=None if poles is not None else gains, poles=poles, z0=z0,
-                                 margin_mps2=margin_mps2, braking_row=braking_row, braking_decel_mps2=decel)
-    src = sources(design, params.name)
-    inputs = reference_states(params, n_reference, seed)
-    harness = harness_source(inputs, evaluate(design.closed_form, inputs), evaluate(design.qp, inputs))
-    out_dir = Path(out_dir)
-    files = {
-        "ecbf.h": src.h, "ecbf.c": src.c, "ecbf_test.c": harness,
-        "README.md": readme_source(design, params.name, n_reference),
-    }
-    write_all_atomic({out_dir / name: text for name, text in files.items()})  # the package whole, or not at all
-    paths = {name: out_dir / name for name in files}
-    return {
-        "files": paths, "compile_command": HARNESS_COMMAND, "design": design.as_dict(),
-        "design_digest": design.digest(), "source_sha256": src.sha256, "n_reference": n_reference,
-    }
-
-
-def run_harness(package_dir: Path, reps: int | None = None) -> subprocess.CompletedProcess:
-    """Compile the harness with the documented command (in a temp dir) and run it."""
-    gcc = _gcc()
-    with tempfile.TemporaryDirectory() as tmp:
-        for name in ("ecbf.c", "ecbf.h", "ecbf_test.c"):
-            shutil.copy(Path(package_dir) / name, tmp)
-        cmd = [gcc, *CFLAGS, "ecbf.c", "ecbf_test.c", "-o", "ecbf_test", "-lm"]
-        build = subprocess.run(cmd, cwd=tmp, capture_output=True, text=True)
-        if build.returncode != 0:
-            raise SafetyError(f"{package_dir}: the harness does not compile:\n{build.stderr.strip()}")
-        args = [str(Path(tmp) / "ecbf_test")] + ([str(reps)] if reps else [])
-        return subprocess.run(args, cwd=tmp, capture_output=True, text=True)
-
-
-# --- the shared library for the loop --------------------------------------------------------------
-
-
-def _gcc() -> str:
-    gcc = shutil.which("gcc") or shutil.which("cc")
-    if gcc is None:
-        raise SafetyError("no C compiler (gcc or cc on PATH) for the ECBF filter; use backend='casadi'")
-    return gcc
-
-
-def compiled_library(src: EcbfSources, build_dir: Path | None = None) -> Path:
-    """libecbf.so for these sources, compiled once and cached under build_dir/<sha256[:16]>/."""
-    d = Path(build_dir or BUILD_DIR) / src.sha256[:16]
-    lib = d / "libecbf.so"
-    if lib.exists():
-        return lib
-    d.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(d / "ecbf.h", src.h)
-    write_text_atomic(d / "ecbf.c", src.c)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".libecbf.", suffix=".so")
-    os.close(fd)
-    try:
-        cmd = [_gcc(), *CFLAGS, "-fPIC", "-shared", str(d / "ecbf.c"), "-o", tmp, "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            raise SafetyError(f"{d / 'ecbf.c'}: gcc failed ({proc.returncode}):\n{proc.stderr.strip()}")
-        os.replace(tmp, lib)  # atomic: concurrent builders of the same sources agree on the result
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return lib
-
-
-_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
-
-
-class CLibrary:
-    """The generated C through ctypes: one state (preallocated buffers, no numpy) or a batch.
-
-    One instance is not thread-safe (it reuses its buffers); the C itself is re-entrant.
-    """
-
-    def __init__(self, path: Path, qp: bool = False) -> None:
-        self.path = Path(path)
-        self._lib = ctypes.CDLL(str(self.path))
-        one = self._lib.ecbf_filter_qp if qp else self._lib.ecbf_filter
-        batch = self._lib.ecbf_filter_qp_batch if qp else self._lib.ecbf_filter_batch
-        one.restype = batch.restype = ctypes.c_int
-        one.argtypes = None  # called only with the two buffers below; skipping argument checks saves 0.3 µs
-        batch.argtypes = (ctypes.c_long, _DOUBLE_P, _DOUBLE_P)
-        self._one, self._batch = one, batch
-        self._in = (ctypes.c_double * N_IN)()
-        self._out = (ctypes.c_double * N_OUT)()
-
-    def __call__(self, values: tuple[float, ...]) -> list[float]:
-        """One state: N_IN floats -> N_OUT floats."""
-        self._in[:] = values
-        self._one(self._in, self._out)
-        return self._out[:]
-
-    def batch(self, inputs: np.ndarray) -> np.ndarray:
-        x = np.ascontiguousarray(inputs, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != N_IN:
-            raise ValueError(f"inputs must be n x {N_IN}, got {x.shape}")
-        out = np.empty((x.shape[0], N_OUT))
-        self._batch(x.shape[0], x.ctypes.data_as(_DOUBLE_P), out.ctypes.data_as(_DOUBLE_P))
-        return out
 
