@@ -8,7 +8,8 @@ from ecoassist.bound.dp import DpSettings, build_stages, rollout, solve, stage_o
 from ecoassist.bound.powertrain import ArrayPowertrain
 from ecoassist.bound.problem import LeadOnStages, demand_function, torque_limit_function
 from ecoassist.models.truck import TruckModel
-from ecoassist.safety.qp import FilterDesign
+from ecoassist.safety.design import BrakingRow, EcbfDesign
+from ecoassist.safety.qp import FilterEquations
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.scenario import lead_trajectory, scenario
 
@@ -32,9 +33,9 @@ def problem(paper_params, tmp_path_factory):
     lead = LeadOnStages.of(lead_trajectory(sc), settings.stage_s)
     n = 8  # 7 stages (3.5 s): the enumeration grows about eightfold per stage
     lead = LeadOnStages(lead.position_m[:n], lead.speed_mps[:n], lead.accel_mps2[:n], lead.steps_per_stage)
-    design = FilterDesign.of(paper_params, braking_row=True, braking_decel_mps2=3.5)
+    eq = FilterEquations.of(paper_params, EcbfDesign(braking=BrakingRow(3.5)))
     demand = demand_function(sc, lead)
-    limit = torque_limit_function(design.closed_form, spec, sc, lead)
+    limit = torque_limit_function(eq.closed_form, spec, sc, lead)
     k = np.arange(lead.n_stages + 1)
     st = build_stages(settings, lead.n_stages, np.diff(lead.position_m), V0 + 0.2 * k, 12.0 + 0 * k,
                       demand, limit, 0.2, spec.shift_time_s)

@@ -15,7 +15,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from ecoassist.safety import EcbfFilter, write_ecbf_package
+from ecoassist.safety import BrakingRow, EcbfDesign, EcbfFilter, StoppingRow, write_ecbf_package
 from ecoassist.safety.codegen import HARNESS_COMMAND, CLibrary, reference_states, run_harness
 from ecoassist.world.car_following import WorldState
 
@@ -44,6 +44,11 @@ def hand_filter(x: np.ndarray, spec, k1=0.8, k2=2.0, z0=2.0, margin=0.0) -> tupl
     return torque, z - z0, bound, infeasible
 
 
+def with_braking_row(spec, on: bool) -> EcbfDesign:
+    """The paper's design, with the braking-distance row at the vehicle's braking limit when `on`."""
+    return EcbfDesign(braking=BrakingRow(spec.brake_max_deceleration_mps2) if on else None)
+
+
 @pytest.fixture(scope="module")
 def states(spec) -> np.ndarray:
     return reference_states(spec, N_STATES, seed=11)
@@ -57,8 +62,8 @@ def test_states_cover_free_active_and_infeasible_steps(ecbf_c, states):
 
 @pytest.mark.parametrize("braking_row", [False, True], ids=["closed_form", "qrqp_two_rows"])
 def test_c_matches_casadi(spec, states, braking_row):
-    c = EcbfFilter(spec, braking_row=braking_row).evaluate_inputs(states)
-    ref = EcbfFilter(spec, braking_row=braking_row, backend="casadi").evaluate_inputs(states)
+    c = EcbfFilter(spec, with_braking_row(spec, braking_row)).evaluate_inputs(states)
+    ref = EcbfFilter(spec, with_braking_row(spec, braking_row), backend="casadi").evaluate_inputs(states)
     assert _rel(c, ref).max() <= REL_TOL
     np.testing.assert_array_equal(c[:, 3], ref[:, 3])
 
@@ -76,17 +81,17 @@ def test_closed_form_and_qrqp_agree_and_match_the_hand_derivation(spec, ecbf_c, 
 
 def test_the_braking_row_only_ever_lowers_the_torque(spec, ecbf_c, states):
     base = ecbf_c.evaluate_inputs(states)
-    two = EcbfFilter(spec, braking_row=True, braking_decel=3.0).evaluate_inputs(states)
+    two = EcbfFilter(spec, EcbfDesign(braking=BrakingRow(3.0))).evaluate_inputs(states)
     feasible = two[:, 3] == 0
     assert np.all(two[feasible, 0] <= base[feasible, 0] + 1e-9 * np.maximum(np.abs(base[feasible, 0]), 1))
     assert np.any(two[feasible, 0] < base[feasible, 0] - 1.0)
 
 
 def test_margin_and_worst_case_lead(spec, states):
-    out = EcbfFilter(spec, margin=0.5).evaluate_inputs(states)
+    out = EcbfFilter(spec, EcbfDesign(margin_mps2=0.5)).evaluate_inputs(states)
     torque, _, bound, _ = hand_filter(states, spec, margin=0.5)
     assert _rel(out[:, 0], torque).max() <= REL_TOL and _rel(out[:, 2], bound).max() <= REL_TOL
-    wc = EcbfFilter(spec, lead_accel="worst_case", worst_case_lead_decel=3.0)
+    wc = EcbfFilter(spec, EcbfDesign(lead_accel="worst_case", worst_case_lead_decel_mps2=3.0))
     s = WorldState(speed=12.0, lead_speed=8.0, gap=25.0, mass=8000.0, grade=0.01, lead_accel_est=0.7)
     x = np.array([[25.0, 12.0, 8.0, -3.0, 8000.0, 0.01, 3e4, -2e4, 4e4]])
     assert wc.project(s, 3e4, -2e4, 4e4).torque_nm == pytest.approx(hand_filter(x, spec)[0][0], rel=1e-12)
@@ -114,7 +119,7 @@ def satisfies_all(x: np.ndarray, spec, braking_row: bool, margin: float = 1e-6) 
 
 @pytest.mark.parametrize("backend,braking_row", [("c", False), ("c", True), ("casadi", False), ("casadi", True)])
 def test_a_safe_torque_passes_bitwise(spec, states, backend, braking_row):
-    f = EcbfFilter(spec, backend=backend, braking_row=braking_row)
+    f = EcbfFilter(spec, with_braking_row(spec, braking_row), backend=backend)
     x = states[:2000]
     inside = satisfies_all(x, spec, braking_row)
     assert inside.sum() > 200
@@ -148,7 +153,7 @@ def test_evaluate_batch_broadcasts(ecbf_c, spec):
 def test_the_library_is_cached_by_content(spec, ecbf_c):
     again = EcbfFilter(spec)
     assert again.library_path == ecbf_c.library_path and again.library_path.is_file()
-    other = EcbfFilter(spec, gains=(1.0, 2.5))
+    other = EcbfFilter(spec, EcbfDesign(gains=(1.0, 2.5)))
     assert other.library_path != ecbf_c.library_path
     assert ecbf_c.library_path.parent.parent.name == "ecbf" and ecbf_c.library_path.parents[2].name == "build"
 
@@ -193,8 +198,8 @@ def test_codegen_cli_emits_the_filter_the_loop_runs(tmp_path, capsys):
     cfg = load_experiment(DEFAULT_CONFIG)
     loop = make_filter(cfg.ecbf, vehicle_of(cfg)[0], cfg.plant.step_s)
     header = (tmp_path / "out" / "ecbf.h").read_text()
-    assert f'#define ECBF_DESIGN "{loop.design.digest()}"' in header
-    assert len(loop.design.rows) == 2 and "(2) stopping row" in header and "(3)" not in header
+    assert f'#define ECBF_DESIGN "{loop.equations.digest()}"' in header
+    assert len(loop.equations.rows) == 2 and "(2) stopping row" in header and "(3)" not in header
     assert "stopping row" in (tmp_path / "out" / "README.md").read_text()
 
 
@@ -212,8 +217,9 @@ def test_back_to_back_summary_and_manifest(spec, ecbf_c):
 def test_the_filter_pickles_for_worker_processes(spec, ecbf_c):
     import pickle
 
-    f = pickle.loads(pickle.dumps(EcbfFilter(spec, lead_accel="worst_case", margin=0.2)))
-    assert f.lead_accel == "worst_case" and f.design.margin_mps2 == 0.2 and f.library_path.is_file()
+    design = EcbfDesign(lead_accel="worst_case", margin_mps2=0.2, stopping=StoppingRow(delay_s=0.1))
+    f = pickle.loads(pickle.dumps(EcbfFilter(spec, design)))
+    assert f.design == design and f.library_path.is_file()
 
 
 @pytest.mark.parametrize("backend", ["c", "casadi"])
@@ -225,8 +231,8 @@ def test_a_non_finite_input_fails_closed(spec, backend, column, bad):
     CasADi, for the paper design and the default one (stopping row)."""
     t_min = -spec.brake_limit_nm(7500.0)
     x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 5000.0, t_min, 20000.0]])
-    for kwargs in ({}, {"stopping_row": True}):
-        f = EcbfFilter(spec, backend=backend, **kwargs)
+    for design in (EcbfDesign(), EcbfDesign(stopping=StoppingRow())):
+        f = EcbfFilter(spec, design, backend=backend)
         assert f.evaluate_inputs(x)[0, 3] == 0.0  # the good state passes
         bad_x = x.copy()
         bad_x[0, column] = bad
@@ -238,5 +244,5 @@ def test_a_non_finite_input_fails_closed(spec, backend, column, bad):
 def test_an_infinite_traction_limit_is_a_valid_input(spec):
     x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 5000.0, -spec.brake_limit_nm(7500.0), np.inf]])
     for backend in ("c", "casadi"):
-        out = EcbfFilter(spec, backend=backend, stopping_row=True).evaluate_inputs(x)[0]
+        out = EcbfFilter(spec, EcbfDesign(stopping=StoppingRow()), backend=backend).evaluate_inputs(x)[0]
         assert out[3] == 0.0 and out[0] <= 5000.0

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ecoassist.safety import EcbfFilter
+from ecoassist.safety import BrakingRow, EcbfDesign, EcbfFilter
 from ecoassist.world.car_following import CarFollowingWorld
 from ecoassist.world.controllers import BaselineController
 from ecoassist.world.episode import run_episode
@@ -41,10 +41,10 @@ def test_distracted_driver_collides_without_and_keeps_z0_with_the_filter(plant, 
     assert np.nanmin(r.trace["h"]) >= -Z_TOL_M
 
 
-@pytest.mark.parametrize("kwargs", [{"lead_accel": "worst_case"}, {"braking_row": True}, {"margin": 0.3}],
-                         ids=["worst_case_lead", "braking_row_qrqp", "margin"])
-def test_variants_keep_z0_for_the_distracted_driver(plant, spec, kwargs):
-    m = _run(plant, spec, EcbfFilter(spec, **kwargs), scenario("distracted", initial_gap_m=350.0)).metrics
+@pytest.mark.parametrize("design", [EcbfDesign(lead_accel="worst_case"), EcbfDesign(braking=BrakingRow(5.0)),
+                                    EcbfDesign(margin_mps2=0.3)], ids=["worst_case_lead", "braking_row_qrqp", "margin"])
+def test_variants_keep_z0_for_the_distracted_driver(plant, spec, design):
+    m = _run(plant, spec, EcbfFilter(spec, design), scenario("distracted", initial_gap_m=350.0)).metrics
     assert m["collisions"] == 0 and m["z_min"] >= Z0_M - Z_TOL_M
 
 

@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 from ecoassist.models.truck import vehicle_acceleration
-from ecoassist.safety import EcbfFilter, SafetyError, derive_ecbf, gains_from_poles, truck_ecbf
+from ecoassist.safety import (
+    BrakingRow,
+    EcbfDesign,
+    EcbfFilter,
+    SafetyError,
+    StoppingRow,
+    derive_ecbf,
+    gains_from_poles,
+    truck_ecbf,
+)
 from ecoassist.safety.derivation import (
     ControlSystem,
     car_following_system,
@@ -102,7 +111,7 @@ def test_gains_that_are_not_hurwitz(vehicle, spec):
     with pytest.raises(SafetyError, match=r"gains K_α = \(0\.8, -2\.0\) are not Hurwitz: F − G K_α has poles"):
         truck_ecbf(vehicle, gains=(0.8, -2.0))
     with pytest.raises(SafetyError, match="not Hurwitz"):
-        EcbfFilter(spec, gains=(-0.8, 2.0), backend="casadi")
+        EcbfFilter(spec, EcbfDesign(gains=(-0.8, 2.0)), backend="casadi")
 
 
 def test_complex_poles_and_wrong_gain_counts_are_refused(vehicle):
@@ -122,8 +131,14 @@ def test_a_disturbance_before_the_input_is_refused(system):
 
 def test_filter_options_are_checked(spec):
     with pytest.raises(SafetyError, match="lead_accel must be 'radar' or 'worst_case'"):
-        EcbfFilter(spec, lead_accel="psychic", backend="casadi")
+        EcbfDesign(lead_accel="psychic")
     with pytest.raises(SafetyError, match="backend must be 'c' or 'casadi'"):
         EcbfFilter(spec, backend="fortran")
     with pytest.raises(SafetyError, match="z0 = -1.0 m"):
-        EcbfFilter(spec, z0=-1.0, backend="casadi")
+        EcbfDesign(z0_m=-1.0)
+    with pytest.raises(SafetyError, match="worst_case_lead_decel must be positive"):
+        EcbfDesign(worst_case_lead_decel_mps2=0.0)
+    with pytest.raises(SafetyError, match="braking-distance row needs a positive deceleration"):
+        BrakingRow(decel_mps2=-1.0)
+    with pytest.raises(SafetyError, match="stopping row needs .* a delay >= 0"):
+        StoppingRow(delay_s=-0.1)

@@ -73,7 +73,7 @@ def test_bad_vehicle_spec_names_key(tmp_path):
 def test_distracted_driver_on_the_oem_fmu_with_the_robust_ecbf(result, oem_fmu):
     """With the identified nominal model and its residual as the margin, the filter keeps the
     distracted driver clear on the foreign FMU; without any filter the same driver collides."""
-    from ecoassist.safety import EcbfFilter
+    from ecoassist.safety import BrakingRow, EcbfDesign, EcbfFilter
     from ecoassist.world.car_following import CarFollowingWorld
     from ecoassist.world.controllers import BaselineController
     from ecoassist.world.episode import run_episode
@@ -83,7 +83,7 @@ def test_distracted_driver_on_the_oem_fmu_with_the_robust_ecbf(result, oem_fmu):
     sc = scenario("distracted", initial_gap_m=150.0)
     with FmuPlant(oem_fmu[0], OEM_DEMO_MAP) as plant:
         unfiltered = run_episode(CarFollowingWorld(plant, spec), BaselineController(spec, 4.0), sc).metrics
-        robust = EcbfFilter(spec, margin=result.margin_mps2, braking_row=True, braking_decel=3.5)
+        robust = EcbfFilter(spec, EcbfDesign(margin_mps2=result.margin_mps2, braking=BrakingRow(3.5)))
         filtered = run_episode(CarFollowingWorld(plant, spec, safety_filter=robust), BaselineController(spec, 4.0),
                                sc).metrics
     assert unfiltered["collisions"] == 1
