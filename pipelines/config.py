@@ -47,8 +47,10 @@ class PlantSection(_Strict):
 
 
 class EcbfSection(_Strict):
-    """The safety filter of the experiment; `design` resolves it into the one EcbfDesign the loop, the C
-    package and the feasibility map all use. Defaults: those of ecoassist/safety/design.py."""
+    """The safety filter of the experiment; `design` resolves it, once, into the EcbfDesign that the loop,
+    the C package and the feasibility map all use. Its numbers default to ecoassist/safety/design.py's;
+    the section's own choices are the stopping row on, the delay of one plant step and the margin of
+    the vehicle spec."""
 
     enabled: bool = True
     gains: tuple[float, float] = PAPER_ECBF.gains

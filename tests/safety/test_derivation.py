@@ -129,7 +129,7 @@ def test_a_disturbance_before_the_input_is_refused(system):
         derive_ecbf(system, system.x[0] - system.x[2] ** 2, (0.8, 2.0))
 
 
-def test_filter_options_are_checked(spec):
+def test_the_design_and_the_backend_are_checked(spec):
     with pytest.raises(SafetyError, match="lead_accel must be 'radar' or 'worst_case'"):
         EcbfDesign(lead_accel="psychic")
     with pytest.raises(SafetyError, match="backend must be 'c' or 'casadi'"):
