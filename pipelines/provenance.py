@@ -9,7 +9,7 @@ import subprocess
 from datetime import UTC, datetime
 from pathlib import Path
 
-from ecoassist.pipelines.assembly import PlantSetup, ecbf_margin
+from ecoassist.pipelines.assembly import PlantSetup
 from ecoassist.pipelines.config import ExperimentConfig
 
 REPO = Path(__file__).resolve().parent.parent
@@ -92,7 +92,7 @@ def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir
     fit = read_json_or_none(spec_path.with_suffix(".fit.json")) if spec_path else None
     if spec_path and spec_path.with_suffix(".fit.png").exists():
         copy_atomic(spec_path.with_suffix(".fit.png"), run_dir / "plant" / "identification.png")
-    margin = ecbf_margin(cfg.ecbf, setup.spec)
+    margin = cfg.ecbf.design(setup.spec, setup.step_s).margin_mps2
     write_json_atomic(run_dir / "plant" / "foreign.json", {
         "identity": {"path": str(setup.fmu_path), "model_name": md.modelName, "fmi_version": md.fmiVersion,
                      "guid": md.guid, "sha256": sha256_file(setup.fmu_path), "generation_tool": md.generationTool,
