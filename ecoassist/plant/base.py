@@ -1,12 +1,12 @@
 """The narrow seam at the FMI boundary: everything above the plant sees `Plant` and canonical
-signals in SI units (DESIGN.md)."""
+signals in SI units (signals.py)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-from ecoassist.plant.signals import OUTPUTS
+from ecoassist.plant.signals import OUTPUTS, PlantOutputs
 
 
 @dataclass(frozen=True)
@@ -28,41 +28,6 @@ class PlantInfo:
         return [n for n in needed if n not in self.outputs]
 
 
-class PlantOutputs(Protocol):
-    """Canonical outputs after the last step (SI units). An optional output a plant lacks follows
-    its rule in signals.py: derived, False, or None (absent; `PlantInfo.outputs` lists what exists)."""
-
-    @property
-    def vehicle_speed(self) -> float: ...
-    @property
-    def vehicle_acceleration(self) -> float: ...
-    @property
-    def distance(self) -> float: ...
-    @property
-    def engine_speed(self) -> float | None: ...
-    @property
-    def engine_torque(self) -> float | None: ...
-    @property
-    def engine_max_torque(self) -> float | None: ...
-    @property
-    def fuel_rate(self) -> float: ...
-    @property
-    def fuel_mass(self) -> float: ...
-    @property
-    def wheel_torque(self) -> float | None: ...
-    @property
-    def gear(self) -> int: ...
-    @property
-    def shift_in_progress(self) -> bool: ...
-    @property
-    def gear_refused(self) -> bool: ...
-
-    def snapshot(self) -> tuple:
-        """(speed, acceleration, distance, engine speed, engine torque, engine max torque, fuel rate,
-        fuel mass, wheel torque, gear, shift_in_progress, gear_refused) in one call (the hot path)."""
-        ...
-
-
 @runtime_checkable
 class Plant(Protocol):
     info: PlantInfo
@@ -71,7 +36,9 @@ class Plant(Protocol):
     def time(self) -> float: ...
 
     @property
-    def outputs(self) -> PlantOutputs: ...
+    def outputs(self) -> PlantOutputs:
+        """The outputs after the last step or reset."""
+        ...
 
     def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> PlantOutputs:
         """Back to t = 0, standstill, gear 1, with the given mass (the plant's default if None)."""

@@ -4,8 +4,8 @@ The hot path (`step`) does one setReal, one doStep and one get per output type, 
 allocated once, through the ctypes functions fmpy binds (fmpy's Python wrapper around each call is
 skipped there; the status is checked inline). The integer input is only sent when it changes (the
 FMU holds its inputs).
-Conversions to canonical SI are applied lazily, when an output is read. Unmapped optional outputs
-follow the rule declared in `signals.py`: derived from the required ones, False, or absent (None).
+Each step returns a fresh `PlantOutputs` record in canonical SI. Unmapped optional outputs follow the
+rule declared in `signals.py`: derived from the required ones, False, or absent (None).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import math
 import shutil
+import struct
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -34,111 +35,93 @@ from ecoassist.errors import FmuError, PlantError
 from ecoassist.plant.archive import OpenedFmu, open_fmu
 from ecoassist.plant.base import PlantInfo
 from ecoassist.plant.signal_map import Mapping, SignalMap
-from ecoassist.plant.signals import BY_NAME
+from ecoassist.plant.signals import BY_NAME, OUTPUTS, PlantOutputs
 from ecoassist.plant.trace import CallTrace
 
 ResetStrategy = Literal["auto", "state", "reset", "reinstantiate"]
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
-_REAL_OUT = (
-    "vehicle_speed",
-    "vehicle_acceleration",
-    "distance",
-    "engine_speed",
-    "engine_torque",
-    "engine_max_torque",
-    "fuel_rate",
-    "fuel_mass",
-    "wheel_torque",
-)
-_BOOL_OUT = ("shift_in_progress", "gear_refused")
-SNAPSHOT = _REAL_OUT + ("gear",) + _BOOL_OUT
+_OUTPUTS_OF_TYPE = {t: tuple(n for n in OUTPUTS if BY_NAME[n].type == t) for t in ("Real", "Integer", "Boolean")}
 _DERIVED = ("vehicle_acceleration", "distance", "fuel_mass")  # signals.py: absent="derived", in this order
+_new_record = tuple.__new__
 
 
 def _vr_array(vrs: list[int]):
     return (fmi2ValueReference * max(1, len(vrs)))(*vrs)
 
 
-class FmuOutputs:
-    """Live view on the last step's outputs in canonical SI units (read lazily). An absent optional
-    output reads None; a derived one is kept here, advanced once per step by the plant."""
+class _NonFiniteOutput(ValueError):
+    """Outputs that are NaN or infinite (their names and values, for the plant's error)."""
 
-    __slots__ = ("_real", "_int", "_bool", "_where", "_dense", "_derived", "_prev", "available")
 
-    def __init__(self, real, integer, boolean, where: dict[str, tuple[str, int, float, float]]):
-        self._real, self._int, self._bool = real, integer, boolean
-        self._where = where  # signal -> (buffer kind, index, factor, offset); kind "derived" indexes _derived
-        # every real output mapped, in order, without conversion: the buffer is the snapshot
-        self._dense = all(
-            where.get(n, ("", -1, 0.0, 0.0)) == ("real", k, 1.0, 0.0) for k, n in enumerate(_REAL_OUT)
-        )
-        self._derived = [0.0, 0.0, 0.0]  # acceleration, distance, fuel mass (signals.py's "derived" rule)
-        self._prev = (0.0, 0.0)  # speed and fuel rate at the start of the step
-        self.available: tuple[str, ...] = tuple(n for n in SNAPSHOT if n in where or n == "gear"
-                                                or BY_NAME[n].absent == "false")
+class _OutputReader:
+    """Builds the `PlantOutputs` record from the output buffers the FMU writes (one per type, the mapped
+    outputs of that type in the table's order): canonical SI units, and the rule of signals.py for an
+    optional output the plant does not map (derived from the required outputs and the previous record,
+    False, or None)."""
 
-    def _get(self, name: str) -> float | None:
-        w = self._where.get(name)
-        if w is None:
-            return None
-        if w[0] == "derived":
-            return self._derived[w[1]]
-        return self._real[w[1]] * w[2] + w[3]
+    def __init__(self, buffers: dict[str, ctypes.Array], conversions: dict[str, tuple[float, float]],
+                 step_size: float) -> None:
+        mapped = {t: [n for n in names if n in conversions] for t, names in _OUTPUTS_OF_TYPE.items()}
+        self._real_names = mapped["Real"]
+        self._real, self._integer, self._boolean = buffers["Real"], buffers["Integer"], buffers["Boolean"]
+        # struct reads a whole buffer into a tuple at once (much faster than iterating a ctypes array)
+        self._unpack_real = struct.Struct(f"{len(mapped['Real'])}d").unpack_from
+        self._unpack_integer = struct.Struct(f"{len(mapped['Integer'])}i").unpack_from
+        self._unpack_boolean = struct.Struct(f"{len(mapped['Boolean'])}i").unpack_from
+        self._h = step_size
+        # where each output comes from: (kind, index in its buffer or in _DERIVED, factor, offset)
+        self._sources: list[tuple[str, int, float, float]] = []
+        for name in OUTPUTS:
+            signal = BY_NAME[name]
+            if name in conversions:
+                self._sources.append((signal.type, mapped[signal.type].index(name), *conversions[name]))
+            elif signal.absent == "derived":
+                self._sources.append(("derived", _DERIVED.index(name), 1.0, 0.0))
+            else:
+                self._sources.append((signal.absent, -1, 1.0, 0.0))  # "false" or "none"
+        self.available: tuple[str, ...] = tuple(n for n, src in zip(OUTPUTS, self._sources, strict=True)
+                                                if src[0] != "none")
+        self._derives = any(src[0] == "derived" for src in self._sources)
+        self._speed, self._fuel_rate = OUTPUTS.index("vehicle_speed"), OUTPUTS.index("fuel_rate")
+        # every output mapped without conversion, and the table lists them type by type: the buffers,
+        # one after the other, are the record
+        in_buffers = tuple(n for names in mapped.values() for n in names)
+        self._direct = in_buffers == OUTPUTS and all(src[2:] == (1.0, 0.0) for src in self._sources)
 
-    def _restart(self) -> None:
-        """At a reset: derived outputs from zero."""
-        self._derived[:] = [0.0, 0.0, 0.0]
-        self._prev = (self._get("vehicle_speed"), self._get("fuel_rate"))
+    def record(self, last: PlantOutputs | None) -> PlantOutputs:
+        """The outputs in the buffers now; `last` is the record at the start of the step (None at a
+        reset, where derived outputs start from zero). Raises _NonFiniteOutput for NaN or Inf."""
+        real = self._unpack_real(self._real)
+        if not math.isfinite(sum(real)):
+            raise _NonFiniteOutput(", ".join(f"{n}={v}" for n, v in zip(self._real_names, real, strict=True)
+                                             if not math.isfinite(v)))
+        integer, boolean = self._unpack_integer(self._integer), self._unpack_boolean(self._boolean)
+        if self._direct:
+            return _new_record(PlantOutputs, (*real, *integer, *map(bool, boolean)))
+        values: list = []
+        for kind, k, factor, offset in self._sources:
+            if kind == "Real":
+                values.append(real[k] * factor + offset)
+            elif kind == "Integer":
+                values.append(integer[k])
+            elif kind == "Boolean":
+                values.append(bool(boolean[k]))
+            else:
+                values.append(False if kind == "false" else None)  # derived ones are filled in below
+        if self._derives:
+            derived = self._derived(values[self._speed], values[self._fuel_rate], last)
+            for i, (kind, k, _, _) in enumerate(self._sources):
+                if kind == "derived":
+                    values[i] = derived[k]
+        return _new_record(PlantOutputs, values)
 
-    def _advance(self, h: float) -> None:
-        """After a step of h seconds: the speed change over the step, trapezoidal distance and fuel."""
-        v0, f0 = self._prev
-        v, f = self._get("vehicle_speed"), self._get("fuel_rate")
-        d = self._derived
-        d[0] = (v - v0) / h
-        d[1] += 0.5 * h * (v + v0)
-        d[2] += 0.5 * h * (f + f0)
-        self._prev = (v, f)
-
-    def snapshot(self) -> tuple:
-        """All outputs at once, in SNAPSHOT order (canonical SI; None for absent signals)."""
-        if self._dense:
-            r = tuple(self._real)
-        else:
-            r = tuple(self._get(n) for n in _REAL_OUT)
-        return r + (int(self._int[0]), self.shift_in_progress, self.gear_refused)
-
-    def as_dict(self) -> dict[str, float]:
-        """The outputs this plant has (absent ones left out)."""
-        out: dict[str, float] = {name: self._get(name) for name in _REAL_OUT if name in self._where}
-        out["gear"] = self.gear
-        out["shift_in_progress"] = self.shift_in_progress
-        out["gear_refused"] = self.gear_refused
-        return out
-
-    vehicle_speed = property(lambda self: self._get("vehicle_speed"))
-    vehicle_acceleration = property(lambda self: self._get("vehicle_acceleration"))
-    distance = property(lambda self: self._get("distance"))
-    engine_speed = property(lambda self: self._get("engine_speed"))
-    engine_torque = property(lambda self: self._get("engine_torque"))
-    engine_max_torque = property(lambda self: self._get("engine_max_torque"))
-    fuel_rate = property(lambda self: self._get("fuel_rate"))
-    fuel_mass = property(lambda self: self._get("fuel_mass"))
-    wheel_torque = property(lambda self: self._get("wheel_torque"))
-
-    @property
-    def gear(self) -> int:
-        return int(self._int[0])
-
-    @property
-    def shift_in_progress(self) -> bool:
-        w = self._where.get("shift_in_progress")
-        return bool(self._bool[w[1]]) if w else False
-
-    @property
-    def gear_refused(self) -> bool:
-        w = self._where.get("gear_refused")
-        return bool(self._bool[w[1]]) if w else False
+    def _derived(self, v: float, f: float, last: PlantOutputs | None) -> tuple[float, float, float]:
+        """Acceleration, distance and fuel mass (_DERIVED's order): the speed change over the step and
+        trapezoidal integrals of speed and fuel rate from the reset."""
+        if last is None:
+            return 0.0, 0.0, 0.0
+        h, v0, f0 = self._h, last.vehicle_speed, last.fuel_rate
+        return (v - v0) / h, last.distance + 0.5 * h * (v + v0), last.fuel_mass + 0.5 * h * (f + f0)
 
 
 class FmuPlant:
@@ -203,7 +186,7 @@ class FmuPlant:
             sha256=self._opened.sha256,
             has_mass_parameter="vehicle_mass" in self._vars,
             reset_strategy=strategy,
-            outputs=self.outputs.available,
+            outputs=self._reader.available,
             signal_map=self.signal_map.source,
         )
         self.reset()
@@ -221,26 +204,22 @@ class FmuPlant:
         return float(var.start) * m.factor + m.offset
 
     def _build_buffers(self) -> None:
-        where: dict[str, tuple[str, int, float, float]] = {}
-        real_out = [n for n in _REAL_OUT if n in self._vars]
-        for k, n in enumerate(real_out):
-            m = self._conv(n)
-            where[n] = ("real", k, m.factor, m.offset)
-        bool_out = [n for n in _BOOL_OUT if n in self._vars]
-        for k, n in enumerate(bool_out):
-            where[n] = ("bool", k, 1.0, 0.0)
-        self._derives = [n for n in _DERIVED if n not in self._vars]
-        for n in self._derives:
-            where[n] = ("derived", _DERIVED.index(n), 1.0, 0.0)
+        """One ctypes buffer per output type, holding the mapped outputs of that type in the table's order."""
+        out = {t: [n for n in names if n in self._vars] for t, names in _OUTPUTS_OF_TYPE.items()}
+        real_out, int_out, bool_out = out["Real"], out["Integer"], out["Boolean"]
         self._real_out_vr = _vr_array([self._vars[n].valueReference for n in real_out])
         self._real_out = (fmi2Real * max(1, len(real_out)))()
         self._n_real_out = len(real_out)
-        self._int_out_vr = _vr_array([self._vars["gear"].valueReference])
-        self._int_out = (fmi2Integer * 1)()
+        self._int_out_vr = _vr_array([self._vars[n].valueReference for n in int_out])
+        self._int_out = (fmi2Integer * max(1, len(int_out)))()
+        self._n_int_out = len(int_out)
         self._bool_out_vr = _vr_array([self._vars[n].valueReference for n in bool_out])
         self._bool_out = (ctypes.c_int * max(1, len(bool_out)))()
         self._n_bool_out = len(bool_out)
-        self._real_out_names = real_out
+        conversions = {n: (self._conv(n).factor, self._conv(n).offset) if n in real_out else (1.0, 0.0)
+                       for names in out.values() for n in names}
+        self._reader = _OutputReader({"Real": self._real_out, "Integer": self._int_out, "Boolean": self._bool_out},
+                                     conversions, self.step_size)
         real_in = ["wheel_torque_request"] + (["road_grade"] if "road_grade" in self._vars else [])
         self._real_in_vr = _vr_array([self._vars[n].valueReference for n in real_in])
         self._real_in = (fmi2Real * len(real_in))()
@@ -250,7 +229,6 @@ class FmuPlant:
         self._int_in_vr = _vr_array([self._vars["gear_request"].valueReference])
         self._int_in = (fmi2Integer * 1)()
         self._last_gear_request: int | None = None
-        self.outputs = FmuOutputs(self._real_out, self._int_out, self._bool_out, where)
 
     def _logger(self, component, instance_name, status, category, message) -> None:
         text = message.decode("utf-8", "replace") if message else ""
@@ -332,8 +310,7 @@ class FmuPlant:
         self._call("fmi2ExitInitializationMode", f.exitInitializationMode)
         self._last_gear_request = None
         self._t_steps = 0
-        self._read_outputs()
-        self.outputs._restart()
+        self.outputs = self._read_outputs(None)
 
     # -- reset ------------------------------------------------------------------------------------------
 
@@ -370,8 +347,7 @@ class FmuPlant:
                 self._set_mass(vehicle_mass)
                 self._last_gear_request = None
                 self._t_steps = 0
-                self._read_outputs()
-                self.outputs._restart()
+                self.outputs = self._read_outputs(None)
         elif strategy == "reset":
             self._call("fmi2Reset", self._fmu.reset)
             self._initialize(vehicle_mass)
@@ -383,7 +359,7 @@ class FmuPlant:
         self._instantiate()
         self._initialize(vehicle_mass)
 
-    def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> FmuOutputs:
+    def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> PlantOutputs:
         mass = self._default_mass if vehicle_mass is None else vehicle_mass
         self._reset_with(self._reset_strategy, mass)
         self._vehicle_mass = mass
@@ -399,7 +375,7 @@ class FmuPlant:
     def vehicle_mass(self) -> float | None:
         return self._vehicle_mass
 
-    def step(self, wheel_torque_request: float, gear_request: int, road_grade: float = 0.0) -> FmuOutputs:
+    def step(self, wheel_torque_request: float, gear_request: int, road_grade: float = 0.0) -> PlantOutputs:
         if not math.isfinite(wheel_torque_request + road_grade):  # not every FMU refuses NaN itself
             raise PlantError(f"{self.path}: non-finite input: wheel_torque_request={wheel_torque_request}, "
                              f"road_grade={road_grade} at t={self.time:.3f} s (refused before it reached the FMU)")
@@ -428,38 +404,34 @@ class FmuPlant:
                 f"returned {_STATUS[status].lower() if status < 6 else status}"
             )
         self._t_steps += 1
-        self._read_outputs()
-        if self._derives:
-            self.outputs._advance(self.step_size)
+        self.outputs = self._read_outputs(self.outputs)
         return self.outputs
 
-    def _read_outputs(self) -> None:
+    def _read_outputs(self, last: PlantOutputs | None) -> PlantOutputs:
+        """The outputs now, given the record at the start of the step (None at a reset)."""
         c = self._component
         status = max(
             self._get_real(c, self._real_out_vr, self._n_real_out, self._real_out),
-            self._get_integer(c, self._int_out_vr, 1, self._int_out),
+            self._get_integer(c, self._int_out_vr, self._n_int_out, self._int_out),
             self._get_boolean(c, self._bool_out_vr, self._n_bool_out, self._bool_out) if self._n_bool_out else 0,
         )
         if status > 1:
             raise self._error(f"reading outputs returned {_STATUS[status].lower() if status < 6 else status}")
-        s = sum(self._real_out)
-        if not math.isfinite(s):
-            bad = [f"{n}={v}" for n, v in zip(self._real_out_names, self._real_out, strict=False)
-                   if not math.isfinite(v)]
-            raise PlantError(f"{self.path}: non-finite output(s) {', '.join(bad)} at t={self.time:.3f} s")
+        try:
+            return self._reader.record(last)
+        except _NonFiniteOutput as exc:
+            raise PlantError(f"{self.path}: non-finite output(s) {exc} at t={self.time:.3f} s") from None
 
     # -- state (for users that branch simulations) ------------------------------------------------------
 
     def get_state(self):
-        o = self.outputs
+        """The FMU's state and the outputs record (which carries the derived outputs on)."""
         return (self._call("fmi2GetFMUstate", self._fmu.getFMUstate), self._t_steps, self._last_gear_request,
-                list(o._derived), o._prev)
+                self.outputs)
 
     def set_state(self, state) -> None:
-        fmu_state, self._t_steps, self._last_gear_request, derived, prev = state
+        fmu_state, self._t_steps, self._last_gear_request, self.outputs = state
         self._call("fmi2SetFMUstate", self._fmu.setFMUstate, fmu_state)
-        self._read_outputs()
-        self.outputs._derived[:], self.outputs._prev = derived, prev
 
     # -- teardown ---------------------------------------------------------------------------------------
 

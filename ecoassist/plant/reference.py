@@ -5,35 +5,14 @@ AMT state machine mirrored in Python. It is the yardstick for "the FMU matches t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from ecoassist.models.parameters import TruckParameters
-from ecoassist.models.truck import INPUT_NAMES, PARAM_NAMES, TruckModel, param_values
+from ecoassist.models.truck import INPUT_NAMES, OUTPUT_NAMES, PARAM_NAMES, STATE_NAMES, TruckModel, param_values
 from ecoassist.plant.base import PlantInfo
-
-
-@dataclass
-class ReferenceOutputs:
-    vehicle_speed: float = 0.0
-    vehicle_acceleration: float = 0.0
-    distance: float = 0.0
-    engine_speed: float = 0.0
-    engine_torque: float = 0.0
-    engine_max_torque: float = 0.0
-    fuel_rate: float = 0.0
-    fuel_mass: float = 0.0
-    wheel_torque: float = 0.0
-    gear: int = 1
-    shift_in_progress: bool = False
-    gear_refused: bool = False
-
-    def snapshot(self) -> tuple:
-        return (self.vehicle_speed, self.vehicle_acceleration, self.distance, self.engine_speed, self.engine_torque,
-                self.engine_max_torque, self.fuel_rate, self.fuel_mass, self.wheel_torque, self.gear,
-                self.shift_in_progress, self.gear_refused)
+from ecoassist.plant.signals import PlantOutputs
 
 
 class ReferencePlant:
@@ -51,21 +30,21 @@ class ReferencePlant:
         self._ratios = self.model.total_ratios()
         self._launch_gear_max = self.model.launch_gear_max
         self.info = PlantInfo(name="CasADi reference", n_gears=params.n_gears, step_size_s=step_size)
-        self.outputs = ReferenceOutputs()
+        self.outputs: PlantOutputs
         self.reset()
 
     @property
     def time(self) -> float:
         return self._steps * self.step_size
 
-    def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> ReferenceOutputs:
+    def reset(self, *, vehicle_mass: float | None = None, road_grade: float = 0.0) -> PlantOutputs:
         self._p = param_values(self.params, vehicle_mass)
         self._x = np.zeros(len(self.model.state_names))
         self._gear = 1
         self._shift_left = 0  # in integration steps, as in the FMU runtime
         self._refused = False
         self._steps = 0
-        self._update_outputs(0.0, road_grade, 0.0)
+        self.outputs = self._outputs(0.0, road_grade, 0.0)
         return self.outputs
 
     def _handle_gear_request(self, request: int) -> None:
@@ -84,7 +63,7 @@ class ReferencePlant:
         self._gear = request
         self._shift_left = self._shift_steps
 
-    def step(self, wheel_torque_request: float, gear_request: int, road_grade: float = 0.0) -> ReferenceOutputs:
+    def step(self, wheel_torque_request: float, gear_request: int, road_grade: float = 0.0) -> PlantOutputs:
         self._handle_gear_request(gear_request)
         n = int(round(self.step_size / self._h_int))
         v0 = self._x[0]
@@ -100,7 +79,7 @@ class ReferencePlant:
             self._shift_left = max(0, self._shift_left - chunk)
             remaining -= chunk
         self._steps += 1
-        self._update_outputs(wheel_torque_request, road_grade, (self._x[0] - v0) / self.step_size)
+        self.outputs = self._outputs(wheel_torque_request, road_grade, (self._x[0] - v0) / self.step_size)
         return self.outputs
 
     def _inputs(self, torque: float, grade: float, engaged: float) -> list[float]:
@@ -121,14 +100,16 @@ class ReferencePlant:
         p = np.concatenate([u, self._p])
         return np.array(self._integrators[key](x0=self._x, p=p)["xf"]).ravel()
 
-    def _update_outputs(self, torque: float, grade: float, accel: float) -> None:
+    def _outputs(self, torque: float, grade: float, accel: float) -> PlantOutputs:
+        """The record, by name: the model's states and algebraic outputs carry the canonical names; the
+        acceleration is the speed change over the step (`accel`), as the FMU reports it."""
         u = self._inputs(torque, grade, 0.0 if self._shift_left > 0 else 1.0)
         y = np.array(self.model.outputs(self._x, u, self._p)).ravel()
-        o = self.outputs
-        o.vehicle_speed, o.distance, o.fuel_mass = float(self._x[0]), float(self._x[1]), float(self._x[2])
-        o.vehicle_acceleration = float(accel)
-        o.engine_speed, o.engine_torque, o.engine_max_torque, o.fuel_rate, o.wheel_torque = map(float, y[1:])
-        o.gear, o.shift_in_progress, o.gear_refused = self._gear, self._shift_left > 0, self._refused
+        named = dict(zip(OUTPUT_NAMES, map(float, y), strict=True))
+        named.update(zip(STATE_NAMES, map(float, self._x[: len(STATE_NAMES)]), strict=True))
+        named["vehicle_acceleration"] = float(accel)
+        return PlantOutputs(**named, gear=self._gear, shift_in_progress=self._shift_left > 0,
+                            gear_refused=self._refused)
 
     def close(self) -> None:
         pass

@@ -1,5 +1,6 @@
-"""Canonical plant signals (DESIGN.md): the names and SI units everything above the plant sees, and
-which of them a plant must provide.
+"""Canonical plant signals: the names and SI units everything above the plant sees, which of them a
+plant must provide, and the record of outputs a plant returns (`PlantOutputs`, generated from the
+table, so the table is the one place their names and order are written).
 
 Required signals must be mapped; a plant without them is refused when it is opened. An optional
 output a plant does not map follows one declared rule (`absent`):
@@ -15,7 +16,7 @@ output a plant does not map follows one declared rule (`absent`):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 Absent = Literal["", "derived", "false", "none"]
 
@@ -52,7 +53,30 @@ SIGNALS: tuple[Signal, ...] = (
     Signal("gear_refused", "output", "Boolean", None, False, "traces", "false"),
 )
 BY_NAME: dict[str, Signal] = {s.name: s for s in SIGNALS}
-OUTPUTS: tuple[str, ...] = tuple(s.name for s in SIGNALS if s.kind == "output")
-# the power-reserve reward term (world.py) needs these three
+_OUTPUT_SIGNALS = tuple(s for s in SIGNALS if s.kind == "output")
+OUTPUTS: tuple[str, ...] = tuple(s.name for s in _OUTPUT_SIGNALS)
+# the power-reserve reward term (world/car_following.py) needs these three
 ENGINE_OUTPUTS: tuple[str, ...] = ("engine_speed", "engine_torque", "engine_max_torque")
 
+
+
+_PYTHON_TYPE = {"Real": float, "Integer": int, "Boolean": bool}
+
+
+def _field_type(s: Signal) -> object:
+    t = _PYTHON_TYPE[s.type]
+    return t | None if s.absent == "none" else t
+
+
+_OutputFields = NamedTuple("_OutputFields", [(s.name, _field_type(s)) for s in _OUTPUT_SIGNALS])
+
+
+class PlantOutputs(_OutputFields):
+    """The outputs at the end of a step, canonical SI, one field per output signal in the table's order.
+    A tuple, so that building one in the plant's step is cheap; read it by field name."""
+
+    __slots__ = ()
+
+    def as_dict(self) -> dict[str, float | int | bool]:
+        """The outputs the plant has (absent ones, None, left out)."""
+        return {name: value for name, value in zip(self._fields, self, strict=True) if value is not None}

@@ -79,7 +79,7 @@ class _Recorder:
         rows = []
         for _ in range(n):
             o = self.plant.step(torque, gear)
-            rows.append(o.snapshot())
+            rows.append(o)
         arr = np.array(rows, dtype=float)
         if not np.isfinite(arr[:, [0, 1]]).all():
             raise PlantError(f"{getattr(self.plant, 'path', 'plant')}: vehicle_speed or vehicle_acceleration "

@@ -15,7 +15,7 @@ from typing import Protocol
 
 from ecoassist.errors import ConfigError
 from ecoassist.plant.base import Plant
-from ecoassist.plant.signals import ENGINE_OUTPUTS
+from ecoassist.plant.signals import ENGINE_OUTPUTS, PlantOutputs
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.driver import idm_acceleration
 from ecoassist.world.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
@@ -224,9 +224,11 @@ class CarFollowingWorld:
     # -- helpers ------------------------------------------------------------------------------
 
     @staticmethod
-    def _read_plant(s: WorldState, o) -> None:
-        (s.speed, s.accel, s.distance, s.engine_speed, s.engine_torque, s.engine_max_torque, s.fuel_rate,
-         s.fuel_mass, s.wheel_torque, s.gear, s.shift_in_progress, s.gear_refused) = o.snapshot()
+    def _read_plant(s: WorldState, o: PlantOutputs) -> None:
+        s.speed, s.accel, s.distance = o.vehicle_speed, o.vehicle_acceleration, o.distance
+        s.engine_speed, s.engine_torque, s.engine_max_torque = o.engine_speed, o.engine_torque, o.engine_max_torque
+        s.fuel_rate, s.fuel_mass, s.wheel_torque = o.fuel_rate, o.fuel_mass, o.wheel_torque
+        s.gear, s.shift_in_progress, s.gear_refused = o.gear, o.shift_in_progress, o.gear_refused
 
     def _fire_events(self, s: WorldState, k: int) -> None:
         """Triggered lead events due at step k (the truck's state is the step's new one)."""
