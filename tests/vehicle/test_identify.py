@@ -88,3 +88,16 @@ def test_distracted_driver_on_the_oem_fmu_with_the_robust_ecbf(result, oem_fmu):
                                sc).metrics
     assert unfiltered["collisions"] == 1
     assert filtered["collisions"] == 0 and filtered["z_min"] >= 2.0 - 1e-6
+
+
+def test_samples_are_the_records_by_signal_name():
+    from ecoassist.plant import PlantOutputs
+    from ecoassist.vehicle.identify import _samples
+
+    fields = PlantOutputs._fields
+    records = [PlantOutputs(*(float(10 * k + i) for i in range(len(fields))))._replace(wheel_torque=None)
+               for k in range(3)]
+    s = _samples(records)
+    assert s.dtype.names == fields and len(s) == 3
+    assert list(s["engine_speed"]) == [r.engine_speed for r in records]
+    assert np.isnan(s["wheel_torque"]).all()  # absent
