@@ -41,7 +41,6 @@ from ecoassist.plant.trace import CallTrace
 ResetStrategy = Literal["auto", "state", "reset", "reinstantiate"]
 _STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 _OUTPUTS_OF_TYPE = {t: tuple(n for n in OUTPUTS if BY_NAME[n].type == t) for t in ("Real", "Integer", "Boolean")}
-_DERIVED = ("vehicle_acceleration", "distance", "fuel_mass")  # signals.py: absent="derived", in this order
 _new_record = tuple.__new__
 
 
@@ -59,34 +58,33 @@ class _OutputReader:
     optional output the plant does not map (derived from the required outputs and the previous record,
     False, or None)."""
 
-    def __init__(self, buffers: dict[str, ctypes.Array], conversions: dict[str, tuple[float, float]],
+    def __init__(self, buffers: dict[str, ctypes.Array], mapped: dict[str, tuple[float, float]],
                  step_size: float) -> None:
-        mapped = {t: [n for n in names if n in conversions] for t, names in _OUTPUTS_OF_TYPE.items()}
-        self._real_names = mapped["Real"]
+        """`buffers` by signal type; `mapped`: each mapped output's (factor, offset) to canonical SI."""
+        in_buffer = {t: [n for n in names if n in mapped] for t, names in _OUTPUTS_OF_TYPE.items()}
+        self._real_names = in_buffer["Real"]
         self._real, self._integer, self._boolean = buffers["Real"], buffers["Integer"], buffers["Boolean"]
         # struct reads a whole buffer into a tuple at once (much faster than iterating a ctypes array)
-        self._unpack_real = struct.Struct(f"{len(mapped['Real'])}d").unpack_from
-        self._unpack_integer = struct.Struct(f"{len(mapped['Integer'])}i").unpack_from
-        self._unpack_boolean = struct.Struct(f"{len(mapped['Boolean'])}i").unpack_from
+        self._unpack_real = struct.Struct(f"{len(in_buffer['Real'])}d").unpack_from
+        self._unpack_integer = struct.Struct(f"{len(in_buffer['Integer'])}i").unpack_from
+        self._unpack_boolean = struct.Struct(f"{len(in_buffer['Boolean'])}i").unpack_from
         self._h = step_size
-        # where each output comes from: (kind, index in its buffer or in _DERIVED, factor, offset)
+        # where each output comes from: (kind, index in its buffer, factor, offset)
         self._sources: list[tuple[str, int, float, float]] = []
         for name in OUTPUTS:
             signal = BY_NAME[name]
-            if name in conversions:
-                self._sources.append((signal.type, mapped[signal.type].index(name), *conversions[name]))
-            elif signal.absent == "derived":
-                self._sources.append(("derived", _DERIVED.index(name), 1.0, 0.0))
+            if name in mapped:
+                self._sources.append((signal.type, in_buffer[signal.type].index(name), *mapped[name]))
             else:
-                self._sources.append((signal.absent, -1, 1.0, 0.0))  # "false" or "none"
+                self._sources.append((signal.absent, -1, 1.0, 0.0))  # "derived", "false" or "none"
         self.available: tuple[str, ...] = tuple(n for n, src in zip(OUTPUTS, self._sources, strict=True)
                                                 if src[0] != "none")
         self._derives = any(src[0] == "derived" for src in self._sources)
         self._speed, self._fuel_rate = OUTPUTS.index("vehicle_speed"), OUTPUTS.index("fuel_rate")
         # every output mapped without conversion, and the table lists them type by type: the buffers,
         # one after the other, are the record
-        in_buffers = tuple(n for names in mapped.values() for n in names)
-        self._direct = in_buffers == OUTPUTS and all(src[2:] == (1.0, 0.0) for src in self._sources)
+        one_after_the_other = tuple(n for names in in_buffer.values() for n in names)
+        self._direct = one_after_the_other == OUTPUTS and all(src[2:] == (1.0, 0.0) for src in self._sources)
 
     def record(self, last: PlantOutputs | None) -> PlantOutputs:
         """The outputs in the buffers now; `last` is the record at the start of the step (None at a
@@ -110,18 +108,19 @@ class _OutputReader:
                 values.append(False if kind == "false" else None)  # derived ones are filled in below
         if self._derives:
             derived = self._derived(values[self._speed], values[self._fuel_rate], last)
-            for i, (kind, k, _, _) in enumerate(self._sources):
+            for i, (name, (kind, *_)) in enumerate(zip(OUTPUTS, self._sources, strict=True)):
                 if kind == "derived":
-                    values[i] = derived[k]
+                    values[i] = derived[name]
         return _new_record(PlantOutputs, values)
 
-    def _derived(self, v: float, f: float, last: PlantOutputs | None) -> tuple[float, float, float]:
-        """Acceleration, distance and fuel mass (_DERIVED's order): the speed change over the step and
-        trapezoidal integrals of speed and fuel rate from the reset."""
+    def _derived(self, v: float, f: float, last: PlantOutputs | None) -> dict[str, float]:
+        """The signals with absent="derived": the speed change over the step, and trapezoidal integrals
+        of speed and fuel rate from the reset (zero at it)."""
         if last is None:
-            return 0.0, 0.0, 0.0
+            return {"vehicle_acceleration": 0.0, "distance": 0.0, "fuel_mass": 0.0}
         h, v0, f0 = self._h, last.vehicle_speed, last.fuel_rate
-        return (v - v0) / h, last.distance + 0.5 * h * (v + v0), last.fuel_mass + 0.5 * h * (f + f0)
+        return {"vehicle_acceleration": (v - v0) / h, "distance": last.distance + 0.5 * h * (v + v0),
+                "fuel_mass": last.fuel_mass + 0.5 * h * (f + f0)}
 
 
 class FmuPlant:
@@ -216,10 +215,10 @@ class FmuPlant:
         self._bool_out_vr = _vr_array([self._vars[n].valueReference for n in bool_out])
         self._bool_out = (ctypes.c_int * max(1, len(bool_out)))()
         self._n_bool_out = len(bool_out)
-        conversions = {n: (self._conv(n).factor, self._conv(n).offset) if n in real_out else (1.0, 0.0)
-                       for names in out.values() for n in names}
+        mapped = {n: (self._conv(n).factor, self._conv(n).offset) if n in real_out else (1.0, 0.0)
+                  for names in out.values() for n in names}  # only Real outputs are converted
         self._reader = _OutputReader({"Real": self._real_out, "Integer": self._int_out, "Boolean": self._bool_out},
-                                     conversions, self.step_size)
+                                     mapped, self.step_size)
         real_in = ["wheel_torque_request"] + (["road_grade"] if "road_grade" in self._vars else [])
         self._real_in_vr = _vr_array([self._vars[n].valueReference for n in real_in])
         self._real_in = (fmi2Real * len(real_in))()

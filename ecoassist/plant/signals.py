@@ -58,8 +58,6 @@ OUTPUTS: tuple[str, ...] = tuple(s.name for s in _OUTPUT_SIGNALS)
 # the power-reserve reward term (world/car_following.py) needs these three
 ENGINE_OUTPUTS: tuple[str, ...] = ("engine_speed", "engine_torque", "engine_max_torque")
 
-
-
 _PYTHON_TYPE = {"Real": float, "Integer": int, "Boolean": bool}
 
 
