@@ -18,7 +18,7 @@ from ecoassist.plant.base import Plant
 from ecoassist.plant.signals import ENGINE_OUTPUTS
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.driver import idm_acceleration
-from ecoassist.world.reward import PowerReserveModel, RewardConfig, RewardTerms, reward_terms
+from ecoassist.world.reward import PowerReserveModel, RewardConfig, RewardScales, RewardTerms, reward_terms
 from ecoassist.world.scenario import (
     CutIn,
     LeadBrake,
@@ -124,8 +124,7 @@ class CarFollowingWorld:
         self._power_reserve_on = not missing
         self.safety_filter = safety_filter
         self.power_reserve = power_reserve or PowerReserveModel(quantile=self.reward_cfg.quantile)
-        self.fuel_norm = self.reward_cfg.fuel_norm_gps or spec.max_fuel_rate_gps
-        self.torque_norm = self.reward_cfg.torque_norm_nm or spec.max_traction_nm(0.0, 1)
+        self.reward_scales = RewardScales.for_vehicle(self.reward_cfg, spec)
         self._lead_tau = lead_accel_filter_s
         self._refit_every = refit_every
         self._since_refit = 0
@@ -206,8 +205,8 @@ class CarFollowingWorld:
         else:  # reward.w_pr is 0 (checked above): the term contributes nothing
             p_res = p_req = 0.0
         terms = reward_terms(
-            self.reward_cfg, self.fuel_norm, self.torque_norm, s.accel, a_des, s.fuel_rate,
-            applied - torque_before, s.gear - gear_before, p_res, p_req,
+            self.reward_scales, accel=s.accel, accel_demand=a_des, fuel_rate=s.fuel_rate,
+            torque_change=applied - torque_before, gear_change=s.gear - gear_before, p_res=p_res, p_req=p_req,
         )
         s.a_des = idm_acceleration(cfg.driver, s.speed, s.v_rel, s.gap, s.lead_visible)
         self.power_reserve.observe(s.speed, s.a_des)

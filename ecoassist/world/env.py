@@ -21,7 +21,7 @@ from ecoassist.plant.base import Plant
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.adapter import Mode, PolicyAdapter, action_space
 from ecoassist.world.car_following import CarFollowingWorld, SafetyFilter, WorldState
-from ecoassist.world.reward import PowerReserveModel, RewardConfig
+from ecoassist.world.reward import PowerReserveModel, RewardConfig, RewardTerms, mean_terms
 from ecoassist.world.scenario import Randomization, ScenarioConfig
 
 
@@ -78,8 +78,7 @@ class EcoAssistEnv(gym.Env):
     def step(self, action):
         s = self.world.state
         masked = self.adapter.decide(s, action)
-        total = 0.0
-        terms_sum = [0.0] * 5
+        terms: list[RewardTerms] = []
         has_filter = self.world.safety_filter is not None
         filt = {"interventions": 0, "infeasible": 0, "max_abs_dT": 0.0, "h": 0.0, "bound": 0.0} if has_filter else {}
         terminated = truncated = False
@@ -91,10 +90,7 @@ class EcoAssistEnv(gym.Env):
             out = self.world.step(cmd.torque_nm, cmd.gear)
             if k == 1:
                 proposed = cmd.torque_nm
-            t = out.terms
-            total += t.total
-            for i, x in enumerate((t.accel, t.fuel, t.torque, t.gear, t.power_reserve)):
-                terms_sum[i] += x
+            terms.append(out.terms)
             fuel_g += s.fuel_mass - fuel0
             applied = out.applied_torque
             if out.filter is not None:
@@ -109,7 +105,7 @@ class EcoAssistEnv(gym.Env):
             if out.end_of_cycle:
                 truncated = True
                 break
-        reward = total / k
+        reward = sum(t.total for t in terms) / k
         info = self._info(s)
         info.update(
             proposed_torque=proposed,
@@ -117,8 +113,7 @@ class EcoAssistEnv(gym.Env):
             gear_request=cmd.gear,
             gear_masked=masked,
             fuel_g=fuel_g,
-            reward_terms=dict(zip(("accel", "fuel", "torque", "gear", "power_reserve"), (x / k for x in terms_sum),
-                                  strict=True)),
+            reward_terms=mean_terms(terms),
             filter=filt,
             collision=s.collided,
         )

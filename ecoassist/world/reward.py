@@ -16,11 +16,16 @@ quantile of the driver's demanded acceleration per speed bin.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy.optimize import least_squares
+
+if TYPE_CHECKING:  # the config loads without the vehicle model
+    from ecoassist.vehicle.spec import VehicleSpec
 
 
 class RewardConfig(BaseModel):
@@ -40,7 +45,24 @@ class RewardConfig(BaseModel):
 
 
 @dataclass(frozen=True)
-class RewardTerms:
+class RewardScales:
+    """Eq. 1's weights and normalizers for one vehicle: the config's, with the fuel and torque
+    normalizers it leaves open taken from the vehicle. Fixed over a run; the step's quantities vary."""
+
+    cfg: RewardConfig
+    fuel_norm_gps: float
+    torque_norm_nm: float
+
+    @classmethod
+    def for_vehicle(cls, cfg: RewardConfig, spec: VehicleSpec) -> RewardScales:
+        return cls(cfg, cfg.fuel_norm_gps or spec.max_fuel_rate_gps,
+                   cfg.torque_norm_nm or spec.max_traction_nm(0.0, 1))
+
+
+class RewardTerms(NamedTuple):
+    """Eq. 1 term by term; `total` is the step's reward. (A named tuple: cheap to build in the
+    env's hot loop.)"""
+
     accel: float
     fuel: float
     torque: float
@@ -52,29 +74,34 @@ class RewardTerms:
         return self.accel + self.fuel + self.torque + self.gear + self.power_reserve
 
 
+def mean_terms(terms: Sequence[RewardTerms]) -> RewardTerms:
+    """Each term's mean over plant steps (what the agent's reward over its period is made of).
+    Spelled out term by term: it runs once per agent step."""
+    a = f = q = g = p = 0.0
+    for t in terms:
+        a += t.accel
+        f += t.fuel
+        q += t.torque
+        g += t.gear
+        p += t.power_reserve
+    n = len(terms)
+    return RewardTerms(a / n, f / n, q / n, g / n, p / n)
+
+
 def power_reserve_reward(w_pr: float, p_res: float, p_req: float) -> float:
     if p_req <= 0.0 or p_res >= p_req:
         return w_pr
     return w_pr * 0.1 ** ((p_req - p_res) / p_req)
 
 
-def reward_terms(
-    cfg: RewardConfig,
-    fuel_norm: float,
-    torque_norm: float,
-    accel: float,
-    accel_demand: float,
-    fuel_rate: float,
-    torque_change: float,
-    gear_change: float,
-    p_res: float,
-    p_req: float,
-) -> RewardTerms:
-    """Eq. 1, term by term (a pure function of one step's quantities)."""
+def reward_terms(scales: RewardScales, *, accel: float, accel_demand: float, fuel_rate: float,
+                 torque_change: float, gear_change: float, p_res: float, p_req: float) -> RewardTerms:
+    """Eq. 1, term by term: a pure function of one step's quantities (SI; p_res, p_req in W)."""
+    cfg = scales.cfg
     return RewardTerms(
         accel=cfg.w_a * 0.1 ** (abs(accel - accel_demand) / cfg.accel_norm_mps2),
-        fuel=cfg.w_f * 0.1 ** (max(fuel_rate, 0.0) / fuel_norm),
-        torque=cfg.w_T * 0.1 ** (abs(torque_change) / torque_norm),
+        fuel=cfg.w_f * 0.1 ** (max(fuel_rate, 0.0) / scales.fuel_norm_gps),
+        torque=cfg.w_T * 0.1 ** (abs(torque_change) / scales.torque_norm_nm),
         gear=cfg.w_g * 0.1 ** (abs(gear_change) / cfg.gear_norm),
         power_reserve=power_reserve_reward(cfg.w_pr, p_res, p_req),
     )

@@ -8,6 +8,7 @@ from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.adapter import MARKOV_OBS, PAPER_OBS, command_from_action, gear_mask
 from ecoassist.world.env import EcoAssistEnv
+from ecoassist.world.reward import RewardTerms
 from ecoassist.world.scenario import Randomization, scenario
 
 
@@ -103,12 +104,12 @@ def test_truncated_at_the_end_of_the_cycle(truck_fmu, spec, tmp_path):
         e.reset(seed=0)
         steps = 0
         while True:
-            _, _, term, trunc, info = e.step((np.array([0.2], dtype=np.float32), 1))
+            _, r, term, trunc, info = e.step((np.array([0.2], dtype=np.float32), 1))
             steps += 1
             if term or trunc:
                 break
         assert trunc and not term and steps == 30
-        assert set(info["reward_terms"]) == {"accel", "fuel", "torque", "gear", "power_reserve"}
+        assert isinstance(info["reward_terms"], RewardTerms) and r == pytest.approx(info["reward_terms"].total)
 
 
 def test_terminated_on_collision(truck_fmu, spec):
