@@ -14,6 +14,7 @@ import numpy as np
 
 from ecoassist.errors import ConfigError
 from ecoassist.pipelines.config import CampaignSection
+from ecoassist.world.trace import EpisodeId
 
 RL_CONTROLLERS = ("rl_ecbf", "rl")
 
@@ -22,23 +23,10 @@ UNFILTERED_TWIN = {"baseline_ecbf": "baseline_dwell", "rl_ecbf": "rl"}
 
 
 @dataclass(frozen=True)
-class EpisodeSpec:
-    cycle: str
-    mass_kg: float
-    grade_rad: float
-    driver: str
-    initial_gap_m: float
-    controller: str
-    seed: int
-    scenario: str = ""  # JSON of further ScenarioConfig fields (a randomized campaign's sample), "" for none
-    index: int | None = None  # the scenario's number in a randomized campaign
+class EpisodeSpec(EpisodeId):
+    """An episode to drive: its identity and the sampled scenario fields of a randomized campaign."""
 
-    @property
-    def key(self) -> str:
-        if self.index is not None:
-            return f"r{self.index:06d}_{Path(self.cycle).stem}_{self.controller}_s{self.seed}"
-        return (f"{Path(self.cycle).stem}_m{self.mass_kg:g}_g{self.grade_rad:g}_{self.driver}_gap{self.initial_gap_m:g}"
-                f"_{self.controller}_s{self.seed}")
+    scenario: str = ""  # JSON of further ScenarioConfig fields (a randomized campaign's sample), "" for none
 
     @property
     def extras(self) -> dict:
@@ -162,6 +150,6 @@ def sample_episodes(campaign: CampaignSection) -> list[EpisodeSpec]:
         controllers = list(campaign.controllers) + ([UNFILTERED_TWIN[c] for c in campaign.controllers
                                                      if c in UNFILTERED_TWIN] if unfiltered else [])
         sample = json.dumps(extras, sort_keys=True)
-        out += [EpisodeSpec(*base, c, seed if c in RL_CONTROLLERS else campaign.seeds[0], sample, i)
+        out += [EpisodeSpec(*base, c, seed if c in RL_CONTROLLERS else campaign.seeds[0], index=i, scenario=sample)
                 for c in dict.fromkeys(controllers)]
     return out

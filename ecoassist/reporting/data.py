@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-Trace = dict[str, np.ndarray]
+from ecoassist.world.trace import EpisodeId, Trace, cell_value, read_trace
 
 CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
 FILTERED = ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf")
@@ -29,34 +29,22 @@ CONTROLLER_LABELS = {
 }
 
 
-@dataclass(frozen=True)
-class Episode:
-    """One evaluation record of `eval/episodes.jsonl` (the last line of a key wins)."""
+@dataclass(frozen=True, kw_only=True)
+class Episode(EpisodeId):
+    """One evaluation record of `eval/episodes.jsonl` (the last line of a key wins): the episode's
+    identity and what its run left."""
 
-    key: str
-    cycle: str
-    mass_kg: float
-    grade_rad: float
-    driver: str
-    initial_gap_m: float
-    controller: str
-    seed: int
     status: str
     error: str | None
     metrics: dict[str, float]
     trace: str | None
     wall_s: float
-    index: int | None = None  # the scenario's number in a randomized campaign
     scenario: dict[str, Any] = field(default_factory=dict, compare=False)  # its sampled extras
     events: tuple[dict[str, Any], ...] = field(default=(), compare=False)  # lead events the world triggered
 
     @property
     def ok(self) -> bool:
         return self.status == "ok" and bool(self.metrics)
-
-    @property
-    def cycle_name(self) -> str:
-        return Path(self.cycle).stem
 
     @property
     def condition(self) -> tuple[str, float, float, float]:
@@ -180,7 +168,7 @@ class RunData:
         if ep.trace not in self._traces:
             path = self.run_dir / "eval" / ep.trace
             try:
-                tr = read_csv_columns(path)
+                tr = read_trace(path)
                 self._traces[ep.trace] = tr if tr and "time_s" in tr and len(tr["time_s"]) else None
                 if self._traces[ep.trace] is None:
                     self.problems.append(f"eval/{ep.trace}: empty or without a time_s column")
@@ -192,24 +180,12 @@ class RunData:
 
 # -- readers --------------------------------------------------------------------------------------------
 
-_BOOL = {"True": 1.0, "False": 0.0, "true": 1.0, "false": 0.0}
-
-
 def numeric(cols: dict[str, np.ndarray], name: str, n: int) -> np.ndarray:
     """A column as floats; NaN where it is absent or text."""
     col = cols.get(name)
     if col is None or col.dtype == object or len(col) != n:
         return np.full(n, np.nan)
     return col.astype(float)
-
-
-def _to_float(s: str) -> float:
-    if s in _BOOL:
-        return _BOOL[s]
-    try:
-        return float(s)
-    except ValueError:
-        return math.nan
 
 
 def read_csv_columns(path: Path) -> dict[str, np.ndarray]:
@@ -223,7 +199,7 @@ def read_csv_columns(path: Path) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for j, name in enumerate(header):
         raw = [r[j] for r in body]
-        vals = np.array([_to_float(s) for s in raw], dtype=float)
+        vals = np.array([cell_value(s) for s in raw], dtype=float)
         if raw and np.isnan(vals).all() and not all(s.lower() in ("nan", "") for s in raw):
             out[name] = np.array(raw, dtype=object)  # a text column such as `driver`
         else:
@@ -257,7 +233,7 @@ def _episode(rec: dict[str, Any]) -> Episode:
     if status == "ok" and not m:
         status, err = "error", "recorded as ok, but without metrics"
     return Episode(
-        key=str(rec["key"]), cycle=str(rec.get("cycle", "?")), mass_kg=_num(rec.get("mass_kg")),
+        cycle=str(rec.get("cycle", "?")), mass_kg=_num(rec.get("mass_kg")),
         grade_rad=_num(rec.get("grade_rad")), driver=str(rec.get("driver", "?")),
         initial_gap_m=_num(rec.get("initial_gap_m")), controller=str(rec.get("controller", "?")),
         seed=int(_num(rec.get("seed"), 0)), status=status,

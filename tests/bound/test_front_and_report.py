@@ -18,7 +18,7 @@ RESULT = {
 
 
 def _episode(controller: str, mpg: float, a_rms: float, seed: int = 0) -> Episode:
-    return Episode(key=f"{controller}{seed}", cycle="artemis_urban", mass_kg=7500.0, grade_rad=0.0,
+    return Episode(cycle="artemis_urban", mass_kg=7500.0, grade_rad=0.0,
                    driver="conscientious", initial_gap_m=20.0, controller=controller, seed=seed, status="ok",
                    error=None, metrics={"mpg": mpg, "a_rms": a_rms, "collisions": 0}, trace=None, wall_s=0.0)
 

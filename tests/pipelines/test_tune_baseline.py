@@ -15,7 +15,7 @@ from ecoassist.pipelines.cli import main
 from ecoassist.pipelines.config import load_campaign, load_experiment
 from ecoassist.pipelines.evaluate import evaluate, load_records
 from ecoassist.pipelines.setup import plant_setup
-from ecoassist.reporting.data import read_csv_columns
+from ecoassist.world.trace import read_trace
 
 DWELLS = (0.5, 2.0, 6.0)
 
@@ -109,7 +109,7 @@ def test_evaluate_runs_the_tuned_baseline_with_the_chosen_dwell(tmp_path):
     dwell = {r["controller"]: r["dwell_s"] for r in records}
     assert dwell == {"baseline_ecbf": 2.0, "baseline_tuned_ecbf": tuning["chosen_dwell_s"]}
     for r in records:  # both behind the filter: its barrier value is in the trace
-        h = read_csv_columns(run / "eval" / r["trace"])["h"]
+        h = read_trace(run / "eval" / r["trace"])["h"]
         assert np.isfinite(h).all()
     assert evaluate(cfg, run, campaign, progress=False) == []  # done, and the sweep reused
     # a sweep that chose another dwell since: the tuned episode (only) is driven again with it

@@ -4,27 +4,24 @@ by the library's own `episode_metrics`, and the JSON/CSV/YAML side files the pip
 
 from __future__ import annotations
 
-import csv
 import io
 import json
 import math
 import zlib
 from collections.abc import Iterable
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from ecoassist.world.metrics import episode_metrics
+from ecoassist.world.trace import COLUMNS, EpisodeId, write_trace
 
 STEP_S = 0.1
 FUEL_DENSITY = 0.832  # kg/L
 MASS_KG = 7500.0
 R_W = 0.498
-COLUMNS = ("time_s,speed,lead_speed,gap,lead_visible,accel,a_des,torque_proposed,torque_applied,wheel_torque,gear,"
-           "gear_request,shift_in_progress,fuel_rate,fuel_mass,distance,engine_speed,engine_torque,"
-           "engine_max_torque,grade,h,bound,intervened,infeasible,reward,r_accel,r_fuel,r_torque,r_gear,"
-           "r_power_reserve").split(",")
 DRIVERS = {"conscientious": 20.0, "distracted": 350.0}
 CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
 SEEDS = (0, 1)
@@ -36,8 +33,8 @@ _FUEL = {"baseline": 1.0, "baseline_dwell": 0.98, "baseline_ecbf": 0.98, "baseli
          "rl": 0.94}
 
 
-def key(driver: str, controller: str, seed: int) -> str:
-    return f"artemis_urban_m{MASS_KG:g}_g0_{driver}_gap{DRIVERS[driver]:g}_{controller}_s{seed}"
+def episode_id(driver: str, controller: str, seed: int) -> EpisodeId:
+    return EpisodeId("artemis_urban", MASS_KG, 0.0, driver, DRIVERS[driver], controller, seed)
 
 
 def simulate(driver: str, controller: str, seed: int, n: int = 300, force_collision: bool = False) -> dict:
@@ -82,30 +79,25 @@ def simulate(driver: str, controller: str, seed: int, n: int = 300, force_collis
         gear = want if controller != "rl_ecbf" and controller != "rl" else min(10, want + 1)
         eng = v / R_W * 4.0 * max(1.0, 11 - gear)
         r_acc = -abs(accel - a_des)
-        rows.append((t, v, vl, gap, True, accel, a_des, tq_prop, tq_app, tq_app, gear, gear, False, rate, fuel,
-                     dist, eng, tq_app / 40.0, 2000.0, 0.0, h if filtered else math.nan,
-                     bound if filtered else math.nan, intervened, infeasible, 0.65 * r_acc - 0.2 * rate / 5,
-                     r_acc, -rate / 5, -0.01, 0.0, 0.0))
+        rows.append({
+            "time_s": t, "speed": v, "lead_speed": vl, "gap": gap, "lead_visible": True, "accel": accel,
+            "a_des": a_des, "torque_proposed": tq_prop, "torque_applied": tq_app, "wheel_torque": tq_app,
+            "gear": gear, "gear_request": gear, "gear_refused": False, "shift_in_progress": False,
+            "fuel_rate": rate, "fuel_mass": fuel, "distance": dist, "engine_speed": eng,
+            "engine_torque": tq_app / 40.0, "engine_max_torque": 2000.0, "grade": 0.0,
+            "h": h if filtered else math.nan, "bound": bound if filtered else math.nan, "intervened": intervened,
+            "infeasible": infeasible, "reward": 0.65 * r_acc - 0.2 * rate / 5, "r_accel": r_acc,
+            "r_fuel": -rate / 5, "r_torque": -0.01, "r_gear": 0.0, "r_power_reserve": 0.0,
+        })
         if gap <= 0.0:
             break
-    return {c: np.asarray(col) for c, col in zip(COLUMNS, zip(*rows, strict=True), strict=True)}
-
-
-def write_trace(path: Path, trace: dict) -> None:
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow(COLUMNS)
-    w.writerows(zip(*(trace[c].tolist() for c in COLUMNS), strict=True))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(buf.getvalue())
+    return {c: np.asarray([r[c] for r in rows]) for c in COLUMNS}  # the runner's schema, by name
 
 
 def record(driver: str, controller: str, seed: int, metrics: dict | None, error: str | None = None) -> dict:
-    k = key(driver, controller, seed)
-    return {"key": k, "cycle": "artemis_urban", "mass_kg": MASS_KG, "grade_rad": 0.0, "driver": driver,
-            "initial_gap_m": DRIVERS[driver], "controller": controller, "seed": seed,
-            "status": "error" if error else "ok", "error": error, "metrics": metrics,
-            "trace": None if error else f"traces/{k}.csv", "wall_s": 1.23}
+    ep = episode_id(driver, controller, seed)
+    return {"key": ep.key, **asdict(ep), "status": "error" if error else "ok", "error": error, "metrics": metrics,
+            "trace": None if error else f"traces/{ep.key}.csv", "wall_s": 1.23}
 
 
 def episode_plan() -> Iterable[tuple[str, str, int]]:
@@ -127,7 +119,7 @@ def write_eval(run: Path, *, collide: set[tuple[str, str, int]] = frozenset(),
             lines.append(json.dumps(record(d, c, s, None, errors[(d, c, s)])))
             continue
         tr = simulate(d, c, s, force_collision=(d, c, s) in collide)
-        write_trace(run / "eval" / "traces" / f"{key(d, c, s)}.csv", tr)
+        write_trace(run / "eval" / "traces" / f"{episode_id(d, c, s).key}.csv", tr)
         lines.append(json.dumps(record(d, c, s, episode_metrics(tr, STEP_S, FUEL_DENSITY))))
     text = "\n".join(lines) + "\n"
     if torn:

@@ -155,7 +155,8 @@ def test_unreadable_files_are_reported_not_raised(tmp_path):
     (run / "train" / "seed0" / "episodes.csv").write_text("episode,return\n1,2\n3")  # torn row
     (run / "eval").mkdir()
     (run / "eval" / "episodes.jsonl").write_text(json.dumps({
-        "key": "k1", "cycle": "artemis_urban", "mass_kg": 7500, "grade_rad": 0, "driver": "conscientious",
+        "key": "artemis_urban_m7500_g0_conscientious_gap20_rl_ecbf_s0", "cycle": "artemis_urban", "mass_kg": 7500,
+        "grade_rad": 0, "driver": "conscientious",
         "initial_gap_m": 20, "controller": "rl_ecbf", "seed": 0, "status": "ok", "error": None,
         "metrics": {"mpg": 7.0, "z_min": 3.0, "collisions": 0, "a_rms": 0.2}, "trace": "traces/absent.csv"}) + "\n")
     result = write_report(run, tmp_path / "out")
@@ -163,7 +164,7 @@ def test_unreadable_files_are_reported_not_raised(tmp_path):
     assert any(p.startswith("config.yaml") for p in result.problems)
     assert any("absent.csv" in p for p in result.problems)
     assert verdicts_of(result)["R1"] == PASS
-    assert "trace of k1 is absent" in result.html.read_text()
+    assert "trace of artemis_urban_m7500_g0_conscientious_gap20_rl_ecbf_s0 is absent" in result.html.read_text()
 
 
 # -- requirement logic on hand-made episodes ------------------------------------------------------------
@@ -173,7 +174,7 @@ def ep(controller: str, driver: str = "conscientious", seed: int = 0, **metrics:
     gap = 20.0 if driver == "conscientious" else 350.0
     m = {"mpg": 7.0, "a_rms": 0.3, "z_min": 5.0, "z_mean": 15.0, "collisions": 0.0, "interventions": 0.0,
          "infeasible_steps": 0.0, "intervention_share": 0.0, "duration_s": 100.0, **metrics}
-    return Episode(key=f"{driver}_{controller}_s{seed}", cycle="artemis_urban", mass_kg=7500.0, grade_rad=0.0,
+    return Episode(cycle="artemis_urban", mass_kg=7500.0, grade_rad=0.0,
                    driver=driver, initial_gap_m=gap, controller=controller, seed=seed, status="ok", error=None,
                    metrics=m, trace=None, wall_s=1.0)
 
@@ -230,7 +231,7 @@ def test_r6_needs_the_unfiltered_run_to_collide(tmp_path):
     tuned = [ep("baseline_tuned_ecbf", "distracted", collisions=1.0, z_min=-0.5)]
     assert judge(tmp_path, distracted(rl=True) + tuned)["R6"][0] == FAIL
     # a second cycle where no unfiltered controller collides neither passes nor fails R6
-    calm = [dataclasses.replace(e, cycle="hwfet", key=e.key + "_hwfet") for e in distracted()]
+    calm = [dataclasses.replace(e, cycle="hwfet") for e in distracted()]
     status, evidence = judge(tmp_path, distracted(rl=True) + calm)["R6"]
     assert status == PASS and "not shown here" in evidence
 

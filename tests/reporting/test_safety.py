@@ -4,6 +4,7 @@ randomized campaign, the stopping row's requirement (R10), and a report that sta
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -73,10 +74,12 @@ def ep(key: str = "r000001_nycc_baseline_ecbf_s0", controller: str = "baseline_e
                4.0, "duration_s": duration_s, "interventions": 3.0, "intervention_share": 0.1,
                "infeasible_steps": 2.0 if collided else 0.0, "mpg": 10.0, "a_rms": 0.3}
     idx = int(key[1:7])
-    return Episode(key=key, cycle="nycc", mass_kg=7000.0 + idx, grade_rad=0.0, driver=driver, initial_gap_m=20.0,
-                   controller=controller, seed=0, status="ok" if ok else "error", error=None if ok else "boom",
-                   metrics=metrics if ok else {}, trace=None, wall_s=0.1, index=idx, scenario=scenario,
-                   events=tuple(events or ()))
+    e = Episode(cycle="nycc", mass_kg=7000.0 + idx, grade_rad=0.0, driver=driver, initial_gap_m=20.0,
+                controller=controller, seed=0, status="ok" if ok else "error", error=None if ok else "boom",
+                metrics=metrics if ok else {}, trace=None, wall_s=0.1, index=idx, scenario=scenario,
+                events=tuple(events or ()))
+    assert e.key == key  # the key a test names is the episode's own
+    return e
 
 
 def test_lead_events_come_from_what_happened():
@@ -137,8 +140,8 @@ def test_grid_table_names_why_it_shows_a_condition_that_is_not_the_papers(tmp_pa
     eps = []
     for i, cyc in enumerate(("nycc", "ftp75")):
         for c in ("baseline", "baseline_dwell", "baseline_tuned_ecbf", "rl_ecbf"):
-            e = ep(f"r{i:06d}_x_{c}_s0", c)
-            eps.append(Episode(**{**e.__dict__, "cycle": cyc, "index": None, "scenario": {}}))
+            e = ep(f"r{i:06d}_nycc_{c}_s0", c)
+            eps.append(dataclasses.replace(e, cycle=cyc, index=None, scenario={}))
     cap = _table2(RunData(run_dir=tmp_path, episodes=eps)).caption
     assert "nycc" in cap and "no ARTEMIS Urban condition" in cap and "first of its 2" in cap
 
@@ -275,7 +278,7 @@ def test_a_grid_is_summarised_by_condition(tmp_path):
 
 def test_errored_and_odd_episodes_do_not_break_the_section(tmp_path):
     odd = ep("r000002_nycc_baseline_ecbf_s0")
-    odd = Episode(**{**odd.__dict__, "metrics": {"collisions": 0.0, "duration_s": 30.0, "min_ttc_s": math.inf}})
+    odd = dataclasses.replace(odd, metrics={"collisions": 0.0, "duration_s": 30.0, "min_ttc_s": math.inf})
     eps = [ep("r000001_nycc_baseline_ecbf_s0", ok=False), odd, ep("r000003_nycc_rl_s0", "rl", collided=True)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")

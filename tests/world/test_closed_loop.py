@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from ecoassist.plant import FmuPlant
@@ -11,6 +12,7 @@ from ecoassist.world.controllers import BaselineController
 from ecoassist.world.driver import driver_preset
 from ecoassist.world.episode import run_episode
 from ecoassist.world.scenario import ScenarioConfig, scenario
+from ecoassist.world.trace import COLUMNS, read_trace
 
 
 @pytest.fixture(scope="module")
@@ -51,5 +53,7 @@ def test_trace_is_written_atomically(world, tmp_path):
     out = tmp_path / "trace.csv"
     r.write_trace(out)
     head = out.read_text().splitlines()[0].split(",")
-    assert head[:4] == ["time_s", "speed", "lead_speed", "gap"]
+    assert tuple(head) == COLUMNS and tuple(r.trace) == COLUMNS
     assert len(out.read_text().splitlines()) == r.metrics["steps"] + 1
+    back = read_trace(out)  # what the report reads: every column, flags as 1/0
+    assert all(np.array_equal(back[c], r.trace[c].astype(float), equal_nan=True) for c in COLUMNS)
