@@ -42,7 +42,7 @@ from ecoassist.pipelines.setup import (
     sha256_file,
     with_tuned_baseline,
 )
-from ecoassist.world.metrics import GALLON_L, MILE_M
+from ecoassist.world.metrics import mpg
 
 EPISODE_COLUMNS = ("episode", "agent_steps", "plant_steps", "sim_time_s", "return", "reward_mean", "collision",
                    "distance_km", "fuel_g", "mpg", "interventions", "infeasible", "driver", "mass_kg",
@@ -109,12 +109,11 @@ class TrainingLog(gym.Wrapper):
         world = self.env.unwrapped.world
         s, sc = world.state, self.env.unwrapped.scenario
         km = s.distance / 1000.0
-        litres = s.fuel_mass / 1000.0 / world.spec.fuel_density_kgpl
-        mpg = (s.distance / MILE_M) / (litres / GALLON_L) if litres > 0 else math.nan
         self.episodes += 1
         self.collisions += int(s.collided)
         self._csv.writerow((self.episodes, self._steps, s.step, round(s.time_s, 3), self._ret,
-                            self._ret / max(self._steps, 1), int(s.collided), km, s.fuel_mass, mpg, self._interv,
+                            self._ret / max(self._steps, 1), int(s.collided), km, s.fuel_mass,
+                            mpg(s.distance, s.fuel_mass, world.spec.fuel_density_kgpl), self._interv,
                             self._infeas, sc.driver_name, sc.mass_kg, sc.initial_gap_m,
                             time.perf_counter() - self._t0, self.phase))
         self._fh.flush()

@@ -345,10 +345,9 @@ class Rollout:
     fuel: np.ndarray = field(default_factory=lambda: np.empty(0))  # (K,) g per stage
 
     def mpg(self, fuel_density_kgpl: float) -> float:
-        from ecoassist.world.metrics import GALLON_L, MILE_M
+        from ecoassist.world.metrics import mpg
 
-        litres = self.fuel_g / 1000.0 / fuel_density_kgpl
-        return (self.distance_m / MILE_M) / (litres / GALLON_L)
+        return mpg(self.distance_m, self.fuel_g, fuel_density_kgpl)
 
 
 def rollout(pt: ArrayPowertrain, st: Stages, settings: DpSettings, sol: Solution, which: int, v0: float, z0: float,

@@ -10,6 +10,16 @@ GALLON_L = 3.785411784  # US gallon
 MILE_M = 1609.344
 
 
+def fuel_litres(fuel_g: float, fuel_density_kgpl: float) -> float:
+    return fuel_g / 1000.0 / fuel_density_kgpl
+
+
+def mpg(distance_m: float, fuel_g: float, fuel_density_kgpl: float) -> float:
+    """US miles per gallon; NaN where no fuel was burnt."""
+    litres = fuel_litres(fuel_g, fuel_density_kgpl)
+    return (distance_m / MILE_M) / (litres / GALLON_L) if litres > 0 else math.nan
+
+
 def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kgpl: float) -> dict[str, float]:
     """MPG, L/100 km, a_rms, gaps, time-to-collision, shifts, gear requests the plant refused, filter
     interventions, jerk."""
@@ -18,7 +28,7 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
         raise ValueError("empty trace")
     dist_m = float(trace["distance"][-1])
     fuel_g = float(trace["fuel_mass"][-1])
-    litres = fuel_g / 1000.0 / fuel_density_kgpl
+    litres = fuel_litres(fuel_g, fuel_density_kgpl)
     visible = trace["lead_visible"].astype(bool)
     gap = trace["gap"]
     closing = trace["speed"] - trace["lead_speed"]
@@ -40,7 +50,7 @@ def episode_metrics(trace: dict[str, np.ndarray], step_s: float, fuel_density_kg
         "fuel_g": fuel_g,
         "fuel_l": litres,
         "l_per_100km": litres / km * 100.0 if km > 0 else math.nan,
-        "mpg": (dist_m / MILE_M) / (litres / GALLON_L) if litres > 0 else math.nan,
+        "mpg": mpg(dist_m, fuel_g, fuel_density_kgpl),
         "a_rms": float(np.sqrt(np.mean(accel_err**2))),
         "z_mean": float(np.mean(gap[visible])) if visible.any() else math.nan,
         "z_min": float(np.min(gap)),

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ecoassist.world.metrics import GALLON_L, MILE_M, episode_metrics
+from ecoassist.world.metrics import GALLON_L, MILE_M, episode_metrics, mpg
 
 
 def _trace(**over):
@@ -53,3 +53,9 @@ def test_collision_and_no_closing():
     assert m["collisions"] == 1 and m["z_min"] == -0.1
     m = episode_metrics(_trace(lead_speed=np.full(5, 30.0)), 0.1, 0.85)
     assert m["min_ttc_s"] == math.inf
+
+
+def test_mpg_against_the_us_conversion():
+    # 235.215 / (L/100 km) is the usual conversion: 10 L over 100 km at diesel's 0.85 kg/L
+    assert mpg(100e3, 8500.0, 0.85) == pytest.approx(235.215 / 10.0, rel=1e-5)
+    assert math.isnan(mpg(1000.0, 0.0, 0.85))  # nothing burnt: no figure
