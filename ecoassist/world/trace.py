@@ -12,6 +12,7 @@ import csv
 import io
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +35,13 @@ class EpisodeId:
     seed: int
     index: int | None = None  # the scenario's number in a randomized campaign
 
-    @property
+    # cached: a report looks these up many times per episode
+
+    @cached_property
     def cycle_name(self) -> str:
         return Path(self.cycle).stem
 
-    @property
+    @cached_property
     def key(self) -> str:
         """The episode's name in the log, in file names and for `evaluate --only`."""
         if self.index is not None:
