@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +29,7 @@ class Envelope:
     gap_m: tuple[float, float] = (0.0, 350.0)
     closing_mps: tuple[float, float] = (-10.0, 25.0)
     speed_mps: tuple[float, float] = (0.0, 25.0)
-    masses_kg: tuple[float, ...] = (5000.0, 7500.0, 10000.0)
+    masses_kg: tuple[float, ...] | None = None  # None: the vehicle's lightest, nominal and heaviest
     grades_rad: tuple[float, ...] = (-0.05, 0.0, 0.05)
     lead_accels_mps2: tuple[float, ...] = (0.0, -3.0)
     # 2 m x 0.25 m/s cells: fine enough that the grade's effect on the edge is not lost to aliasing
@@ -154,6 +154,8 @@ def feasibility_map(
     row's). With a stopping row, the figures draw its edge.
     """
     env = envelope or Envelope()
+    if env.masses_kg is None:
+        env = replace(env, masses_kg=(spec.mass_min_kg, spec.mass_kg, spec.mass_max_kg))
     filt = EcbfFilter(spec, design, backend)
     z0, b, s = design.z0_m, design.braking, design.stopping
     out_dir = Path(out_dir)

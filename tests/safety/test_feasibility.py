@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -92,3 +93,14 @@ def test_the_map_is_of_the_filter_that_runs_every_row(spec, tmp_path):
     assert cells[(7500.0, 0.0, 0.0, 10.0, 0.0)][1] > single[(7500.0, 0.0, 0.0, 10.0, 0.0)][1]
     more = [k for k in cells if cells[k][1] > single[k][1]]
     assert len(more) > 10 and all(cells[k][1] >= single[k][1] for k in cells)  # extra rows only ever add
+
+
+def test_the_map_spans_the_vehicle_s_own_masses(spec, tmp_path):
+    """Unless the envelope names masses, the map covers the vehicle's lightest, nominal and heaviest mass
+    (a foreign truck of 3-6 t is not mapped at the paper's 5-10 t)."""
+    light = dataclasses.replace(spec, mass_kg=4000.0, mass_min_kg=3000.0, mass_max_kg=6000.0)
+    env = Envelope(grades_rad=(0.0,), lead_accels_mps2=(0.0,), n_gap=11, n_closing=6, n_speed=3)
+    r = feasibility_map(light, tmp_path, envelope=env, figures=False)
+    assert set(r["detail"]["by_lead_accel"]["0"]["by_mass_grade"]) == {"m=3000,grade=0", "m=4000,grade=0",
+                                                                       "m=6000,grade=0"}
+    assert "mass 3, 4, 6 t" in r["summary"]["envelope"]
