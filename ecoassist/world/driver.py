@@ -9,11 +9,10 @@ wanted), and z* kept at or above z0 as in Treiber's IDM. The approach term is us
 range the driver sees a free road.
 
 The paper's distracted driver uses 50 m (`distracted_50m`). On our plant that is still enough
-warning: the truck cannot build the closing speed of about 22 m/s that 5 m/s² brakes cannot absorb
-within 48 m, so that driver never collides on ARTEMIS Urban from 350 m (baseline with 2 s dwell;
-measured boundary between 25 m, which collides at t = 565 s, and 30 m, which does not). The
-`distracted` preset therefore notices the approach only within 25 m (tau = 2 s), which reproduces
-the collision of the paper's Fig. 3A.
+warning: the truck cannot build a closing speed that its brakes cannot absorb within 48 m, so that
+driver never collides on ARTEMIS Urban from 350 m. The `distracted` preset therefore notices the
+approach only within 25 m (tau = 2 s), which reproduces the collision of the paper's Fig. 3A
+(tests/world/test_closed_loop.py holds that collision, without the filter).
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ class CLibrary:
         one = self._lib.ecbf_filter_qp if qp else self._lib.ecbf_filter
         batch = self._lib.ecbf_filter_qp_batch if qp else self._lib.ecbf_filter_batch
         one.restype = batch.restype = ctypes.c_int
-        one.argtypes = None  # called only with the two buffers below; skipping argument checks saves 0.3 µs
+        one.argtypes = None  # called only with the two buffers below; ctypes skips its per-call argument checks
         batch.argtypes = (ctypes.c_long, _DOUBLE_P, _DOUBLE_P)
         self._one, self._batch = one, batch
         self._in = (ctypes.c_double * N_IN)()
