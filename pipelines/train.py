@@ -293,6 +293,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
 
     from ecoassist.agents.mpo import MPOAgent, MPOConfig
     from ecoassist.agents.mpo.checkpoint import check_config, read_checkpoint
+    from ecoassist.agents.mpo.training import Checkpointing
 
     # one thread: with the env and other jobs on a 2-core machine, torch's second worker thread
     # spin-waits and updates drop to about 1/s (tests/benchmarks/test_bench_mpo.py)
@@ -360,8 +361,10 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                                  "warm_start": warm, "wall_time_s": wall_before + time.perf_counter() - t0,
                                  "resumes": resumes}}
 
+        checkpoints = Checkpointing(ckpt, cfg.training.checkpoint_every, replay_on, training_state)
+
         def save_checkpoint() -> None:
-            agent.save(ckpt, include_replay=replay_on, extra=training_state())
+            checkpoints.write(agent)
 
         if training is not None:
             env.load_training_state(training["log"])
@@ -377,9 +380,9 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
         else:
             ws = cfg.training.warm_start
             if cfg.training.policy.mode == "residual":
-                from ecoassist.pipelines.warm_start import start_at_baseline
+                from ecoassist.agents.behaviour_cloning import start_at_baseline
 
-                start_at_baseline(agent, cfg.training.policy.follow_probability)
+                start_at_baseline(agent.learner, cfg.training.policy.follow_probability)
             if ws.enabled:
                 from ecoassist.pipelines.warm_start import warm_start
 
@@ -397,9 +400,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                     validator(info["agent"])
 
             agent.learn(env, total - agent.env_steps, callback=every_episode, progress=progress,
-                        log_dir=run_dir / "tb" / f"seed{seed}", checkpoint_path=ckpt,
-                        checkpoint_interval=cfg.training.checkpoint_every, checkpoint_replay=replay_on,
-                        checkpoint_extra=training_state)
+                        log_dir=run_dir / "tb" / f"seed{seed}", checkpoints=checkpoints)
         if validator is not None:
             validator(agent)
         save_checkpoint()  # the finished state: a resume of a finished run has nothing to redo

@@ -8,14 +8,10 @@ import csv
 
 import torch
 
+from ecoassist.agents.behaviour_cloning import DETERMINISTIC_LOG_MU, add_demonstrations, behaviour_clone
 from ecoassist.agents.mpo import MPOAgent, MPOConfig
 from ecoassist.pipelines.train import TrainingLog
-from ecoassist.pipelines.warm_start import (
-    DETERMINISTIC_LOG_MU,
-    add_demonstrations,
-    baseline_demonstrations,
-    behaviour_clone,
-)
+from ecoassist.pipelines.warm_start import baseline_demonstrations
 from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.controllers import BaselineController
@@ -36,10 +32,10 @@ def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
         assert (g != 1).any() and u.abs().max() < 3.0  # some shifts; atanh of |u| <= 0.995
         agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(hidden_sizes=(64, 64), batch_size=32,
                                                                             retrace_steps=5))
-        p0 = agent.actor(obs, mask)
+        p0 = agent.learner.actor(obs, mask)
         before = (p0.mean - u).abs().mean().item()
-        behaviour_clone(agent, demos, batch=64)
-        p = agent.actor(obs, mask)
+        behaviour_clone(agent.learner, demos, batch=64)
+        p = agent.learner.actor(obs, mask)
         after = (p.mean - u).abs().mean().item()
         assert after < 0.5 * before
         assert torch.allclose(p.std, p0.std, atol=0.01)  # the std head was not fitted (mean-only clone)
@@ -47,8 +43,8 @@ def test_cloning_reproduces_the_baseline(truck_fmu, paper_params):
         hold_share = (g == 1).float().mean()
         assert (predicted == g).float().mean() > hold_share + 0.05  # better than "never shift"
         assert (predicted != 1).sum() > 0.5 * (g != 1).sum()  # the deterministic clone shifts too
-        assert torch.equal(agent.target_actor.head.weight, agent.actor.head.weight)
-        add_demonstrations(agent, demos)  # executed actions, a deterministic behaviour
+        assert torch.equal(agent.learner.target_actor.head.weight, agent.learner.actor.head.weight)
+        add_demonstrations(agent.demos, demos)  # executed actions, a deterministic behaviour
         assert len(agent.demos) == 600 and bool((agent.demos.data["log_mu"][:600] == DETERMINISTIC_LOG_MU).all())
         executed = agent.demos.data["disc"][:600, 0]
         assert (executed != demos.label).any()  # the dwell holds some gears the label would change
@@ -62,9 +58,9 @@ def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch
 
     cloned: list[torch.Tensor] = []
 
-    def clone_and_record(agent, data, **kw):
-        loss = behaviour_clone(agent, data, **kw)
-        cloned.extend(p.detach().clone() for p in agent.actor.parameters())
+    def clone_and_record(learner, data, **kw):
+        loss = behaviour_clone(learner, data, **kw)
+        cloned.extend(p.detach().clone() for p in learner.actor.parameters())
         return loss
 
     monkeypatch.setattr(ws, "behaviour_clone", clone_and_record)
@@ -75,16 +71,18 @@ def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch
                           tmp_path / "episodes.csv")
         agent = MPOAgent(env.observation_space, env.action_space,
                          MPOConfig(hidden_sizes=(32, 32), batch_size=12, retrace_steps=3, learning_starts=50))
-        duals = {k: v.detach().clone() for k, v in agent.duals.items()}
-        critic = [p.detach().clone() for p in agent.critic.parameters()]
+        learner = agent.learner
+        duals = {k: v.detach().clone() for k, v in learner.duals.items()}
+        critic = [p.detach().clone() for p in learner.critic.parameters()]
         one_episode = int(load_cycle("nycc").duration_s / 0.5)  # agent steps of 0.5 s
         ws.warm_start(agent, env, spec, 2.0, clone_steps=one_episode + 10, critic_steps=150, progress=False)
         env.close()
         assert agent.learner_steps > 0
-        assert all(torch.equal(duals[k], v) for k, v in agent.duals.items())
-        assert any(not torch.equal(a, b) for a, b in zip(critic, agent.critic.parameters(), strict=True))
-        assert cloned and all(torch.equal(a, b) for a, b in zip(cloned, agent.actor.parameters(), strict=True))
-        assert all(g["lr"] > 0 for g in agent.actor_opt.param_groups + agent.dual_opt.param_groups)
+        assert all(torch.equal(duals[k], v) for k, v in learner.duals.items())
+        assert any(not torch.equal(a, b) for a, b in zip(critic, learner.critic.parameters(), strict=True))
+        assert cloned and all(torch.equal(a, b) for a, b in zip(cloned, learner.actor.parameters(), strict=True))
+        assert learner.frozen_parts == ()  # the freeze ended with the phase
+        assert all(g["lr"] > 0 for g in learner.actor_opt.param_groups + learner.dual_opt.param_groups)
         phases = [row["phase"] for row in csv.DictReader((tmp_path / "episodes.csv").open())]
         assert phases[0] == "clone" and set(phases) <= {"clone", "critic"}  # the log tells who drove
         assert phases == sorted(phases)  # clone rows, then critic rows

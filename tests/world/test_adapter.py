@@ -42,7 +42,7 @@ def test_same_policy_same_episode_through_env_and_controller(truck_fmu, spec, mo
         env = EcoAssistEnv(plant, spec, SCENARIO, agent_period=5, mode=mode, baseline_dwell_s=3.0)
         # an untrained policy with a visible, state-dependent action (larger head weights than at init)
         agent = MPOAgent(env.observation_space, env.action_space, MPOConfig(hidden_sizes=(16,), seed=1))
-        agent.actor.head.weight.data.normal_(0.0, 0.5, generator=torch.Generator().manual_seed(0))
+        agent.learner.actor.head.weight.data.normal_(0.0, 0.5, generator=torch.Generator().manual_seed(0))
         fuel, dist, rewards = _env_episode(env, agent)
         adapter = PolicyAdapter(spec, agent_period=5, mode=mode, baseline_dwell_s=3.0, plant_step_s=0.1)
         res = run_episode(CarFollowingWorld(plant, spec), PolicyController(agent, adapter), SCENARIO)

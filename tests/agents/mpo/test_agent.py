@@ -1,4 +1,5 @@
-"""MPOAgent: action formats, masks, config validation, replay windows, checkpoints."""
+"""MPOAgent (its policy, learner and loop): action formats, masks, config validation, replay windows,
+checkpoints, freezing parts of the learner."""
 
 from __future__ import annotations
 
@@ -94,7 +95,7 @@ def _biased_hybrid_agent(bias_option: int) -> MPOAgent:
     space = spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(3)))
     agent = MPOAgent(OBS, space, small())
     with torch.no_grad():  # make the unmasked policy almost surely pick `bias_option`
-        agent.actor.head.bias[2 + bias_option] = 20.0
+        agent.learner.actor.head.bias[2 + bias_option] = 20.0
     return agent
 
 
@@ -112,7 +113,7 @@ def test_masked_option_has_zero_probability_in_the_policy():
     agent = _biased_hybrid_agent(0)
     obs = torch.zeros(4, 3)
     mask = torch.tensor([[False, True, True]] * 4)
-    p = agent.actor(obs, mask)
+    p = agent.learner.actor(obs, mask)
     probs = L.categorical_log_probs(p.logits, (3,))[0].exp()
     assert torch.all(probs[:, 0] == 0.0)
     torch.testing.assert_close(probs.sum(-1), torch.ones(4))
@@ -123,15 +124,15 @@ def test_masked_options_get_zero_e_step_weight(mode):
     agent = MPOAgent(OBS, spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(3))),
                      small(discrete_e_step=mode))
     with torch.no_grad():
-        agent.critic.net[-1].bias.fill_(0.0)
-        agent.critic.net[-1].weight.mul_(0.0)
-        agent.target_critic.net[-1].weight.mul_(0.0)
+        agent.learner.critic.net[-1].bias.fill_(0.0)
+        agent.learner.critic.net[-1].weight.mul_(0.0)
+        agent.learner.target_critic.net[-1].weight.mul_(0.0)
     obs = torch.randn(16, 3)
     mask = torch.ones(16, 3, dtype=torch.bool)
     mask[:8, 0] = False
     mask[8:, 2] = False
-    tp = agent.target_actor(obs, mask)
-    q, log_prior, _, onehot, n = agent._candidates(obs, tp, *agent._e_step_noise(16))
+    tp = agent.learner.target_actor(obs, mask)
+    q, log_prior, _, onehot, n = agent.learner._candidates(obs, tp, *agent.learner._e_step_noise(16))
     q = q + 100.0 * onehot.expand(16, -1, -1)[..., 0]  # Q loves the (sometimes masked) option 0
     w = L.e_step_weights(q, log_prior, torch.tensor(1.0))
     marg = torch.einsum("sm,sma->sa", w, onehot.expand(16, -1, -1))
@@ -187,8 +188,8 @@ def test_learn_stores_proposed_action_and_behaviour_log_prob():
     assert n == 60
     assert np.abs(d["cont"][:n]).max() > 0  # raw proposals kept (they may lie outside [-1, 1])
     with torch.no_grad():
-        p = agent.actor(torch.from_numpy(d["obs"][:n]), torch.from_numpy(d["mask"][:n]))
-        logp = agent._log_prob(p, torch.from_numpy(d["cont"][:n]), torch.from_numpy(d["disc"][:n]))
+        p = agent.learner.actor(torch.from_numpy(d["obs"][:n]), torch.from_numpy(d["mask"][:n]))
+        logp = agent.learner._log_prob(p, torch.from_numpy(d["cont"][:n]), torch.from_numpy(d["disc"][:n]))
     np.testing.assert_allclose(logp.numpy(), d["log_mu"][:n], rtol=1e-4, atol=1e-4)
     # the proposed gear respected the mask in force at that step
     assert np.all(d["mask"][np.arange(n), d["disc"][:n, 0]])
@@ -249,7 +250,7 @@ def test_save_without_replay_resumes_with_empty_replay(tmp_path):
     agent.learn(env, 80, progress=False)
     loaded = MPOAgent.load(agent.save(tmp_path / "a.pt"))
     assert len(loaded.replay) == 0 and loaded.env_steps == 80
-    assert math.isclose(loaded._update_debt, agent._update_debt)
+    assert math.isclose(loaded.update_debt, agent.update_debt)
 
 
 def test_load_rejects_foreign_file(tmp_path):
@@ -293,7 +294,7 @@ class _SeedRecorder(gym.Wrapper):
 def test_seeds_have_independent_scenario_streams_across_calls_and_resume(tmp_path):
     """A plain seed + episode made seed 0's episode 2 seed 2's episode 0 (issue 11). Every episode is
     seeded by its number, so a resumed run draws the scenarios an uninterrupted one would (issue 13)."""
-    from ecoassist.agents.mpo.agent import episode_seed
+    from ecoassist.agents.mpo.training import episode_seed
 
     starts = {}
     for seed in (0, 1, 2):
@@ -363,9 +364,9 @@ def test_compiled_update_matches_eager(mode):
         assert s_eager.keys() == s_fused.keys()
         for k in s_eager:
             assert s_fused[k] == pytest.approx(s_eager[k], rel=1e-4, abs=1e-5), k
-    for a, b in zip(eager.actor.parameters(), fused.actor.parameters(), strict=True):
+    for a, b in zip(eager.learner.actor.parameters(), fused.learner.actor.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
-    for a, b in zip(eager.critic.parameters(), fused.critic.parameters(), strict=True):
+    for a, b in zip(eager.learner.critic.parameters(), fused.learner.critic.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
 
 
@@ -375,11 +376,11 @@ def test_sampled_e_step_options_follow_the_target_policy():
     agent = MPOAgent(OBS, spaces.Tuple((spaces.Box(-1.0, 1.0, (1,), np.float32), spaces.Discrete(4))),
                      small(discrete_e_step="sample", num_samples=4000))
     with torch.no_grad():
-        agent.target_actor.head.bias[2:].copy_(torch.tensor([0.0, 1.0, 2.0, 5.0]))
+        agent.learner.target_actor.head.bias[2:].copy_(torch.tensor([0.0, 1.0, 2.0, 5.0]))
     obs = torch.zeros(2, 3)
     mask = torch.tensor([[True, True, True, False], [True, True, True, True]])
-    tp = agent.target_actor(obs, mask)
-    _, _, _, onehot, _ = agent._candidates(obs, tp, *agent._e_step_noise(2))
+    tp = agent.learner.target_actor(obs, mask)
+    _, _, _, onehot, _ = agent.learner._candidates(obs, tp, *agent.learner._e_step_noise(2))
     freq = onehot.float().mean(1)
     probs = torch.softmax(tp.logits, -1)
     assert torch.all(freq[0, 3] == 0.0)
