@@ -11,12 +11,12 @@ probability of c; the continuous M-step uses the weights summed over c, each cat
 weights summed onto its options. 'sample' mode instead draws N joint samples.
 
 Freezing: `with learner.frozen("policy", "duals"): ...` holds those parts for the updates inside the
-block, e.g. to learn Q of a fixed starting policy. A frozen part's optimizer still steps, with
-learning rate 0: its parameters stay exactly where they are while its Adam moments go on following
-the gradients, so the updates after the block are those of a learner that had zeroed its learning
-rates (which is how this was always done). The losses are computed as ever, so the statistics still
-report, e.g., the KLs a frozen policy would be pulled by. Under temperature_solve="exact" η is solved
-per batch, not learnt, and is recorded even while the duals are frozen.
+block, e.g. while the critic learns Q of a fixed starting policy (pipelines/warm_start.py). A frozen
+part's optimizer still steps, with learning rate 0: its parameters stay exactly where they are while
+its Adam moments go on following the gradients, exactly as if its learning rate had been set to 0
+for the block. The losses are computed as ever, so the statistics still report, e.g., the KLs that
+would pull a frozen policy. Under temperature_solve="exact" η is solved per batch, not learnt, and is
+recorded even while the duals are frozen.
 """
 
 from __future__ import annotations
