@@ -1,5 +1,5 @@
 """MPOAgent (its policy, learner and loop): action formats, masks, config validation, replay windows,
-checkpoints, freezing parts of the learner."""
+checkpoints."""
 
 from __future__ import annotations
 
