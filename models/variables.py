@@ -40,7 +40,7 @@ class Variable:
         return self.key or self.name
 
 
-# Units of the internal quantities; `fmu/units.py` knows their SI base-unit exponents.
+# Units of the internal quantities; `models/units.py` knows their SI base-unit exponents.
 _PARAM_META: dict[str, tuple[str, str, float | None, float | None]] = {
     "vehicle_mass": ("kg", "Vehicle mass (tunable between episodes)", 1000.0, 60000.0),
     "frontal_area": ("m2", "Frontal area A", 0.1, 30.0),
