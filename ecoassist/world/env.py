@@ -8,6 +8,9 @@ choice is executed as the default option.
 
 The agent acts every `agent_period` plant steps: its decision is held, and a safety filter, when
 given, projects the torque at every plant step. The reward is the mean of the plant-step rewards.
+
+The caller owns the plant unless `owns_plant` (the registered env, ecoassist/envs, opens its own):
+then `close()` closes it, which frees the FMU instance and its extraction directory.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ class EcoAssistEnv(gym.Env):
         residual_scale: float = 0.2,
         baseline_dwell_s: float = 2.0,
         dwell_factors: tuple[float, float] = (0.5, 2.0),
+        owns_plant: bool = False,
     ) -> None:
         super().__init__()
         self.vehicle = spec
@@ -57,6 +61,7 @@ class EcoAssistEnv(gym.Env):
         self.action_format = action_format
         self.action_space = action_space(action_format)
         self.scenario: ScenarioConfig = self.base_scenario
+        self.owns_plant = owns_plant
 
     # -- gymnasium API ------------------------------------------------------------------------
 
@@ -129,4 +134,5 @@ class EcoAssistEnv(gym.Env):
                 "time_s": s.time_s}
 
     def close(self) -> None:
-        pass
+        if self.owns_plant:
+            self.world.plant.close()
