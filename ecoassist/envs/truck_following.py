@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import gymnasium as gym
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ecoassist import TRUCK_FOLLOWING_ID
 from ecoassist.envs.box_action import BoxAction
@@ -43,13 +43,18 @@ class TruckFollowingOptions(BaseModel):
     action: Literal["hybrid", "dict", "box"] = Field(
         "hybrid", description="hybrid: Tuple(Box u, Discrete gear option); dict: the same as a Dict; box: one "
         "Box [u, gear command] (BoxAction)")
-    randomization: bool | Randomization = Field(
-        False, description="True: the paper's training randomization (mass, initial gap, grade, lead noise, "
-        "driver), sampled at each reset; or other ranges (Randomization's fields)")
+    randomization: Randomization | None = Field(
+        False, validate_default=True, description="True: the paper's training randomization (mass, initial gap, "
+        "grade, lead noise, driver), sampled at each reset; or other ranges (Randomization's fields)")
     agent_period: int = Field(5, ge=1, le=100, description="plant steps per agent action (the paper's 0.5 s)")
     initial_gap_m: GapM = Field(20.0, description="gap to the lead at t = 0 (randomized with randomization)")
     step_s: float = Field(0.1, gt=0, le=1.0, description="plant step [s]")
     reward: RewardConfig = Field(RewardConfig(), description="eq. 1's weights and normalizers")
+
+    @field_validator("randomization", mode="before")
+    @classmethod
+    def _paper_or_none(cls, value: Any) -> Any:
+        return Randomization() if value is True else None if value is False else value
 
 
 def filter_design(spec: VehicleSpec, step_s: float) -> EcbfDesign:
@@ -63,13 +68,11 @@ def make_truck_following(**options: Any) -> gym.Env:
     o = validate(TruckFollowingOptions, options, TRUCK_FOLLOWING_ID, ConfigError)
     params = load_parameters(o.params)
     spec = VehicleSpec.from_parameters(params)
-    r = o.randomization
-    randomization = Randomization() if r is True else None if r is False else r
     safety_filter = EcbfFilter(spec, filter_design(spec, o.step_s)) if o.safety_filter else None
     plant = FmuPlant(ensure_fmu(params).path, step_size=o.step_s, instance_name="truck-following")
     try:
         env = EcoAssistEnv(plant, spec, scenario(cycle=o.cycle, step_s=o.step_s, initial_gap_m=o.initial_gap_m),
-                           randomization=randomization, reward=o.reward, safety_filter=safety_filter,
+                           randomization=o.randomization, reward=o.reward, safety_filter=safety_filter,
                            agent_period=o.agent_period, action_format="dict" if o.action == "dict" else "tuple",
                            owns_plant=True)
     except BaseException:

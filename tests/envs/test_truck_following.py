@@ -97,7 +97,8 @@ def test_check_env_passes(truck_fmu, kwargs):
     ({"params": "no_such_truck"}, "params", "unknown parameter set"),
     ({"cycle": "no_such_cycle"}, "cycle", "no_such_cycle"),
     ({"agent_period": 0}, "agent_period", "greater than or equal to 1"),
-    ({"randomization": {"mass_kg": [9000, 5000]}}, "randomization", "mass_kg"),
+    ({"randomization": {"mass_kg": [9000, 5000]}}, "randomization", "mass_kg: lower bound"),
+    ({"randomization": {"mas": [5000, 9000]}}, "randomization.mas", "did you mean 'mass_kg'"),
     ({"reward": {"w_a": -1}}, "reward.w_a", "greater than or equal to 0"),
 ])
 def test_a_bad_keyword_is_one_error_naming_it(kwargs, key, says):
