@@ -3,7 +3,8 @@ signals in SI units (signals.py)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 from ecoassist.plant.signals import OUTPUTS, PlantOutputs
@@ -22,6 +23,8 @@ class PlantInfo:
     reset_strategy: str = ""
     outputs: tuple[str, ...] = OUTPUTS  # the outputs it has (mapped or derived); the others read None
     signal_map: str = ""  # where its signals come from (a map file), for messages
+    # the start values of its mapped parameters (vehicle_mass, air_density, ...), canonical SI
+    parameters: Mapping[str, float] = field(default_factory=dict)
 
     def missing(self, needed: tuple[str, ...]) -> list[str]:
         """Those of `needed` this plant does not provide."""

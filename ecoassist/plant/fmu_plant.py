@@ -35,7 +35,7 @@ from ecoassist.errors import FmuError, PlantError
 from ecoassist.plant.archive import OpenedFmu, open_fmu
 from ecoassist.plant.base import PlantInfo
 from ecoassist.plant.signal_map import Mapping, SignalMap
-from ecoassist.plant.signals import BY_NAME, OUTPUTS, PlantOutputs
+from ecoassist.plant.signals import BY_NAME, OUTPUTS, PARAMETERS, PlantOutputs
 from ecoassist.plant.trace import CallTrace
 
 ResetStrategy = Literal["auto", "state", "reset", "reinstantiate"]
@@ -187,6 +187,7 @@ class FmuPlant:
             reset_strategy=strategy,
             outputs=self._reader.available,
             signal_map=self.signal_map.source,
+            parameters={n: v for n in PARAMETERS if (v := self._start_value(n)) is not None},
         )
         self.reset()
 

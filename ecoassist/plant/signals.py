@@ -38,6 +38,8 @@ SIGNALS: tuple[Signal, ...] = (
     Signal("road_grade", "input", "Real", "rad", False, "the scenario's grade profile (unmapped: not sent)"),
     Signal("vehicle_mass", "parameter", "Real", "kg", False,
            "the scenario's mass (unmapped: the FMU keeps its own mass)"),
+    Signal("air_density", "parameter", "Real", "kg/m3", False, "identify (C_d·A from the drag force)"),
+    Signal("final_drive_ratio", "parameter", "Real", "1", False, "identify (axle ratio apart from the gear ratios)"),
     Signal("vehicle_speed", "output", "Real", "m/s", True, "everything: radar, driver, ECBF, reward, metrics"),
     Signal("vehicle_acceleration", "output", "Real", "m/s2", False, "reward (tracking), observation, identify",
            "derived"),
@@ -55,6 +57,7 @@ SIGNALS: tuple[Signal, ...] = (
 BY_NAME: dict[str, Signal] = {s.name: s for s in SIGNALS}
 _OUTPUT_SIGNALS = tuple(s for s in SIGNALS if s.kind == "output")
 OUTPUTS: tuple[str, ...] = tuple(s.name for s in _OUTPUT_SIGNALS)
+PARAMETERS: tuple[str, ...] = tuple(s.name for s in SIGNALS if s.kind == "parameter")
 # the power-reserve reward term (world/car_following.py) needs these three
 ENGINE_OUTPUTS: tuple[str, ...] = ("engine_speed", "engine_torque", "engine_max_torque")
 

@@ -4,15 +4,22 @@ ECBF and the baseline need (mass known or set, everything else measured).
 One function per experiment, each from a fresh reset of the plant and each returning what it
 measured; `identify` runs them in turn, each using what the earlier ones found:
 - standstill -> idle speed;
-- gear sweep -> engine speed over road speed per gear, shift time, governor speed;
+- full load in 1st until the engine speed holds still -> governor speed;
+- gear sweep -> engine speed over road speed per gear, shift time;
 - coast-down -> rolling resistance and C_d·A;
-- traction -> wheel radius, gear ratios, driveline efficiency;
+- traction -> wheel radius, total ratios (gearbox x axle), driveline efficiency;
 - braking -> the service brake's deceleration limit;
 - launches -> the highest gear that launches the truck (launch_gear_max);
-- operating-point sweep and motoring runs -> full-load and motoring curves, fuel map;
+- operating-point sweep -> full-load curve, fuel map;
+- motoring sweeps, braking from near the governor in each gear -> the motoring curve over the whole range;
 - validation drive -> the nominal model's acceleration residual and the robust ECBF margin.
 Samples taken while the torque is still settling (SETTLE_S after a change) are left out, so a
 first-order torque lag does not bias the fits.
+
+Speeds alone give each gear's total ratio, not the axle's share of it: the final drive is taken from the
+FMU when its map declares one (else 1, the totals standing as the gear ratios). The air density is not
+observable either (the drag force gives rho·C_d·A): the caller's value, else the FMU's, else ISA sea level.
+The mass is the caller's, else the FMU's start value.
 """
 
 from __future__ import annotations
@@ -30,6 +37,13 @@ from ecoassist.plant.signals import OUTPUTS, PlantOutputs
 from ecoassist.vehicle.spec import Grid1D, Grid2D, VehicleSpec
 
 SETTLE_S = 1.5
+ISA_AIR_DENSITY = 1.225  # kg/m3, sea level at 15 degC
+# the governed engine speed holds within this band over this window (a torque lag's overshoot does not)
+STEADY_WINDOW_S, STEADY_BAND = 3.0, 0.002
+# the motoring sweeps ask the engine for this share of its peak torque as braking: more than any engine's
+# drag, so it sits on its motoring curve, yet little enough that the truck slows gently in the high gears
+MOTORING_REQUEST = 0.3
+EXTEND_CELLS = 4  # the motoring curve's top measured cells (100 rpm each) continued up to the governor
 # the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque
 # and wheel_torque are used when the plant has them (else: full-traction samples, and m a + F_r)
 NEEDS = ("engine_speed", "engine_torque")
@@ -52,13 +66,17 @@ class IdentificationResult:
     fits: dict[str, Fit]
     margin_mps2: float
     experiments: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    # what was given rather than measured (mass, air density, final drive) -> where it came from
+    sources: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict:
         return {
             "fits": {k: {"value": f.value, "residual_rms": f.residual_rms, "n": f.n, "unit": f.unit}
                      for k, f in self.fits.items()},
-            "gear_ratios_total": [r * self.spec.final_drive_ratio for r in self.spec.gear_ratios],
+            "gear_ratios_total": [self.spec.total_ratio(g) for g in range(1, self.spec.n_gears + 1)],
+            "final_drive_ratio": self.spec.final_drive_ratio,
             "robust_margin_mps2": self.margin_mps2,
+            "given": self.sources,
         }
 
 
@@ -115,6 +133,33 @@ def _idle_speed(rec: _Recorder) -> float:
     return float(np.median(_samples(rec.run(0.0, 1, 10))["engine_speed"]))
 
 
+def steady_value(series: np.ndarray, window: int, band: float) -> Fit | None:
+    """The median of the first `window` consecutive samples that stay within `band` (relative) of it,
+    with their spread; None if the series never holds still that long."""
+    for i in range(len(series) - window + 1):
+        w = series[i:i + window]
+        mid = float(np.median(w))
+        if np.ptp(w) <= band * abs(mid):
+            return Fit(mid, float(np.std(w)), window)
+    return None
+
+
+def _governor(rec: _Recorder) -> Fit:
+    """Full traction in 1st until the engine speed holds still. In 1st the road load is a few N·m at the
+    engine, so the steady state sits where the full-load curve falls to zero: the governor, at any mass;
+    the peak of a lagging engine's overshoot before it would not be."""
+    rec.reset()
+    window = int(math.ceil(STEADY_WINDOW_S / rec.dt))
+    speeds = np.empty(0)
+    while speeds.size * rec.dt < 120.0:
+        speeds = np.append(speeds, _samples(rec.run(1e6, 1, window))["engine_speed"])
+        found = steady_value(speeds, window, STEADY_BAND)
+        if found is not None:
+            return replace(found, value=found.value / RPM_TO_RADPS, residual_rms=found.residual_rms / RPM_TO_RADPS,
+                           unit="rpm")
+    raise PlantError("identification: the engine speed never held still at full load in 1st (no governor found)")
+
+
 @dataclass(frozen=True)
 class GearSweep:
     engine_per_road_speed: tuple[float, ...]  # per gear, rad/s per m/s: the total ratio over the wheel radius
@@ -123,9 +168,9 @@ class GearSweep:
     samples: dict[str, np.ndarray]
 
 
-def _gear_sweep(rec: _Recorder, idle: float) -> GearSweep:
+def _gear_sweep(rec: _Recorder, idle: float, governor: float) -> GearSweep:
     """Launch and accelerate through every gear: engine speed over road speed with the clutch locked, the
-    steps without traction per upshift; then full traction in 1st until the engine stops accelerating."""
+    steps without traction per upshift."""
     rec.reset()
     torque = rec.traction_nm
     k_per_gear, shifts, rows = [], [], []
@@ -151,8 +196,6 @@ def _gear_sweep(rec: _Recorder, idle: float) -> GearSweep:
                      "s")
     samples = {"v": np.concatenate([r["vehicle_speed"] for r in rows]),
                "w": np.concatenate([r["engine_speed"] for r in rows])}
-    rec.reset()
-    governor = float(_samples(rec.run(1e6, 1, 400))["engine_speed"].max())
     return GearSweep(tuple(k_per_gear), shift_time, governor, samples)
 
 
@@ -290,13 +333,12 @@ def _launch_gear_max(rec: _Recorder, idle: float) -> int:
 class OperatingPoints:
     fuel: np.ndarray  # rows (engine speed, engine torque, fuel rate), clutch locked
     full_load: np.ndarray  # rows (engine speed, the most torque there)
-    drag: list[np.ndarray]  # rows (engine speed, engine torque) while braking hard
 
 
 def _operating_points(rec: _Recorder, idle: float, governor: float, seed: int) -> OperatingPoints:
     """A random sweep of torques (gears following the engine speed) in six drives to random speeds."""
     rng = np.random.default_rng(seed)
-    fuel_pts, full_pts, drag_pts = [], [], []
+    fuel_pts, full_pts = [], []
     for _ in range(6):
         o = rec.reset()
         gear, v_goal = 1, rng.uniform(4, 22)
@@ -317,37 +359,45 @@ def _operating_points(rec: _Recorder, idle: float, governor: float, seed: int) -
                 full_pts.append(_columns(seg, "engine_speed", "engine_max_torque"))
             elif frac >= 50:
                 full_pts.append(_columns(seg, "engine_speed", "engine_torque"))
-            seg = seg[seg["engine_speed"] > 1.05 * idle]  # fuel and drag only with the clutch locked
-            if len(seg) == 0:
-                continue
-            fuel_pts.append(_columns(seg, "engine_speed", "engine_torque", "fuel_rate"))
-            if frac <= -2.0:
-                drag_pts.append(_columns(seg, "engine_speed", "engine_torque"))
+            seg = seg[seg["engine_speed"] > 1.05 * idle]  # fuel only with the clutch locked
+            if len(seg):
+                fuel_pts.append(_columns(seg, "engine_speed", "engine_torque", "fuel_rate"))
             if o.vehicle_speed < 0.5 and frac < 0:
                 gear = 1
-    return OperatingPoints(np.vstack(fuel_pts), np.vstack(full_pts), drag_pts)
+    return OperatingPoints(np.vstack(fuel_pts), np.vstack(full_pts))
 
 
-def _motoring_points(rec: _Recorder, idle: float, governor: float) -> list[np.ndarray]:
-    """Full braking in each gear from speeds across the engine's range, clutch locked: (engine speed,
-    engine torque) on the motoring curve."""
+def _motoring_points(rec: _Recorder, idle: float, governor: float, driveline: Traction, peak_nm: float
+                     ) -> np.ndarray:
+    """In each gear: full traction until the engine speed stops rising (at the governor, or where the
+    full-load torque meets the road load), then ask the engine for more braking than its drag
+    (MOTORING_REQUEST of its peak torque, the brakes adding the rest) and hold the gear while the truck
+    slows. The engine speed falls through the range on the motoring curve, slowly in the high gears,
+    where the top of the range is; starting from a small torque near the governor, the lag settles fast.
+    Rows (engine speed, engine torque) where the engine gave less braking than asked: on its curve."""
+    ratios, eta = driveline.gear_ratios, driveline.efficiency.value
+    asked = -MOTORING_REQUEST * peak_nm
+    rising = int(math.ceil(1.0 / rec.dt))  # the engine speed still rises over the last second
     points = []
     for gear in range(1, rec.n_gears + 1):
-        for w_frac in (0.5, 0.75, 0.97):
-            o = rec.reset()
-            for _ in range(3000):  # accelerate, one gear up at a time, to w_frac of the governor in `gear`
-                if o.gear == gear and not o.shift_in_progress and o.engine_speed >= w_frac * governor:
+        o = rec.reset()
+        speeds: list[float] = []
+        for _ in range(3000):  # up one gear at a time near the governor, to `gear`; then on until steady
+            up = o.gear < gear and o.engine_speed > 0.9 * governor and not o.shift_in_progress
+            o = rec.step(1e6, o.gear + 1 if up else o.gear)
+            if o.gear == gear and not o.shift_in_progress:
+                speeds.append(o.engine_speed)
+                if len(speeds) > rising and speeds[-1] <= speeds[-1 - rising] * (1 + STEADY_BAND):
                     break
-                up = o.gear < gear and o.engine_speed > 1.8 * idle and not o.shift_in_progress
-                o = rec.step(5 * rec.traction_nm, o.gear + 1 if up else o.gear)
-            else:
-                continue
-            # a moderate braking request: more than the engine's drag, so the engine sits on its
-            # motoring curve, yet gentle enough that the engine speed stays high while the lag settles
-            seg = _samples(rec.run(-1.5 * rec.traction_nm, gear, rec.settle + 3))[rec.settle:]
-            seg = seg[(seg["engine_speed"] > 1.05 * idle) & ~seg["shift_in_progress"].astype(bool)]
-            points.append(_columns(seg, "engine_speed", "engine_torque"))
-    return points
+        wheel = asked * ratios[gear - 1] / eta
+        sweep = rec.run(wheel, gear, rec.settle)
+        while len(sweep) < 3000 and sweep[-1].engine_speed > 1.1 * idle:
+            sweep += rec.run(wheel, gear, 10)
+        seg = _samples(sweep)[rec.settle:]
+        seg = seg[(seg["gear"] == gear) & ~seg["shift_in_progress"].astype(bool) & (seg["engine_speed"] > 1.05 * idle)
+                  & (seg["engine_torque"] > 0.9 * asked)]
+        points.append(_columns(seg, "engine_speed", "engine_torque"))
+    return np.vstack(points)
 
 
 @dataclass(frozen=True)
@@ -360,15 +410,14 @@ class EngineMaps:
     fuel_fit: Fit
 
 
-def _engine_maps(points: OperatingPoints, drag: list[np.ndarray], idle: float, governor: float) -> EngineMaps:
-    """Full-load and motoring curves (the latter from the `drag` points) and the fuel map on a regular
-    grid (100 rpm by 20 N.m)."""
+def _engine_maps(points: OperatingPoints, motoring: np.ndarray, idle: float, governor: float) -> EngineMaps:
+    """Full-load and motoring curves and the fuel map on a regular grid (100 rpm by 20 N.m)."""
     speed_grid = np.arange(idle, governor + 1e-9, 100 * RPM_TO_RADPS)
     if speed_grid[-1] < governor - 1e-9:
         speed_grid = np.append(speed_grid, speed_grid[-1] + 100 * RPM_TO_RADPS)
     fuel_pts = points.fuel
-    full_curve = _curve(points.full_load, speed_grid, np.median)
-    drag_curve = _curve(np.vstack(drag) if drag else fuel_pts[:, :2], speed_grid, np.median)
+    full_curve = _curve(points.full_load, speed_grid)
+    drag_curve = _curve(motoring, speed_grid, extend=True)
     full_curve[-1] = 0.0  # governed: no torque at the governor speed
     t_lo = math.floor(drag_curve.min() / 20) * 20
     t_hi = math.ceil(full_curve.max() / 20) * 20
@@ -380,17 +429,26 @@ def _engine_maps(points: OperatingPoints, drag: list[np.ndarray], idle: float, g
     return EngineMaps(speed_grid, torque_grid, fuel, full_curve, drag_curve, fit)
 
 
-def _curve(points: np.ndarray, grid: np.ndarray, pick) -> np.ndarray:
-    """A torque curve from (speed, torque) points: per grid speed, `pick` of the points within a
-    quarter cell (narrow, so the slope within a cell does not bias it); empty cells filled linearly."""
+def _curve(points: np.ndarray, grid: np.ndarray, extend: bool = False) -> np.ndarray:
+    """A torque curve from (speed, torque) points: per grid speed, the median of the points within a
+    quarter cell (narrow, so the slope within a cell does not bias it); empty cells filled linearly
+    between measured ones and held beyond them, or with `extend` continued along the line through the
+    EXTEND_CELLS measured cells at that end (the motoring curve, which no experiment measures right up to
+    the governor, where the engine speed falls while the torque settles, nor down to idle)."""
     out = np.full(grid.size, np.nan)
     half = 0.25 * (grid[1] - grid[0])
     for i, w in enumerate(grid):
         sel = points[np.abs(points[:, 0] - w) <= half, 1]
         if sel.size:
-            out[i] = pick(sel)
-    good = np.isfinite(out)
-    return np.interp(grid, grid[good], out[good])
+            out[i] = np.median(sel)
+    good = np.flatnonzero(np.isfinite(out))
+    filled = np.interp(grid, grid[good], out[good])
+    if extend and good.size >= 2:
+        ends = ((good[:EXTEND_CELLS], slice(0, good[0])), (good[-EXTEND_CELLS:], slice(good[-1] + 1, None)))
+        for cells, beyond in ends:
+            slope, intercept = np.polyfit(grid[cells], out[cells], 1)
+            filled[beyond] = slope * grid[beyond] + intercept
+    return filled
 
 
 def _fuel_grid(pts: np.ndarray, speed_grid: np.ndarray, torque_grid: np.ndarray) -> np.ndarray:
@@ -430,29 +488,41 @@ def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) ->
     return float(np.quantile(np.abs(r), 0.995)) if r.size else 0.0, r
 
 
-def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density: float = 1.225,
+def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified", air_density: float | None = None,
              gravity: float = 9.81, fuel_density: float = 0.85, validation_speeds: np.ndarray | None = None,
              seed: int = 0) -> IdentificationResult:
-    """The nominal vehicle of `plant` at the known mass, from the experiments above in turn."""
+    """The nominal vehicle of `plant` from the experiments above in turn. `mass_kg` and `air_density`
+    default to the FMU's own values where its map declares them (the air density then to ISA)."""
+    where = plant.info.signal_map or plant.info.name
     missing = plant.info.missing(NEEDS)
     if missing:
-        raise SignalMapError(f"{plant.info.signal_map or plant.info.name}: identification needs {', '.join(missing)}, "
-                             "which the plant does not provide; map them")
+        raise SignalMapError(f"{where}: identification needs {', '.join(missing)}, which the plant does not provide; "
+                             "map them")
+    declared = plant.info.parameters
+    mass_kg, mass_from = _given(mass_kg, declared.get("vehicle_mass"), None, "vehicle_mass")
+    if mass_kg is None:
+        raise SignalMapError(f"{where}: the vehicle mass is not mapped (vehicle_mass) and none was given: "
+                             "identification needs the mass the FMU runs at (identify --mass)")
+    air_density, air_from = _given(air_density, declared.get("air_density"), ISA_AIR_DENSITY, "air_density")
+    final_drive, final_from = _given(None, declared.get("final_drive_ratio"), 1.0, "final_drive_ratio")
     rec = _Recorder(plant, mass_kg, gravity)
     idle = _idle_speed(rec)
-    sweep = _gear_sweep(rec, idle)
-    governor = sweep.governor_radps
+    governor_fit = _governor(rec)
+    governor = governor_fit.value * RPM_TO_RADPS
+    sweep = _gear_sweep(rec, idle, governor)
     road = _coast_down(rec, sweep, mass_kg, gravity, air_density)
     driveline = _traction(rec, idle, sweep, road)
     brake = _braking(rec, sweep, road, driveline)
     launch_max = _launch_gear_max(rec, idle)
     points = _operating_points(rec, idle, governor, seed)
-    maps = _engine_maps(points, points.drag + _motoring_points(rec, idle, governor), idle, governor)
+    motoring = _motoring_points(rec, idle, governor, driveline, float(points.full_load[:, 1].max()))
+    maps = _engine_maps(points, motoring, idle, governor)
     spec = VehicleSpec(
         name=name, mass_kg=mass_kg, mass_min_kg=mass_kg, mass_max_kg=mass_kg,
         wheel_radius_m=driveline.wheel_radius.value, frontal_area_m2=road.cda_m2.value, drag_coefficient=1.0,
         rolling_resistance=road.rolling_resistance.value, air_density_kgpm3=air_density, gravity_mps2=gravity,
-        gear_ratios=driveline.gear_ratios, final_drive_ratio=1.0, efficiency=driveline.efficiency.value,
+        gear_ratios=tuple(r / final_drive for r in driveline.gear_ratios), final_drive_ratio=final_drive,
+        efficiency=driveline.efficiency.value,
         brake_max_deceleration_mps2=brake.value, shift_time_s=sweep.shift_time.value, idle_speed_radps=idle,
         governor_speed_radps=governor, fuel_density_kgpl=fuel_density,
         full_load=Grid1D.of(maps.speed_grid, maps.full_load), motoring=Grid1D.of(maps.speed_grid, maps.motoring),
@@ -467,12 +537,26 @@ def identify(plant: Plant, mass_kg: float, name: str = "identified", air_density
         "launch_gear_max": Fit(float(launch_max), 0.0, min(launch_max + 1, rec.n_gears) - 1),
         "fuel_map_gps": maps.fuel_fit,
         "idle_speed_rpm": Fit(idle / RPM_TO_RADPS, 0.0, 10, "rpm"),
-        "governor_speed_rpm": Fit(governor / RPM_TO_RADPS, 0.0, 1, "rpm"),
+        "governor_speed_rpm": governor_fit,
         "shift_time_s": sweep.shift_time,
     }
     experiments = {"gear_sweep": sweep.samples, "coast_down": road.samples, "traction": driveline.samples,
                    "fuel_points": {"w": points.fuel[:, 0], "t": points.fuel[:, 1], "fuel": points.fuel[:, 2]},
+                   "motoring": {"w": motoring[:, 0], "t": motoring[:, 1]},
                    "validation": {"residual": resid}}
     grids = {"speed_radps": maps.speed_grid, "torque_nm": maps.torque_grid, "fuel_gps": maps.fuel,
              "full_load_nm": maps.full_load, "motoring_nm": maps.motoring}
-    return IdentificationResult(replace(spec, acceleration_residual_mps2=margin), grids, fits, margin, experiments)
+    sources = {"mass_kg": mass_from, "air_density_kgpm3": air_from, "final_drive_ratio": final_from}
+    return IdentificationResult(replace(spec, acceleration_residual_mps2=margin), grids, fits, margin, experiments,
+                                sources)
+
+
+def _given(value: float | None, declared: float | None, default: float | None, signal: str
+           ) -> tuple[float | None, str]:
+    """A quantity identification cannot measure: the caller's value, else the FMU's (the mapped parameter's
+    start value), else the default; and where it came from."""
+    if value is not None:
+        return value, "given"
+    if declared is not None:
+        return declared, f"the FMU's {signal} parameter"
+    return default, "default" if default is not None else "unknown"
