@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ecoassist.errors import ConfigError, EcoAssistError
-from ecoassist.models.parameters import DEFAULT_MASS_KG, ParameterError
+from ecoassist.models.parameters import ParameterError
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent / "configs" / "paper.yaml"
 
@@ -139,14 +139,21 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    from ecoassist.pipelines.identify import identify_fmu
+    from ecoassist.pipelines.identify import identify_fmu, true_spec
+    from ecoassist.vehicle.comparison import compare, table
 
+    truth = true_spec(args.against) if args.against else None  # an unknown set fails before the experiments
     r = identify_fmu(Path(args.fmu), Path(args.map) if args.map else None, Path(args.output), args.mass,
-                     tuple(args.mass_range) if args.mass_range else None)
+                     tuple(args.mass_range) if args.mass_range else None, args.air_density)
     for k, f in r.fits.items():
         print(f"  {k:<30} {f.value:12.6g} {f.unit:<5} (residual rms {f.residual_rms:.3g}, n={f.n})")
-    print(f"  gear ratios (total)            {', '.join(f'{x:.4g}' for x in r.spec.gear_ratios)}")
+    totals = (r.spec.total_ratio(g) for g in range(1, r.spec.n_gears + 1))
+    print(f"  gear ratios (total)            {', '.join(f'{x:.4g}' for x in totals)}")
+    for k, source in r.sources.items():
+        print(f"  {k:<30} {getattr(r.spec, k):12.6g}       ({source})")
     print(f"  robust ECBF margin             {r.margin_mps2:.3f} m/s2 (99.5 % of |a - a_nominal|)")
+    if truth is not None:
+        print(f"against the parameter set {args.against!r}:\n{table(compare(r, truth))}")
     print(f"wrote {args.output}, its maps, .fit.json and .fit.png")
     return 0
 
@@ -290,8 +297,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")
     p.add_argument("--map", help="signal map YAML")
     p.add_argument("-o", "--output", required=True, help="vehicle spec YAML to write")
-    p.add_argument("--mass", type=float, default=DEFAULT_MASS_KG, help="vehicle mass during the experiments [kg]")
+    p.add_argument("--mass", type=float, help="vehicle mass during the experiments [kg] (default: the FMU's "
+                   "vehicle_mass start value)")
     p.add_argument("--mass-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="mass range of the spec [kg]")
+    p.add_argument("--air-density", type=float, help="air density the FMU computes its drag with [kg/m3] (default: "
+                   "the FMU's air_density parameter if mapped, else 1.225)")
+    p.add_argument("--against", metavar="PARAMS", help="print every identified figure against this parameter set's "
+                   "true values (our own FMUs: paper, oem_demo, ...)")
     p.set_defaults(handler=_cmd_identify)
 
     p = sub.add_parser("bound", help="the optimal-control bound on one episode: the most fuel-efficient schedule at "

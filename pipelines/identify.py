@@ -4,34 +4,41 @@ from __future__ import annotations
 
 import io
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ecoassist.io import check_writable, json_default, write_all_atomic
+from ecoassist.models.parameters import load_parameters
 from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.files import vehicle_spec_files
 from ecoassist.vehicle.identify import IdentificationResult, identify
+from ecoassist.vehicle.spec import VehicleSpec
 
 
-def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float,
-                 mass_range_kg: tuple[float, float] | None = None) -> IdentificationResult:
+def identify_fmu(fmu: Path, signal_map: Path | None, out: Path, mass_kg: float | None = None,
+                 mass_range_kg: tuple[float, float] | None = None, air_density: float | None = None
+                 ) -> IdentificationResult:
+    """`mass_kg` and `air_density` default to the FMU's own (its mapped parameters' start values)."""
     check_writable(out)  # before the experiments, not after them
     with FmuPlant(fmu, signal_map) as plant:
-        result = identify(plant, mass_kg, name=f"{fmu.stem} (identified)")
-    spec = result.spec
+        result = identify(plant, mass_kg, name=f"{fmu.stem} (identified)", air_density=air_density)
     if mass_range_kg:
-        from dataclasses import replace
-
-        spec = replace(spec, mass_min_kg=mass_range_kg[0], mass_max_kg=mass_range_kg[1])
-        result.spec = spec
+        result.spec = replace(result.spec, mass_min_kg=mass_range_kg[0], mass_max_kg=mass_range_kg[1])
+    spec = result.spec
     summary = result.summary() | {"fmu": str(fmu), "signal_map": str(signal_map) if signal_map else None,
-                                  "mass_kg": mass_kg}
+                                  "mass_kg": spec.mass_kg}
     files = vehicle_spec_files(spec, out, result.grids, {"identified from": str(fmu), "robust ECBF margin m/s2":
-                                                          round(result.margin_mps2, 4)})
+                                                          round(result.margin_mps2, 4), "given": result.sources})
     write_all_atomic({**files, out.with_suffix(".fit.json"): json.dumps(summary, indent=2, default=json_default) + "\n",
                       out.with_suffix(".fit.png"): _figure(result)})  # the spec and its evidence together
     return result
+
+
+def true_spec(parameter_set: str) -> VehicleSpec:
+    """The spec of one of our own parameter sets (the truth behind its FMU), for `identify --against`."""
+    return VehicleSpec.from_parameters(load_parameters(parameter_set))
 
 
 def _figure(r: IdentificationResult) -> bytes:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ecoassist.models.engine import RPM_TO_RADPS
-from ecoassist.vehicle.identify import IdentificationResult
+from ecoassist.vehicle.identify import TOTALS_ONLY, IdentificationResult
 from ecoassist.vehicle.spec import VehicleSpec
 
 
@@ -51,7 +51,7 @@ def compare(result: IdentificationResult, true: VehicleSpec) -> list[Row]:
         *(_scalar(f"total ratio, gear {g}", "", s.total_ratio(g), true.total_ratio(g), 0.01)
           for g in range(1, true.n_gears + 1)),
     ]
-    if result.sources.get("final_drive_ratio") != "default":  # the axle apart: declared by the FMU, or given
+    if result.sources.get("final_drive_ratio") != TOTALS_ONLY:  # the axle apart (the FMU declares it)
         rows.append(_scalar("final drive ratio", "", s.final_drive_ratio, true.final_drive_ratio, 0.01))
         rows += [_scalar(f"gearbox ratio, gear {g}", "", s.gear_ratios[g - 1], true.gear_ratios[g - 1], 0.01)
                  for g in range(1, true.n_gears + 1)]

@@ -43,6 +43,8 @@ STEADY_WINDOW_S, STEADY_BAND = 3.0, 0.002
 # the motoring sweeps ask the engine for this share of its peak torque as braking: more than any engine's
 # drag, so it sits on its motoring curve, yet little enough that the truck slows gently in the high gears
 MOTORING_REQUEST = 0.3
+# the final drive's source when the FMU declares none (speeds give only the products of gearbox and axle)
+TOTALS_ONLY = "not declared: the gear ratios are the totals"
 EXTEND_CELLS = 4  # the motoring curve's top measured cells (100 rpm each) continued up to the governor
 # the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque
 # and wheel_torque are used when the plant has them (else: full-traction samples, and m a + F_r)
@@ -499,12 +501,13 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
         raise SignalMapError(f"{where}: identification needs {', '.join(missing)}, which the plant does not provide; "
                              "map them")
     declared = plant.info.parameters
-    mass_kg, mass_from = _given(mass_kg, declared.get("vehicle_mass"), None, "vehicle_mass")
+    mass_kg, mass_from = _given(mass_kg, declared.get("vehicle_mass"), None, "vehicle_mass", "")
     if mass_kg is None:
         raise SignalMapError(f"{where}: the vehicle mass is not mapped (vehicle_mass) and none was given: "
                              "identification needs the mass the FMU runs at (identify --mass)")
-    air_density, air_from = _given(air_density, declared.get("air_density"), ISA_AIR_DENSITY, "air_density")
-    final_drive, final_from = _given(None, declared.get("final_drive_ratio"), 1.0, "final_drive_ratio")
+    air_density, air_from = _given(air_density, declared.get("air_density"), ISA_AIR_DENSITY, "air_density",
+                                   "ISA sea level (not mapped)")
+    final_drive, final_from = _given(None, declared.get("final_drive_ratio"), 1.0, "final_drive_ratio", TOTALS_ONLY)
     rec = _Recorder(plant, mass_kg, gravity)
     idle = _idle_speed(rec)
     governor_fit = _governor(rec)
@@ -551,7 +554,7 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
                                 sources)
 
 
-def _given(value: float | None, declared: float | None, default: float | None, signal: str
+def _given(value: float | None, declared: float | None, default: float | None, signal: str, default_is: str
            ) -> tuple[float | None, str]:
     """A quantity identification cannot measure: the caller's value, else the FMU's (the mapped parameter's
     start value), else the default; and where it came from."""
@@ -559,4 +562,4 @@ def _given(value: float | None, declared: float | None, default: float | None, s
         return value, "given"
     if declared is not None:
         return declared, f"the FMU's {signal} parameter"
-    return default, "default" if default is not None else "unknown"
+    return default, default_is

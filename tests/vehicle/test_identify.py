@@ -1,16 +1,21 @@
-"""Identification of the oem_demo variant FMU (other names, units, 6 gears, torque lag, no FMU
-state) through its signal map recovers the variant's true parameters."""
+"""Identification of a black-box FMU through its signal map recovers the true parameters: the oem_demo
+variant (other names, units, 6 gears, torque lag, no FMU state, no declared axle ratio or air density)
+and the built-in truck (which declares them), every figure within the tolerances of
+ecoassist/vehicle/comparison.py."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from ecoassist.errors import SignalMapError
 from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.models.engine import RPM_TO_RADPS
 from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant
+from ecoassist.vehicle.comparison import compare, table
 from ecoassist.vehicle.files import load_vehicle_spec, save_vehicle_spec
-from ecoassist.vehicle.identify import identify
+from ecoassist.vehicle.identify import TOTALS_ONLY, identify
 from ecoassist.vehicle.spec import VehicleSpec
 
 
@@ -24,31 +29,93 @@ def oem_fmu():
 def result(oem_fmu):
     with FmuPlant(oem_fmu[0], OEM_DEMO_MAP) as plant:
         assert plant.info.n_gears == 6 and plant.info.reset_strategy == "reset"
-        return identify(plant, 7500.0)
+        return identify(plant)  # at the FMU's own mass
+
+
+@pytest.fixture(scope="module")
+def truck_result(truck_fmu):
+    with FmuPlant(truck_fmu) as plant:
+        return identify(plant)
 
 
 def test_identification_recovers_the_true_parameters(result, oem_fmu):
     true, spec = oem_fmu[1], result.spec
-    assert spec.rolling_resistance == pytest.approx(true.rolling_resistance, rel=0.01)
-    assert spec.frontal_area_m2 * spec.drag_coefficient == pytest.approx(
-        true.frontal_area_m2 * true.drag_coefficient, rel=0.01)
-    assert spec.wheel_radius_m == pytest.approx(true.wheel_radius_m, rel=0.01)
-    totals = np.array([true.total_ratio(g) for g in range(1, 7)])
-    assert np.allclose(np.array(spec.gear_ratios), totals, rtol=0.01)
-    assert spec.efficiency == pytest.approx(true.efficiency, abs=0.01)
-    assert spec.brake_max_deceleration_mps2 == pytest.approx(true.brake_max_deceleration_mps2, rel=0.02)
-    assert spec.shift_time_s == pytest.approx(true.shift_time_s, abs=0.1)
-    assert spec.launch_gear_max == true.launch_gear_max == 2  # found by trying launches
+    rows = compare(result, true)
+    print(f"\noem_demo:\n{table(rows)}")
+    assert [r.figure for r in rows if not r.ok] == [], table(rows)
     assert spec.idle_speed_radps == pytest.approx(true.idle_speed_radps, rel=1e-6)
-    assert spec.governor_speed_radps == pytest.approx(true.governor_speed_radps, rel=0.01)
-    w = np.linspace(1.1 * true.idle_speed_radps, 0.95 * true.governor_speed_radps, 30)
-    full_err = max(abs(spec.full_load(x) - true.full_load(x)) for x in w)
-    assert full_err < 0.03 * 956  # within 3 % of the peak torque
-    rng = np.random.default_rng(0)
-    pts = [(x, rng.uniform(0.1, 0.9) * true.full_load(x)) for x in rng.uniform(80, 240, 300)]
-    fuel_err = np.sqrt(np.mean([(spec.fuel_map(x, t) - true.fuel_map(x, t)) ** 2 for x, t in pts]))
-    assert fuel_err < 0.2  # g/s RMS over the part-load region (max fuel 9.7 g/s)
+    assert spec.launch_gear_max == true.launch_gear_max == 2  # found by trying launches
     assert 0 < result.margin_mps2 < 3.0
+
+
+def test_the_built_in_truck_is_recovered_with_its_declared_axle_and_air_density(truck_result, paper_params):
+    true = VehicleSpec.from_parameters(paper_params)
+    rows = compare(truck_result, true)
+    print(f"\nbuilt-in truck (paper):\n{table(rows)}")
+    assert [r.figure for r in rows if not r.ok] == [], table(rows)
+    assert {r.figure for r in rows} >= {"final drive ratio", "gearbox ratio, gear 10"}
+    assert truck_result.spec.final_drive_ratio == true.final_drive_ratio  # declared, not measured
+    assert truck_result.sources == {"mass_kg": "the FMU's vehicle_mass parameter",
+                                    "air_density_kgpm3": "the FMU's air_density parameter",
+                                    "final_drive_ratio": "the FMU's final_drive_ratio parameter"}
+
+
+def test_without_a_declared_axle_the_totals_are_the_gear_ratios(result, oem_fmu):
+    """Speeds give the products of gearbox and axle only; the oem_demo map declares no axle ratio."""
+    true = oem_fmu[1]
+    assert result.sources["final_drive_ratio"] == TOTALS_ONLY and result.spec.final_drive_ratio == 1.0
+    assert np.allclose(result.spec.gear_ratios, [true.total_ratio(g) for g in range(1, 7)], rtol=0.01)
+    assert "final drive ratio" not in {r.figure for r in compare(result, true)}
+
+
+def test_the_governor_is_the_steady_state_and_does_not_move_with_the_mass(oem_fmu):
+    from ecoassist.vehicle.identify import _governor, _Recorder
+
+    with FmuPlant(oem_fmu[0], OEM_DEMO_MAP) as plant:
+        light, heavy = (_governor(_Recorder(plant, m, 9.81)).value for m in (5000.0, 10000.0))
+    true_rpm = oem_fmu[1].governor_speed_radps / RPM_TO_RADPS
+    assert light == pytest.approx(true_rpm, rel=0.02) and heavy == pytest.approx(true_rpm, rel=0.02)
+    assert heavy == pytest.approx(light, rel=0.002)
+
+
+def test_a_lagging_engine_overshoot_is_waited_out():
+    """A third-party engine whose torque lag overshoots the governor by a quarter: the steady value is the
+    governor, not the peak."""
+    from ecoassist.vehicle.identify import steady_value
+
+    t = np.arange(0, 30, 0.1)
+    rpm = np.where(t < 1, 600 + 2617 * t, 2600 + 617 * np.exp(-(t - 1) / 2.0) * np.cos(t - 1))
+    assert rpm.max() == pytest.approx(3217)
+    steady = steady_value(rpm, 30, 0.002)
+    assert steady is not None and steady.value == pytest.approx(2600, rel=0.002)
+    assert steady_value(rpm[:40], 30, 0.002) is None  # still ringing
+
+
+def test_the_air_density_comes_from_the_fmu_or_the_caller(tmp_path, paper_params):
+    """An FMU computing its drag with 1.2 kg/m3: read from its parameter, C_d·A comes out right; told 1.225
+    instead, C_d·A takes the 2 %."""
+    from ecoassist.fmu.builder import FmuOptions
+
+    params = paper_params.model_copy(update={"vehicle": paper_params.vehicle.model_copy(
+        update={"air_density_kgpm3": 1.2})})
+    fmu = ensure_fmu(params, tmp_path / "rho_1.2.fmu", FmuOptions()).path
+    cda = params.vehicle.frontal_area_m2 * params.vehicle.drag_coefficient
+    with FmuPlant(fmu) as plant:
+        assert plant.info.parameters["air_density"] == 1.2
+        declared, told = identify(plant), identify(plant, air_density=1.225)
+    assert declared.spec.air_density_kgpm3 == 1.2 and told.sources["air_density_kgpm3"] == "given"
+    assert declared.spec.frontal_area_m2 == pytest.approx(cda, rel=0.005)
+    assert told.spec.frontal_area_m2 == pytest.approx(cda * 1.2 / 1.225, rel=0.005)
+
+
+def test_the_mass_is_the_fmus_unless_given_and_needed_when_unmapped(result, oem_fmu, tmp_path):
+    assert result.spec.mass_kg == 7500.0 and result.sources["mass_kg"] == "the FMU's vehicle_mass parameter"
+    lines = [x for x in OEM_DEMO_MAP.read_text().splitlines() if not x.lstrip().startswith("vehicle_mass:")]
+    no_mass = tmp_path / "no_mass.yaml"
+    no_mass.write_text("\n".join(lines) + "\n")
+    with FmuPlant(oem_fmu[0], no_mass) as plant:
+        with pytest.raises(SignalMapError, match=r"no_mass\.yaml: the vehicle mass is not mapped .*identify --mass"):
+            identify(plant)
 
 
 def test_spec_round_trips_through_yaml(result, tmp_path):
