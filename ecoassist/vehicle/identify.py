@@ -1,5 +1,6 @@
 """System identification of a black-box vehicle FMU through its signal map: the nominal model the
-ECBF and the baseline need (mass known or set, everything else measured).
+ECBF and the baseline need (the mass, air density and axle ratio given or declared, everything else
+measured).
 
 One function per experiment, each from a fresh reset of the plant and each returning what it
 measured; `identify` runs them in turn, each using what the earlier ones found:
@@ -45,7 +46,7 @@ STEADY_WINDOW_S, STEADY_BAND = 3.0, 0.002
 MOTORING_REQUEST = 0.3
 # the final drive's source when the FMU declares none (speeds give only the products of gearbox and axle)
 TOTALS_ONLY = "not declared: the gear ratios are the totals"
-EXTEND_CELLS = 4  # the motoring curve's top measured cells (100 rpm each) continued up to the governor
+EXTEND_CELLS = 4  # the motoring curve's end cells (100 rpm each) whose line continues it to idle and governor
 # the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque
 # and wheel_torque are used when the plant has them (else: full-traction samples, and m a + F_r)
 NEEDS = ("engine_speed", "engine_torque")
