@@ -58,6 +58,12 @@ EPISODE_METRICS: tuple[tuple[str, str, Any], ...] = (
 )
 EPISODE_TABLE_MAX = 100  # more episodes than this are not listed in the body, only in episodes.csv
 ERROR_ROWS = 25  # rows of the table of errored episodes
+TRAINING_CAPTION = ("Per training seed: episode return, MPG and cumulative collisions (the ECBF is on during "
+                    "training). Dashed: the first MPO episode; before it the warm start (baseline driving for "
+                    "cloning, then the starting policy with critic-only updates). Bottom: mean validation reward "
+                    "(randomized training-cycle episodes, deterministic policy) over agent steps; ringed: the "
+                    "policy kept.")
+DWELL_CAPTION = "Ringed: the chosen dwell; dotted line: baseline_ecbf's dwell."
 RANDOMIZED_NOTE = ("a randomized campaign has no paper condition (ARTEMIS Urban at one mass, grade and gap): "
                    "see the safety section")
 
@@ -158,9 +164,10 @@ class BoundPanel:
     """The bound's front with the run's controllers on it (a PNG from ecoassist/reporting/bound_panel.py)."""
 
     title: str
-    png: bytes | None
+    png: bytes | None  # for the HTML
     table: Table
     caption: str
+    svg: bytes | None = None  # the same figure as vector graphics, for the PDF
 
 
 # -- sections -------------------------------------------------------------------------------------------
@@ -548,8 +555,6 @@ def bound_records(run: RunData) -> list[dict[str, Any]]:
 
 
 def _bound(run: RunData) -> list[BoundPanel]:
-    import io
-
     from ecoassist.bound.front import place
     from ecoassist.reporting.bound_panel import front_figure
 
@@ -561,11 +566,11 @@ def _bound(run: RunData) -> list[BoundPanel]:
                  pct(-c["below_bound_pct"]), f"{c['way_pct']:.1f} %", f"{c['way_from_ref_pct']:.1f} %"]
                 for c in placed]
         try:
-            buf = io.BytesIO()
-            front_figure({**res, "controllers": placed}).savefig(buf, format="png", dpi=110)
-            png: bytes | None = buf.getvalue()
+            fig = front_figure({**res, "controllers": placed})
+            png: bytes | None = _saved(fig, format="png", dpi=110)
+            svg: bytes | None = _saved(fig, format="svg", metadata={"Date": None}, bbox_inches="tight")
         except Exception:  # odd data in one figure must not cost the whole report
-            png = None
+            png = svg = None
         sim = tgt.get("resim") or {}
         caption = (f"Tier A bound (DP over gear, shift phase, speed and gap on 0.5 s stages, the driver's IDM in "
                    f"the loop, the ECBF rows; ecoassist/bound/dp.py): at {ref['controller']}'s a_rms "
@@ -580,8 +585,16 @@ def _bound(run: RunData) -> list[BoundPanel]:
         panels.append(BoundPanel(f"{res['cycle']}, {res['driver']}, {res['mass_kg']:g} kg", png,
                                  Table(["controller", "MPG", "a_rms (m/s²)", "bound MPG at its a_rms",
                                         "vs bound", "way from baseline", f"way from {ref['controller']}"], rows),
-                                 caption))
+                                 caption, svg))
     return panels
+
+
+def _saved(fig: Any, **kw: Any) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, **kw)
+    return buf.getvalue()
 
 
 def build(run: RunData, verdicts: list[Verdict]) -> Content:

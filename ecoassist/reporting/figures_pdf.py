@@ -1,9 +1,10 @@
-"""Matplotlib versions of the report figures for the PDF. Figures are made with `matplotlib.figure.Figure`
-directly, not pyplot, so no GUI backend or global figure registry is involved; each is an A4 landscape
-page."""
+"""Matplotlib versions of the report figures for the PDF, drawn as SVG and placed by the typesetter
+(ecoassist/reporting/pdf.py), which also sets their titles and captions. Figures are made with
+`matplotlib.figure.Figure` directly, not pyplot, so no GUI backend or global figure registry is involved."""
 
 from __future__ import annotations
 
+import io
 import textwrap
 
 import matplotlib as mpl
@@ -14,7 +15,7 @@ from ecoassist.reporting.content import DwellSweep, EpisodeFigure, TrainCurve
 from ecoassist.reporting.data import Trace, numeric
 from ecoassist.reporting.style import BASE_COLOR, MAIN_COLORS, SEED_COLORS
 
-PAGE = (11.69, 8.27)  # A4 landscape, inches
+WIDTH_IN = 10.4  # the text width of the PDF's A4 landscape page: figures are placed at their own size
 RC = {"font.size": 8, "axes.titlesize": 9, "axes.labelsize": 8, "legend.fontsize": 7, "xtick.labelsize": 7,
       "ytick.labelsize": 7, "axes.grid": True, "grid.alpha": 0.3, "axes.spines.top": False,
       "axes.spines.right": False, "lines.linewidth": 1.1}
@@ -24,20 +25,20 @@ def _col(tr: Trace, name: str) -> np.ndarray:
     return numeric(tr, name, len(tr["time_s"])).astype(float)
 
 
-def _frame(title: str, caption: str) -> Figure:
-    fig = Figure(figsize=PAGE)
-    fig.text(0.047, 0.925, title, fontsize=13, weight="bold", color="#1f4e79", va="bottom")
-    if caption:
-        fig.text(0.047, 0.06, "\n".join(textwrap.wrap(caption, 190)), fontsize=7.5, color="#5f6b7a", va="bottom")
-    return fig
+def svg(fig: Figure) -> bytes:
+    """Vector graphics, text as outlines (the typesetter needs no matplotlib fonts to place it); cropped to
+    what is drawn, so that legends beside the axes are never cut off."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="svg", metadata={"Date": None}, bbox_inches="tight", pad_inches=0.04)
+    return buf.getvalue()
 
 
 def episode_figure(f: EpisodeFigure) -> Figure:
     assert f.main_trace is not None and f.main is not None
     with mpl.rc_context(RC):
-        fig = _frame(f.title, f.caption)
-        axs = fig.subplots(4, 1, sharex=True, gridspec_kw={"left": 0.07, "right": 0.8, "top": 0.87,
-                                                            "bottom": 0.17, "hspace": 0.32})
+        fig = Figure(figsize=(WIDTH_IN, 6.0))
+        axs = fig.subplots(4, 1, sharex=True, gridspec_kw={"left": 0.07, "right": 0.8, "top": 0.96,
+                                                            "bottom": 0.08, "hspace": 0.38})
         tr, t = f.main_trace, _col(f.main_trace, "time_s")
         ov = f.overlay_trace
         name = f.overlay.controller if f.overlay else ""
@@ -100,16 +101,11 @@ def episode_figure(f: EpisodeFigure) -> Figure:
     return fig
 
 
-def training_figure(curves: list[TrainCurve], title: str, reference: float | None = None) -> Figure:
+def training_figure(curves: list[TrainCurve], reference: float | None = None) -> Figure:
     """`reference`: the tuned baseline's validation reward, drawn as a line in the validation panel."""
     with mpl.rc_context(RC):
-        fig = _frame(title, "Per training seed: episode return, episode MPG and cumulative collisions "
-                            "(the ECBF is on during training; the count should stay at 0). Dashed: the "
-                            "first MPO episode; before it the warm start (baseline driving for the "
-                            "demonstrations, then the starting policy with critic-only updates). Bottom: mean "
-                            "validation reward (randomized training-cycle episodes, deterministic policy) over "
-                            "agent steps; ringed: the policy kept; grey: the tuned baseline on the same episodes.")
-        gs = fig.add_gridspec(4, 1, left=0.07, right=0.88, top=0.9, bottom=0.17, hspace=0.3,
+        fig = Figure(figsize=(WIDTH_IN, 5.6))
+        gs = fig.add_gridspec(4, 1, left=0.07, right=0.88, top=0.97, bottom=0.08, hspace=0.3,
                               height_ratios=[1, 1, 0.6, 1])
         axs = [fig.add_subplot(gs[0])]
         axs += [fig.add_subplot(gs[i], sharex=axs[0]) for i in (1, 2)]
@@ -148,12 +144,12 @@ def training_figure(curves: list[TrainCurve], title: str, reference: float | Non
 SWEEP_PANELS = (("reward", "validation reward"), ("mpg", "MPG"), ("a_rms", "a_rms (m/s²)"))
 
 
-def dwell_sweep_figure(sw: DwellSweep, title: str) -> Figure:
+def dwell_sweep_figure(sw: DwellSweep) -> Figure:
     """Validation reward, MPG and a_rms against the baseline's dwell; ringed: the chosen dwell, dotted:
     baseline_ecbf's (continuity)."""
     with mpl.rc_context(RC):
-        fig = _frame(title, sw.caption + " Ringed: the chosen dwell; dotted line: baseline_ecbf's dwell.")
-        axs = fig.subplots(1, 3, gridspec_kw={"left": 0.07, "right": 0.97, "top": 0.86, "bottom": 0.3,
+        fig = Figure(figsize=(WIDTH_IN, 3.2))
+        axs = fig.subplots(1, 3, gridspec_kw={"left": 0.07, "right": 0.97, "top": 0.9, "bottom": 0.16,
                                               "wspace": 0.3})
         chosen = np.isclose(sw.dwell_s, sw.chosen_s) if sw.chosen_s is not None else np.zeros(len(sw.dwell_s), bool)
         for ax, (attr, label) in zip(axs, SWEEP_PANELS, strict=True):
@@ -168,24 +164,4 @@ def dwell_sweep_figure(sw: DwellSweep, title: str) -> Figure:
             ax.set_xlabel("dwell (s)")
             ax.set_title(label, loc="left")
         axs[0].legend(loc="best", frameon=False)
-    return fig
-
-
-def image_axes(fig: Figure, png: bytes, rect: tuple[float, float, float, float]) -> None:
-    """Place a PNG on a page, keeping its aspect ratio."""
-    import io
-
-    import matplotlib.image as mpimg
-
-    ax = fig.add_axes(rect)
-    ax.imshow(mpimg.imread(io.BytesIO(png), format="png"))
-    ax.set_anchor("NW")  # top-left, beside the summary table, whatever the aspect ratio
-    ax.set_axis_off()
-
-
-def image_figure(png: bytes, title: str) -> Figure:
-    """A page-sized figure holding one PNG (e.g. the identification fits)."""
-    fig = Figure(figsize=(11.69, 8.27))
-    fig.suptitle(title, x=0.06, ha="left", fontsize=12, fontweight="bold")
-    image_axes(fig, png, (0.05, 0.08, 0.9, 0.82))
     return fig

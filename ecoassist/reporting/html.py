@@ -11,7 +11,7 @@ from html import escape
 from plotly.offline import get_plotlyjs
 
 from ecoassist.reporting import figures_html, safety_figures
-from ecoassist.reporting.content import Content, EpisodeFigure, Table
+from ecoassist.reporting.content import DWELL_CAPTION, TRAINING_CAPTION, Content, EpisodeFigure, Table
 from ecoassist.reporting.requirements import STATUSES
 from ecoassist.reporting.style import CSS, STATUS_COLORS
 
@@ -100,11 +100,7 @@ def _training(c: Content) -> str:
     fig = (missing(c.training_missing) if c.training_missing
            else _guarded(lambda: figures_html.training_figure(c.training, c.training_reference)))
     tab = table(c.training_table) if c.training_table.rows else ""
-    cap = ('<p class="caption">Per training seed: episode return, MPG and cumulative collisions (the ECBF is on '
-           'during training). Dashed: the first MPO episode; before it the warm start (baseline driving for '
-           'cloning, then the starting policy with critic-only updates). Bottom: mean validation reward '
-           '(randomized training-cycle episodes, deterministic policy) over agent steps; ringed: the '
-           'policy kept.</p>') if c.training else ""
+    cap = f'<p class="caption">{escape(TRAINING_CAPTION)}</p>' if c.training else ""
     abl = "<h3>Ablation of the training recipe</h3>" + table(c.ablation) if c.ablation is not None else ""
     return fig + cap + "<h3>Per seed</h3>" + (tab or missing("MISSING: no training seeds.")) + abl
 
@@ -114,8 +110,7 @@ def _dwell(c: Content) -> str:
         return missing(c.dwell_missing)
     sweep = c.dwell_sweep
     fig = _guarded(lambda: figures_html.dwell_sweep_figure(sweep)) if sweep is not None else ""
-    cap = ('<p class="caption">Ringed: the chosen dwell; dotted line: baseline_ecbf\'s dwell.</p>'
-           if sweep is not None else "")
+    cap = f'<p class="caption">{escape(DWELL_CAPTION)}</p>' if sweep is not None else ""
     return fig + cap + (table(c.dwell_table) if c.dwell_table is not None else "")
 
 

@@ -78,14 +78,15 @@ def html_figure(s: SafetySection) -> str:
     return fig.to_html(full_html=False, include_plotlyjs=False, config=_CONFIG)
 
 
-def pdf_figure(s: SafetySection, title: str):
+def pdf_figure(s: SafetySection):
     import matplotlib as mpl
+    from matplotlib.figure import Figure
 
-    from ecoassist.reporting.figures_pdf import RC, _frame
+    from ecoassist.reporting.figures_pdf import RC, WIDTH_IN
 
     with mpl.rc_context(RC):
-        fig = _frame(title, CAPTION)
-        axs = fig.subplots(1, 2, gridspec_kw={"left": 0.07, "right": 0.97, "top": 0.86, "bottom": 0.3,
+        fig = Figure(figsize=(WIDTH_IN, 3.6))
+        axs = fig.subplots(1, 2, gridspec_kw={"left": 0.07, "right": 0.97, "top": 0.9, "bottom": 0.14,
                                               "wspace": 0.18})
         for d, color, filtered in _styles(s.distributions):
             for ax, vals in zip(axs, (d.z_min, d.min_ttc_s), strict=True):

@@ -8,6 +8,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+from pypdf import PdfReader
 
 from ecoassist.reporting import REQUIREMENTS, Requirement, write_report
 from ecoassist.reporting.data import Episode, RunData, load_run
@@ -28,7 +29,15 @@ def junit_cases(path: Path) -> list[ET.Element]:
 
 
 def pdf_pages(path: Path) -> int:
-    return len(re.findall(rb"/Type\s*/Page[^s]", path.read_bytes()))
+    return len(PdfReader(path).pages)
+
+
+def bookmarks(outline: list) -> list[str]:
+    """The PDF outline's titles, depth first."""
+    out: list[str] = []
+    for item in outline:
+        out += bookmarks(item) if isinstance(item, list) else [item.title]
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -64,11 +73,36 @@ def test_html_is_self_contained_and_names_every_requirement(full):
     assert "fmi2DoStep failed" in html  # the errored episode shows its message
 
 
-def test_pdf_has_the_pages(full):
+def test_pdf_has_title_page_contents_bookmarks_and_the_episodes(full):
     _, result = full
-    data = result.pdf.read_bytes()
-    assert data.startswith(b"%PDF")
-    assert pdf_pages(result.pdf) >= 8  # cover, requirements, 2 figures, training, ECBF, FMU, episodes, inputs
+    pdf = PdfReader(result.pdf)
+    assert pdf.metadata.title.startswith("EcoAssist validation report")
+    assert len(pdf.pages) >= 8  # title, contents, requirements, 2 figures, training, ECBF, FMU, episodes, inputs
+    assert "EcoAssist validation report" in pdf.pages[0].extract_text()
+    contents = pdf.pages[1].extract_text()
+    assert "Contents" in contents and "Requirements" in contents and "Every episode" in contents
+    marks = bookmarks(pdf.outline)
+    for title in ("Provenance", "Requirements", "Paper Table 2 beside ours", "Fig. 3 — distracted driver",
+                  "Training", "ECBF safety filter", "FMU check", "Evaluation episodes", "Every episode"):
+        assert any(m.endswith(title) for m in marks), (title, marks)
+    assert "episodes.csv" in pdf.attachments  # the full list travels with the PDF
+    text = "".join(p.extract_text() for p in pdf.pages).replace("\u200b", "")
+    assert "fmi2DoStep failed" in text and "page 3 of" in text  # the errored episode; running footer
+    # the figures are vector graphics: no raster image on the figure pages
+    fig3 = next(i for i, p in enumerate(pdf.pages) if "Fig. 3" in p.extract_text() and i > 1)
+    assert not pdf.pages[fig3].images
+
+
+def test_pdf_prints_hostile_text_as_text(tmp_path):
+    """FMU names, paths and error messages are data, not Typst markup."""
+    hostile = '#panic("boom") *x* $y$ ] [ \\ <lab> @ref // /* `raw` _u_ {z}'
+    run = build_run(tmp_path / "r", errors={("conscientious", "rl_ecbf", 1): hostile})
+    manifest = json.loads((run / "manifest.json").read_text())
+    manifest["fmu"]["model_name"] = hostile
+    (run / "manifest.json").write_text(json.dumps(manifest))
+    result = write_report(run, tmp_path / "out")
+    text = "".join(p.extract_text() for p in PdfReader(result.pdf).pages).replace("\u200b", "")
+    assert re.sub(r"\s+", "", hostile) in re.sub(r"\s+", "", text)
 
 
 def test_junit_has_one_case_per_requirement(full):
