@@ -5,12 +5,13 @@ figure of its safety section from them, as from a real run."""
 
 from __future__ import annotations
 
+import io
 import json
-import re
 import time
 from pathlib import Path
 
 import numpy as np
+from pypdf import PdfReader
 
 from ecoassist.reporting import html, pdf
 from ecoassist.reporting.content import build
@@ -134,7 +135,7 @@ def _bench(tmp_path: Path, records: list[dict], title: str):
         ("  load run", f"{t_load:.2f} s"), ("  requirements", f"{t_eval:.2f} s"), ("  content", f"{t_build:.2f} s"),
         ("  HTML", f"{t_html:.2f} s"), ("  PDF", f"{t_pdf:.2f} s"),
         *((name, f"{b / 1e6:.2f} MB") for name, b in size.items()),
-        ("PDF pages", str(len(re.findall(rb"/Type\s*/Page[^s]", doc)))),
+        ("PDF pages", str(len(PdfReader(io.BytesIO(doc)).pages))),
     ])
     assert not content.episodes.rows and len(page) < 8_000_000
     assert result.episodes_csv is not None and result.episodes_csv.read_text().count("\n") == len(records) + 1
