@@ -84,7 +84,7 @@ def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings,
 
 
 def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
-                  initial_gap_m: float | None = None) -> BoundProblem:
+                  initial_gap_m: float | None = None, end_s: float | None = None) -> BoundProblem:
     from fmpy import read_model_description
 
     from ecoassist.models.truck import TruckModel
@@ -100,12 +100,16 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
     if initial_gap_m is None:
         gaps = {d.name: d.initial_gap_m for d in cfg.campaign.drivers}
         initial_gap_m = gaps.get(driver, 20.0)
-    sc = scenario(driver, cycle=cycle, step_s=cfg.plant.step_s, mass_kg=mass_kg, initial_gap_m=initial_gap_m)
+    sc = scenario(driver, cycle=cycle, step_s=cfg.plant.step_s, mass_kg=mass_kg, initial_gap_m=initial_gap_m,
+                  end_s=end_s)
     flt = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec, setup.step_s)
     dwell = continuity_dwell(cfg.campaign, setup.spec)
     plant = setup.open("bound-reference")
     try:
         world = CarFollowingWorld(plant, setup.spec, cfg.reward, flt)
+        # the reward's normalizers and the power reserve's a_req fit as a fresh world starts with them
+        norms = {"fuel_norm_gps": world.fuel_norm, "torque_norm_nm": world.torque_norm,
+                 "a_req": tuple(world.power_reserve.k)}
         ref = run_episode(world, BaselineController(setup.spec, dwell, cfg.plant.step_s), sc)
     finally:
         plant.close()
@@ -115,7 +119,8 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
     key = problem_key(cfg, sc, settings, guid, flt.design.digest(), dwell)
     return BoundProblem(cfg, sc, settings, ArrayPowertrain.of(model, mass_kg, sc.grade_rad), lead,
                         demand_function(sc, lead), torque_limit_function(flt.design.closed_form, setup.spec, sc, lead),
-                        {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell}, key, setup, flt)
+                        {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell, "reward": norms}, key, setup,
+                        flt)
 
 
 def resimulate(p: BoundProblem, st: Stages, sol: Solution, which: int) -> dict:
@@ -216,9 +221,9 @@ def at_target(solver: Solver, target_a_rms: float, points: list[dict], rounds: i
 
 def run_bound(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
               lambdas: tuple[float, ...], cache_dir: Path, out: Path | None, progress: bool = True,
-              resim: bool = True, rounds: int = 2) -> dict:
+              resim: bool = True, rounds: int = 2, end_s: float | None = None) -> dict:
     t0 = time.perf_counter()
-    p = build_problem(cfg, cycle, driver, mass_kg, settings)
+    p = build_problem(cfg, cycle, driver, mass_kg, settings, end_s=end_s)
     solver = Solver(p, cache_dir, progress, resim)
     front = solver.points(lambdas)
     target = float(p.reference["metrics"]["a_rms"])
@@ -251,3 +256,123 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
     from ecoassist.pipelines.evaluate import load_records
 
     return place(result, load_records(run_dir))
+
+
+# -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
+
+SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
+               "ecoassist/world/reward.py")
+
+
+def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None):
+    """The NLP of the bound's episode: the lead on the plant step, the truck, the world's reward scales
+    and the filter's ECBF rows."""
+    from ecoassist.bound.ocp import Ocp, OcpCase, RewardScales, Truck, ecbf_rows
+    from ecoassist.models.truck import TruckModel
+
+    sc, spec = p.scenario, p.setup.spec
+    lead = lead_trajectory(sc)
+    if np.max(p.reference["trace"]["gap"]) > 0.8 * sc.radar_range_m:
+        raise ConfigError("Tier B takes the lead in radar range throughout; the reference loses it")
+    case = OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
+                      sc.mass_kg, sc.grade_rad)
+    truck = Truck(TruckModel.from_parameters(p.setup.params), spec.brake_limit_nm(sc.mass_kg),
+                  int(round(spec.shift_time_s / p.settings.stage_s)))
+    r = p.reference["reward"]
+    scales = RewardScales(p.cfg.reward, r["fuel_norm_gps"], r["torque_norm_nm"], tuple(r["a_req"]))
+    return Ocp(truck, case, sc.driver, scales, ecbf_rows(p.safety_filter.design), ipopt)
+
+
+def reference_guess(p: BoundProblem, n_stages: int, n_gears: int):
+    """The reference episode on the stage grid: the NLP's first initial point."""
+    from ecoassist.bound.ocp import Guess, one_hot, shift_starts
+
+    tr, n = p.reference["trace"], p.lead.steps_per_stage
+    last = len(tr["speed"]) - 1
+    nodes = np.minimum(np.arange(n_stages + 1) * n, last)
+    gears = tr["gear"][np.minimum(np.arange(n_stages) * n, last)].astype(int)
+    torque = np.array([np.mean(tr["torque_applied"][k * n:(k + 1) * n] if k * n <= last else tr["torque_applied"][-1:])
+                       for k in range(n_stages)])
+    return Guess(tr["speed"][nodes], tr["gap"][nodes], torque, one_hot(gears, n_gears), shift_starts(gears, 1))
+
+
+def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray) -> dict:
+    """A rounded schedule on the FMU behind the filter, measured like every controller."""
+    from ecoassist.bound.problem import ScheduleController
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.episode import run_episode
+
+    plant = p.setup.open("bound-tier-b")
+    try:
+        world = CarFollowingWorld(plant, p.setup.spec, p.cfg.reward, p.safety_filter)
+        ctl = ScheduleController(p.setup.spec, gears, torque, speed, p.lead.steps_per_stage)
+        return run_episode(world, ctl, p.scenario).metrics
+    finally:
+        plant.close()
+
+
+def solve_tier_b(p: BoundProblem, say=print) -> dict:
+    """Relaxed NLP from the reference; sum-up rounding; the NLP with the rounded gears fixed; the relaxed
+    NLP again from that solution (the bound: the better relaxed optimum); the rounded schedule on the FMU."""
+    from ecoassist.bound.ocp import Guess, as_guess, one_hot, shift_starts
+    from ecoassist.bound.rounding import sum_up_rounding
+
+    t0 = time.perf_counter()
+    spec = p.setup.spec
+    rho = spec.fuel_density_kgpl
+    ocp = tier_b_ocp(p)
+    K, G = ocp.case.n_stages, ocp.truck.n_gears
+    say(f"  Tier B NLP: {K} stages x {G} gears, built in {time.perf_counter() - t0:.0f} s")
+    ref_guess = reference_guess(p, K, G)
+    relaxed = ocp.solve(ref_guess)
+    say(f"  relaxed NLP from the reference: {relaxed.status}, {relaxed.iterations} iterations, "
+        f"{relaxed.wall_s:.0f} s, reward {relaxed.reward_mean:.4f}")
+    gears = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed,
+                            ocp.truck.shift_stages)
+    fixed_w = Guess(relaxed.speed, relaxed.gap, relaxed.torque, one_hot(gears, G), shift_starts(gears, ocp.case.gear0))
+    rounded = ocp.solve(fixed_w, fixed=fixed_w)
+    say(f"  rounded gears fixed: {rounded.status}, {rounded.iterations} iterations, {rounded.wall_s:.0f} s, "
+        f"reward {rounded.reward_mean:.4f}")
+    again = ocp.solve(as_guess(rounded))
+    say(f"  relaxed NLP from the rounded schedule: {again.status}, {again.iterations} iterations, "
+        f"{again.wall_s:.0f} s, reward {again.reward_mean:.4f}")
+    best = max((s for s in (relaxed, again) if s.status in SOLVED), key=lambda s: s.reward, default=relaxed)
+    t1 = time.perf_counter()
+    fmu = resimulate_schedule(p, gears, rounded.torque, rounded.speed)
+    say(f"  the rounded schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
+        f"{fmu['mpg']:.3f} MPG ({time.perf_counter() - t1:.0f} s)")
+    bound, rnd = best.as_dict(rho), rounded.as_dict(rho)
+    return {
+        "relaxed": bound, "relaxed_first": relaxed.as_dict(rho), "relaxed_second": again.as_dict(rho),
+        "rounded_model": rnd,
+        "rounded_fmu": {k: fmu[k] for k in ("reward_mean", "mpg", "a_rms", "z_min", "collisions", "shifts",
+                                            "interventions", "fuel_g", "distance_km")},
+        "gap_model_pct": 100.0 * (1.0 - rounded.reward / best.reward),
+        "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean),
+        "constraint_violation_rounded": ocp.constraint_violation(rounded),
+        "gears": gears.tolist(), "torque": rounded.torque.tolist(), "speed": rounded.speed.tolist(),
+        "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
+        "n_stages": K, "wall_s": time.perf_counter() - t0,
+    }
+
+
+def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, end_s: float | None,
+               cache_dir: Path, progress: bool = True) -> dict:
+    """Tier B on one episode (optionally its first end_s seconds), cached by the Tier A key of the
+    episode and the code of Tier B (<cache_dir>/<key>/tier_b.json)."""
+    say = print if progress else (lambda *_: None)
+    p = build_problem(cfg, cycle, driver, mass_kg, DpSettings(), end_s=end_s)
+    key = _sha(json.dumps({"episode": p.key, "code": _sha(b"".join((REPO / f).read_bytes() for f in TIER_B_CODE))},
+                          sort_keys=True).encode())[:16]
+    path = cache_dir / key / "tier_b.json"
+    if path.exists():
+        say(f"  Tier B from the cache ({path})")
+        return json.loads(path.read_text())
+    ref = p.reference["metrics"]
+    result = {"key": key, "cycle": cycle, "driver": driver, "mass_kg": mass_kg, "end_s": end_s,
+              "reference": {"controller": REFERENCE, **{k: ref[k] for k in ("reward_mean", "mpg", "a_rms", "z_min")}},
+              **solve_tier_b(p, say)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(result, indent=1))
+    return result

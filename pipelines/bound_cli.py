@@ -27,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lambdas", type=float, nargs="+", help="tracking weights of the sweep [g per (m/s²)² s]")
     p.add_argument("--coarse", action="store_true", help="a coarse grid (fast, lower bound; for `make run`)")
     p.add_argument("--no-resim", action="store_true", help="skip re-simulating each point's policy on the FMU")
+    p.add_argument("--tier", choices=("A", "B"), default="A", help="A: the MPG vs a_rms front by DP (default); B: the "
+                   "paper's reward by multiple shooting, rounded and re-simulated on the FMU")
+    p.add_argument("--end-s", type=float, help="only the cycle's first END_S seconds (e.g. a Tier B window)")
     p.add_argument("--cache", default="runs/bound_cache", help="cache directory (default runs/bound_cache)")
     p.add_argument("-o", "--output", help="result JSON (default <run>/bound/<cycle>_<driver>_m<mass>.json, or "
                    "runs/bound/... without --run); a PNG of the front is written beside it")
@@ -56,18 +59,73 @@ def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str 
     return out
 
 
+def _stem(args: argparse.Namespace) -> str:
+    end = f"_{args.end_s:g}s" if args.end_s else ""
+    return f"{Path(args.cycle).stem}{end}_{args.driver}_m{args.mass:g}"
+
+
+def tier_b_path(tier_a_path: Path) -> Path:
+    """Where Tier B of the episode of a Tier A result lies (beside it)."""
+    return tier_a_path.with_name(tier_a_path.stem.removesuffix("_coarse") + "_tier_b.json")
+
+
+def tier_b_cli(args: argparse.Namespace, cfg) -> int:
+    """Tier B into <stem>_tier_b.json; a Tier A result of the episode beside it gains it (and its figure)."""
+    from ecoassist.pipelines.bound import run_tier_b
+    from ecoassist.reporting.bound_panel import front_figure
+
+    default_dir = (Path(args.run) if args.run else Path("runs")) / "bound"
+    tier_a = default_dir / f"{_stem(args)}.json"
+    out = Path(args.output) if args.output else tier_b_path(tier_a)
+    result = run_tier_b(cfg, args.cycle, args.driver, args.mass, args.end_s, Path(args.cache))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(result, indent=1))
+    print(summary_b(result))
+    print(f"wrote {out}")
+    if tier_a.exists() and not args.output:
+        a = json.loads(tier_a.read_text())
+        a["tier_b"] = result
+        write_text_atomic(tier_a, json.dumps(a, indent=1))
+        front_figure(a).savefig(tier_a.with_suffix(".png"), dpi=120)
+        print(f"added to {tier_a} and its figure")
+    return 0 if result["rounded_fmu"]["collisions"] == 0 else 1
+
+
+def summary_b(r: dict) -> str:
+    b, m, f, ref = r["relaxed"], r["rounded_model"], r["rounded_fmu"], r["reference"]
+    window = f"first {r['end_s']:g} s of " if r.get("end_s") else ""
+    row = "  {:<44} {:>8.4f} {:>7.3f} {:>6.3f} {:>6.2f}"
+    return "\n".join([
+        f"Tier B (the paper's reward, mean per plant step) on the {window}{r['cycle']}, {r['driver']}, "
+        f"{r['mass_kg']:g} kg (key {r['key']}, {r['n_stages']} stages, {r['wall_s']:.0f} s)",
+        f"  {'':<44} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
+        row.format("relaxed optimum (the bound, NLP model)", b["reward_mean"], b["mpg"], b["a_rms"], b["z_min"]),
+        row.format("rounded gears, torque re-optimised (model)", m["reward_mean"], m["mpg"], m["a_rms"], m["z_min"]),
+        row.format("rounded schedule on the FMU behind the filter", f["reward_mean"], f["mpg"], f["a_rms"], f["z_min"]),
+        row.format(f"reference {ref['controller']} on the FMU", ref["reward_mean"], ref["mpg"], ref["a_rms"],
+                   ref["z_min"]),
+        f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
+        f"{r['gap_fmu_pct']:.2f} % on the FMU; collisions {f['collisions']}, filter interventions "
+        f"{f['interventions']}; relaxation's largest fractional gear weight {b['integrality_gap']:.2f}",
+    ])
+
+
 def bound_cli(args: argparse.Namespace, cfg) -> int:
     from ecoassist.pipelines.bound import DEFAULT_LAMBDAS, place_controllers, run_bound
     from ecoassist.reporting.bound_panel import front_figure
 
+    if args.tier == "B":
+        return tier_b_cli(args, cfg)
     settings = DpSettings(**COARSE) if args.coarse else DpSettings()
     lambdas = tuple(args.lambdas) if args.lambdas else (COARSE_LAMBDAS if args.coarse else DEFAULT_LAMBDAS)
-    stem = f"{Path(args.cycle).stem}_{args.driver}_m{args.mass:g}" + ("_coarse" if args.coarse else "")
+    stem = _stem(args) + ("_coarse" if args.coarse else "")
     default_dir = (Path(args.run) if args.run else Path("runs")) / "bound"
     out = Path(args.output) if args.output else default_dir / f"{stem}.json"
     result = run_bound(cfg, args.cycle, args.driver, args.mass, settings, lambdas, Path(args.cache), None,
-                       resim=not args.no_resim)
+                       resim=not args.no_resim, end_s=args.end_s)
     result["coarse"] = bool(args.coarse)
+    if tier_b_path(out).exists():
+        result["tier_b"] = json.loads(tier_b_path(out).read_text())
     placed = place_controllers(result, Path(args.run)) if args.run else []
     result["controllers"] = placed
     out.parent.mkdir(parents=True, exist_ok=True)

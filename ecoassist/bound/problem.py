@@ -104,3 +104,26 @@ class PolicyController:
         spec = self.spec
         torque = spec.wheel_torque_for(s.a_des + self.offset, s.speed, s.mass, s.grade)
         return Command(min(max(torque, -spec.brake_limit_nm(s.mass)), spec.max_traction_nm(s.speed, s.gear)), self.gear)
+
+
+class ScheduleController:
+    """A Tier B schedule driven on the plant (the re-simulation): in stage k the gear `gears[k]` and the
+    stage's torque `torque[k]`, plus a speed feedback towards the planned node speeds (linear between
+    them) that keeps the FMU on the plan despite the model's small differences. The world's ECBF filter
+    acts on it like on any controller."""
+
+    def __init__(self, spec: VehicleSpec, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray,
+                 steps_per_stage: int, gain_per_s: float = 1.0, name: str = "bound_schedule") -> None:
+        self.spec, self.gears, self.torque, self.speed = spec, np.asarray(gears), np.asarray(torque), np.asarray(speed)
+        self.n, self.gain, self.name = steps_per_stage, gain_per_s, name
+
+    def reset(self, state: WorldState) -> None:
+        pass
+
+    def act(self, s: WorldState) -> Command:
+        k, j = divmod(s.step, self.n)
+        k = min(k, len(self.torque) - 1)
+        v_plan = self.speed[k] + (self.speed[k + 1] - self.speed[k]) * j / self.n
+        torque = self.torque[k] + self.gain * s.mass * self.spec.wheel_radius_m * (v_plan - s.speed)
+        limit = self.spec.max_traction_nm(s.speed, s.gear)
+        return Command(min(max(torque, -self.spec.brake_limit_nm(s.mass)), limit), int(self.gears[k]))

@@ -45,6 +45,13 @@ def front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Fig
             else:
                 marker, color = markers.get(kind, ("^", BASE_COLOR))
             ax.plot([c["a_rms"]], [c["mpg"]], marker, color=color, ms=4, label=c["controller"])
+        tier_b = result.get("tier_b")
+        if tier_b:  # the reward's optimum (Tier B) on the same episode: relaxed, and rounded on the FMU
+            b, f = tier_b["relaxed"], tier_b["rounded_fmu"]
+            ax.plot([b["a_rms"]], [b["mpg"]], "P", color="#7c3aed", ms=6,
+                    label=f"Tier B relaxed optimum (reward {b['reward_mean']:.3f})")
+            ax.plot([f["a_rms"]], [f["mpg"]], "X", color="#7c3aed", ms=6,
+                    label=f"Tier B rounded, on the FMU (reward {f['reward_mean']:.3f})")
         tgt = result["at_target"]
         ax.plot([tgt["a_rms"]], [tgt["mpg"]], "*", color="#1f4e79", ms=9, label="bound at the reference's a_rms")
         ax.set_xlabel("a_rms (m/s²)")

@@ -1,0 +1,36 @@
+"""Sum-up rounding of the relaxed gear weights into a gear schedule the plant accepts.
+
+Sum-up rounding (Sager 2009) picks, stage by stage, the gear whose accumulated relaxed weight most
+exceeds what the schedule has given it so far, so that the schedule's running integral follows the
+relaxation's within a bound that shrinks with the grid. Here a change is kept only where the plant
+would make it: not while a shift is in progress (a shift lasts `shift_stages` stages, the 1 s traction
+interruption), and only where the FMU's rule accepts the request at the stage's speed (no over-speed,
+no lugging upshift: `allowed`); otherwise the gear is held and its deficit carried on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+# (speed [m/s], gear from, gear to; 1-based) -> the plant accepts the request
+ShiftRule = Callable[[float, int, int], bool]
+
+
+def sum_up_rounding(weights: np.ndarray, speed: np.ndarray, gear0: int, allowed: ShiftRule,
+                    shift_stages: int) -> np.ndarray:
+    """(K, G) relaxed weights and the (≥ K) node speeds -> (K,) 1-based gears."""
+    n_stages, _ = weights.shape
+    deficit = np.zeros(weights.shape[1])
+    gears = np.empty(n_stages, dtype=int)
+    gear, busy = gear0, 0
+    for k in range(n_stages):
+        deficit += weights[k]
+        best = int(np.argmax(deficit)) + 1
+        if best != gear and busy == 0 and allowed(float(speed[k]), gear, best):
+            gear, busy = best, shift_stages
+        busy = max(busy - 1, 0)
+        gears[k] = gear
+        deficit[gear - 1] -= 1.0
+    return gears

@@ -1,0 +1,93 @@
+"""Tier B of the bound (ecoassist/bound/ocp.py): the NLP against brute force on a tiny case, and the
+whole chain (relaxed NLP, rounding, fixed-gear NLP, the FMU) on the first seconds of ARTEMIS Urban."""
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+
+from ecoassist.bound.ocp import Guess, Ocp, OcpCase, RewardScales, Truck, ecbf_rows, one_hot, shift_starts
+from ecoassist.bound.rounding import sum_up_rounding
+from ecoassist.models.truck import TruckModel
+from ecoassist.pipelines.cli import DEFAULT_CONFIG, main
+from ecoassist.pipelines.config import load_experiment
+from ecoassist.pipelines.setup import make_filter, vehicle_of
+from ecoassist.vehicle.spec import VehicleSpec
+from ecoassist.world.driver import driver_preset
+
+GEARS = (3, 4)  # the tiny case's gears (others fixed at weight 0)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    """Two stages (1 s) behind a lead at a steady 8 m/s, from 6 m/s at 25 m in gear 3: every gear
+    sequence over GEARS and a 1 % grid of the stage torques, against the NLP."""
+    cfg = load_experiment(DEFAULT_CONFIG)
+    spec, params = vehicle_of(cfg)
+    model = TruckModel.from_parameters(params)
+    mass, n = 7500.0, 5
+    t = np.arange(2 * n + 1) * 0.1
+    case = OcpCase.of(25.0 + 8.0 * t, np.full(len(t), 8.0), 0.1, n, 25.0, mass, v0=6.0, gear0=3)
+    truck = Truck(model, spec.brake_limit_nm(mass), 2)
+    scales = RewardScales(cfg.reward, spec.max_fuel_rate_gps, spec.max_traction_nm(0.0, 1), (1.0, 0.5, 0.9))
+    ocp = Ocp(truck, case, driver_preset("conscientious"), scales, ecbf_rows(make_filter(cfg.ecbf, spec, 0.1).design))
+    return ocp, spec
+
+
+def _brute_force(ocp: Ocp, spec: VehicleSpec):
+    """The best (reward, gears, torques) over GEARS^2 and a torque grid, each schedule simulated on the
+    NLP's model (Ocp.rollout) and kept only where it is feasible."""
+    grid = np.linspace(-0.2, 1.0, 25) * spec.max_traction_nm(6.0, 4)
+    best = (-np.inf, None, None)
+    for gears in itertools.product(GEARS, repeat=2):
+        for torque in itertools.product(grid, repeat=2):
+            sol, worst = ocp.rollout(np.array(torque), np.array(gears))
+            if worst <= 1e-9 and sol.reward > best[0]:
+                best = (sol.reward, np.array(gears), np.array(torque))
+    return best
+
+
+def test_nlp_matches_brute_force_on_a_tiny_case(tiny):
+    """The relaxed optimum bounds the brute-force optimum; with the brute force's gears fixed, the NLP
+    finds the brute force's reward or better, by at most what the torque grid misses (stated: 1e-3 of
+    the 10-step reward sum)."""
+    ocp, spec = tiny
+    reward, gears, torque = _brute_force(ocp, spec)
+    assert np.isfinite(reward)
+    mask = np.zeros(ocp.truck.n_gears)
+    mask[[g - 1 for g in GEARS]] = 1.0
+    start = Guess(np.full(3, 6.0), np.full(3, 25.0), torque, one_hot(gears, ocp.truck.n_gears),
+                  shift_starts(gears, 3))
+    fixed = ocp.solve(start, fixed=start)
+    assert fixed.status == "Solve_Succeeded"
+    assert fixed.reward >= reward - 1e-6 and fixed.reward - reward <= 1e-3 * fixed.n_steps
+    relaxed = ocp.solve(start)
+    assert relaxed.reward >= fixed.reward - 1e-6
+
+
+def test_sum_up_rounding_keeps_the_plant_s_rules():
+    w = np.array([[0.4, 0.6], [0.4, 0.6], [0.9, 0.1], [0.0, 1.0], [0.0, 1.0]])
+    assert sum_up_rounding(w, np.zeros(6), 1, lambda v, a, b: True, 2).tolist() == [2, 2, 1, 2, 2]
+    # a shift lasts two stages: none starts in the second
+    assert sum_up_rounding(np.array([[0, 1], [1, 0], [1, 0]]), np.zeros(4), 1, lambda v, a, b: True, 2).tolist() \
+        == [2, 2, 1]
+    # a refused request holds the gear
+    assert sum_up_rounding(w, np.zeros(6), 1, lambda v, a, b: False, 2).tolist() == [1] * 5
+
+
+def test_tier_b_bounds_its_rounded_schedule_which_is_collision_free(tmp_path, truck_fmu, capsys):
+    """The command on the first 15 s of ARTEMIS Urban: the relaxed optimum ≥ the rounded schedule's
+    reward on the model; the schedule on the FMU behind the filter is collision-free and its reward
+    within the stated gap of the model's; a second call comes from the cache."""
+    out = tmp_path / "b.json"
+    args = ["bound", "--tier", "B", "--end-s", "15", "--cache", str(tmp_path / "cache"), "-o", str(out)]
+    assert main(args) == 0
+    r = json.loads(out.read_text())
+    assert r["relaxed"]["reward_sum"] >= r["rounded_model"]["reward_sum"] - 1e-9
+    assert r["rounded_model"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert r["rounded_fmu"]["collisions"] == 0 and r["rounded_fmu"]["z_min"] > 0
+    assert abs(r["rounded_fmu"]["reward_mean"] - r["rounded_model"]["reward_mean"]) <= 0.02
+    assert "Tier B" in capsys.readouterr().out
+    assert main(args) == 0
+    assert "from the cache" in capsys.readouterr().out
