@@ -429,8 +429,8 @@ class Ocp:
         scale = self.n_steps  # the objective per plant step: O(1) for IPOPT
         nlp = {"x": x, "f": -ca.sum2(rew_k) / scale, "g": ca.veccat(*g)}
         self._g = ca.Function("g", [x], [nlp["g"]])
-        opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 1500, "ipopt.tol": 1e-6,
-                "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10, "ipopt.mu_strategy": "adaptive"}
+        opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 600, "ipopt.tol": 1e-5,
+                "ipopt.acceptable_tol": 1e-3, "ipopt.acceptable_iter": 5, "ipopt.mu_strategy": "adaptive"}
         opts.update(ipopt or {})
         self.solver = ca.nlpsol("tier_b", "ipopt", nlp, opts)
         self._outputs = ca.Function("outputs", [x], [rew_k, fuel_k, dist_k, err_k])

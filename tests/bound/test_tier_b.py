@@ -68,8 +68,8 @@ def test_nlp_matches_brute_force_on_a_tiny_case(tiny):
 
 def test_sum_up_rounding_keeps_the_plant_s_rules():
     w = np.array([[0.4, 0.6], [0.4, 0.6], [0.9, 0.1], [0.0, 1.0], [0.0, 1.0]])
-    assert sum_up_rounding(w, np.zeros(6), 1, lambda v, a, b: True, 2).tolist() == [2, 2, 1, 2, 2]
-    # a shift lasts two stages: none starts in the second
+    # a shift lasts two stages: none starts in the second (the shift to 1 in stage 2 holds stage 3)
+    assert sum_up_rounding(w, np.zeros(6), 1, lambda v, a, b: True, 2).tolist() == [2, 2, 1, 1, 2]
     assert sum_up_rounding(np.array([[0, 1], [1, 0], [1, 0]]), np.zeros(4), 1, lambda v, a, b: True, 2).tolist() \
         == [2, 2, 1]
     # a refused request holds the gear
