@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -261,6 +262,7 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 # -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
 
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+FEASIBLE_TOL = 1e-6  # largest constraint violation of a point the bound may take
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
                "ecoassist/world/reward.py")
 
@@ -313,8 +315,9 @@ def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, 
 
 
 def solve_tier_b(p: BoundProblem, say=print) -> dict:
-    """Relaxed NLP from the reference; sum-up rounding; the NLP with the rounded gears fixed; the relaxed
-    NLP again from that solution (the bound: the better relaxed optimum); the rounded schedule on the FMU."""
+    """Relaxed NLP from the reference; sum-up rounding; the NLP with the rounded gears fixed (and with the
+    reference's gears: the better is the schedule); the relaxed NLP again from that schedule (the bound:
+    the best feasible relaxed point); the schedule on the FMU."""
     from ecoassist.bound.ocp import Guess, as_guess, one_hot, shift_starts
     from ecoassist.bound.rounding import sum_up_rounding
 
@@ -328,24 +331,34 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     relaxed = ocp.solve(ref_guess)
     say(f"  relaxed NLP from the reference: {relaxed.status}, {relaxed.iterations} iterations, "
         f"{relaxed.wall_s:.0f} s, reward {relaxed.reward_mean:.4f}")
-    gears = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed,
-                            ocp.truck.shift_stages)
-    fixed_w = Guess(relaxed.speed, relaxed.gap, relaxed.torque, one_hot(gears, G), shift_starts(gears, ocp.case.gear0))
-    rounded = ocp.solve(fixed_w, fixed=fixed_w)
-    say(f"  rounded gears fixed: {rounded.status}, {rounded.iterations} iterations, {rounded.wall_s:.0f} s, "
-        f"reward {rounded.reward_mean:.4f}")
+    # the integer candidates: the relaxation rounded, and the reference's own gears (an integer schedule the
+    # rounding must at least match); each with its torques re-optimised, the better one is the schedule
+    sur = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages)
+    candidates = []
+    for name, g in (("sum-up rounding", sur), ("reference's gears", ref_guess.weights.argmax(axis=1) + 1)):
+        start = ref_guess if name.startswith("reference") else relaxed
+        fixed_w = Guess(start.speed, start.gap, start.torque, one_hot(g, G), shift_starts(g, ocp.case.gear0))
+        sol = ocp.solve(fixed_w, fixed=fixed_w)
+        say(f"  gears fixed ({name}): {sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s, "
+            f"reward {sol.reward_mean:.4f}")
+        candidates.append((sol.reward if sol.status in SOLVED else -np.inf, name, g, sol))
+    _, rounding, gears, rounded = max(candidates, key=lambda c: c[0])
     again = ocp.solve(as_guess(rounded))
     say(f"  relaxed NLP from the rounded schedule: {again.status}, {again.iterations} iterations, "
         f"{again.wall_s:.0f} s, reward {again.reward_mean:.4f}")
-    best = max((s for s in (relaxed, again) if s.status in SOLVED), key=lambda s: s.reward, default=relaxed)
+    # the relaxation's best feasible point (a solve stopped at its iteration limit may still be feasible);
+    # the rounded schedule is one too (integer gears are relaxed ones), so the bound is never below it
+    feasible = [s for s in (relaxed, again) if ocp.constraint_violation(s) <= FEASIBLE_TOL]
+    best = max([*feasible, rounded], key=lambda s: s.reward)
     t1 = time.perf_counter()
     fmu = resimulate_schedule(p, gears, rounded.torque, rounded.speed)
     say(f"  the rounded schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
         f"{fmu['mpg']:.3f} MPG ({time.perf_counter() - t1:.0f} s)")
     bound, rnd = best.as_dict(rho), rounded.as_dict(rho)
     return {
-        "relaxed": bound, "relaxed_first": relaxed.as_dict(rho), "relaxed_second": again.as_dict(rho),
-        "rounded_model": rnd,
+        "relaxed": bound, "bound_is_rounded": best is rounded, "relaxed_first": relaxed.as_dict(rho),
+        "relaxed_second": again.as_dict(rho),
+        "rounded_model": rnd, "rounding": rounding,
         "rounded_fmu": {k: fmu[k] for k in ("reward_mean", "mpg", "a_rms", "z_min", "collisions", "shifts",
                                             "interventions", "fuel_g", "distance_km")},
         "gap_model_pct": 100.0 * (1.0 - rounded.reward / best.reward),
@@ -353,7 +366,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
         "constraint_violation_rounded": ocp.constraint_violation(rounded),
         "gears": gears.tolist(), "torque": rounded.torque.tolist(), "speed": rounded.speed.tolist(),
         "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
-        "n_stages": K, "wall_s": time.perf_counter() - t0,
+        "n_stages": K, "wall_s": time.perf_counter() - t0, "load_average": os.getloadavg()[0],
     }
 
 

@@ -30,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tier", choices=("A", "B"), default="A", help="A: the MPG vs a_rms front by DP (default); B: the "
                    "paper's reward by multiple shooting, rounded and re-simulated on the FMU")
     p.add_argument("--end-s", type=float, help="only the cycle's first END_S seconds (e.g. a Tier B window)")
+    p.add_argument("--readme", help="with --tier B: write the summary between the README's "
+                   "'<!-- bound-tier-b:begin -->' and '<!-- bound-tier-b:end -->' markers in this file")
     p.add_argument("--cache", default="runs/bound_cache", help="cache directory (default runs/bound_cache)")
     p.add_argument("-o", "--output", help="result JSON (default <run>/bound/<cycle>_<driver>_m<mass>.json, or "
                    "runs/bound/... without --run); a PNG of the front is written beside it")
@@ -82,6 +84,14 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
     write_text_atomic(out, json.dumps(result, indent=1))
     print(summary_b(result))
     print(f"wrote {out}")
+    if args.readme:
+        from ecoassist.pipelines.results import replace_between
+
+        readme = Path(args.readme)
+        command = "ecoassist bound --tier B" + (f" --end-s {args.end_s:g}" if args.end_s else "")
+        body = f"`{command} --readme {readme.name}` wrote:\n\n```text\n{summary_b(result)}\n```\n"
+        write_text_atomic(readme, replace_between(readme.read_text(), "bound-tier-b", body, readme))
+        print(f"wrote the summary into {readme}")
     if tier_a.exists() and not args.output:
         a = json.loads(tier_a.read_text())
         a["tier_b"] = result
@@ -97,7 +107,8 @@ def summary_b(r: dict) -> str:
     row = "  {:<44} {:>8.4f} {:>7.3f} {:>6.3f} {:>6.2f}"
     return "\n".join([
         f"Tier B (the paper's reward, mean per plant step) on the {window}{r['cycle']}, {r['driver']}, "
-        f"{r['mass_kg']:g} kg (key {r['key']}, {r['n_stages']} stages, {r['wall_s']:.0f} s)",
+        f"{r['mass_kg']:g} kg (key {r['key']}, {r['n_stages']} stages, solved in {r['wall_s']:.0f} s on a CPU with "
+        f"load average {r.get('load_average', math.nan):.1f})",
         f"  {'':<44} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
         row.format("relaxed optimum (the bound, NLP model)", b["reward_mean"], b["mpg"], b["a_rms"], b["z_min"]),
         row.format("rounded gears, torque re-optimised (model)", m["reward_mean"], m["mpg"], m["a_rms"], m["z_min"]),
@@ -107,6 +118,9 @@ def summary_b(r: dict) -> str:
         f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
         f"{r['gap_fmu_pct']:.2f} % on the FMU; collisions {f['collisions']}, filter interventions "
         f"{f['interventions']}; relaxation's largest fractional gear weight {b['integrality_gap']:.2f}",
+        *([f"  NO BOUND: no relaxed solve reached a feasible point (first: {r['relaxed_first']['status']}, "
+           f"second: {r['relaxed_second']['status']}); the 'relaxed' row is the rounded schedule itself"]
+          if r.get("bound_is_rounded") else []),
     ])
 
 
