@@ -261,8 +261,6 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 
 # -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
 
-SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-FEASIBLE_TOL = 1e-6  # largest constraint violation of a point the bound may take
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
                "ecoassist/world/reward.py")
 
@@ -286,17 +284,23 @@ def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None):
     return Ocp(truck, case, sc.driver, scales, ecbf_rows(p.safety_filter.design), ipopt)
 
 
-def reference_guess(p: BoundProblem, n_stages: int, n_gears: int):
-    """The reference episode on the stage grid: the NLP's first initial point."""
-    from ecoassist.bound.ocp import Guess, one_hot, shift_starts
-
+def reference_schedule(p: BoundProblem, n_stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference episode on the stage grid: (node speeds, stage gears, stage-mean torques). Trace row i
+    is the state after plant step i + 1, so node k is row k·n − 1; a stage's gear is the one engaged over
+    most of its steps."""
     tr, n = p.reference["trace"], p.lead.steps_per_stage
-    last = len(tr["speed"]) - 1
-    nodes = np.minimum(np.arange(n_stages + 1) * n, last)
-    gears = tr["gear"][np.minimum(np.arange(n_stages) * n, last)].astype(int)
-    torque = np.array([np.mean(tr["torque_applied"][k * n:(k + 1) * n] if k * n <= last else tr["torque_applied"][-1:])
-                       for k in range(n_stages)])
-    return Guess(tr["speed"][nodes], tr["gap"][nodes], torque, one_hot(gears, n_gears), shift_starts(gears, 1))
+    rows = np.arange(n_stages * n).reshape(n_stages, n)
+    speed = np.r_[tr["speed"][0] - tr["accel"][0] * p.scenario.step_s, tr["speed"][rows[:, -1]]]
+    gears = np.array([np.bincount(g).argmax() for g in tr["gear"][rows].astype(int)])
+    return speed, gears, tr["torque_applied"][rows].mean(axis=1)
+
+
+def reference_on_model(p: BoundProblem, ocp):
+    """The reference's schedule driven through the NLP's model (`Ocp.follow`): a consistent, feasible point
+    of the NLP with the reference's gears, the first initial point and the floor of the fixed-gear solve."""
+    speed, gears, torque = reference_schedule(p, ocp.case.n_stages)
+    sol, _ = ocp.rollout(ocp.follow(speed, gears, torque), gears)
+    return sol, gears
 
 
 def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray) -> dict:
@@ -315,10 +319,11 @@ def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, 
 
 
 def solve_tier_b(p: BoundProblem, say=print) -> dict:
-    """Relaxed NLP from the reference; sum-up rounding; the NLP with the rounded gears fixed (and with the
-    reference's gears: the better is the schedule); the relaxed NLP again from that schedule (the bound:
-    the best feasible relaxed point); the schedule on the FMU."""
-    from ecoassist.bound.ocp import Guess, as_guess, one_hot, shift_starts
+    """The reference driven through the model (a feasible point); the NLP with the reference's gears fixed
+    from it; the relaxed NLP from it (through the ε continuation); sum-up rounding and the NLP with the
+    rounded gears fixed; the better fixed-gear solve is the schedule, and the relaxed NLP again from it.
+    The bound is the best relaxed solve IPOPT reports solved (none: no bound); the schedule goes on the FMU."""
+    from ecoassist.bound.ocp import EPS_ABS, SOLVED, as_guess
     from ecoassist.bound.rounding import sum_up_rounding
 
     t0 = time.perf_counter()
@@ -327,42 +332,41 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     ocp = tier_b_ocp(p)
     K, G = ocp.case.n_stages, ocp.truck.n_gears
     say(f"  Tier B NLP: {K} stages x {G} gears, built in {time.perf_counter() - t0:.0f} s")
-    ref_guess = reference_guess(p, K, G)
-    relaxed = ocp.solve(ref_guess)
-    say(f"  relaxed NLP from the reference: {relaxed.status}, {relaxed.iterations} iterations, "
-        f"{relaxed.wall_s:.0f} s, reward {relaxed.reward_mean:.4f}")
-    # the integer candidates: the relaxation rounded, and the reference's own gears (an integer schedule the
-    # rounding must at least match); each with its torques re-optimised, the better one is the schedule
+
+    def solve(name: str, start, gears=None):
+        sol = ocp.solve(as_guess(start), gears) if gears is None else ocp.solve(as_guess(start), gears, (EPS_ABS,))
+        say(f"  {name}: {sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s, reward {sol.reward_mean:.4f}")
+        return sol
+
+    ref_model, ref_gears = reference_on_model(p, ocp)
+    say(f"  the reference on the model: reward {ref_model.reward_mean:.4f}, largest violation "
+        f"{ocp.constraint_violation(ref_model):.1e}")
+    fixed_ref = solve("gears fixed (the reference's)", ref_model, ref_gears)
+    relaxed = solve("relaxed NLP from the reference", ref_model)
     sur = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages)
-    candidates = []
-    for name, g in (("sum-up rounding", sur), ("reference's gears", ref_guess.weights.argmax(axis=1) + 1)):
-        start = ref_guess if name.startswith("reference") else relaxed
-        fixed_w = Guess(start.speed, start.gap, start.torque, one_hot(g, G), shift_starts(g, ocp.case.gear0))
-        sol = ocp.solve(fixed_w, fixed=fixed_w)
-        say(f"  gears fixed ({name}): {sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s, "
-            f"reward {sol.reward_mean:.4f}")
-        candidates.append((sol.reward if sol.status in SOLVED else -np.inf, name, g, sol))
-    _, rounding, gears, rounded = max(candidates, key=lambda c: c[0])
-    again = ocp.solve(as_guess(rounded))
-    say(f"  relaxed NLP from the rounded schedule: {again.status}, {again.iterations} iterations, "
-        f"{again.wall_s:.0f} s, reward {again.reward_mean:.4f}")
-    # the relaxation's best feasible point (a solve stopped at its iteration limit may still be feasible);
-    # the rounded schedule is one too (integer gears are relaxed ones), so the bound is never below it
-    feasible = [s for s in (relaxed, again) if ocp.constraint_violation(s) <= FEASIBLE_TOL]
-    best = max([*feasible, rounded], key=lambda s: s.reward)
+    fixed_sur = solve("gears fixed (sum-up rounding)", relaxed, sur)
+    candidates = [(s, name, g) for s, name, g in ((fixed_sur, "sum-up rounding", sur),
+                                                  (fixed_ref, "reference's gears", ref_gears)) if s.status in SOLVED]
+    if not candidates:
+        raise RuntimeError("Tier B: neither fixed-gear NLP solved; no schedule to re-simulate")
+    rounded, rounding, gears = max(candidates, key=lambda c: c[0].reward)
+    again = solve("relaxed NLP from the schedule", rounded)
+    relaxed_solved = [s for s in (relaxed, again) if s.status in SOLVED]
+    best = max(relaxed_solved, key=lambda s: s.reward) if relaxed_solved else None
     t1 = time.perf_counter()
     fmu = resimulate_schedule(p, gears, rounded.torque, rounded.speed)
-    say(f"  the rounded schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
+    say(f"  the schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
         f"{fmu['mpg']:.3f} MPG ({time.perf_counter() - t1:.0f} s)")
-    bound, rnd = best.as_dict(rho), rounded.as_dict(rho)
     return {
-        "relaxed": bound, "bound_is_rounded": best is rounded, "relaxed_first": relaxed.as_dict(rho),
-        "relaxed_second": again.as_dict(rho),
-        "rounded_model": rnd, "rounding": rounding,
+        "relaxed": best.as_dict(rho) if best else None,
+        "relaxed_runs": {"from the reference": relaxed.as_dict(rho), "from the schedule": again.as_dict(rho)},
+        "relaxed_violation": ocp.violation_by_group(best) if best else None,
+        "reference_model": ref_model.as_dict(rho), "fixed_reference_gears": fixed_ref.as_dict(rho),
+        "rounded_model": rounded.as_dict(rho), "rounding": rounding,
         "rounded_fmu": {k: fmu[k] for k in ("reward_mean", "mpg", "a_rms", "z_min", "collisions", "shifts",
                                             "interventions", "fuel_g", "distance_km")},
-        "gap_model_pct": 100.0 * (1.0 - rounded.reward / best.reward),
-        "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean),
+        "gap_model_pct": 100.0 * (1.0 - rounded.reward / best.reward) if best else None,
+        "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean) if best else None,
         "constraint_violation_rounded": ocp.constraint_violation(rounded),
         "gears": gears.tolist(), "torque": rounded.torque.tolist(), "speed": rounded.speed.tolist(),
         "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,

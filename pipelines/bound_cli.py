@@ -104,23 +104,28 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
 def summary_b(r: dict) -> str:
     b, m, f, ref = r["relaxed"], r["rounded_model"], r["rounded_fmu"], r["reference"]
     window = f"first {r['end_s']:g} s of " if r.get("end_s") else ""
-    row = "  {:<44} {:>8.4f} {:>7.3f} {:>6.3f} {:>6.2f}"
+    row = "  {:<46} {:>8.4f} {:>7.3f} {:>6.3f} {:>6.2f}"
+
+    def line(name: str, d: dict) -> str:
+        return row.format(name, d["reward_mean"], d["mpg"], d["a_rms"], d["z_min"])
+
+    runs = ", ".join(f"{k}: {v['status']} ({v['iterations']} it.)" for k, v in r["relaxed_runs"].items())
     return "\n".join([
         f"Tier B (the paper's reward, mean per plant step) on the {window}{r['cycle']}, {r['driver']}, "
         f"{r['mass_kg']:g} kg (key {r['key']}, {r['n_stages']} stages, solved in {r['wall_s']:.0f} s on a CPU with "
         f"load average {r.get('load_average', math.nan):.1f})",
-        f"  {'':<44} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
-        row.format("relaxed optimum (the bound, NLP model)", b["reward_mean"], b["mpg"], b["a_rms"], b["z_min"]),
-        row.format("rounded gears, torque re-optimised (model)", m["reward_mean"], m["mpg"], m["a_rms"], m["z_min"]),
-        row.format("rounded schedule on the FMU behind the filter", f["reward_mean"], f["mpg"], f["a_rms"], f["z_min"]),
-        row.format(f"reference {ref['controller']} on the FMU", ref["reward_mean"], ref["mpg"], ref["a_rms"],
-                   ref["z_min"]),
-        f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
-        f"{r['gap_fmu_pct']:.2f} % on the FMU; collisions {f['collisions']}, filter interventions "
-        f"{f['interventions']}; relaxation's largest fractional gear weight {b['integrality_gap']:.2f}",
-        *([f"  NO BOUND: no relaxed solve reached a feasible point (first: {r['relaxed_first']['status']}, "
-           f"second: {r['relaxed_second']['status']}); the 'relaxed' row is the rounded schedule itself"]
-          if r.get("bound_is_rounded") else []),
+        f"  {'':<46} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
+        *([line("relaxed optimum (the bound, NLP model)", b)] if b else []),
+        line(f"rounded schedule ({r['rounding']}, model)", m),
+        line("rounded schedule on the FMU behind the filter", f),
+        line("reference's gears, torques re-optimised (model)", r["fixed_reference_gears"]),
+        line(f"reference {ref['controller']} driven on the model", r["reference_model"]),
+        line(f"reference {ref['controller']} on the FMU", ref),
+        f"  relaxed solves: {runs}",
+        (f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
+         f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
+         f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),
+        f"  the schedule on the FMU: collisions {f['collisions']}, filter interventions {f['interventions']}",
     ])
 
 

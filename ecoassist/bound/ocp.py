@@ -12,8 +12,8 @@ the power reserve. Convexified are the gear-dependent parts only: the reward's f
 terms, the fuel and the traction limit are the w-weighted sums of their values in each gear; the
 dynamics depend on the wheel torque only.
 
-Shifts: s_k ∈ [0, 1] is a shift starting in stage k, s_k ≥ w_k,g − w_k−1,g for every g (1 at an
-integer change), s_k + s_k−1 ≤ 1 (no shift during a shift); the traction is interrupted for two stages
+Shifts: s_k = ½ Σ_g |w_k,g − w_k−1,g| (smoothed; 1 at an integer change, 0 without) is the shift starting
+in stage k, s_k + s_k−1 ≤ 1 (no shift during a shift); the traction is interrupted for two stages
 (the 1 s shift time), the engaged share e_k = 1 − s_k − s_k−1 weighting the engaged and the shifting
 (no engine torque, idle fuel) branch. Shift feasibility in the relaxation: no gear weight above its
 governor speed; the lugging rule and the shift's start on a stage boundary are left to the rounding
@@ -32,9 +32,10 @@ step below the motoring curve (the map runs on to its lowest torque, where its f
 standstill clamp (holding still takes the rolling resistance's torque; a few N·m at the engine).
 The lead is taken in radar range throughout (checked by the caller).
 
-A local optimum of a non-convex NLP is not a certificate: the bound is the best of the relaxed solves
-(from the reference and from the rounded schedule), checked against brute force on a tiny case
-(tests/bound/test_tier_b.py).
+Solving: the nodes scaled to O(1), the objective per plant step, and a continuation on the reward's ε
+(EPS_CONTINUATION, each solve from the last one's point). A local optimum of a non-convex NLP is not a
+certificate: the bound is the best of the relaxed solves IPOPT reports converged (from the reference and
+from the rounded schedule), checked against brute force on a tiny case (tests/bound/test_tier_b.py).
 """
 
 from __future__ import annotations
@@ -50,14 +51,26 @@ from ecoassist.models.truck import TruckModel, resistance_force
 from ecoassist.world.driver import MAX_DEMANDED_DECEL_MPS2, DriverParams
 from ecoassist.world.reward import RewardConfig
 
-EPS_ABS = 1e-2  # ε of the smooth |x| in the reward (in each term's normalised units)
+EPS_ABS = 1e-2  # ε of the smooth |x| in the reward (in each term's normalised units) at the final solve
+# the continuation on that ε: IPOPT solves loose (nearly quadratic) |x| first, each solve warm-starting the next;
+# a larger ε only raises the smoothed reward (|x| is approximated from below), so every stage is a valid bound
+EPS_CONTINUATION = (0.3, 0.1, 0.03, EPS_ABS)
+EPS_SHIFT = 0.05  # ε of the smooth |Δw| that makes the shift share of a stage
 LAUNCH_RAMP_RADPS = 10.0
 LN10 = math.log(10.0)
 
 
-def sabs(x, eps: float = EPS_ABS):
-    """A smooth |x|, exact at 0."""
+def sabs(x, eps):
+    """A smooth |x|, exact at 0, never above |x|."""
     return ca.sqrt(x**2 + eps**2) - eps
+
+
+def shift_share(w, w_prev):
+    """The shift starting in a stage: half the total variation of its gear weights, smoothed and scaled to be
+    exact on integer weights (1 at a change, 0 without). An expression, not a variable: a variable s ≥ |Δw|
+    makes every unused gear's row active together with its bounds (linearly dependent, IPOPT stalls)."""
+    unit = math.sqrt(1.0 + EPS_SHIFT**2) - EPS_SHIFT
+    return 0.5 * ca.sum1(sabs(w - w_prev, EPS_SHIFT)) / unit
 
 
 def smax(a, b, eps: float):
@@ -212,8 +225,9 @@ class StageModel:
 
 
 def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: RewardScales, rows: ca.Function) -> StageModel:
-    """(v, z, T, T_prev, w, w_prev, e, lead advance, speed, accel) -> (v_end, z_end, reward, fuel, distance,
-    squared tracking error, inequalities ≤ 0). `rows`: (x = [z, v, v_l], d = a_l, w = [m, θ]) -> (a, c)."""
+    """(v, z, T, T_prev, w, w_prev, e, lead advance, speed, accel, ε of the reward's |x|) -> (v_end, z_end,
+    reward, fuel, distance, squared tracking error, inequalities ≤ 0).
+    `rows`: (x = [z, v, v_l], d = a_l, w = [m, θ]) -> (a, c)."""
     c = truck.constants()
     maps, smooth = truck.model.maps, truck.maps
     idle, gov = maps.idle_speed_radps, maps.governor_speed_radps
@@ -224,7 +238,7 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: RewardSc
     cfg = rew.cfg
     k1, k2, k3 = rew.a_req
 
-    v, z, T, Tp, e = (ca.SX.sym(s) for s in ("v", "z", "T", "T_prev", "e"))
+    v, z, T, Tp, e, eps = (ca.SX.sym(s) for s in ("v", "z", "T", "T_prev", "e", "eps"))
     w, wp = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
     adv, vl, al = ca.SX.sym("adv", n), ca.SX.sym("vl", n), ca.SX.sym("al", n)
 
@@ -292,7 +306,7 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: RewardSc
         v_next = smax(vv + h * accel(vv, t_wheel), 0.0, 0.01)  # no rolling backwards (the FMU's clamp)
         a = (v_next - vv) / h
         zz = zz + adv[j] - 0.5 * h * (vv + v_next)
-        reward += cfg.w_a * decay(sabs((a - a_des) / cfg.accel_norm_mps2))
+        reward += cfg.w_a * decay(sabs((a - a_des) / cfg.accel_norm_mps2, eps))
         dist += 0.5 * h * (vv + v_next)
         err2 += (a - a_des) ** 2
         vv = v_next
@@ -310,17 +324,17 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: RewardSc
         r_f += w[g] * cfg.w_f * (e * decay(f_eng / fuel_norm) + (1 - e) * decay(f_shift / fuel_norm))
         r_pr += w[g] * (e * power_reserve(smax(t_max - t_e, 0.0, 5.0) * omega, preq)
                         + (1 - e) * power_reserve(t_max * omega, preq))
-    r_t = cfg.w_T * decay(sabs((T - Tp) / torque_norm, 1e-3))  # the torque and gear change: the first step
-    r_g = cfg.w_g * decay(sabs(ca.dot(gear_no, w - wp) / cfg.gear_norm))
+    r_t = cfg.w_T * decay(sabs((T - Tp) / torque_norm, eps))  # the torque and gear change: the first step
+    r_g = cfg.w_g * decay(sabs(ca.dot(gear_no, w - wp) / cfg.gear_norm, eps))
     reward += n * (r_f + r_pr) + r_t + r_g + (n - 1) * (cfg.w_T + cfg.w_g)
     fuel_g = n * h * f_rate
     for g in range(G):  # no gear weight beyond its governor speed (at the stage's start and end)
         for speed in (v, vv):
             ineq.append(w[g] * (speed / c["r"] * float(ratios[g]) - gov) / gov)
     g_vec = ca.vertcat(*ineq)
-    fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al],
+    fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al, eps],
                      [vv, zz, reward, fuel_g, dist, err2, g_vec],
-                     ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al"],
+                     ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al", "eps"],
                      ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq"])
     return StageModel(fn, g_vec.numel())
 
@@ -384,134 +398,182 @@ class Guess:
     gap: np.ndarray  # (K+1,)
     torque: np.ndarray  # (K,)
     weights: np.ndarray  # (K, G)
-    shift: np.ndarray  # (K,)
 
 
 def one_hot(gears: np.ndarray, n_gears: int) -> np.ndarray:
     return np.eye(n_gears)[np.asarray(gears, int) - 1]
 
 
-def shift_starts(gears: np.ndarray, gear0: int) -> np.ndarray:
-    return (np.diff(np.r_[gear0, gears]) != 0).astype(float)
+SPEED_SCALE_MPS, GAP_SCALE_M = 10.0, 20.0  # the nodes as NLP variables in these units: O(1) for IPOPT
+SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
 class Ocp:
-    """The NLP over one case: built once, solved relaxed or with the gears fixed."""
+    """The NLP over one case: built once, solved relaxed or with the gears fixed. The variables are the
+    nodes (scaled to O(1)), the torques in units of the braking limit and the gear weights; the reward's ε
+    is a parameter (the continuation)."""
 
     def __init__(self, truck: Truck, case: OcpCase, driver: DriverParams, rew: RewardScales, rows: ca.Function,
                  ipopt: dict | None = None) -> None:
         self.truck, self.case = truck, case
         K, G = case.n_stages, truck.n_gears
         self.stage = stage_model(truck, case, driver, rew, rows)
-        V, Z = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
-        tau, W, S = ca.MX.sym("tau", 1, K), ca.MX.sym("W", G, K), ca.MX.sym("S", 1, K)
+        Vs, Zs = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
+        tau, W, eps = ca.MX.sym("tau", 1, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
+        V, Z = Vs * SPEED_SCALE_MPS, Zs * GAP_SCALE_M
         self.torque_scale = truck.brake_limit_nm  # the torque is a variable in units of the braking limit
         T = tau * self.torque_scale
         w0 = ca.DM(one_hot(np.array([case.gear0]), G).T)
         W_prev = ca.horzcat(w0, W[:, :-1])
+        w_sym, wp_sym = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
+        S = ca.Function("shift", [w_sym, wp_sym], [shift_share(w_sym, wp_sym)]).map(K)(W, W_prev)
         S_prev = ca.horzcat(ca.DM.zeros(1, 1), S[:, :-1])
         T_prev = ca.horzcat(ca.DM.zeros(1, 1), T[:, :-1])
         E = 1 - S - S_prev
-        F = self.stage.function.map(K)
-        out = F(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, case.lead_advance_m.T, case.lead_speed_mps.T,
-                case.lead_accel_mps2.T)
+        out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, case.lead_advance_m.T,
+                                         case.lead_speed_mps.T, case.lead_accel_mps2.T, ca.repmat(eps, 1, K))
         v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq = out
         self.n_steps = K * case.steps_per_stage
-        x = ca.veccat(V, Z, tau, W, S)
+        x = ca.veccat(Vs, Zs, tau, W)
         self._layout = (K, G)
-        g = [V[:, 1:] - v_end, Z[:, 1:] - z_end, ca.vec(ineq), ca.sum1(W) - 1,
-             ca.vec(ca.repmat(S, G, 1) - (W - W_prev)), S + S_prev]
-        n_cont = 2 * K
+        # groups: continuity (scaled), the stage rows ≤ 0, Σ_g w = 1, no shift during a shift
+        g = [(V[:, 1:] - v_end) / SPEED_SCALE_MPS, (Z[:, 1:] - z_end) / GAP_SCALE_M, ca.vec(ineq), ca.sum1(W) - 1,
+             S + S_prev]
+        self.groups = {"continuity": 2 * K, "stage rows": self.stage.n_ineq * K, "weights sum": K, "one shift": K}
         n_ineq = self.stage.n_ineq * K
-        inf = np.inf
-        self.lbg = np.r_[np.zeros(n_cont), -inf * np.ones(n_ineq), np.zeros(K), np.zeros(G * K), -inf * np.ones(K)]
-        self.ubg = np.r_[np.zeros(n_cont), np.zeros(n_ineq), np.zeros(K), np.inf * np.ones(G * K), np.ones(K)]
-        scale = self.n_steps  # the objective per plant step: O(1) for IPOPT
-        nlp = {"x": x, "f": -ca.sum2(rew_k) / scale, "g": ca.veccat(*g)}
-        self._g = ca.Function("g", [x], [nlp["g"]])
-        opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 600, "ipopt.tol": 1e-5,
-                "ipopt.acceptable_tol": 1e-3, "ipopt.acceptable_iter": 5, "ipopt.mu_strategy": "adaptive"}
+        self.lbg = np.r_[np.zeros(2 * K), -np.inf * np.ones(n_ineq), np.zeros(K), -np.inf * np.ones(K)]
+        self.ubg = np.r_[np.zeros(2 * K), np.zeros(n_ineq), np.zeros(K), np.ones(K)]
+        nlp = {"x": x, "p": eps, "f": -ca.sum2(rew_k) / self.n_steps, "g": ca.veccat(*g)}  # per plant step: O(1)
+        self._g = ca.Function("g", [x, eps], [nlp["g"]])
+        opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 1000,
+                "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
+                "ipopt.mu_strategy": "adaptive", "ipopt.linear_solver": "mumps"}
         opts.update(ipopt or {})
         self.solver = ca.nlpsol("tier_b", "ipopt", nlp, opts)
-        self._outputs = ca.Function("outputs", [x], [rew_k, fuel_k, dist_k, err_k])
+        self._outputs = ca.Function("outputs", [x, eps], [rew_k, fuel_k, dist_k, err_k, S])
 
-    def _bounds(self, fixed: Guess | None) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(self, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         K, G = self._layout
         c, t = self.case, self.truck
         inf = np.inf
-        lo = [np.r_[c.v0, np.zeros(K)], np.r_[c.z0, np.zeros(K)], -t.brake_limit_nm / self.torque_scale * np.ones(K)]
-        hi = [np.r_[c.v0, inf * np.ones(K)], np.r_[c.z0, inf * np.ones(K)], inf * np.ones(K)]
-        if fixed is None:
-            lo += [np.zeros(G * K), np.zeros(K)]
-            hi += [np.ones(G * K), np.ones(K)]
-        else:
-            wf, sf = fixed.weights.ravel(), fixed.shift
-            lo += [wf, sf]
-            hi += [wf, sf]
+        lo = [np.r_[c.v0 / SPEED_SCALE_MPS, np.zeros(K)], np.r_[c.z0 / GAP_SCALE_M, np.zeros(K)],
+              -t.brake_limit_nm / self.torque_scale * np.ones(K)]
+        hi = [np.r_[c.v0 / SPEED_SCALE_MPS, inf * np.ones(K)], np.r_[c.z0 / GAP_SCALE_M, inf * np.ones(K)],
+              inf * np.ones(K)]
+        lo.append(np.zeros(G * K) if fixed is None else fixed.ravel())
+        hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
         return np.concatenate(lo), np.concatenate(hi)
 
-    def solve(self, guess: Guess, fixed: Guess | None = None) -> OcpSolution:
-        """Relaxed (fixed None) or with the gear weights and shift starts of `fixed`."""
+    def solve(self, guess: Guess, gears: np.ndarray | None = None,
+              eps: tuple[float, ...] = EPS_CONTINUATION) -> OcpSolution:
+        """Relaxed (gears None) or with these integer gears; through the continuation on the reward's ε, each
+        solve from the last one's point (its status is the last solve's, its iterations the sum)."""
         import time
 
         K, G = self._layout
-        x0 = self._pack(guess)
+        fixed = None if gears is None else one_hot(gears, G)
         lbx, ubx = self._bounds(fixed)
-        x0 = np.clip(x0, lbx, ubx)
-        t0 = time.perf_counter()
-        res = self.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg)
-        wall = time.perf_counter() - t0
-        st = self.solver.stats()
-        x = np.asarray(res["x"]).ravel()
-        return self._solution(x, st.get("return_status", "?"), int(st.get("iter_count", -1)), wall)
+        x = np.clip(self._pack(guess), lbx, ubx)
+        iters, t0 = 0, time.perf_counter()
+        for e in eps:
+            res = self.solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=e)
+            st = self.solver.stats()
+            iters += int(st.get("iter_count", 0))
+            x = np.asarray(res["x"]).ravel()
+        return self._solution(x, st.get("return_status", "?"), iters, time.perf_counter() - t0)
+
+    def violation_by_group(self, sol: OcpSolution) -> dict[str, float]:
+        """The largest violation of each constraint group (continuity in scaled units, the stage rows in
+        theirs): where an unsolved NLP is infeasible."""
+        g = np.asarray(self._g(self._pack(as_guess(sol)), EPS_ABS)).ravel()
+        viol = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
+        ends = np.cumsum(list(self.groups.values()))
+        return {name: float(np.max(viol[end - size:end], initial=0.0))
+                for (name, size), end in zip(self.groups.items(), ends, strict=True)}
+
+    def constraint_violation(self, sol: OcpSolution) -> float:
+        return max(self.violation_by_group(sol).values())
 
     def _pack(self, g: Guess) -> np.ndarray:
-        return np.concatenate([g.speed, g.gap, g.torque / self.torque_scale, g.weights.ravel(), g.shift])
+        return np.concatenate([g.speed / SPEED_SCALE_MPS, g.gap / GAP_SCALE_M, g.torque / self.torque_scale,
+                               g.weights.ravel()])
 
     def _split(self, x: np.ndarray):
         K, G = self._layout
-        i = np.cumsum([K + 1, K + 1, K, G * K])
-        V, Z, tau, W, S = np.split(x, i)
-        return V, Z, tau * self.torque_scale, W.reshape(K, G), S
+        V, Z, tau, W = np.split(x, np.cumsum([K + 1, K + 1, K]))
+        return V * SPEED_SCALE_MPS, Z * GAP_SCALE_M, tau * self.torque_scale, W.reshape(K, G)
 
     def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
-        V, Z, T, W, S = self._split(x)
-        rew_k, fuel_k, dist_k, err_k = (np.asarray(o).ravel() for o in self._outputs(x))
+        V, Z, T, W = self._split(x)
+        rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in self._outputs(x, EPS_ABS))
         return OcpSolution(V, Z, T, W, S, float(rew_k.sum()), float(fuel_k.sum()), float(dist_k.sum()),
                            float(err_k.sum()), self.n_steps, status, iters, wall, rew_k)
+
+    def _stage(self, k: int, v: float, z: float, torque: float, torque_prev: float, gears: np.ndarray):
+        """Stage k of an integer schedule from (v, z): the stage function's outputs."""
+        c, G = self.case, self.truck.n_gears
+        w = one_hot(np.r_[c.gear0, gears], G)
+        shift = np.diff(np.r_[c.gear0, gears]) != 0
+        e = 1.0 - shift[k] - (shift[k - 1] if k else 0.0)
+        return self.stage.function(v, z, torque, torque_prev, w[k + 1], w[k], e, c.lead_advance_m[k],
+                                   c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS)
 
     def rollout(self, torque: np.ndarray, gears: np.ndarray) -> tuple[OcpSolution, float]:
         """A schedule (stage torques, integer gears) simulated on the NLP's own model from the start:
         its solution and its largest constraint violation (≤ 0 within tolerance: feasible)."""
         K, G = self._layout
-        c, f = self.case, self.stage.function
-        w = one_hot(gears, G)
-        s = shift_starts(gears, c.gear0)
-        e = 1.0 - s - np.r_[0.0, s[:-1]]
+        c = self.case
         v, z = [c.v0], [c.z0]
-        worst = 0.0
         for k in range(K):
-            out = f(v[-1], z[-1], torque[k], torque[k - 1] if k else 0.0, w[k], w[k - 1] if k else one_hot(
-                np.array([c.gear0]), G)[0], e[k], c.lead_advance_m[k], c.lead_speed_mps[k], c.lead_accel_mps2[k])
+            out = self._stage(k, v[-1], z[-1], torque[k], torque[k - 1] if k else 0.0, gears)
             v.append(float(out[0]))
             z.append(float(out[1]))
-            worst = max(worst, float(np.max(np.asarray(out[6]))))
-        sol = self.evaluate(Guess(np.array(v), np.array(z), np.asarray(torque, float), w, s))
-        worst = max(worst, float(np.max(np.r_[0.0, s[1:] + s[:-1] - 1.0])), -float(np.min(e)), -min(z),
-                    float(np.max(-self.truck.brake_limit_nm - np.asarray(torque))))
+        sol = self.evaluate(Guess(np.array(v), np.array(z), np.asarray(torque, float), one_hot(gears, G)))
+        worst = max(self.constraint_violation(sol), -min(z), float(np.max(-self.truck.brake_limit_nm - sol.torque)))
         return sol, worst
+
+    def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        """Stage torques that drive the NLP's model along a node speed profile (e.g. the reference's) in
+        these gears, each the one reaching the next node's speed (secant steps from `torque`) or the largest
+        below it that keeps the stage's rows (bisection), but never below the braking limit: a consistent
+        start for the NLP (its continuity holds), feasible wherever the profile's own controls allow."""
+        c = self.case
+        lo_t = -self.truck.brake_limit_nm
+        v, z, out = c.v0, c.z0, []
+        for k in range(len(torque)):
+            prev = out[-1] if out else 0.0
+
+            def run(t: float, k=k, prev=prev, v=v, z=z):
+                return self._stage(k, v, z, t, prev, gears)
+
+            t = float(torque[k])
+            for _ in range(3):
+                a, b = float(run(t)[0]), float(run(t + 50.0)[0])
+                if abs(b - a) < 1e-9:
+                    break
+                t = max(t + 50.0 * (speed[k + 1] - a) / (b - a), lo_t)
+
+            def ok(tt: float) -> bool:
+                return float(np.max(np.asarray(run(tt)[6]))) <= 0.0
+
+            if not ok(t) and ok(lo_t):
+                lo, hi = lo_t, t
+                for _ in range(30):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+                t = lo
+            o = run(t)
+            v, z = float(o[0]), float(o[1])
+            out.append(t)
+        return np.array(out)
 
     def evaluate(self, guess: Guess) -> OcpSolution:
         """The objective and metrics of a trajectory as given (its nodes need not be consistent)."""
         return self._solution(self._pack(guess), "evaluated", 0, 0.0)
 
-    def constraint_violation(self, sol: OcpSolution) -> float:
-        g = np.asarray(self._g(self._pack(as_guess(sol)))).ravel()
-        return float(np.max(np.r_[0.0, self.lbg - g, g - self.ubg]))
-
 
 def as_guess(sol: OcpSolution) -> Guess:
-    return Guess(sol.speed, sol.gap, sol.torque, sol.weights, sol.shift)
+    return Guess(sol.speed, sol.gap, sol.torque, sol.weights)
 
 
 def ecbf_rows(design) -> ca.Function:

@@ -48,8 +48,9 @@ def front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Fig
         tier_b = result.get("tier_b")
         if tier_b:  # the reward's optimum (Tier B) on the same episode: relaxed, and rounded on the FMU
             b, f = tier_b["relaxed"], tier_b["rounded_fmu"]
-            ax.plot([b["a_rms"]], [b["mpg"]], "P", color="#7c3aed", ms=6,
-                    label=f"Tier B relaxed optimum (reward {b['reward_mean']:.3f})")
+            if b:  # None where no relaxed solve converged: no bound to draw
+                ax.plot([b["a_rms"]], [b["mpg"]], "P", color="#7c3aed", ms=6,
+                        label=f"Tier B relaxed optimum (reward {b['reward_mean']:.3f})")
             ax.plot([f["a_rms"]], [f["mpg"]], "X", color="#7c3aed", ms=6,
                     label=f"Tier B rounded, on the FMU (reward {f['reward_mean']:.3f})")
         tgt = result["at_target"]

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ecoassist.bound.ocp import Guess, Ocp, OcpCase, RewardScales, Truck, ecbf_rows, one_hot, shift_starts
+from ecoassist.bound.ocp import SOLVED, Guess, Ocp, OcpCase, RewardScales, Truck, ecbf_rows, one_hot
 from ecoassist.bound.rounding import sum_up_rounding
 from ecoassist.models.truck import TruckModel
 from ecoassist.pipelines.cli import DEFAULT_CONFIG, main
@@ -57,12 +57,12 @@ def test_nlp_matches_brute_force_on_a_tiny_case(tiny):
     assert np.isfinite(reward)
     mask = np.zeros(ocp.truck.n_gears)
     mask[[g - 1 for g in GEARS]] = 1.0
-    start = Guess(np.full(3, 6.0), np.full(3, 25.0), torque, one_hot(gears, ocp.truck.n_gears),
-                  shift_starts(gears, 3))
-    fixed = ocp.solve(start, fixed=start)
+    start = Guess(np.full(3, 6.0), np.full(3, 25.0), torque, one_hot(gears, ocp.truck.n_gears))
+    fixed = ocp.solve(start, gears)
     assert fixed.status == "Solve_Succeeded"
     assert fixed.reward >= reward - 1e-6 and fixed.reward - reward <= 1e-3 * fixed.n_steps
     relaxed = ocp.solve(start)
+    assert relaxed.status in SOLVED
     assert relaxed.reward >= fixed.reward - 1e-6
 
 
@@ -76,16 +76,22 @@ def test_sum_up_rounding_keeps_the_plant_s_rules():
     assert sum_up_rounding(w, np.zeros(6), 1, lambda v, a, b: False, 2).tolist() == [1] * 5
 
 
-def test_tier_b_bounds_its_rounded_schedule_which_is_collision_free(tmp_path, truck_fmu, capsys):
-    """The command on the first 15 s of ARTEMIS Urban: the relaxed optimum ≥ the rounded schedule's
-    reward on the model; the schedule on the FMU behind the filter is collision-free and its reward
-    within the stated gap of the model's; a second call comes from the cache."""
+def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
+    """The command on the first 15 s of ARTEMIS Urban. Every check can fail: the relaxed NLP must converge
+    (IPOPT's status) and bound the rounded schedule's reward on the model; the NLP with the reference's
+    gears fixed, started from the reference driven through the model (a feasible point of it), must reach
+    at least that point's reward; the schedule on the FMU behind the filter is collision-free and its
+    reward within 0.02 of the model's; a second call comes from the cache."""
     out = tmp_path / "b.json"
     args = ["bound", "--tier", "B", "--end-s", "15", "--cache", str(tmp_path / "cache"), "-o", str(out)]
     assert main(args) == 0
     r = json.loads(out.read_text())
-    assert r["relaxed"]["reward_sum"] >= r["rounded_model"]["reward_sum"] - 1e-9
-    assert r["rounded_model"]["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    assert r["relaxed"] is not None and r["relaxed"]["status"] in SOLVED
+    assert r["relaxed_violation"] and max(r["relaxed_violation"].values()) <= 1e-6
+    assert r["rounded_model"]["status"] in SOLVED
+    assert r["relaxed"]["reward_sum"] >= r["rounded_model"]["reward_sum"]
+    assert r["fixed_reference_gears"]["status"] in SOLVED
+    assert r["fixed_reference_gears"]["reward_sum"] >= r["reference_model"]["reward_sum"]
     assert r["rounded_fmu"]["collisions"] == 0 and r["rounded_fmu"]["z_min"] > 0
     assert abs(r["rounded_fmu"]["reward_mean"] - r["rounded_model"]["reward_mean"]) <= 0.02
     assert "Tier B" in capsys.readouterr().out
