@@ -323,7 +323,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     from it; the relaxed NLP from it (through the ε continuation); sum-up rounding and the NLP with the
     rounded gears fixed; the better fixed-gear solve is the schedule, and the relaxed NLP again from it.
     The bound is the best relaxed solve IPOPT reports solved (none: no bound); the schedule goes on the FMU."""
-    from ecoassist.bound.ocp import EPS_ABS, SOLVED, as_guess
+    from ecoassist.bound.ocp import SOLVED, as_guess
     from ecoassist.bound.rounding import sum_up_rounding
 
     t0 = time.perf_counter()
@@ -333,8 +333,8 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     K, G = ocp.case.n_stages, ocp.truck.n_gears
     say(f"  Tier B NLP: {K} stages x {G} gears, built in {time.perf_counter() - t0:.0f} s")
 
-    def solve(name: str, start, gears=None):
-        sol = ocp.solve(as_guess(start), gears) if gears is None else ocp.solve(as_guess(start), gears, (EPS_ABS,))
+    def solve(name: str, start, gears=None, warm: bool = True):
+        sol = ocp.solve(as_guess(start), gears, warm)
         say(f"  {name}: {sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s, reward {sol.reward_mean:.4f}")
         return sol
 
@@ -342,7 +342,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     say(f"  the reference on the model: reward {ref_model.reward_mean:.4f}, largest violation "
         f"{ocp.constraint_violation(ref_model):.1e}")
     fixed_ref = solve("gears fixed (the reference's)", ref_model, ref_gears)
-    relaxed = solve("relaxed NLP from the reference", ref_model)
+    relaxed = solve("relaxed NLP from the reference", ref_model, warm=False)
     sur = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages)
     fixed_sur = solve("gears fixed (sum-up rounding)", relaxed, sur)
     candidates = [(s, name, g) for s, name, g in ((fixed_sur, "sum-up rounding", sur),

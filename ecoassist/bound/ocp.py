@@ -406,6 +406,8 @@ def one_hot(gears: np.ndarray, n_gears: int) -> np.ndarray:
 
 SPEED_SCALE_MPS, GAP_SCALE_M = 10.0, 20.0  # the nodes as NLP variables in these units: O(1) for IPOPT
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+WARM_START = {"ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
+              "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8}
 
 
 class Ocp:
@@ -443,13 +445,22 @@ class Ocp:
         n_ineq = self.stage.n_ineq * K
         self.lbg = np.r_[np.zeros(2 * K), -np.inf * np.ones(n_ineq), np.zeros(K), -np.inf * np.ones(K)]
         self.ubg = np.r_[np.zeros(2 * K), np.zeros(n_ineq), np.zeros(K), np.ones(K)]
-        nlp = {"x": x, "p": eps, "f": -ca.sum2(rew_k) / self.n_steps, "g": ca.veccat(*g)}  # per plant step: O(1)
-        self._g = ca.Function("g", [x, eps], [nlp["g"]])
-        opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 1000,
+        f = -ca.sum2(rew_k) / self.n_steps  # per plant step: O(1)
+        self._g = ca.Function("g", [x, eps], [ca.veccat(*g)])
+        # expanded once to scalar operations, shared by both solvers
+        fg = ca.Function("fg", [x, eps], [f, ca.veccat(*g)]).expand()
+        xs, ps = ca.SX.sym("x", x.numel()), ca.SX.sym("eps")
+        fs, gs = fg(xs, ps)
+        nlp = {"x": xs, "p": ps, "f": fs, "g": gs}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 1000,
                 "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
                 "ipopt.mu_strategy": "adaptive", "ipopt.linear_solver": "mumps"}
         opts.update(ipopt or {})
         self.solver = ca.nlpsol("tier_b", "ipopt", nlp, opts)
+        # from a point already near the optimum (a feasible schedule, a previous solve): start the barrier
+        # small and leave the point where it is, so IPOPT does not first push it into the interior and
+        # away into another local optimum
+        self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", nlp, {**opts, **WARM_START})
         self._outputs = ca.Function("outputs", [x, eps], [rew_k, fuel_k, dist_k, err_k, S])
 
     def _bounds(self, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -464,10 +475,10 @@ class Ocp:
         hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
         return np.concatenate(lo), np.concatenate(hi)
 
-    def solve(self, guess: Guess, gears: np.ndarray | None = None,
-              eps: tuple[float, ...] = EPS_CONTINUATION) -> OcpSolution:
-        """Relaxed (gears None) or with these integer gears; through the continuation on the reward's ε, each
-        solve from the last one's point (its status is the last solve's, its iterations the sum)."""
+    def solve(self, guess: Guess, gears: np.ndarray | None = None, warm: bool = False) -> OcpSolution:
+        """Relaxed (gears None) or with these integer gears. From a rough guess: through the continuation on
+        the reward's ε, each solve from the last one's point (the status is the last solve's, the iterations
+        the sum); warm (the guess near an optimum): one solve at the final ε that keeps the point."""
         import time
 
         K, G = self._layout
@@ -475,9 +486,12 @@ class Ocp:
         lbx, ubx = self._bounds(fixed)
         x = np.clip(self._pack(guess), lbx, ubx)
         iters, t0 = 0, time.perf_counter()
-        for e in eps:
-            res = self.solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=e)
-            st = self.solver.stats()
+        # the continuation's later solves start cold too: a barrier kept small from a loose-ε optimum stays
+        # in its basin, and the tight-ε optimum it ends in is a worse bound
+        steps = [(self.warm_solver, EPS_ABS)] if warm else [(self.solver, e) for e in EPS_CONTINUATION]
+        for solver, e in steps:
+            res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=e)
+            st = solver.stats()
             iters += int(st.get("iter_count", 0))
             x = np.asarray(res["x"]).ravel()
         return self._solution(x, st.get("return_status", "?"), iters, time.perf_counter() - t0)
