@@ -333,7 +333,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     K, G = ocp.case.n_stages, ocp.truck.n_gears
     say(f"  Tier B NLP: {K} stages x {G} gears, built in {time.perf_counter() - t0:.0f} s")
 
-    def solve(name: str, start, gears=None, warm: bool = True):
+    def solve(name: str, start, gears=None, warm: bool = True):  # warm: from a feasible point
         sol = ocp.solve(as_guess(start), gears, warm)
         say(f"  {name}: {sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s, reward {sol.reward_mean:.4f}")
         return sol
@@ -344,7 +344,9 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     fixed_ref = solve("gears fixed (the reference's)", ref_model, ref_gears)
     relaxed = solve("relaxed NLP from the reference", ref_model, warm=False)
     sur = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages)
-    fixed_sur = solve("gears fixed (sum-up rounding)", relaxed, sur)
+    # cold, through the continuation: the relaxed optimum with its gears rounded is no feasible point, and a
+    # warm start (small barrier) from it ends in a poor local optimum
+    fixed_sur = solve("gears fixed (sum-up rounding)", relaxed, sur, warm=False)
     candidates = [(s, name, g) for s, name, g in ((fixed_sur, "sum-up rounding", sur),
                                                   (fixed_ref, "reference's gears", ref_gears)) if s.status in SOLVED]
     if not candidates:
