@@ -262,7 +262,7 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 # -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
 
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
-               "ecoassist/world/reward.py")
+               "ecoassist/world/reward.py", "pipelines/bound.py")  # the last: the solves' sequence
 
 
 def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None):
