@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,7 +85,7 @@ def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings,
 
 
 def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
-                  initial_gap_m: float | None = None) -> BoundProblem:
+                  initial_gap_m: float | None = None, end_s: float | None = None) -> BoundProblem:
     from fmpy import read_model_description
 
     from ecoassist.models.truck import TruckModel
@@ -100,12 +101,17 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
     if initial_gap_m is None:
         gaps = {d.name: d.initial_gap_m for d in cfg.campaign.drivers}
         initial_gap_m = gaps.get(driver, 20.0)
-    sc = scenario(driver, cycle=cycle, step_s=cfg.plant.step_s, mass_kg=mass_kg, initial_gap_m=initial_gap_m)
+    sc = scenario(driver, cycle=cycle, step_s=cfg.plant.step_s, mass_kg=mass_kg, initial_gap_m=initial_gap_m,
+                  end_s=end_s)
     flt = make_filter(cfg.ecbf.model_copy(update={"enabled": True}), setup.spec, setup.step_s)
     dwell = continuity_dwell(cfg.campaign, setup.spec)
     plant = setup.open("bound-reference")
     try:
         world = CarFollowingWorld(plant, setup.spec, cfg.reward, flt)
+        # the reward's normalizers and the power reserve's a_req fit as a fresh world starts with them
+        scales = world.reward_scales
+        norms = {"fuel_norm_gps": scales.fuel_norm_gps, "torque_norm_nm": scales.torque_norm_nm,
+                 "a_req": tuple(world.power_reserve.k)}
         ref = run_episode(world, BaselineController(setup.spec, dwell, cfg.plant.step_s), sc)
     finally:
         plant.close()
@@ -116,7 +122,8 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
     key = problem_key(cfg, sc, settings, guid, eq.digest(), dwell)
     return BoundProblem(cfg, sc, settings, ArrayPowertrain.of(model, mass_kg, sc.grade_rad), lead,
                         demand_function(sc, lead), torque_limit_function(eq.closed_form, setup.spec, sc, lead),
-                        {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell}, key, setup, flt)
+                        {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell, "reward": norms}, key, setup,
+                        flt)
 
 
 def resimulate(p: BoundProblem, st: Stages, sol: Solution, which: int) -> dict:
@@ -217,9 +224,9 @@ def at_target(solver: Solver, target_a_rms: float, points: list[dict], rounds: i
 
 def run_bound(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, settings: DpSettings,
               lambdas: tuple[float, ...], cache_dir: Path, out: Path | None, progress: bool = True,
-              resim: bool = True, rounds: int = 2) -> dict:
+              resim: bool = True, rounds: int = 2, end_s: float | None = None) -> dict:
     t0 = time.perf_counter()
-    p = build_problem(cfg, cycle, driver, mass_kg, settings)
+    p = build_problem(cfg, cycle, driver, mass_kg, settings, end_s=end_s)
     solver = Solver(p, cache_dir, progress, resim)
     front = solver.points(lambdas)
     target = float(p.reference["metrics"]["a_rms"])
@@ -252,3 +259,142 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
     from ecoassist.pipelines.evaluate import load_records
 
     return place(result, load_records(run_dir))
+
+
+# -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
+
+TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
+               "ecoassist/world/reward.py", "pipelines/bound.py")  # the last: the solves' sequence
+
+
+def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None):
+    """The NLP of the bound's episode: the lead on the plant step, the truck, the world's reward scales
+    and the filter's ECBF rows."""
+    from ecoassist.bound.ocp import Ocp, OcpCase, OcpReward, Truck, ecbf_rows
+    from ecoassist.models.truck import TruckModel
+    from ecoassist.world.reward import RewardScales
+
+    sc, spec = p.scenario, p.setup.spec
+    lead = lead_trajectory(sc)
+    if np.max(p.reference["trace"]["gap"]) > 0.8 * sc.radar_range_m:
+        raise ConfigError("Tier B takes the lead in radar range throughout; the reference loses it")
+    case = OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
+                      sc.mass_kg, sc.grade_rad)
+    truck = Truck(TruckModel.from_parameters(p.setup.params), spec.brake_limit_nm(sc.mass_kg),
+                  int(round(spec.shift_time_s / p.settings.stage_s)))
+    r = p.reference["reward"]
+    reward = OcpReward(RewardScales(p.cfg.reward, r["fuel_norm_gps"], r["torque_norm_nm"]), tuple(r["a_req"]))
+    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt)
+
+
+def reference_schedule(p: BoundProblem, n_stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference episode on the stage grid: (node speeds, stage gears, stage-mean torques). Trace row i
+    is the state after plant step i + 1, so node k is row k·n − 1; a stage's gear is the one engaged over
+    most of its steps."""
+    tr, n = p.reference["trace"], p.lead.steps_per_stage
+    rows = np.arange(n_stages * n).reshape(n_stages, n)
+    speed = np.r_[tr["speed"][0] - tr["accel"][0] * p.scenario.step_s, tr["speed"][rows[:, -1]]]
+    gears = np.array([np.bincount(g).argmax() for g in tr["gear"][rows].astype(int)])
+    return speed, gears, tr["torque_applied"][rows].mean(axis=1)
+
+
+def reference_on_model(p: BoundProblem, ocp):
+    """The reference's schedule driven through the NLP's model (`Ocp.follow`): a consistent, feasible point
+    of the NLP with the reference's gears, the first initial point and the floor of the fixed-gear solve."""
+    speed, gears, torque = reference_schedule(p, ocp.case.n_stages)
+    sol, _ = ocp.rollout(ocp.follow(speed, gears, torque), gears)
+    return sol, gears
+
+
+def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray) -> dict:
+    """A rounded schedule on the FMU behind the filter, measured like every controller."""
+    from ecoassist.bound.problem import ScheduleController
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.episode import run_episode
+
+    plant = p.setup.open("bound-tier-b")
+    try:
+        world = CarFollowingWorld(plant, p.setup.spec, p.cfg.reward, p.safety_filter)
+        ctl = ScheduleController(p.setup.spec, gears, torque, speed, p.lead.steps_per_stage)
+        return run_episode(world, ctl, p.scenario).metrics
+    finally:
+        plant.close()
+
+
+def solve_tier_b(p: BoundProblem, say=print) -> dict:
+    """The reference driven through the model (a feasible point); the NLP with the reference's gears fixed
+    from it; the relaxed NLP from it (through the ε continuation); sum-up rounding and the NLP with the
+    rounded gears fixed; the better fixed-gear solve is the schedule, and the relaxed NLP again from it.
+    The bound is the best relaxed solve IPOPT reports solved (none: no bound); the schedule goes on the FMU."""
+    from ecoassist.bound.ocp import SOLVED, as_guess
+    from ecoassist.bound.rounding import sum_up_rounding
+
+    t0 = time.perf_counter()
+    spec = p.setup.spec
+    rho = spec.fuel_density_kgpl
+    ocp = tier_b_ocp(p)
+    K, G = ocp.case.n_stages, ocp.truck.n_gears
+    say(f"  Tier B NLP: {K} stages x {G} gears, built in {time.perf_counter() - t0:.0f} s")
+
+    def solve(name: str, start, gears=None, warm: bool = True):  # warm: from a feasible point
+        sol = ocp.solve(as_guess(start), gears, warm)
+        say(f"  {name}: {sol.status}, {sol.iterations} iterations, {sol.wall_s:.0f} s, reward {sol.reward_mean:.4f}")
+        return sol
+
+    ref_model, ref_gears = reference_on_model(p, ocp)
+    say(f"  the reference on the model: reward {ref_model.reward_mean:.4f}, largest violation "
+        f"{ocp.constraint_violation(ref_model):.1e}")
+    fixed_ref = solve("gears fixed (the reference's)", ref_model, ref_gears)
+    relaxed = solve("relaxed NLP from the reference", ref_model, warm=False)
+    sur = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages)
+    # cold, through the continuation: the relaxed optimum with its gears rounded is no feasible point, and a
+    # warm start (small barrier) from it ends in a poor local optimum
+    fixed_sur = solve("gears fixed (sum-up rounding)", relaxed, sur, warm=False)
+    candidates = [(s, name, g) for s, name, g in ((fixed_sur, "sum-up rounding", sur),
+                                                  (fixed_ref, "reference's gears", ref_gears)) if s.status in SOLVED]
+    if not candidates:
+        raise RuntimeError("Tier B: neither fixed-gear NLP solved; no schedule to re-simulate")
+    rounded, rounding, gears = max(candidates, key=lambda c: c[0].reward)
+    again = solve("relaxed NLP from the schedule", rounded)
+    relaxed_solved = [s for s in (relaxed, again) if s.status in SOLVED]
+    best = max(relaxed_solved, key=lambda s: s.reward) if relaxed_solved else None
+    t1 = time.perf_counter()
+    fmu = resimulate_schedule(p, gears, rounded.torque, rounded.speed)
+    say(f"  the schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
+        f"{fmu['mpg']:.3f} MPG ({time.perf_counter() - t1:.0f} s)")
+    return {
+        "relaxed": best.as_dict(rho) if best else None,
+        "relaxed_runs": {"from the reference": relaxed.as_dict(rho), "from the schedule": again.as_dict(rho)},
+        "relaxed_violation": ocp.violation_by_group(best) if best else None,
+        "reference_model": ref_model.as_dict(rho), "fixed_reference_gears": fixed_ref.as_dict(rho),
+        "rounded_model": rounded.as_dict(rho), "rounding": rounding,
+        "rounded_fmu": {k: fmu[k] for k in ("reward_mean", "mpg", "a_rms", "z_min", "collisions", "shifts",
+                                            "interventions", "fuel_g", "distance_km")},
+        "gap_model_pct": 100.0 * (1.0 - rounded.reward / best.reward) if best else None,
+        "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean) if best else None,
+        "constraint_violation_rounded": ocp.constraint_violation(rounded),
+        "gears": gears.tolist(), "torque": rounded.torque.tolist(), "speed": rounded.speed.tolist(),
+        "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
+        "n_stages": K, "wall_s": time.perf_counter() - t0, "load_average": os.getloadavg()[0],
+    }
+
+
+def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, end_s: float | None,
+               cache_dir: Path, progress: bool = True) -> dict:
+    """Tier B on one episode (optionally its first end_s seconds), cached by the Tier A key of the
+    episode and the code of Tier B (<cache_dir>/<key>/tier_b.json)."""
+    say = print if progress else (lambda *_: None)
+    p = build_problem(cfg, cycle, driver, mass_kg, DpSettings(), end_s=end_s)
+    key = _sha(json.dumps({"episode": p.key, "code": _sha(b"".join((REPO / f).read_bytes() for f in TIER_B_CODE))},
+                          sort_keys=True).encode())[:16]
+    path = cache_dir / key / "tier_b.json"
+    if path.exists():
+        say(f"  Tier B from the cache ({path})")
+        return json.loads(path.read_text())
+    ref = p.reference["metrics"]
+    result = {"key": key, "cycle": cycle, "driver": driver, "mass_kg": mass_kg, "end_s": end_s,
+              "reference": {"controller": REFERENCE, **{k: ref[k] for k in ("reward_mean", "mpg", "a_rms", "z_min")}},
+              **solve_tier_b(p, say)}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(path, json.dumps(result, indent=1))
+    return result

@@ -1,0 +1,597 @@
+"""Tier B of the bound: the paper's reward (eq. 1) maximised by direct multiple shooting (CasADi, IPOPT),
+with the driver's IDM in the loop, full preview of the lead and the gears relaxed by partial outer
+convexification.
+
+Grid: the agent's stages (0.5 s), each held torque T_k and gear weights w_k (w_k,g ≥ 0, Σ_g w_k,g = 1),
+and the shooting nodes (v_k, z_k) at the stage boundaries; inside a stage the plant steps (0.1 s) are
+integrated explicitly (v' = a, z' = v_l − v, the lead's true travel per step: full preview) and each one
+earns the world's reward (ecoassist/world/reward.py `reward_terms`, the same weights and normalizers):
+its acceleration error against the IDM demand of the truck's own state at the step's start, its
+fuel rate at the step's end, the torque and gear change at the stage's first step (0 at the others), and
+the power reserve. Convexified are the gear-dependent parts only: the reward's fuel and power-reserve
+terms, the fuel and the traction limit are the w-weighted sums of their values in each gear; the
+dynamics depend on the wheel torque only.
+
+Shifts: s_k = ½ Σ_g |w_k,g − w_k−1,g| (smoothed; 1 at an integer change, 0 without) is the shift starting
+in stage k, s_k + s_k−1 ≤ 1 (no shift during a shift); the traction is interrupted for two stages
+(the 1 s shift time), the engaged share e_k = 1 − s_k − s_k−1 weighting the engaged and the shifting
+(no engine torque, idle fuel) branch. Shift feasibility in the relaxation: no gear weight above its
+governor speed; the lugging rule and the shift's start on a stage boundary are left to the rounding
+(`rounding.py`), so the relaxation is looser than any integer schedule, as a bound must be.
+
+The ECBF rows (the filter's design, ecoassist/safety/qp.py `FilterEquations.rows`, a·T ≥ c) hold at every
+plant step with the lead's true acceleration; the filter itself uses its radar estimate.
+
+Smoothing (stated, the model's kinks): |x| → √(x² + ε²) − ε (exact at 0); max → ½(a + b + √((a−b)² + ε²))
+(never below max: an upper approximation, looser for limits); the engine maps as cubic B-splines of
+the same grid data (the FMU interpolates bilinearly); the IDM's approach term switched on below
+approach_gap by a logistic ramp of 1 m; the launch-gear rule's clutch-open region as a ramp of
+LAUNCH_RAMP_RADPS below the lock speed (traction allowed there: looser). Not modelled: the engine
+brake's extra torque beyond the service brakes (a restriction of hard braking only), the fuel cut's
+step below the motoring curve (the map runs on to its lowest torque, where its fuel is 0), and the
+standstill clamp (holding still takes the rolling resistance's torque; a few N·m at the engine).
+The lead is taken in radar range throughout (checked by the caller).
+
+Solving: the nodes scaled to O(1), the objective per plant step, and a continuation on the reward's ε
+(EPS_CONTINUATION, each solve from the last one's point). A local optimum of a non-convex NLP is not a
+certificate: the bound is the best of the relaxed solves IPOPT reports converged (from the reference and
+from the rounded schedule), checked against brute force on a tiny case (tests/bound/test_tier_b.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from ecoassist.models.truck import TruckModel, resistance_force
+from ecoassist.safety.qp import FilterEquations
+from ecoassist.world.driver import MAX_DEMANDED_DECEL_MPS2, DriverParams
+from ecoassist.world.reward import RewardScales
+
+EPS_ABS = 1e-2  # ε of the smooth |x| in the reward (in each term's normalised units) at the final solve
+# the continuation on that ε: IPOPT solves loose (nearly quadratic) |x| first, each solve warm-starting the next;
+# a larger ε only raises the smoothed reward (|x| is approximated from below), so every stage is a valid bound
+EPS_CONTINUATION = (0.3, 0.1, 0.03, EPS_ABS)
+EPS_SHIFT = 0.05  # ε of the smooth |Δw| that makes the shift share of a stage
+LAUNCH_RAMP_RADPS = 10.0
+LN10 = math.log(10.0)
+
+
+def sabs(x, eps):
+    """A smooth |x|, exact at 0, never above |x|."""
+    return ca.sqrt(x**2 + eps**2) - eps
+
+
+def shift_share(w, w_prev):
+    """The shift starting in a stage: half the total variation of its gear weights, smoothed and scaled to be
+    exact on integer weights (1 at a change, 0 without). An expression, not a variable: a variable s ≥ |Δw|
+    makes every unused gear's row active together with its bounds (linearly dependent, IPOPT stalls)."""
+    unit = math.sqrt(1.0 + EPS_SHIFT**2) - EPS_SHIFT
+    return 0.5 * ca.sum1(sabs(w - w_prev, EPS_SHIFT)) / unit
+
+
+def smax(a, b, eps: float):
+    """A smooth max, never below max(a, b), within ε/2 of it."""
+    return 0.5 * (a + b + ca.sqrt((a - b) ** 2 + eps**2))
+
+
+def smin(a, b, eps: float):
+    return a + b - smax(a, b, eps)
+
+
+def decay(x):
+    """0.1^x, the reward's shape."""
+    return ca.exp(-LN10 * x)
+
+
+@dataclass(frozen=True)
+class OcpReward:
+    """The world's reward for the NLP: its scales (weights and normalizers) and the power reserve's
+    a_req(v) fit as a fresh world starts with it."""
+
+    scales: RewardScales
+    a_req: tuple[float, float, float]  # (k1, k2, k3) of a_req(v) = k1 / (1 + k2 k3^(-v))
+
+
+@dataclass(frozen=True)
+class OcpCase:
+    """One episode on the stage grid: the lead per plant step (K stages of n steps) and the start."""
+
+    step_s: float
+    lead_advance_m: np.ndarray  # (K, n) the lead's travel in each plant step
+    lead_speed_mps: np.ndarray  # (K, n) at each step's start
+    lead_accel_mps2: np.ndarray  # (K, n) over each step
+    v0: float
+    z0: float
+    gear0: int
+    mass_kg: float
+    grade_rad: float
+
+    @property
+    def n_stages(self) -> int:
+        return self.lead_advance_m.shape[0]
+
+    @property
+    def steps_per_stage(self) -> int:
+        return self.lead_advance_m.shape[1]
+
+    @classmethod
+    def of(cls, position_m: np.ndarray, speed_mps: np.ndarray, step_s: float, steps_per_stage: int, z0: float,
+           mass_kg: float, grade_rad: float = 0.0, v0: float = 0.0, gear0: int = 1) -> OcpCase:
+        """From the lead on the plant step (N + 1 points; the last partial stage is dropped)."""
+        n = steps_per_stage
+        k = (len(position_m) - 1) // n
+        adv = np.diff(position_m)[: k * n].reshape(k, n)
+        vl = np.asarray(speed_mps)[: k * n].reshape(k, n)
+        al = (np.diff(speed_mps) / step_s)[: k * n].reshape(k, n)
+        return cls(step_s, adv, vl, al, v0, z0, gear0, mass_kg, grade_rad)
+
+
+FUEL_DEGREE = 3  # total degree of the fuel map's polynomial fit
+FULL_LOAD_DEGREE = 5
+
+
+def _fuel_basis(omega, torque, degree: int = FUEL_DEGREE) -> list:
+    """Monomials of the scaled engine speed and torque (scaling keeps the fit well conditioned)."""
+    ws, ts = (omega - 170.0) / 100.0, torque / 500.0
+    return [ws**i * ts**j for i in range(degree + 1) for j in range(degree + 1 - i)]
+
+
+@dataclass(frozen=True)
+class SmoothMaps:
+    """The engine maps as smooth fits of the same grid data (models/engine.py): the fuel map a cubic
+    polynomial of (ω, T_e) on its region between the motoring and the full-load curve, the full-load
+    curve a polynomial up to the last grid speed before the governor, then its linear drop to 0 at the
+    governor (soft minimum of the two), the motoring curve a line. `*_rms` say how close they are."""
+
+    fuel: np.ndarray
+    full_load: np.ndarray
+    motoring: np.ndarray
+    drop: tuple[float, float]  # (speed where the drop starts, torque there)
+    governor_radps: float
+    fuel_rms_gps: float
+    full_load_rms_nm: float
+
+    @classmethod
+    def of(cls, model: TruckModel) -> SmoothMaps:
+        m = model.maps
+        w, t, f = m.grid_speed_radps, m.grid_torque_nm, m.fuel_gps
+        W, T = np.meshgrid(w, t, indexing="ij")
+        region = (T <= m.full_load_nm[:, None] + 1e-9) & (T >= m.motoring_nm[:, None] - 20.0)
+        A = np.stack([b[region] for b in _fuel_basis(W, T)], axis=1)
+        fuel, *_ = np.linalg.lstsq(A, f[region], rcond=None)
+        x = (w[:-1] - 170.0) / 100.0
+        full = np.polyfit(x, m.full_load_nm[:-1], FULL_LOAD_DEGREE)
+        mot = np.polyfit(w, m.motoring_nm, 1)
+        return cls(fuel, full, mot, (float(w[-2]), float(m.full_load_nm[-2])), float(m.governor_speed_radps),
+                   float(np.sqrt(np.mean((A @ fuel - f[region]) ** 2))),
+                   float(np.sqrt(np.mean((np.polyval(full, x) - m.full_load_nm[:-1]) ** 2))))
+
+    def fuel_rate(self, omega, torque):
+        return sum(float(c) * b for c, b in zip(self.fuel, _fuel_basis(omega, torque), strict=True))
+
+    def full_load_torque(self, omega):
+        x = (omega - 170.0) / 100.0
+        poly = 0
+        for c in self.full_load:
+            poly = poly * x + float(c)
+        w0, t0 = self.drop
+        ramp = t0 * (self.governor_radps - omega) / (self.governor_radps - w0)
+        return smin(poly, ramp, 5.0)
+
+    def motoring_torque(self, omega):
+        return float(self.motoring[0]) * omega + float(self.motoring[1])
+
+
+@dataclass(frozen=True)
+class Truck:
+    """The symbolic truck's data the NLP needs: the model (ratios, launch gears, constants), its smooth
+    maps, the braking limit at the case's mass and the stages a shift lasts."""
+
+    model: TruckModel
+    brake_limit_nm: float
+    shift_stages: int
+
+    @property
+    def ratios(self) -> np.ndarray:
+        return self.model.total_ratios()
+
+    @property
+    def n_gears(self) -> int:
+        return len(self.ratios)
+
+    @cached_property
+    def maps(self) -> SmoothMaps:
+        return SmoothMaps.of(self.model)
+
+    def constants(self) -> dict:
+        p = self.model.params
+        v = p.vehicle
+        return {"r": v.wheel_radius_m, "eta": p.transmission.efficiency, "A": v.frontal_area_m2,
+                "cd": v.drag_coefficient, "rho": v.air_density_kgpm3, "f": v.rolling_resistance,
+                "g": v.gravity_mps2}
+
+
+@dataclass(frozen=True)
+class StageModel:
+    """One stage as a CasADi Function (mapped over the stages by the NLP) and its output layout."""
+
+    function: ca.Function
+    n_ineq: int
+
+
+def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpReward, rows: ca.Function) -> StageModel:
+    """(v, z, T, T_prev, w, w_prev, e, lead advance, speed, accel, ε of the reward's |x|) -> (v_end, z_end,
+    reward, fuel, distance, squared tracking error, inequalities ≤ 0).
+    `rows`: (x = [z, v, v_l], d = a_l, w = [m, θ]) -> (a, c)."""
+    c = truck.constants()
+    maps, smooth = truck.model.maps, truck.maps
+    idle, gov = maps.idle_speed_radps, maps.governor_speed_radps
+    ratios = truck.ratios
+    G, n, h = truck.n_gears, case.steps_per_stage, case.step_s
+    m, grade = case.mass_kg, case.grade_rad
+    launch_max = truck.model.launch_gear_max
+    cfg = rew.scales.cfg
+    k1, k2, k3 = rew.a_req
+
+    v, z, T, Tp, e, eps = (ca.SX.sym(s) for s in ("v", "z", "T", "T_prev", "e", "eps"))
+    w, wp = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
+    adv, vl, al = ca.SX.sym("adv", n), ca.SX.sym("vl", n), ca.SX.sym("al", n)
+
+    def accel(vv, tt):
+        fr = resistance_force(vv, m, grade, c["A"], c["cd"], c["rho"], c["f"], c["g"])
+        return (tt / c["r"] - fr) / m
+
+    def demand(vv, zz, vlead):
+        d = driver
+        free = d.a_max_mps2 * (1.0 - (vv / d.v0_mps) ** d.delta)
+        near = 1.0 / (1.0 + ca.exp(zz - d.approach_gap_m))
+        z_app = near * (vlead - vv) * vv / (2.0 * math.sqrt(d.a_max_mps2 * d.b_mps2))
+        z_star = smax(d.z0_m + d.tau_s * vv - z_app, d.z0_m, 0.05)
+        gap = smax(zz, 0.1, 0.05)
+        return smax(free - d.a_max_mps2 * (z_star / gap) ** 2, -MAX_DEMANDED_DECEL_MPS2, 0.05)
+
+    def engine_speed(vv, g: int):
+        sync = vv / c["r"] * float(ratios[g])
+        return sync, smax(sync, idle, 2.0)
+
+    # the engine torque of a wheel torque: T/(i η) in traction, T η/i in braking (smooth blend of 5 N·m)
+    t_pos, t_neg = smax(T, 0.0, 5.0), smin(T, 0.0, 5.0)
+
+    def engine(vv, g: int):
+        """(engine speed, full-load torque, engine torque, fuel rate engaged, fuel rate shifting) in gear g."""
+        ratio = float(ratios[g])
+        _, omega = engine_speed(vv, g)
+        t_max = smooth.full_load_torque(omega)
+        t_e = (t_pos / c["eta"] + t_neg * c["eta"]) / ratio
+        t_fuel = smax(t_e, smooth.motoring_torque(omega), 5.0)  # below the motoring curve: fuel cut
+        f_eng = smax(smooth.fuel_rate(omega, t_fuel), 0.0, 0.02)
+        f_shift = smax(smooth.fuel_rate(omega, 0.0), 0.0, 0.02)
+        return omega, t_max, t_e, f_eng, f_shift
+
+    def traction_cap(vv):
+        """Σ_g w_g · (largest wheel torque in gear g at speed vv)."""
+        cap = 0
+        for g in range(G):
+            ratio = float(ratios[g])
+            sync, omega = engine_speed(vv, g)
+            t_full = smooth.full_load_torque(omega) * ratio * c["eta"]
+            if g + 1 > launch_max:  # the clutch is open below its lock speed: a ramp of LAUNCH_RAMP below it
+                t_full = t_full * smin(smax((sync - idle) / LAUNCH_RAMP_RADPS + 1.0, 0.0, 0.05), 1.0, 0.05)
+            cap += w[g] * t_full
+        return cap
+
+    def p_req(vv):
+        return m * vv * smax(k1 / (1.0 + k2 * k3 ** (-vv)), 0.0, 0.01)
+
+    def power_reserve(p_res, preq):
+        return cfg.w_pr * decay(smax((preq - p_res) / (preq + 1.0), 0.0, 0.01))
+
+    reward = dist = err2 = 0
+    ineq = []
+    vv, zz = v, z
+    speeds = [v]
+    fuel_norm, torque_norm = rew.scales.fuel_norm_gps, rew.scales.torque_norm_nm
+    gear_no = ca.DM(np.arange(1, G + 1))
+    # delivered wheel torque: the engaged share passes T, the shifting share the brakes' part of it only
+    t_wheel = e * T + (1 - e) * t_neg
+    for j in range(n):
+        a_des = demand(vv, zz, vl[j])
+        a_rows, c_rows = rows(ca.vertcat(zz, vv, vl[j]), al[j], ca.vertcat(m, grade))
+        ineq.append(c_rows - a_rows * t_wheel)  # the ECBF rows a·T ≥ c, in m/s²
+        v_next = smax(vv + h * accel(vv, t_wheel), 0.0, 0.01)  # no rolling backwards (the FMU's clamp)
+        a = (v_next - vv) / h
+        zz = zz + adv[j] - 0.5 * h * (vv + v_next)
+        reward += cfg.w_a * decay(sabs((a - a_des) / cfg.accel_norm_mps2, eps))
+        dist += 0.5 * h * (vv + v_next)
+        err2 += (a - a_des) ** 2
+        vv = v_next
+        speeds.append(vv)
+    for speed in (v, vv):  # the traction limit at the stage's start and end
+        ineq.append((T - e * traction_cap(speed)) / truck.brake_limit_nm)
+    # the gear-dependent terms once per stage, at the speed of its mean reward time (the fuel rate and the
+    # power reserve are read after each plant step: at 1..n steps, on average after (n + 1) / 2)
+    v_mid = speeds[(n + 1) // 2]
+    r_f = r_pr = f_rate = 0
+    preq = p_req(v_mid)
+    for g in range(G):
+        omega, t_max, t_e, f_eng, f_shift = engine(v_mid, g)
+        f_rate += w[g] * (e * f_eng + (1 - e) * f_shift)
+        r_f += w[g] * cfg.w_f * (e * decay(f_eng / fuel_norm) + (1 - e) * decay(f_shift / fuel_norm))
+        r_pr += w[g] * (e * power_reserve(smax(t_max - t_e, 0.0, 5.0) * omega, preq)
+                        + (1 - e) * power_reserve(t_max * omega, preq))
+    r_t = cfg.w_T * decay(sabs((T - Tp) / torque_norm, eps))  # the torque and gear change: the first step
+    r_g = cfg.w_g * decay(sabs(ca.dot(gear_no, w - wp) / cfg.gear_norm, eps))
+    reward += n * (r_f + r_pr) + r_t + r_g + (n - 1) * (cfg.w_T + cfg.w_g)
+    fuel_g = n * h * f_rate
+    for g in range(G):  # no gear weight beyond its governor speed (at the stage's start and end)
+        for speed in (v, vv):
+            ineq.append(w[g] * (speed / c["r"] * float(ratios[g]) - gov) / gov)
+    g_vec = ca.vertcat(*ineq)
+    fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al, eps],
+                     [vv, zz, reward, fuel_g, dist, err2, g_vec],
+                     ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al", "eps"],
+                     ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq"])
+    return StageModel(fn, g_vec.numel())
+
+
+@dataclass
+class OcpSolution:
+    """A solve's trajectory: nodes (K+1), stages (K), and what the objective and the metrics need."""
+
+    speed: np.ndarray
+    gap: np.ndarray
+    torque: np.ndarray
+    weights: np.ndarray  # (K, G)
+    shift: np.ndarray  # (K,)
+    reward: float  # Σ over the plant steps
+    fuel_g: float
+    distance_m: float
+    err2: float  # Σ (a − a_des)² over the plant steps
+    n_steps: int
+    status: str
+    iterations: int
+    wall_s: float
+    stage_reward: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    @property
+    def reward_mean(self) -> float:
+        return self.reward / self.n_steps
+
+    @property
+    def a_rms(self) -> float:
+        return math.sqrt(self.err2 / self.n_steps)
+
+    @property
+    def gears(self) -> np.ndarray:
+        return np.argmax(self.weights, axis=1) + 1
+
+    @property
+    def integrality_gap(self) -> float:
+        """Largest distance of a gear weight from 0 or 1 (0: the relaxation chose integer gears)."""
+        return float(np.max(np.minimum(self.weights, 1.0 - self.weights))) if self.weights.size else 0.0
+
+    def mpg(self, fuel_density_kgpl: float) -> float:
+        from ecoassist.world.metrics import mpg
+
+        return mpg(self.distance_m, self.fuel_g, fuel_density_kgpl)
+
+    def as_dict(self, fuel_density_kgpl: float) -> dict:
+        return {"reward_mean": self.reward_mean, "reward_sum": self.reward, "mpg": self.mpg(fuel_density_kgpl),
+                "a_rms": self.a_rms, "fuel_g": self.fuel_g, "distance_m": self.distance_m,
+                "z_min": float(np.min(self.gap)), "shifts": int(np.count_nonzero(np.diff(np.r_[self.gears[:1],
+                                                                                              self.gears]))),
+                "integrality_gap": self.integrality_gap, "status": self.status, "iterations": self.iterations,
+                "solve_wall_s": self.wall_s}
+
+
+@dataclass(frozen=True)
+class Guess:
+    """An initial trajectory (e.g. the reference's, or a previous solve's)."""
+
+    speed: np.ndarray  # (K+1,)
+    gap: np.ndarray  # (K+1,)
+    torque: np.ndarray  # (K,)
+    weights: np.ndarray  # (K, G)
+
+
+def one_hot(gears: np.ndarray, n_gears: int) -> np.ndarray:
+    return np.eye(n_gears)[np.asarray(gears, int) - 1]
+
+
+SPEED_SCALE_MPS, GAP_SCALE_M = 10.0, 20.0  # the nodes as NLP variables in these units: O(1) for IPOPT
+SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+WARM_START = {"ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
+              "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8}
+
+
+class Ocp:
+    """The NLP over one case: built once, solved relaxed or with the gears fixed. The variables are the
+    nodes (scaled to O(1)), the torques in units of the braking limit and the gear weights; the reward's ε
+    is a parameter (the continuation)."""
+
+    def __init__(self, truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpReward, rows: ca.Function,
+                 ipopt: dict | None = None) -> None:
+        self.truck, self.case = truck, case
+        K, G = case.n_stages, truck.n_gears
+        self.stage = stage_model(truck, case, driver, rew, rows)
+        Vs, Zs = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
+        tau, W, eps = ca.MX.sym("tau", 1, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
+        V, Z = Vs * SPEED_SCALE_MPS, Zs * GAP_SCALE_M
+        self.torque_scale = truck.brake_limit_nm  # the torque is a variable in units of the braking limit
+        T = tau * self.torque_scale
+        w0 = ca.DM(one_hot(np.array([case.gear0]), G).T)
+        W_prev = ca.horzcat(w0, W[:, :-1])
+        w_sym, wp_sym = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
+        S = ca.Function("shift", [w_sym, wp_sym], [shift_share(w_sym, wp_sym)]).map(K)(W, W_prev)
+        S_prev = ca.horzcat(ca.DM.zeros(1, 1), S[:, :-1])
+        T_prev = ca.horzcat(ca.DM.zeros(1, 1), T[:, :-1])
+        E = 1 - S - S_prev
+        out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, case.lead_advance_m.T,
+                                         case.lead_speed_mps.T, case.lead_accel_mps2.T, ca.repmat(eps, 1, K))
+        v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq = out
+        self.n_steps = K * case.steps_per_stage
+        x = ca.veccat(Vs, Zs, tau, W)
+        self._layout = (K, G)
+        # groups: continuity (scaled), the stage rows ≤ 0, Σ_g w = 1, no shift during a shift
+        g = [(V[:, 1:] - v_end) / SPEED_SCALE_MPS, (Z[:, 1:] - z_end) / GAP_SCALE_M, ca.vec(ineq), ca.sum1(W) - 1,
+             S + S_prev]
+        self.groups = {"continuity": 2 * K, "stage rows": self.stage.n_ineq * K, "weights sum": K, "one shift": K}
+        n_ineq = self.stage.n_ineq * K
+        self.lbg = np.r_[np.zeros(2 * K), -np.inf * np.ones(n_ineq), np.zeros(K), -np.inf * np.ones(K)]
+        self.ubg = np.r_[np.zeros(2 * K), np.zeros(n_ineq), np.zeros(K), np.ones(K)]
+        f = -ca.sum2(rew_k) / self.n_steps  # per plant step: O(1)
+        self._g = ca.Function("g", [x, eps], [ca.veccat(*g)])
+        # expanded once to scalar operations, shared by both solvers
+        fg = ca.Function("fg", [x, eps], [f, ca.veccat(*g)]).expand()
+        xs, ps = ca.SX.sym("x", x.numel()), ca.SX.sym("eps")
+        fs, gs = fg(xs, ps)
+        nlp = {"x": xs, "p": ps, "f": fs, "g": gs}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 1000,
+                "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
+                "ipopt.mu_strategy": "adaptive", "ipopt.linear_solver": "mumps"}
+        opts.update(ipopt or {})
+        self.solver = ca.nlpsol("tier_b", "ipopt", nlp, opts)
+        # from a point already near the optimum (a feasible schedule, a previous solve): start the barrier
+        # small and leave the point where it is, so IPOPT does not first push it into the interior and
+        # away into another local optimum
+        self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", nlp, {**opts, **WARM_START})
+        self._outputs = ca.Function("outputs", [x, eps], [rew_k, fuel_k, dist_k, err_k, S])
+
+    def _bounds(self, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        K, G = self._layout
+        c, t = self.case, self.truck
+        inf = np.inf
+        lo = [np.r_[c.v0 / SPEED_SCALE_MPS, np.zeros(K)], np.r_[c.z0 / GAP_SCALE_M, np.zeros(K)],
+              -t.brake_limit_nm / self.torque_scale * np.ones(K)]
+        hi = [np.r_[c.v0 / SPEED_SCALE_MPS, inf * np.ones(K)], np.r_[c.z0 / GAP_SCALE_M, inf * np.ones(K)],
+              inf * np.ones(K)]
+        lo.append(np.zeros(G * K) if fixed is None else fixed.ravel())
+        hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
+        return np.concatenate(lo), np.concatenate(hi)
+
+    def solve(self, guess: Guess, gears: np.ndarray | None = None, warm: bool = False) -> OcpSolution:
+        """Relaxed (gears None) or with these integer gears. From a rough guess: through the continuation on
+        the reward's ε, each solve from the last one's point (the status is the last solve's, the iterations
+        the sum); warm (the guess near an optimum): one solve at the final ε that keeps the point."""
+        import time
+
+        K, G = self._layout
+        fixed = None if gears is None else one_hot(gears, G)
+        lbx, ubx = self._bounds(fixed)
+        x = np.clip(self._pack(guess), lbx, ubx)
+        iters, t0 = 0, time.perf_counter()
+        # the continuation's later solves start cold too: a barrier kept small from a loose-ε optimum stays
+        # in its basin, and the tight-ε optimum it ends in is a worse bound
+        steps = [(self.warm_solver, EPS_ABS)] if warm else [(self.solver, e) for e in EPS_CONTINUATION]
+        for solver, e in steps:
+            res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=e)
+            st = solver.stats()
+            iters += int(st.get("iter_count", 0))
+            x = np.asarray(res["x"]).ravel()
+        return self._solution(x, st.get("return_status", "?"), iters, time.perf_counter() - t0)
+
+    def violation_by_group(self, sol: OcpSolution) -> dict[str, float]:
+        """The largest violation of each constraint group (continuity in scaled units, the stage rows in
+        theirs): where an unsolved NLP is infeasible."""
+        g = np.asarray(self._g(self._pack(as_guess(sol)), EPS_ABS)).ravel()
+        viol = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
+        ends = np.cumsum(list(self.groups.values()))
+        return {name: float(np.max(viol[end - size:end], initial=0.0))
+                for (name, size), end in zip(self.groups.items(), ends, strict=True)}
+
+    def constraint_violation(self, sol: OcpSolution) -> float:
+        return max(self.violation_by_group(sol).values())
+
+    def _pack(self, g: Guess) -> np.ndarray:
+        return np.concatenate([g.speed / SPEED_SCALE_MPS, g.gap / GAP_SCALE_M, g.torque / self.torque_scale,
+                               g.weights.ravel()])
+
+    def _split(self, x: np.ndarray):
+        K, G = self._layout
+        V, Z, tau, W = np.split(x, np.cumsum([K + 1, K + 1, K]))
+        return V * SPEED_SCALE_MPS, Z * GAP_SCALE_M, tau * self.torque_scale, W.reshape(K, G)
+
+    def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
+        V, Z, T, W = self._split(x)
+        rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in self._outputs(x, EPS_ABS))
+        return OcpSolution(V, Z, T, W, S, float(rew_k.sum()), float(fuel_k.sum()), float(dist_k.sum()),
+                           float(err_k.sum()), self.n_steps, status, iters, wall, rew_k)
+
+    def _stage(self, k: int, v: float, z: float, torque: float, torque_prev: float, gears: np.ndarray):
+        """Stage k of an integer schedule from (v, z): the stage function's outputs."""
+        c, G = self.case, self.truck.n_gears
+        w = one_hot(np.r_[c.gear0, gears], G)
+        shift = np.diff(np.r_[c.gear0, gears]) != 0
+        e = 1.0 - shift[k] - (shift[k - 1] if k else 0.0)
+        return self.stage.function(v, z, torque, torque_prev, w[k + 1], w[k], e, c.lead_advance_m[k],
+                                   c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS)
+
+    def rollout(self, torque: np.ndarray, gears: np.ndarray) -> tuple[OcpSolution, float]:
+        """A schedule (stage torques, integer gears) simulated on the NLP's own model from the start:
+        its solution and its largest constraint violation (≤ 0 within tolerance: feasible)."""
+        K, G = self._layout
+        c = self.case
+        v, z = [c.v0], [c.z0]
+        for k in range(K):
+            out = self._stage(k, v[-1], z[-1], torque[k], torque[k - 1] if k else 0.0, gears)
+            v.append(float(out[0]))
+            z.append(float(out[1]))
+        sol = self.evaluate(Guess(np.array(v), np.array(z), np.asarray(torque, float), one_hot(gears, G)))
+        worst = max(self.constraint_violation(sol), -min(z), float(np.max(-self.truck.brake_limit_nm - sol.torque)))
+        return sol, worst
+
+    def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        """Stage torques that drive the NLP's model along a node speed profile (e.g. the reference's) in
+        these gears, each the one reaching the next node's speed (secant steps from `torque`) or the largest
+        below it that keeps the stage's rows (bisection), but never below the braking limit: a consistent
+        start for the NLP (its continuity holds), feasible wherever the profile's own controls allow."""
+        c = self.case
+        lo_t = -self.truck.brake_limit_nm
+        v, z, out = c.v0, c.z0, []
+        for k in range(len(torque)):
+            prev = out[-1] if out else 0.0
+
+            def run(t: float, k=k, prev=prev, v=v, z=z):
+                return self._stage(k, v, z, t, prev, gears)
+
+            t = float(torque[k])
+            for _ in range(3):
+                a, b = float(run(t)[0]), float(run(t + 50.0)[0])
+                if abs(b - a) < 1e-9:
+                    break
+                t = max(t + 50.0 * (speed[k + 1] - a) / (b - a), lo_t)
+
+            def ok(tt: float) -> bool:
+                return float(np.max(np.asarray(run(tt)[6]))) <= 0.0
+
+            if not ok(t) and ok(lo_t):
+                lo, hi = lo_t, t
+                for _ in range(30):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+                t = lo
+            o = run(t)
+            v, z = float(o[0]), float(o[1])
+            out.append(t)
+        return np.array(out)
+
+    def evaluate(self, guess: Guess) -> OcpSolution:
+        """The objective and metrics of a trajectory as given (its nodes need not be consistent)."""
+        return self._solution(self._pack(guess), "evaluated", 0, 0.0)
+
+
+def as_guess(sol: OcpSolution) -> Guess:
+    return Guess(sol.speed, sol.gap, sol.torque, sol.weights)
+
+
+def ecbf_rows(equations: FilterEquations) -> ca.Function:
+    """(x = [z, v, v_l], d = a_l, w = [m, θ]) -> (a, c) of the filter's rows a·T ≥ c
+    (ecoassist/safety/qp.py `FilterEquations.rows`)."""
+    s = equations.system
+    return ca.Function("ecbf_rows", [s.x, s.d, s.w], [ca.vertcat(*(r.lglf for r in equations.rows)),
+                                                       ca.vertcat(*(r.bound - r.drift for r in equations.rows))])
