@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -26,3 +27,15 @@ def plant(truck_fmu):
     p = FmuPlant(truck_fmu)
     yield p
     p.close()
+
+
+@pytest.fixture
+def private_tmp(tmp_path, monkeypatch) -> Path:
+    """A private temp dir (TMPDIR and tempfile's) that must be empty again at the end: whatever a test
+    opens (an extracted FMU, a build) must clean up after itself."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    yield tmp
+    assert list(tmp.iterdir()) == [], "a temporary directory was left behind"

@@ -23,16 +23,11 @@ BASE = """signals:
 
 
 @pytest.fixture
-def inputs(tmp_path, monkeypatch) -> Path:
-    """A directory for the bad inputs, and a private temp dir that must stay empty."""
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
-    monkeypatch.setenv("TMPDIR", str(tmp))
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+def inputs(tmp_path, private_tmp) -> Path:
+    """A directory for the bad inputs (beside the private temp dir that must stay empty)."""
     d = tmp_path / "in"
     d.mkdir()
-    yield d
-    assert list(tmp.iterdir()) == [], "a temporary directory was left behind"
+    return d
 
 
 def _map(d: Path, text: str | bytes, name: str = "map.yaml") -> Path:

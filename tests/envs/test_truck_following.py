@@ -3,9 +3,6 @@ passes gymnasium's checker, a bad keyword is one error naming it, and closing fr
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -106,17 +103,6 @@ def test_a_bad_keyword_is_one_error_naming_it(kwargs, key, says):
         gym.make(TRUCK_FOLLOWING_ID, **kwargs)
     message = str(exc.value)
     assert message.startswith(f"{TRUCK_FOLLOWING_ID}: {key}") and says in message and "\n" not in message
-
-
-@pytest.fixture
-def private_tmp(tmp_path, monkeypatch) -> Path:
-    """A private temp dir that must be empty again at the end (as in tests/bad_input/test_fmus.py)."""
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
-    monkeypatch.setenv("TMPDIR", str(tmp))
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
-    yield tmp
-    assert list(tmp.iterdir()) == [], "a temporary directory was left behind"
 
 
 @pytest.mark.parametrize("action", ["hybrid", "box"])
