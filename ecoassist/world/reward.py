@@ -75,17 +75,9 @@ class RewardTerms(NamedTuple):
 
 
 def mean_terms(terms: Sequence[RewardTerms]) -> RewardTerms:
-    """Each term's mean over plant steps (what the agent's reward over its period is made of).
-    Spelled out term by term: it runs once per agent step."""
-    a = f = q = g = p = 0.0
-    for t in terms:
-        a += t.accel
-        f += t.fuel
-        q += t.torque
-        g += t.gear
-        p += t.power_reserve
+    """Each term's mean over plant steps (what the agent's reward over its period is made of)."""
     n = len(terms)
-    return RewardTerms(a / n, f / n, q / n, g / n, p / n)
+    return RewardTerms(*(sum(column) / n for column in zip(*terms, strict=True)))
 
 
 def power_reserve_reward(w_pr: float, p_res: float, p_req: float) -> float:
