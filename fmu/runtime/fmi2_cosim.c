@@ -15,9 +15,18 @@ enum Kind { KIND_FIXED = 0, KIND_TUNABLE = 1, KIND_INPUT = 2, KIND_OUTPUT = 3 };
 
 #define STATE_MAGIC 0x45434f41u /* "ECOA" */
 
+/* The arguments of the last fmi2SetupExperiment, kept to recognise a repeated identical call. */
+typedef struct {
+    int tolerance_defined;
+    double tolerance;
+    double start_time;
+    int stop_time_defined;
+    double stop_time;
+} Experiment;
+
 typedef struct {
     ModelState state;
-    double start_time;
+    Experiment experiment;
     int phase;
     int logging_on;
     fmi2CallbackFunctions cb;
@@ -29,7 +38,7 @@ typedef struct {
     unsigned size;
     char guid[48];
     ModelState state;
-    double start_time;
+    Experiment experiment;
     int phase;
 } SavedState;
 
@@ -50,7 +59,7 @@ static fmi2Status fail(Instance *inst, const char *fmt, const char *detail) {
 }
 
 static double now(const Instance *inst) {
-    return inst->start_time + (double)inst->state.steps * INTEGRATION_STEP;
+    return inst->experiment.start_time + (double)inst->state.steps * INTEGRATION_STEP;
 }
 
 /* ---- life cycle ---------------------------------------------------------------------------------- */
@@ -99,15 +108,36 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     return fmi2OK;
 }
 
+static int same_experiment(const Experiment *a, const Experiment *b) {
+    return a->tolerance_defined == b->tolerance_defined && a->stop_time_defined == b->stop_time_defined &&
+           a->start_time == b->start_time && (!a->tolerance_defined || a->tolerance == b->tolerance) &&
+           (!a->stop_time_defined || a->stop_time == b->stop_time);
+}
+
+/* FMI 2.0 allows this call only before fmi2EnterInitializationMode. In initialization mode we still
+ * accept a repeat with the very same arguments: it cannot change the experiment the instance was
+ * initialized for, and refusing it aborts masters that re-send their setup (issue 17 reports it of
+ * libcosim). The repeat is answered fmi2Warning with a log message, so the master's log says
+ * its call sequence is off; a differing setup, or any setup once stepping, is still an error. */
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     Instance *inst = (Instance *)c;
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
+    Experiment e;
+    e.tolerance_defined = toleranceDefined ? 1 : 0;
+    e.tolerance = tolerance;
+    e.start_time = startTime;
+    e.stop_time_defined = stopTimeDefined ? 1 : 0;
+    e.stop_time = stopTime;
+    if (inst->phase == INITIALIZING && same_experiment(&e, &inst->experiment)) {
+        logf_(inst, fmi2Warning, "logStatusWarning", "fmi2SetupExperiment repeated in initialization mode with "
+              "the same arguments (start time %g s): ignored", startTime);
+        return fmi2Warning;
+    }
+    if (inst->phase == INITIALIZING)
+        return fail(inst, "%s", "fmi2SetupExperiment in initialization mode with arguments that differ from the "
+                    "first call");
     if (inst->phase != INSTANTIATED) return fail(inst, "%s", "fmi2SetupExperiment is only allowed after instantiation");
-    inst->start_time = startTime;
+    inst->experiment = e;
     return fmi2OK;
 }
 
@@ -138,7 +168,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance *inst = (Instance *)c;
     model_set_defaults(&inst->state);
-    inst->start_time = 0.0;
+    memset(&inst->experiment, 0, sizeof(inst->experiment));
     inst->phase = INSTANTIATED;
     return fmi2OK;
 }
@@ -255,7 +285,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     saved->size = (unsigned)sizeof(SavedState);
     snprintf(saved->guid, sizeof(saved->guid), "%s", MODEL_GUID);
     saved->state = inst->state;
-    saved->start_time = inst->start_time;
+    saved->experiment = inst->experiment;
     saved->phase = inst->phase;
     return fmi2OK;
 }
@@ -266,7 +296,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
     if (!saved || saved->magic != STATE_MAGIC || strcmp(saved->guid, MODEL_GUID) != 0)
         return fail(inst, "%s", "not an FMU state of this model");
     inst->state = saved->state;
-    inst->start_time = saved->start_time;
+    inst->experiment = saved->experiment;
     inst->phase = saved->phase;
     return fmi2OK;
 }
