@@ -184,12 +184,31 @@ static fmi2Status check_settable(Instance *inst, int kind, const char *name) {
     return fmi2OK;
 }
 
+/* Every output is an InitialUnknown, so in initialization mode a master may read it (libcosim does,
+ * to pass the initial values along its connections) and must get what the start values set so far
+ * give, not the outputs' defaults. They are computed on a copy: fmi2ExitInitializationMode still
+ * initializes from the start values as they are then. NULL (and an error logged) when the start
+ * values are inconsistent. */
+static const ModelState *readable_state(Instance *inst, ModelState *scratch) {
+    char msg[256];
+    if (inst->phase != INITIALIZING) return &inst->state;
+    *scratch = inst->state;
+    if (model_initialize(scratch, msg, sizeof(msg)) != 0) {
+        fail(inst, "the initial outputs cannot be computed: %s", msg);
+        return NULL;
+    }
+    return scratch;
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     Instance *inst = (Instance *)c;
+    ModelState scratch;
+    const ModelState *s = readable_state(inst, &scratch);
+    if (!s) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         fmi2ValueReference j = vr[k];
         if (j >= N_REAL) return fail(inst, "fmi2GetReal: %s", "unknown value reference");
-        value[k] = inst->state.r[j] * REAL_SCALE[j] + REAL_OFFSET[j];
+        value[k] = s->r[j] * REAL_SCALE[j] + REAL_OFFSET[j];
     }
     return fmi2OK;
 }
@@ -216,9 +235,12 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
     Instance *inst = (Instance *)c;
+    ModelState scratch;
+    const ModelState *s = readable_state(inst, &scratch);
+    if (!s) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_INTEGER) return fail(inst, "fmi2GetInteger: %s", "unknown value reference");
-        value[k] = inst->state.i[vr[k]];
+        value[k] = s->i[vr[k]];
     }
     return fmi2OK;
 }
@@ -241,9 +263,12 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
     Instance *inst = (Instance *)c;
+    ModelState scratch;
+    const ModelState *s = readable_state(inst, &scratch);
+    if (!s) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_BOOLEAN) return fail(inst, "fmi2GetBoolean: %s", "unknown value reference");
-        value[k] = inst->state.b[vr[k]];
+        value[k] = s->b[vr[k]];
     }
     return fmi2OK;
 }
