@@ -99,8 +99,12 @@ def run_fmpy(system: CoSimSystem) -> dict[str, np.ndarray]:
             md = read_model_description(str(path))
             unzipped = extract(str(path))
             dirs.append(unzipped)
-            slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=md.coSimulation.modelIdentifier,
-                              instanceName=name)
+            slave = FMU2Slave(
+                guid=md.guid,
+                unzipDirectory=unzipped,
+                modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName=name,
+            )
             slave.instantiate()
             slaves[name] = slave
             variables[name] = {v.name: v for v in md.modelVariables}
