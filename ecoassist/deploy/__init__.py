@@ -1,0 +1,1 @@
+"""Taking a trained assistant out of EcoAssist: deployable artifacts (docs/ARCHITECTURE.md)."""
