@@ -73,13 +73,15 @@ def export_actor_onnx(policy: Path, path: Path, *, opset: int = OPSET) -> Path:
     check_writable(path)
     state = read_checkpoint(policy)
     check_spaces(policy, state, action_space=action_space())  # u and a gear option of three, either mode
+    # only the actor is needed: no compiled update (compile is a runtime-only field, checkpoint.RUNTIME_ONLY)
+    state = {**state, "config": {**state["config"], "compile": False}}
     agent = MPOAgent.from_checkpoint(state, policy, device="cpu")
     n_obs = int(agent.policy.observation_space.shape[0])
     mode = policy_mode(policy, n_obs)
     module = DeterministicActor(agent.policy.network, agent.policy.layout).eval()
     buffer = io.BytesIO()
     with warnings.catch_warnings(), torch.no_grad():
-        warnings.filterwarnings("ignore", message=".*legacy TorchScript-based ONNX export", category=DeprecationWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)  # torch deprecates the exporter chosen above, on purpose
         torch.onnx.export(
             module, (torch.zeros(1, n_obs),), buffer, dynamo=False, opset_version=opset,
             input_names=[INPUT], output_names=[TORQUE, GEAR_LOGITS],
