@@ -135,3 +135,28 @@ def test_a_checkpoint_of_another_task_is_refused_naming_it(tmp_path):
     other.save(path)
     with pytest.raises(CheckpointError, match=str(path)):
         export_actor_onnx(path, tmp_path / "out.onnx")
+
+
+def test_a_plain_mode_policy_exports_as_plain(tmp_path):
+    """The mode and the observation names follow the policy's observation (11 inputs: the plain mode)."""
+    from gymnasium import spaces
+
+    from ecoassist.agents.mpo import MPOAgent, MPOConfig
+    from ecoassist.world.adapter import OBS_BOUND, action_space
+
+    n = len(observation_names("plain"))
+    agent = MPOAgent(spaces.Box(-OBS_BOUND, OBS_BOUND, (n,), np.float32), action_space(),
+                     MPOConfig(hidden_sizes=(16, 16), compile=False, seed=3))  # fmt: skip
+    policy = tmp_path / "plain.pt"
+    agent.save(policy)
+    out = export_actor_onnx(policy, tmp_path / "plain.onnx")
+    meta = actor_metadata(out)
+    assert meta["ecoassist.mode"] == "plain"
+    assert json.loads(meta["ecoassist.observation_names"]) == list(observation_names("plain"))
+    obs = np.random.default_rng(0).normal(0.0, 3.0, (200, n)).astype(np.float32)
+    masks = np.ones((200, 3), bool)
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    torque, gear = _onnx_actions(session, obs, masks)
+    ref_torque, ref_gear = _torch_actions(agent, obs, masks)
+    np.testing.assert_allclose(torque, ref_torque, rtol=0, atol=TORQUE_ATOL)
+    np.testing.assert_array_equal(gear, ref_gear)
