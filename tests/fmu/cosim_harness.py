@@ -12,7 +12,20 @@ semantics, libcosim's fixed-step algorithm:
 - the recorded signals are read after every step (t_1 ... t_n).
 
 Signals are named "instance.variable". Nothing here knows the truck: a system of the plant and the
-assistant FMU is one more `CoSimSystem`.
+assistant FMU is one more `CoSimSystem`, e.g. (the assistant's variable names are its own)
+
+    CoSimSystem(
+        fmus={"plant": truck_fmu, "assistant": assistant_fmu}, step_size=0.1, n_steps=n,
+        connections=[("plant.vehicle_speed", "assistant.ego_speed"), ("plant.gear", "assistant.gear"),
+                     ("assistant.wheel_torque_request", "plant.wheel_torque_request"),
+                     ("assistant.gear_request", "plant.gear_request"), ...],
+        inputs={"assistant.radar_gap": gaps, "assistant.lead_speed": lead_speeds, ...},  # the scenario
+        outputs=["plant.vehicle_speed", "plant.fuel_mass", "assistant.barrier_h", ...])
+
+and `run_libcosim(system, tmp_path)` must equal `run_fmpy(system)`. At t_0 libcosim passes values
+along the connections in initialization mode, so an FMU's outputs must already be its initial ones
+there (FMI 2.0's InitialUnknowns); fmpy's master reads them after fmi2ExitInitializationMode. An FMU
+that gets this wrong shows as a difference at the first step.
 """
 
 from __future__ import annotations
