@@ -66,6 +66,24 @@ def test_libcosim_runs_the_plant_with_start_values_to_fmpys_result(truck_fmu, tm
     assert not np.array_equal(default_mass["truck.distance"], by_fmpy["truck.distance"])
 
 
+def test_libcosim_runs_the_oem_variant_to_fmpys_result(tmp_path):
+    """The OEM stand-in (other names and units, 6 gears, no FMU state): nothing here is tied to our truck."""
+    from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+
+    params, options = variant_options("oem_demo")
+    oem = ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    system = CoSimSystem(
+        fmus={"oem": oem}, step_size=0.1, n_steps=N,
+        outputs=["oem.VehSpd", "oem.Odometer", "oem.FuelUsed", "oem.GearAct", "oem.ShiftActv"],
+        start_values={"oem.VehMass": 9.0, "oem.initial_speed": 5.0, "oem.initial_gear": 2},
+        inputs={"oem.TqWhlReq": np.linspace(0.0, 6.0, N), "oem.GearReq": 1 + np.minimum(np.arange(N) // 60, 4)},
+    )  # fmt: skip
+    by_libcosim, by_fmpy = run_libcosim(system, tmp_path), run_fmpy(system)
+    _assert_same(by_libcosim, by_fmpy)
+    assert by_fmpy["oem.VehSpd"][0] == pytest.approx(18.0, abs=1.0)  # km/h: the 5 m/s start value
+    assert by_fmpy["oem.GearAct"].max() >= 4
+
+
 def test_libcosim_runs_connected_fmus_to_fmpys_result(truck_fmu, tmp_path):
     """Two instances, the second driven by the first's realized wheel torque and gear (Real and Integer
     connections): the harness's connection semantics, which the plant + assistant system reuses."""
