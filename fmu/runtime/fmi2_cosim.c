@@ -116,9 +116,10 @@ static int same_experiment(const Experiment *a, const Experiment *b) {
 
 /* FMI 2.0 allows this call only before fmi2EnterInitializationMode. In initialization mode we still
  * accept a repeat with the very same arguments: it cannot change the experiment the instance was
- * initialized for, and refusing it aborts masters that re-send their setup (issue 17 reports it of
- * libcosim). The repeat is answered fmi2Warning with a log message, so the master's log says
- * its call sequence is off; a differing setup, or any setup once stepping, is still an error. */
+ * initialized for, while refusing it aborts a master that re-sends its setup (issue 17 reported
+ * this of libcosim; libcosim 0.11.2 does not, tests/fmu/test_libcosim.py). The repeat is answered
+ * fmi2Warning with a log message, so the master's log says its call sequence is off; a differing
+ * setup, or any setup once stepping, is still an error. */
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     Instance *inst = (Instance *)c;
