@@ -1,6 +1,7 @@
 """An identified vehicle against the true one (for our own FMUs, whose parameters we have): every
 identified figure, its true value, the error and the tolerance it is held to: 1 % on the driveline
-and resistance figures, 2 % on the governor, a few per cent of their scale on the engine's curves.
+and resistance figures, 2 % on the governor, 10 % on the torque lag (0.02 s absolute on a truck without
+one: identification must say none, not invent one), a few per cent of their scale on the engine's curves.
 `ecoassist identify --against` prints it; the identification tests hold it."""
 
 from __future__ import annotations
@@ -40,6 +41,13 @@ def _curve(figure: str, errors: list[float], scale: float, tolerance: float) -> 
     return Row(figure, "N.m", None, None, max(abs(e) for e in errors) / scale, tolerance)
 
 
+def _lag(figure: str, identified: float, true: float) -> Row:
+    """10 % of a lag; a lag-free truck's must come out below 0.02 s (a fifth of a 0.1 s step)."""
+    if true > 0:
+        return _scalar(figure, "s", identified, true, 0.10)
+    return _scalar(figure, "s", identified, true, 0.02, relative=False)
+
+
 def compare(result: IdentificationResult, true: VehicleSpec) -> list[Row]:
     s = result.spec
     rows = [
@@ -73,6 +81,9 @@ def compare(result: IdentificationResult, true: VehicleSpec) -> list[Row]:
         _curve("motoring curve (of its value)", [(s.motoring(x) - true.motoring(x)) / true.motoring(x) for x in w],
                1.0, 0.02),
         Row("fuel map, part-load RMS (of max rate)", "g/s", None, None, fuel_rms / true.max_fuel_rate_gps, 0.02),
+        _lag("torque lag, rising", s.torque_lag.time_constant_s, true.torque_lag.time_constant_s),
+        _lag("torque lag, falling", s.torque_lag.release_time_constant_s, true.torque_lag.release_time_constant_s),
+        _scalar("torque dead time", "s", s.torque_lag.dead_time_s, true.torque_lag.dead_time_s, 0.02, relative=False),
     ]
     return rows
 

@@ -14,6 +14,7 @@ users may write them by hand from their vehicle's data sheet.
     efficiency: 0.95
     shift_time_s: 2.0
     launch_gear_max: 2            # highest gear the clutch may slip in to launch (default 1: unknown)
+    torque_lag: {time_constant_s: 0.3, release_time_constant_s: 0.0}  # wheel-torque response (default: none)
     idle_speed_rpm: 600
     governor_speed_rpm: 2600
     engine_maps: my_truck_maps.json   # regular grids: full load, motoring, fuel map
@@ -32,7 +33,22 @@ from ecoassist.errors import ConfigError
 from ecoassist.io import write_all_atomic
 from ecoassist.models.config_file import load_model
 from ecoassist.models.engine import RPM_TO_RADPS
-from ecoassist.vehicle.spec import Grid1D, Grid2D, VehicleSpec
+from ecoassist.vehicle.spec import ActuatorLag, Grid1D, Grid2D, VehicleSpec
+
+
+class TorqueLagFile(BaseModel):
+    """The wheel torque's response to its request (spec.ActuatorLag); the fit quality as identified."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    time_constant_s: float = Field(0.0, ge=0, le=5, description="first-order lag of rising torque")
+    release_time_constant_s: float = Field(0.0, ge=0, le=5, description="of falling torque (0: the brakes blend)")
+    dead_time_s: float = Field(0.0, ge=0, le=2)
+    residual_rms: float = Field(0.0, ge=0, description="of the step fits, as a fraction of the step")
+    r2: float = Field(1.0, le=1)
+
+    def lag(self) -> ActuatorLag:
+        return ActuatorLag(**self.model_dump())
 
 
 class VehicleSpecFile(BaseModel):
@@ -57,6 +73,7 @@ class VehicleSpecFile(BaseModel):
     governor_speed_rpm: float = Field(gt=0)
     fuel_density_kgpl: float = Field(0.85, gt=0.7, lt=1.0)
     acceleration_residual_mps2: float = Field(0.0, ge=0, le=5, description="robust ECBF margin (identified)")
+    torque_lag: TorqueLagFile = TorqueLagFile()
     engine_maps: str
 
     @model_validator(mode="after")
@@ -114,6 +131,7 @@ def load_vehicle_spec(path: str | Path) -> VehicleSpec:
         fuel_map=Grid2D.of(speed, torque, fuel),
         max_fuel_rate_gps=max(float(np.interp(full[i], torque, fuel[i])) for i in range(speed.size)),
         acceleration_residual_mps2=f.acceleration_residual_mps2, launch_gear_max=f.launch_gear_max,
+        torque_lag=f.torque_lag.lag(),
     )
 
 
@@ -147,6 +165,7 @@ def vehicle_spec_files(spec: VehicleSpec, path: Path, grids: dict[str, np.ndarra
         "governor_speed_rpm": spec.governor_speed_radps / RPM_TO_RADPS,
         "fuel_density_kgpl": spec.fuel_density_kgpl,
         "acceleration_residual_mps2": spec.acceleration_residual_mps2,
+        "torque_lag": {k: float(getattr(spec.torque_lag, k)) for k in TorqueLagFile.model_fields},
         "engine_maps": maps_name,
     }
     body = {k: (float(v) if isinstance(v, float | np.floating) else [float(x) for x in v] if isinstance(v, list) else v)

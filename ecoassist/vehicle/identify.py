@@ -13,6 +13,7 @@ measured; `identify` runs them in turn, each using what the earlier ones found:
 - launches -> the highest gear that launches the truck (launch_gear_max);
 - operating-point sweep -> full-load curve, fuel map;
 - motoring sweeps, braking from near the governor in each gear -> the motoring curve over the whole range;
+- torque steps up and down at constant gear -> the actuator lag (time constants, dead time, fit quality);
 - validation drive -> the nominal model's acceleration residual and the robust ECBF margin.
 Samples taken while the torque is still settling (SETTLE_S after a change) are left out, so a
 first-order torque lag does not bias the fits.
@@ -35,7 +36,7 @@ from ecoassist.errors import PlantError, SignalMapError
 from ecoassist.models.engine import RPM_TO_RADPS
 from ecoassist.plant.base import Plant
 from ecoassist.plant.signals import OUTPUTS, PlantOutputs
-from ecoassist.vehicle.spec import Grid1D, Grid2D, VehicleSpec
+from ecoassist.vehicle.spec import ActuatorLag, Grid1D, Grid2D, VehicleSpec
 
 SETTLE_S = 1.5
 ISA_AIR_DENSITY = 1.225  # kg/m3, sea level at 15 degC
@@ -50,6 +51,10 @@ EXTEND_CELLS = 4  # the motoring curve's end cells (100 rpm each) whose line con
 # the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque
 # and wheel_torque are used when the plant has them (else: full-traction samples, and m a + F_r)
 NEEDS = ("engine_speed", "engine_torque")
+# a step response whose first sample already covers this share of the step has no lag the sampling resolves
+# (tau < dt / ln(1 / (1 - share)), 0.026 s at 0.1 s): reported as 0, not as a fitted noise figure
+NO_LAG_SHARE = 0.98
+LAG_RECORD_S = 2.5  # each torque step is followed this long (> 5 tau for tau up to 0.5 s)
 # samples of consecutive steps: one row per step, one column per output, named as in the signal table
 SAMPLE = np.dtype([(name, float) for name in OUTPUTS])
 
@@ -60,6 +65,7 @@ class Fit:
     residual_rms: float
     n: int
     unit: str = ""
+    r2: float | None = None  # where the fit is a regression that has one
 
 
 @dataclass
@@ -74,8 +80,8 @@ class IdentificationResult:
 
     def summary(self) -> dict:
         return {
-            "fits": {k: {"value": f.value, "residual_rms": f.residual_rms, "n": f.n, "unit": f.unit}
-                     for k, f in self.fits.items()},
+            "fits": {k: {"value": f.value, "residual_rms": f.residual_rms, "n": f.n, "unit": f.unit,
+                         **({"r2": f.r2} if f.r2 is not None else {})} for k, f in self.fits.items()},
             "gear_ratios_total": [self.spec.total_ratio(g) for g in range(1, self.spec.n_gears + 1)],
             "final_drive_ratio": self.spec.final_drive_ratio,
             "robust_margin_mps2": self.margin_mps2,
@@ -404,6 +410,113 @@ def _motoring_points(rec: _Recorder, idle: float, governor: float, driveline: Tr
 
 
 @dataclass(frozen=True)
+class StepResponse:
+    time_constant_s: float
+    dead_time_s: float
+    residual_rms: float  # of the fit, as a fraction of the step
+    r2: float
+    n: int
+
+
+def _lag_shape(t: np.ndarray, dt: float, tau: float, td: float, mean: bool) -> np.ndarray:
+    """The unit step response of a lag τ after a dead time t_d, at the sample times t (end of each step), or
+    averaged over each step when `mean` (a plant that reports its acceleration as Δv / Δt does that)."""
+    if not mean:
+        s = np.clip(t - td, 0.0, None)
+        return (s > 0).astype(float) if tau == 0.0 else 1.0 - np.exp(-s / tau)
+    a, b = np.clip(t - dt - td, 0.0, None), np.clip(t - td, 0.0, None)
+    area = b - a if tau == 0.0 else (b - a) - tau * (np.exp(-a / tau) - np.exp(-b / tau))
+    return area / dt
+
+
+def fit_step_response(t: np.ndarray, y: np.ndarray, y0: float, mean: bool = False) -> StepResponse:
+    """A first-order lag after a dead time, y(t) = y0 + Δ (1 − exp(−(t − t_d)/τ)) for t > t_d (else y0),
+    fitted to samples y at the ends of the steps t = dt, 2 dt, … after a step at t = 0, read as the value at
+    the end of each step or, with `mean`, as the mean over it (`_lag_shape`): τ and t_d on a grid, then on
+    a finer one around the best, Δ by least squares for each. The two readings differ by a dead time
+    alone (a mean over the step looks like the value ~dt / 2 later), so which one the plant uses must be
+    known, not fitted. A first sample already NO_LAG_SHARE of the way is no lag (τ = t_d = 0). R² is over
+    the samples with the level before the step."""
+    dt = float(t[0])
+    dy = y - y0
+    first = dy[0] / np.median(dy[-max(3, len(y) // 5):])
+    if first >= NO_LAG_SHARE:
+        grids = [(np.zeros(1), np.zeros(1))]
+    else:
+        grids = [(np.concatenate([[0.0], np.geomspace(0.01, 3.0, 120)]), np.arange(0.0, 1.0 + 1e-9, dt / 5))]
+    best = (np.inf, 0.0, 0.0, 0.0)
+    for refine in range(3):
+        taus, delays = grids[-1]
+        for td in delays:
+            for tau in taus:
+                shape = _lag_shape(t, dt, tau, td, mean)
+                gain = float(shape @ dy / max(shape @ shape, 1e-12))
+                sse = float(np.sum((dy - gain * shape) ** 2))
+                if sse < best[0] * (1.0 - 1e-9):  # ties keep the shorter lag and delay
+                    best = (sse, tau, td, gain)
+        if best[1] == 0.0 and best[2] == 0.0:
+            break
+        width = 0.05 / 4**refine
+        grids.append((best[1] * np.linspace(1 - width, 1 + width, 41),
+                      np.clip(best[2] + dt * np.linspace(-width, width, 21), 0.0, None)))
+    sse, tau, td, gain = best
+    with_level = np.concatenate([[0.0], dy])
+    sst = float(np.sum((with_level - np.mean(with_level)) ** 2))
+    return StepResponse(float(tau), float(td), math.sqrt(sse / len(y)) / abs(gain), 1.0 - sse / sst, len(y))
+
+
+def reports_mean_acceleration(samples: np.ndarray, dt: float) -> bool:
+    """Whether the plant's acceleration is its speed change over the step (Δv / Δt), as our FMUs report it,
+    rather than the value at the step's end."""
+    a, v = samples["vehicle_acceleration"][1:], samples["vehicle_speed"]
+    return bool(np.allclose(a, np.diff(v) / dt, rtol=1e-6, atol=1e-6))
+
+
+def _torque_lag(rec: _Recorder, idle: float, governor: float, road: CoastDown, driveline: Traction,
+                full_load_nm: float) -> tuple[ActuatorLag, dict[str, np.ndarray]]:
+    """Torque steps at constant gear: drive up to 3rd (or the top gear, if lower), hold a small traction
+    torque until the response has settled, then step the request up by about 0.8 m/s² and, LAG_RECORD_S
+    later, back down. The wheel force is what the acceleration says, m a + F_r(v) (the road load moves
+    with the speed during the step); each step's response is fitted by `fit_step_response`, as a mean over
+    the step where the plant's acceleration is Δv / Δt. The step stays within 60 % of the engine's full
+    load, so the engine gives what is asked and only its dynamics show."""
+    gear = min(3, rec.n_gears)
+    ratio, eta = driveline.gear_ratios[gear - 1], driveline.efficiency.value
+    low = 0.15 * rec.traction_nm
+    high = min(low + 0.6 * rec.traction_nm, 0.6 * full_load_nm * ratio * eta)
+    o = rec.reset()
+    for _ in range(3000):  # up one gear at a time, each once the clutch has locked
+        if o.gear == gear and not o.shift_in_progress and o.engine_speed > 1.3 * idle:
+            break
+        up = o.gear < gear and o.engine_speed > 1.8 * idle and not o.shift_in_progress
+        o = rec.step(2.0 * rec.traction_nm, o.gear + 1 if up else o.gear)
+    else:
+        raise PlantError(f"identification: could not lock the clutch in gear {gear} (torque-lag experiment)")
+    before = _samples(rec.run(low, gear, 2 * rec.settle))[-rec.settle:]
+    n = int(math.ceil(LAG_RECORD_S / rec.dt))
+    up = _samples(rec.run(high, gear, n))
+    down = _samples(rec.run(low, gear, n))
+    if np.any(up["engine_speed"] > 0.95 * governor) or np.any(np.concatenate([up, down])["gear"] != gear):
+        raise PlantError("identification: the torque-lag steps left the gear or reached the governor")
+    m = road.mass_kg
+
+    def force(s: np.ndarray) -> np.ndarray:
+        return m * s["vehicle_acceleration"] + road.resistance_n(s["vehicle_speed"])
+
+    t = rec.dt * np.arange(1, n + 1)
+    f_low, f_up, f_down = float(np.median(force(before))), force(up), force(down)
+    mean = reports_mean_acceleration(np.concatenate([up, down]), rec.dt)
+    rise = fit_step_response(t, f_up, f_low, mean)
+    fall = fit_step_response(t, f_down, float(np.median(f_up[-rec.settle:])), mean)
+    lag = ActuatorLag(time_constant_s=rise.time_constant_s, release_time_constant_s=fall.time_constant_s,
+                      dead_time_s=rise.dead_time_s, residual_rms=max(rise.residual_rms, fall.residual_rms),
+                      r2=min(rise.r2, fall.r2))
+    samples = {"t": np.concatenate([t, t + t[-1]]), "force": np.concatenate([f_up, f_down]), "low": f_low,
+               "rise_n": rise.n, "fall_n": fall.n}
+    return lag, samples
+
+
+@dataclass(frozen=True)
 class EngineMaps:
     speed_grid: np.ndarray
     torque_grid: np.ndarray
@@ -521,6 +634,7 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
     points = _operating_points(rec, idle, governor, seed)
     motoring = _motoring_points(rec, idle, governor, driveline, float(points.full_load[:, 1].max()))
     maps = _engine_maps(points, motoring, idle, governor)
+    lag, lag_samples = _torque_lag(rec, idle, governor, road, driveline, float(np.max(maps.full_load)))
     spec = VehicleSpec(
         name=name, mass_kg=mass_kg, mass_min_kg=mass_kg, mass_max_kg=mass_kg,
         wheel_radius_m=driveline.wheel_radius.value, frontal_area_m2=road.cda_m2.value, drag_coefficient=1.0,
@@ -531,7 +645,7 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
         governor_speed_radps=governor, fuel_density_kgpl=fuel_density,
         full_load=Grid1D.of(maps.speed_grid, maps.full_load), motoring=Grid1D.of(maps.speed_grid, maps.motoring),
         fuel_map=Grid2D.of(maps.speed_grid, maps.torque_grid, maps.fuel),
-        max_fuel_rate_gps=float(np.max(points.fuel[:, 2])), launch_gear_max=launch_max,
+        max_fuel_rate_gps=float(np.max(points.fuel[:, 2])), launch_gear_max=launch_max, torque_lag=lag,
     )
     margin, resid = _validation(rec, spec, validation_speeds)
     fits = {
@@ -543,10 +657,15 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
         "idle_speed_rpm": Fit(idle / RPM_TO_RADPS, 0.0, 10, "rpm"),
         "governor_speed_rpm": governor_fit,
         "shift_time_s": sweep.shift_time,
+        "torque_lag_s": Fit(lag.time_constant_s, lag.residual_rms, int(lag_samples["rise_n"]), "s", lag.r2),
+        "torque_release_lag_s": Fit(lag.release_time_constant_s, lag.residual_rms, int(lag_samples["fall_n"]), "s",
+                                    lag.r2),
+        "torque_dead_time_s": Fit(lag.dead_time_s, lag.residual_rms, int(lag_samples["rise_n"]), "s", lag.r2),
     }
     experiments = {"gear_sweep": sweep.samples, "coast_down": road.samples, "traction": driveline.samples,
                    "fuel_points": {"w": points.fuel[:, 0], "t": points.fuel[:, 1], "fuel": points.fuel[:, 2]},
                    "motoring": {"w": motoring[:, 0], "t": motoring[:, 1]},
+                   "torque_lag": {k: np.asarray(lag_samples[k]) for k in ("t", "force")},
                    "validation": {"residual": resid}}
     grids = {"speed_radps": maps.speed_grid, "torque_nm": maps.torque_grid, "fuel_gps": maps.fuel,
              "full_load_nm": maps.full_load, "motoring_nm": maps.motoring}

@@ -71,6 +71,35 @@ class Grid2D:
 
 
 @dataclass(frozen=True)
+class ActuatorLag:
+    """How the wheel torque follows its request: a first-order lag after a dead time, on the way up (the
+    engine building torque) and on the way down (released torque: the brakes may blend it away at once).
+    0 is no lag. The fit quality is that of the step experiments: the residual RMS as a fraction of the
+    step, and R²."""
+
+    time_constant_s: float = 0.0
+    release_time_constant_s: float = 0.0
+    dead_time_s: float = 0.0
+    residual_rms: float = 0.0
+    r2: float = 1.0
+
+    @property
+    def lagged(self) -> bool:
+        return self.time_constant_s > 0.0 or self.release_time_constant_s > 0.0
+
+    def follow(self, actual: float, request: float, dt: float) -> float:
+        """The delivered torque one step of dt later, the request held over the step (the exact sampled lag;
+        the dead time is not modelled here: where one is identified it is reported, not filtered)."""
+        tau = self.time_constant_s if request > actual else self.release_time_constant_s
+        if tau <= 0.0:
+            return request
+        return actual + (1.0 - math.exp(-dt / tau)) * (request - actual)
+
+
+NO_LAG = ActuatorLag()
+
+
+@dataclass(frozen=True)
 class VehicleSpec:
     """Nominal longitudinal model and powertrain of a truck (SI units)."""
 
@@ -102,6 +131,8 @@ class VehicleSpec:
     # highest gear in which the clutch may slip to launch; above it, below the lock speed, the clutch
     # is open (no traction). 1 when unknown: every truck launches in first gear.
     launch_gear_max: int = 1
+    # the wheel torque's response to its request (NO_LAG for the built-in truck)
+    torque_lag: ActuatorLag = NO_LAG
 
     @classmethod
     def from_parameters(cls, params: TruckParameters, maps: EngineMaps | None = None) -> VehicleSpec:
@@ -135,6 +166,8 @@ class VehicleSpec:
                 float(np.interp(full[i], maps.grid_torque_nm, maps.fuel_gps[i])) for i in range(len(full))
             ),
             launch_gear_max=model.launch_gear_max,
+            # the engine's torque follows with its lag; released torque is blended away by the brakes at once
+            torque_lag=ActuatorLag(time_constant_s=params.engine.torque_lag_s),
         )
 
     # -- longitudinal ---------------------------------------------------------------------------
