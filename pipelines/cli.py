@@ -146,12 +146,14 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     r = identify_fmu(Path(args.fmu), Path(args.map) if args.map else None, Path(args.output), args.mass,
                      tuple(args.mass_range) if args.mass_range else None, args.air_density)
     for k, f in r.fits.items():
-        print(f"  {k:<30} {f.value:12.6g} {f.unit:<5} (residual rms {f.residual_rms:.3g}, n={f.n})")
+        r2 = f", R² {f.r2:.6f}" if f.r2 is not None else ""
+        print(f"  {k:<30} {f.value:12.6g} {f.unit:<5} (residual rms {f.residual_rms:.3g}, n={f.n}{r2})")
     totals = (r.spec.total_ratio(g) for g in range(1, r.spec.n_gears + 1))
     print(f"  gear ratios (total)            {', '.join(f'{x:.4g}' for x in totals)}")
     for k, source in r.sources.items():
         print(f"  {k:<30} {getattr(r.spec, k):12.6g}       ({source})")
-    print(f"  robust ECBF margin             {r.margin_mps2:.3f} m/s2 (99.5 % of |a - a_nominal|)")
+    print(f"  robust ECBF margin             {r.margin_mps2:.3f} m/s2 (99.5 % of (a - a_nominal)+, lag modelled; "
+          f"{r.margin_former_mps2:.3f} as 99.5 % of |a - a_nominal| without the lag)")
     if truth is not None:
         print(f"against the parameter set {args.against!r}:\n{table(compare(r, truth))}")
     print(f"wrote {args.output}, its maps, .fit.json and .fit.png")

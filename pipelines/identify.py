@@ -67,8 +67,9 @@ def _figure(r: IdentificationResult) -> bytes:
     ax[2].set(title="fuel map sweep", xlabel="engine speed [rpm]", ylabel="engine torque [N·m]")
     ax[3].hist(r.experiments["validation"]["residual"], bins=60)
     ax[3].axvline(r.margin_mps2, color="r")
-    ax[3].axvline(-r.margin_mps2, color="r")
-    ax[3].set(title=f"nominal-model residual; margin {r.margin_mps2:.2f} m/s²", xlabel="a_meas - a_nominal [m/s²]")
+    lag = spec.torque_lag
+    ax[3].set(title=f"residual (lag {lag.time_constant_s:.3g} s modelled); margin {r.margin_mps2:.2f} m/s²",
+              xlabel="a_meas - a_nominal [m/s²]")
     fig.tight_layout()
     out = io.BytesIO()
     fig.savefig(out, format="png", dpi=100)

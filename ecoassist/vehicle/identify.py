@@ -14,7 +14,7 @@ measured; `identify` runs them in turn, each using what the earlier ones found:
 - operating-point sweep -> full-load curve, fuel map;
 - motoring sweeps, braking from near the governor in each gear -> the motoring curve over the whole range;
 - torque steps up and down at constant gear -> the actuator lag (time constants, dead time, fit quality);
-- validation drive -> the nominal model's acceleration residual and the robust ECBF margin.
+- validation drive -> the nominal model's acceleration residual (lag included) and the robust ECBF margin.
 Samples taken while the torque is still settling (SETTLE_S after a change) are left out, so a
 first-order torque lag does not bias the fits.
 
@@ -74,6 +74,7 @@ class IdentificationResult:
     grids: dict[str, np.ndarray]
     fits: dict[str, Fit]
     margin_mps2: float
+    margin_former_mps2: float  # the estimate before the lag and the one-sided margin (for comparison)
     experiments: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     # what was given rather than measured (mass, air density, final drive) -> where it came from
     sources: dict[str, str] = field(default_factory=dict)
@@ -85,6 +86,7 @@ class IdentificationResult:
             "gear_ratios_total": [self.spec.total_ratio(g) for g in range(1, self.spec.n_gears + 1)],
             "final_drive_ratio": self.spec.final_drive_ratio,
             "robust_margin_mps2": self.margin_mps2,
+            "robust_margin_former_estimate_mps2": self.margin_former_mps2,
             "given": self.sources,
         }
 
@@ -575,16 +577,45 @@ def _fuel_grid(pts: np.ndarray, speed_grid: np.ndarray, torque_grid: np.ndarray)
     return np.maximum(np.where(np.isfinite(lin), lin, near), 0.0)
 
 
-def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) -> tuple[float, np.ndarray]:
-    """Drive a speed trace with proportional tracking, as in operation: the residual of the nominal
-    model (measured - nominal acceleration), and its 99.5 % quantile, offered as the robust ECBF margin."""
+@dataclass(frozen=True)
+class Validation:
+    """The validation drive's residuals a_measured − a_nominal, the nominal acceleration from the torque
+    the filter's model of the actuator delivers (`ActuatorLag.safety_relevant` followed from the applied
+    requests) or, for comparison, from the request itself; and the robust margin."""
+
+    residual: np.ndarray  # the filter's model, lag included where it has one, every step with the truck moving
+    residual_lag_free: np.ndarray  # the request as delivered at once, shift steps left out (the former estimate)
+
+    @property
+    def margin_mps2(self) -> float:
+        """The 99.5 % quantile of the residual's positive part: the rows bound the truck's acceleration from
+        above (every row is violated by more acceleration than modelled, never by less), so only a plant
+        that accelerates more than the model eats into h. A traction interruption and the step in which
+        traction resumes only take traction away (the brakes, which are not interrupted, deliver negative
+        requests), so shift steps are kept, and contribute nothing."""
+        return _quantile(np.maximum(self.residual, 0.0))
+
+    @property
+    def two_sided_lag_free_mps2(self) -> float:
+        """The former estimate: 99.5 % of |a − a_nominal| for a lag-free model, shift steps left out."""
+        return _quantile(np.abs(self.residual_lag_free))
+
+
+def _quantile(x: np.ndarray) -> float:
+    return float(np.quantile(x, 0.995)) if x.size else 0.0
+
+
+def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) -> Validation:
+    """Drive a speed trace with proportional tracking, as in operation: the residuals of the nominal model."""
     if speeds is None:
         t = np.arange(0, 240, rec.dt)
         speeds = np.clip(8 + 7 * np.sin(2 * np.pi * t / 60) + 3 * np.sin(2 * np.pi * t / 17), 0, None)
     m = rec.mass or spec.mass_kg
     o = rec.reset()
-    resid = []
+    resid, resid_free = [], []
     gear = 1
+    lag = spec.torque_lag.safety_relevant  # the filter's model of the actuator
+    delivered = 0.0  # the lag's state, followed from the requests as the filter's observer does
     for v_ref in speeds[1:]:
         a_cmd = float(np.clip(1.0 * (v_ref - o.vehicle_speed), -3.0, 1.5))
         torque = spec.wheel_torque_for(a_cmd, o.vehicle_speed, m, 0.0)
@@ -597,11 +628,14 @@ def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) ->
         applied = min(max(torque, lo), hi)
         v0 = o.vehicle_speed
         o = rec.step(applied, gear)
-        if not o.shift_in_progress and v0 > 0.5:
-            nominal = (applied / spec.wheel_radius_m - spec.resistance(v0, m, 0.0)) / m
-            resid.append(o.vehicle_acceleration - nominal)
-    r = np.asarray(resid)
-    return float(np.quantile(np.abs(r), 0.995)) if r.size else 0.0, r
+        acting = lag.mean_over(delivered, applied, rec.dt)
+        delivered = lag.follow(delivered, applied, rec.dt)
+        if v0 > 0.5:
+            resist = spec.resistance(v0, m, 0.0)
+            resid.append(o.vehicle_acceleration - (acting / spec.wheel_radius_m - resist) / m)
+            if not o.shift_in_progress:
+                resid_free.append(o.vehicle_acceleration - (applied / spec.wheel_radius_m - resist) / m)
+    return Validation(np.asarray(resid), np.asarray(resid_free))
 
 
 def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified", air_density: float | None = None,
@@ -647,7 +681,8 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
         fuel_map=Grid2D.of(maps.speed_grid, maps.torque_grid, maps.fuel),
         max_fuel_rate_gps=float(np.max(points.fuel[:, 2])), launch_gear_max=launch_max, torque_lag=lag,
     )
-    margin, resid = _validation(rec, spec, validation_speeds)
+    validation = _validation(rec, spec, validation_speeds)
+    margin = validation.margin_mps2
     fits = {
         "rolling_resistance": road.rolling_resistance, "cda_m2": road.cda_m2,
         "wheel_radius_m": driveline.wheel_radius, "efficiency": driveline.efficiency,
@@ -666,12 +701,13 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
                    "fuel_points": {"w": points.fuel[:, 0], "t": points.fuel[:, 1], "fuel": points.fuel[:, 2]},
                    "motoring": {"w": motoring[:, 0], "t": motoring[:, 1]},
                    "torque_lag": {k: np.asarray(lag_samples[k]) for k in ("t", "force")},
-                   "validation": {"residual": resid}}
+                   "validation": {"residual": validation.residual,
+                                  "residual_lag_free": validation.residual_lag_free}}
     grids = {"speed_radps": maps.speed_grid, "torque_nm": maps.torque_grid, "fuel_gps": maps.fuel,
              "full_load_nm": maps.full_load, "motoring_nm": maps.motoring}
     sources = {"mass_kg": mass_from, "air_density_kgpm3": air_from, "final_drive_ratio": final_from}
-    return IdentificationResult(replace(spec, acceleration_residual_mps2=margin), grids, fits, margin, experiments,
-                                sources)
+    return IdentificationResult(replace(spec, acceleration_residual_mps2=margin), grids, fits, margin,
+                                validation.two_sided_lag_free_mps2, experiments, sources)
 
 
 def _given(value: float | None, declared: float | None, default: float | None, signal: str, default_is: str

@@ -87,6 +87,15 @@ class ActuatorLag:
     def lagged(self) -> bool:
         return self.time_constant_s > 0.0 or self.release_time_constant_s > 0.0
 
+    @property
+    def safety_relevant(self) -> ActuatorLag:
+        """The lag the ECBF must model. Every row bounds the torque from above, so what matters is how fast
+        the delivered torque falls to a lower request; a torque that rises late only makes the truck
+        slower than its model, which no row fears. Without a release lag (the brakes blend away what the
+        engine still delivers) the filter's model is lag-free; with one, both directions are modelled
+        (the rows' first-order lag is symmetric, and the observer follows the identified one)."""
+        return self if self.release_time_constant_s > 0.0 else NO_LAG
+
     def follow(self, actual: float, request: float, dt: float) -> float:
         """The delivered torque one step of dt later, the request held over the step (the exact sampled lag;
         the dead time is not modelled here: where one is identified it is reported, not filtered)."""
@@ -94,6 +103,13 @@ class ActuatorLag:
         if tau <= 0.0:
             return request
         return actual + (1.0 - math.exp(-dt / tau)) * (request - actual)
+
+    def mean_over(self, actual: float, request: float, dt: float) -> float:
+        """The delivered torque's mean over that step (what acts on the speed change the step reports)."""
+        tau = self.time_constant_s if request > actual else self.release_time_constant_s
+        if tau <= 0.0:
+            return request
+        return request - (request - actual) * tau / dt * (1.0 - math.exp(-dt / tau))
 
 
 NO_LAG = ActuatorLag()
