@@ -14,6 +14,11 @@ Nothing about the barrier is assumed: the control-affine split ẋ = f(x) + g(x)
 (the paper writes η_b up to h^r; K_α has r entries, so the chain state is h … h^(r−1)). For
 h = z − z0 this gives r = 2 and eq. 14-16.
 
+With an actuator lag (`car_following_system(..., torque_lag_s=τ)`) the delivered wheel torque T_d is a
+fourth state, Ṫ_d = (T − T_d)/τ, the commanded T entering through it: the same derivation then finds
+r = 3 for h = z − z0. The lead's acceleration appears in L_f^2 h there; it is held constant over the
+step (its derivative, the lead's jerk, is not modelled: `derive_ecbf(..., hold_disturbance=True)`).
+
 The disturbance is held constant over the Lie derivatives: it may appear in L_f^r h only (where it
 enters like the input); if it appeared earlier, the row would need its time derivative, and
 `derive_ecbf` refuses.
@@ -54,10 +59,25 @@ class ControlSystem:
     u_names: tuple[str, ...]
     d_names: tuple[str, ...]
     w_names: tuple[str, ...]
+    # trailing states that the filter's inputs carry after the paper's layout (the actuator's state),
+    # so that a lag-free filter's inputs stay as they were
+    n_extra: int = 0
 
     @property
     def n(self) -> int:
         return int(self.x.numel())
+
+    @property
+    def base(self) -> ControlSystem:
+        """The lag-free view on the same symbols: x = (z, v_h, v_l), the commanded torque delivered at once.
+        Rows derived on it use only symbols the extended system's filter has as inputs."""
+        if self.n_extra == 0:
+            return self
+        k = self.n - self.n_extra
+        a = ca.substitute(self.xdot[1], self.x[k:], self.u)  # the delivered torque is the commanded one
+        xdot = ca.vertcat(self.xdot[0], a, self.xdot[2])
+        return ControlSystem(self.x[:k], self.u, self.d, self.w, xdot, self.x_names[:k], self.u_names, self.d_names,
+                             self.w_names)
 
 
 def vehicle_constants(spec_or_params) -> dict[str, float]:
@@ -76,16 +96,28 @@ def vehicle_constants(spec_or_params) -> dict[str, float]:
     }
 
 
-def car_following_system(vehicle: Mapping[str, float | ca.SX]) -> ControlSystem:
-    """The paper's eq. 8 with the truck's longitudinal equation taken from models/truck.py."""
+def car_following_system(vehicle: Mapping[str, float | ca.SX], torque_lag_s: float = 0.0) -> ControlSystem:
+    """The paper's eq. 8 with the truck's longitudinal equation taken from models/truck.py; with a lag τ > 0
+    the delivered torque T_d is a state following the commanded T, Ṫ_d = (T − T_d)/τ."""
     z, v_h, v_l = ca.SX.sym("z"), ca.SX.sym("v_h"), ca.SX.sym("v_l")
     torque, a_l = ca.SX.sym("T"), ca.SX.sym("a_l")
     mass, grade = ca.SX.sym("m"), ca.SX.sym("grade")
-    xdot = ca.vertcat(v_l - v_h, vehicle_acceleration(v_h, torque, mass, grade, dict(vehicle)), a_l)
+    if torque_lag_s < 0:
+        raise SafetyError(f"torque lag {torque_lag_s} s: cannot be negative")
+    if torque_lag_s == 0:
+        xdot = ca.vertcat(v_l - v_h, vehicle_acceleration(v_h, torque, mass, grade, dict(vehicle)), a_l)
+        return ControlSystem(
+            x=ca.vertcat(z, v_h, v_l), u=torque, d=a_l, w=ca.vertcat(mass, grade), xdot=xdot,
+            x_names=("gap_m", "speed_mps", "lead_speed_mps"), u_names=("torque_nm",),
+            d_names=("lead_accel_mps2",), w_names=("mass_kg", "grade_rad"),
+        )
+    delivered = ca.SX.sym("T_d")
+    xdot = ca.vertcat(v_l - v_h, vehicle_acceleration(v_h, delivered, mass, grade, dict(vehicle)), a_l,
+                      (torque - delivered) / torque_lag_s)
     return ControlSystem(
-        x=ca.vertcat(z, v_h, v_l), u=torque, d=a_l, w=ca.vertcat(mass, grade), xdot=xdot,
-        x_names=("gap_m", "speed_mps", "lead_speed_mps"), u_names=("torque_nm",),
-        d_names=("lead_accel_mps2",), w_names=("mass_kg", "grade_rad"),
+        x=ca.vertcat(z, v_h, v_l, delivered), u=torque, d=a_l, w=ca.vertcat(mass, grade), xdot=xdot,
+        x_names=("gap_m", "speed_mps", "lead_speed_mps", "delivered_torque_nm"), u_names=("torque_nm",),
+        d_names=("lead_accel_mps2",), w_names=("mass_kg", "grade_rad"), n_extra=1,
     )
 
 
@@ -113,11 +145,13 @@ def control_affine_split(system: ControlSystem) -> tuple[ca.SX, ca.SX]:
     return ca.simplify(f), g
 
 
-def lie_derivatives(system: ControlSystem, f: ca.SX, g: ca.SX, h: ca.SX) -> tuple[int, list[ca.SX], ca.SX]:
+def lie_derivatives(system: ControlSystem, f: ca.SX, g: ca.SX, h: ca.SX, hold_disturbance: bool = False
+                    ) -> tuple[int, list[ca.SX], ca.SX]:
     """Relative degree r, [L_f^0 h … L_f^r h] and L_g L_f^(r−1) h (a 1×m row), from the model.
 
     SafetyError when L_g L_f^i h ≡ 0 for all i < n (no relative degree), or when the disturbance
-    appears in some L_f^i h with i < r (the row would need its time derivative).
+    appears in some L_f^i h with i < r (the row would need its time derivative) unless
+    `hold_disturbance`: then it is taken as constant over the step (its derivative neglected).
     """
     x, d = system.x, system.d
     lf = [ca.SX(h)]
@@ -134,7 +168,7 @@ def lie_derivatives(system: ControlSystem, f: ca.SX, g: ca.SX, h: ca.SX) -> tupl
             "so the input never reaches the barrier and no ECBF constraint can be formed"
         )
     for i in range(1, r):
-        if ca.depends_on(lf[i], d):
+        if not hold_disturbance and ca.depends_on(lf[i], d):
             raise SafetyError(
                 f"the disturbance {', '.join(system.d_names)} appears in L_f^{i} h before the input does: "
                 "the ECBF row would need its time derivative; choose another h or model it as a state"
@@ -260,10 +294,11 @@ def derive_ecbf(
     gains: Sequence[float] | None = None,
     poles: Sequence[float] | None = None,
     margin: float = 0.0,
+    hold_disturbance: bool = False,
 ) -> Ecbf:
     """The ECBF of barrier h for `system`, with gains K_α given or placed from the desired poles."""
     f, g = control_affine_split(system)
-    r, lie, lglf = lie_derivatives(system, f, g, h)
+    r, lie, lglf = lie_derivatives(system, f, g, h, hold_disturbance)
     if poles is not None:
         if gains is not None:
             raise SafetyError("give either gains or poles, not both")
@@ -319,6 +354,13 @@ def worst_case_lead(row: Ecbf, lead_decel_mps2: float) -> Ecbf:
         raise SafetyError("the row's drift is not linear in the lead's acceleration: its worst case is not at a bound")
     worst = ca.simplify(ca.substitute(row.drift, d, -lead_decel_mps2 * ca.DM.ones(d.shape)))
     return replace(row, lie=(*row.lie[:-1], worst))
+
+
+def with_actuator_pole(gains: Sequence[float], torque_lag_s: float) -> tuple[float, ...]:
+    """K_α for the lagged chain: the paper's poles (those of `gains`) and one more at −1/τ, the actuator's
+    own. As τ → 0 the row tends to the lag-free one evaluated at the commanded torque (multiply it by τ)."""
+    poles = check_gains(gains, len(gains))
+    return gains_from_poles([-p for p in poles] + [-1.0 / torque_lag_s])
 
 
 def truck_ecbf(

@@ -40,6 +40,7 @@ from ecoassist.safety.derivation import (
     gap_barrier,
     stopping_barrier,
     vehicle_constants,
+    with_actuator_pole,
     worst_case_lead,
 )
 from ecoassist.safety.design import BrakingRow, EcbfDesign
@@ -48,6 +49,8 @@ IN_NAMES: tuple[str, ...] = (
     "gap_m", "speed_mps", "lead_speed_mps", "lead_accel_mps2", "mass_kg", "grade_rad",
     "torque_nm", "torque_min_nm", "torque_max_nm",
 )
+# a filter whose model has the actuator's lag reads the delivered torque (its observer's estimate) last
+LAGGED_IN_NAMES: tuple[str, ...] = (*IN_NAMES, "delivered_torque_nm")
 OUT_NAMES: tuple[str, ...] = ("torque_nm", "h_m", "bound_mps2", "infeasible", "slack")
 N_IN, N_OUT = len(IN_NAMES), len(OUT_NAMES)
 # qrqp's answer is accepted when it violates no row or bound by more than this (scaled units, m/s²).
@@ -56,10 +59,15 @@ QRQP_OPTIONS = {"print_iter": False, "print_header": False, "print_info": False,
 
 
 def filter_inputs(system: ControlSystem) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
-    """(input vector [x; d; w; u_a; u_min; u_max], u_a, u_min, u_max) as SX symbols."""
+    """(input vector [x; d; w; u_a; u_min; u_max; x_extra], u_a, u_min, u_max) as SX symbols (x_extra: the
+    system's trailing actuator states, none without a lag)."""
     m = system.u.numel()
     ua, umin, umax = ca.SX.sym("u_a", m), ca.SX.sym("u_min", m), ca.SX.sym("u_max", m)
-    return ca.vertcat(system.x, system.d, system.w, ua, umin, umax), ua, umin, umax
+    k = system.n - system.n_extra
+    parts = [system.x[:k] if system.n_extra else system.x, system.d, system.w, ua, umin, umax]
+    if system.n_extra:
+        parts.append(system.x[k:])
+    return ca.vertcat(*parts), ua, umin, umax
 
 
 def _finite(e):
@@ -72,9 +80,11 @@ def _fail_closed(inp, system: ControlSystem, out):
     is not finite, or the upper bound is NaN — the braking limit T_min (0 if T_min itself is not finite)
     flagged infeasible with an infinite slack: an input the rows cannot be evaluated on must not pass
     the proposal through."""
-    n, m = system.n + system.d.numel() + system.w.numel(), system.u.numel()
-    umin, umax = inp[n + m : n + 2 * m], inp[n + 2 * m :]
+    n, m = system.n - system.n_extra + system.d.numel() + system.w.numel(), system.u.numel()
+    umin, umax = inp[n + m : n + 2 * m], inp[n + 2 * m : n + 3 * m]
     valid = ca.logic_and(_finite(inp[: n + 2 * m]), ca.mmin(umax == umax))
+    if system.n_extra:
+        valid = ca.logic_and(valid, _finite(inp[n + 3 * m :]))
     brake = ca.if_else(_finite(umin), umin, ca.DM.zeros(m))
     failed = ca.vertcat(brake, out[m], out[m + 1], 1.0, ca.inf)
     return ca.if_else(valid, out, failed)
@@ -155,6 +165,13 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
 # --- the truck's filter: a design on a vehicle -------------------------------------------------------
 
 
+def modelled_lag_s(spec_or_params) -> float:
+    """The actuator lag a filter on this vehicle models: a VehicleSpec's safety-relevant one (its release lag;
+    ActuatorLag.safety_relevant). Our parameter sets' FMUs blend released torque away with the brakes: none."""
+    lag = getattr(spec_or_params, "torque_lag", None)
+    return float(lag.safety_relevant.release_time_constant_s) if lag is not None else 0.0
+
+
 def braking_limit_mps2(spec_or_params) -> float:
     """The service brakes' deceleration of a VehicleSpec or TruckParameters."""
     brakes = getattr(spec_or_params, "brakes", None)
@@ -169,12 +186,23 @@ class FilterEquations:
     vehicle: tuple[tuple[str, float], ...]
     brake_decel_mps2: float  # the service brakes' deceleration (the vehicle's braking limit)
     design: EcbfDesign
+    # the actuator lag the rows model (ActuatorLag.safety_relevant: how fast the delivered torque falls); 0: none
+    torque_lag_s: float = 0.0
 
     @classmethod
     def of(cls, spec_or_params, design: EcbfDesign) -> FilterEquations:
         v = vehicle_constants(spec_or_params)
         return cls(tuple(sorted((k, float(x)) for k, x in v.items())), float(braking_limit_mps2(spec_or_params)),
-                   design)
+                   design, modelled_lag_s(spec_or_params))
+
+    @property
+    def lagged(self) -> bool:
+        return self.torque_lag_s > 0.0
+
+    @property
+    def in_names(self) -> tuple[str, ...]:
+        """The filter's inputs in order (the C API's in[])."""
+        return LAGGED_IN_NAMES if self.lagged else IN_NAMES
 
     @property
     def vehicle_dict(self) -> dict[str, float]:
@@ -182,28 +210,38 @@ class FilterEquations:
 
     @cached_property
     def system(self) -> ControlSystem:
-        return car_following_system(self.vehicle_dict)
+        return car_following_system(self.vehicle_dict, self.torque_lag_s)
 
     @cached_property
     def gap_row(self) -> Ecbf:
-        """The paper's row, h = z − z0: derives and checks the model, the relative degree and the gains."""
+        """The paper's row, h = z − z0: derives and checks the model, the relative degree and the gains. With a
+        lag the model has the delivered torque as a state: r = 3, the paper's poles and one at −1/τ."""
         d = self.design
-        return derive_ecbf(self.system, gap_barrier(self.system, d.z0_m), d.gains, margin=d.margin_mps2)
+        h = gap_barrier(self.system, d.z0_m)
+        if not self.lagged:
+            return derive_ecbf(self.system, h, d.gains, margin=d.margin_mps2)
+        return derive_ecbf(self.system, h, with_actuator_pole(d.gains, self.torque_lag_s), margin=d.margin_mps2,
+                           hold_disturbance=True)
 
     @cached_property
     def rows(self) -> tuple[Ecbf, ...]:
+        """The gap row, then the braking-distance and stopping rows. These two are derived on the lag-free view
+        (relative degree 1 in the commanded torque); with a lag, the stopping row's braking starts τ later
+        (a first-order lag delivers the braking impulse of a step as if it came τ late, so the stopping
+        distance it keeps covers the lag)."""
         d = self.design
         rows = [self.gap_row]
+        base = self.system.base
         if d.braking is not None:
-            hb = braking_barrier(self.system, d.z0_m, d.braking.decel_mps2)
-            rows.append(derive_ecbf(self.system, hb, (d.braking.gain,)))
+            hb = braking_barrier(base, d.z0_m, d.braking.decel_mps2)
+            rows.append(derive_ecbf(base, hb, (d.braking.gain,)))
         if d.stopping is not None:
             if self.brake_decel_mps2 <= 0:
                 raise SafetyError("the stopping row needs a vehicle with a positive braking limit")
             s = d.stopping
-            hs = stopping_barrier(self.system, self.vehicle_dict, d.z0_m, self.brake_decel_mps2, s.lead_decel_mps2,
-                                  s.delay_s, d.margin_mps2)
-            rows.append(worst_case_lead(derive_ecbf(self.system, hs, (s.gain,)), s.lead_decel_mps2))
+            hs = stopping_barrier(base, self.vehicle_dict, d.z0_m, self.brake_decel_mps2, s.lead_decel_mps2,
+                                  s.delay_s + self.torque_lag_s, d.margin_mps2)
+            rows.append(worst_case_lead(derive_ecbf(base, hs, (s.gain,)), s.lead_decel_mps2))
         return tuple(rows)
 
     @cached_property
@@ -238,6 +276,7 @@ class FilterEquations:
                 "brake_decel_mps2": self.brake_decel_mps2, "delay_s": s.delay_s,
                 "stopping_gain": s.gain} if s is not None else {}),
             "relative_degree": e.relative_degree,
+            **({"torque_lag_s": self.torque_lag_s} if self.lagged else {}),
         }
 
     def digest(self) -> str:

@@ -10,7 +10,7 @@ import numpy as np
 
 from ecoassist import __version__
 from ecoassist.safety.codegen.build import HARNESS_COMMAND, EcbfSources
-from ecoassist.safety.qp import IN_NAMES, N_IN, N_OUT, OUT_NAMES, FilterEquations
+from ecoassist.safety.qp import N_OUT, OUT_NAMES, FilterEquations
 
 # The harness accepts the C when every output is within this of the Python reference, relative to
 # max(|reference|, 1): both evaluate the same expression graph in double precision, so they agree to
@@ -27,6 +27,7 @@ _IN_DOC = {
     "torque_nm": "T_a, proposed wheel torque (traction > 0, braking < 0) [N m]",
     "torque_min_nm": "T_min, braking limit (negative) [N m]",
     "torque_max_nm": "T_max, full-load traction in the current gear [N m]",
+    "delivered_torque_nm": "T_d, the wheel torque the lagging actuator delivers now (observer estimate) [N m]",
 }
 _OUT_DOC = {
     "torque_nm": "T*, safe wheel torque to apply [N m]",
@@ -54,15 +55,20 @@ def row_descriptions(eq: FilterEquations) -> list[str]:
     """One line per row the filter enforces, in the order of the rows (plain text for C comments and Markdown)."""
     e = eq.gap_row
     k = ", ".join(f"{g:g}" for g in e.gains)
-    lines = [f"ECBF row (paper eq. 13-16): a_l + F_r(v_h, m, theta)/m - T/(m r_w) >= -k1 (z - z0) - k2 (v_l - v_h)"
-             f" + margin, h = z - z0, K_alpha = [{k}]"]
+    if eq.lagged:
+        lines = [f"ECBF row, the delivered torque a state, dT_d/dt = (T - T_d) / {eq.torque_lag_s:g}"
+                 f": h^(3) >= -k1 h - k2 h^(1) - k3 h^(2) + margin, h = z - z0 (relative degree {e.relative_degree}),"
+                 f" K_alpha = [{k}] (the paper's poles and -1/tau), a_l held over the step"]
+    else:
+        lines = [f"ECBF row (paper eq. 13-16): a_l + F_r(v_h, m, theta)/m - T/(m r_w) >= -k1 (z - z0) - k2 (v_l - v_h)"
+                 f" + margin, h = z - z0, K_alpha = [{k}]"]
     b, s = eq.design.braking, eq.design.stopping
     if b is not None:
         lines.append(f"braking-distance row: h_b = z - z0 - max(v_h - v_l, 0)^2 / (2 * {b.decel_mps2:g})"
                      f", dh_b/dt >= -{b.gain:g} h_b (safe against a lead that holds its speed)")
     if s is not None:
         lines.append(
-            f"stopping row: h_s = z - z0 - {s.delay_s:g} v_h + v_l^2 / (2 a_L) - v_h^2 / (2 a_b), "
+            f"stopping row: h_s = z - z0 - {s.delay_s + eq.torque_lag_s:g} v_h + v_l^2 / (2 a_L) - v_h^2 / (2 a_b), "
             f"dh_s/dt >= -{s.gain:g} h_s with the lead braking at its worst"
             f" (a_l = -{s.lead_decel_mps2:g}),"
             f" a_b = {eq.brake_decel_mps2:g} + g (f cos(theta) + sin(theta)) - margin,"
@@ -77,10 +83,11 @@ def header_source(eq: FilterEquations, params_name: str) -> str:
     poles = ", ".join(f"-{p:.6g}" for p in e.poles)
     veh = ", ".join(f"{n} = {v:g}" for n, v in eq.vehicle)
     rows = "\n".join(f" *   ({i + 1}) {line}" for i, line in enumerate(row_descriptions(eq)))
-    ins = "\n".join(f" *   in[{i}]  {_macro('ecbf_in_' + n):<24} {_IN_DOC[n]}" for i, n in enumerate(IN_NAMES))
+    names, rd = eq.in_names, e.relative_degree
+    ins = "\n".join(f" *   in[{i}]  {_macro('ecbf_in_' + n):<24} {_IN_DOC[n]}" for i, n in enumerate(names))
     outs = "\n".join(f" *   out[{i}] {_macro('ecbf_out_' + n):<24} {_OUT_DOC[n]}" for i, n in enumerate(OUT_NAMES))
     idx = "\n".join(
-        [f"#define {_macro('ecbf_in_' + n)} {i}" for i, n in enumerate(IN_NAMES)]
+        [f"#define {_macro('ecbf_in_' + n)} {i}" for i, n in enumerate(names)]
         + [f"#define {_macro('ecbf_out_' + n)} {i}" for i, n in enumerate(OUT_NAMES)]
     )
     return f"""/* ecbf.h: exponential control barrier function (ECBF) safety filter for a truck following a lead.
@@ -91,7 +98,7 @@ def header_source(eq: FilterEquations, params_name: str) -> str:
 {rows}
  *   F_r = 1/2 rho A c_d v_h^2 + m g f cos(theta) + m g sin(theta)
  *
- * (Hailemichael et al., eq. 13-16; h = z - z0 has relative degree 2, derived from the symbolic model.)
+ * (Hailemichael et al., eq. 13-16; h = z - z0 has relative degree {rd}, derived from the symbolic model.)
  * Constants: z0 = {eq.design.z0_m:g} m, K_alpha = [{k}] (poles {poles} 1/s), margin = {eq.design.margin_mps2:g} m/s^2;
  * {veh}.
  * Both entry points enforce every row: ecbf_filter in closed form (exact), ecbf_filter_qp with qrqp.
@@ -114,7 +121,7 @@ def header_source(eq: FilterEquations, params_name: str) -> str:
 extern "C" {{
 #endif
 
-#define ECBF_N_IN {N_IN}
+#define ECBF_N_IN {len(names)}
 #define ECBF_N_OUT {N_OUT}
 {idx}
 #define ECBF_DESIGN "{eq.digest()}"
