@@ -59,7 +59,7 @@ def make_filter(ecbf: EcbfSection, spec: VehicleSpec, step_s: float):
         return None
     from ecoassist.safety import EcbfFilter
 
-    return EcbfFilter(spec, ecbf.design(spec, step_s))
+    return EcbfFilter(spec, ecbf.design(spec, step_s), step_s=step_s)
 
 
 def training_scenario(cfg: ExperimentConfig) -> ScenarioConfig:

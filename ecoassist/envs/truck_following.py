@@ -68,7 +68,7 @@ def make_truck_following(**options: Any) -> gym.Env:
     o = validate(TruckFollowingOptions, options, TRUCK_FOLLOWING_ID, ConfigError)
     params = load_parameters(o.params)
     spec = VehicleSpec.from_parameters(params)
-    safety_filter = EcbfFilter(spec, filter_design(spec, o.step_s)) if o.safety_filter else None
+    safety_filter = EcbfFilter(spec, filter_design(spec, o.step_s), step_s=o.step_s) if o.safety_filter else None
     plant = FmuPlant(ensure_fmu(params).path, step_size=o.step_s, instance_name="truck-following")
     try:
         env = EcoAssistEnv(plant, spec, scenario(cycle=o.cycle, step_s=o.step_s, initial_gap_m=o.initial_gap_m),

@@ -112,8 +112,9 @@ def car_following_system(vehicle: Mapping[str, float | ca.SX], torque_lag_s: flo
             d_names=("lead_accel_mps2",), w_names=("mass_kg", "grade_rad"),
         )
     delivered = ca.SX.sym("T_d")
+    rate = 1.0 / torque_lag_s  # written as rate·T − rate·T_d, so that the affine split cancels exactly
     xdot = ca.vertcat(v_l - v_h, vehicle_acceleration(v_h, delivered, mass, grade, dict(vehicle)), a_l,
-                      (torque - delivered) / torque_lag_s)
+                      rate * torque - rate * delivered)
     return ControlSystem(
         x=ca.vertcat(z, v_h, v_l, delivered), u=torque, d=a_l, w=ca.vertcat(mass, grade), xdot=xdot,
         x_names=("gap_m", "speed_mps", "lead_speed_mps", "delivered_torque_nm"), u_names=("torque_nm",),

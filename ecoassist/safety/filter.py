@@ -8,6 +8,11 @@ The lead's acceleration a_l enters the row as a measured disturbance:
   (a_l = −a_l,max for v_l > 0, 0 at standstill): conservative, no estimate needed.
 
 Without a lead in radar range the filter has nothing to protect and passes the torque through.
+
+With an actuator lag in its model (FilterEquations.lagged) the rows need the torque the actuator
+delivers now, which a black-box FMU need not expose: an observer inside the filter follows it from the
+torques the filter itself applied and the identified lag (ActuatorLag.follow, exact for a first-order lag
+and a held request), reset whenever the world restarts (step 0).
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ Backend = Literal["c", "casadi"]
 INTERVENTION_TOL_NM = 1e-6
 # the filter's inputs, in the C API's order (qp.N_IN)
 INPUT_NAMES = ("gap", "speed", "lead_speed", "lead_accel", "mass", "grade", "proposed torque", "torque_min",
-               "torque_max")
+               "torque_max", "delivered torque")
 
 
 class NonFiniteInputError(EcoAssistError):
@@ -81,10 +86,10 @@ class EcbfFilter:
     """T* = argmin ½(T − T_a)² s.t. the design's rows and T_min ≤ T ≤ T_max, in C (default) or CasADi."""
 
     def __init__(self, spec_or_params, design: EcbfDesign = PAPER_ECBF, backend: Backend = "c",
-                 build_dir: Path | None = None) -> None:
+                 build_dir: Path | None = None, step_s: float = 0.1) -> None:
         if backend not in ("c", "casadi"):
             raise SafetyError(f"backend must be 'c' or 'casadi', got {backend!r}")
-        self._args = (spec_or_params, design, backend, build_dir)
+        self._args = (spec_or_params, design, backend, build_dir, step_s)
         self.design = design
         self.equations = FilterEquations.of(spec_or_params, design)
         self.gap_row = self.equations.gap_row  # derives and checks the model, the relative degree and the gains
@@ -93,16 +98,28 @@ class EcbfFilter:
         self.code_sha256 = src.sha256  # of the generated C (both backends evaluate the same Functions)
         self.library_path = compiled_library(src, build_dir) if backend == "c" else None
         self._eval: CLibrary | CasadiReference = (
-            CLibrary(self.library_path, qp=False) if self.library_path is not None
+            CLibrary(self.library_path, qp=False, n_in=len(self.equations.in_names)) if self.library_path is not None
             else CasadiReference(self.equations.default_function)
         )
         # the loop reads these at every step
         self._worst_case = design.lead_accel == "worst_case"
         self._worst_case_decel = design.worst_case_lead_decel_mps2
+        # the observer of the delivered torque (a lagged model only)
+        self._lag = spec_or_params.torque_lag if self.equations.lagged else None
+        self._step_s = step_s
+        self._delivered = 0.0
 
     # -- the loop -----------------------------------------------------------------------------------
 
     def project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
+        out = self._project(state, torque_nm, torque_min, torque_max)
+        if self._lag is not None:  # the torque applied now is what the actuator follows over the step
+            if state.step == 0:
+                self._delivered = 0.0
+            self._delivered = self._lag.follow(self._delivered, out.torque_nm, self._step_s)
+        return out
+
+    def _project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
         if not state.lead_visible:
             if not math.isfinite(torque_nm):  # passed through: the torque is all there is to check
                 _refuse_non_finite(state, (torque_nm,), INPUT_NAMES[6:7])
@@ -113,8 +130,10 @@ class EcbfFilter:
         else:
             a_l = state.lead_accel_est
         x = (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
+        if self._lag is not None:
+            x = (*x, 0.0 if state.step == 0 else self._delivered)
         if not math.isfinite(sum(x)):
-            _refuse_non_finite(state, x, INPUT_NAMES)
+            _refuse_non_finite(state, x, INPUT_NAMES[: len(x)])
         t, h, bound, infeasible, slack = self._eval(x)
         return FilterOutcome(t, h, bound, abs(t - torque_nm) > INTERVENTION_TOL_NM, infeasible > 0.5, slack)
 
@@ -133,6 +152,8 @@ class EcbfFilter:
             gap, speed, lead_speed, a_l, mass, grade, torque, torque_min, torque_max)))
         x = np.column_stack([c.ravel() for c in cols])
         assert x.shape[1] == N_IN
+        if self.equations.lagged:  # the batch has no history: the actuator taken as settled at the proposal
+            x = np.column_stack([x, x[:, 6]])
         return x
 
     def evaluate_batch(self, gap, speed, lead_speed, lead_accel_est, mass, grade, torque, torque_min,
@@ -186,7 +207,7 @@ def back_to_back(spec, n_states: int = 10_000, seed: int = 0, design: EcbfDesign
     states: a flat dict for the report (ecbf/backtoback.json). Errors relative to max(|reference|, 1)."""
     c = EcbfFilter(spec, design)
     ref = EcbfFilter(spec, design, backend="casadi")
-    x = reference_states(spec, n_states, seed)
+    x = reference_states(spec, n_states, seed, c.equations.lagged)
     out_c, out_ref = c.evaluate_inputs(x), ref.evaluate_inputs(x)
     rel = lambda a, b: float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1.0)))  # noqa: E731
     out = {
@@ -197,6 +218,6 @@ def back_to_back(spec, n_states: int = 10_000, seed: int = 0, design: EcbfDesign
         "share_infeasible": float(np.mean(out_c[:, 3])),
     }
     if c.design.braking is None:  # one row: both paths solve the same QP
-        qp = CLibrary(c.library_path, qp=True).batch(x)
+        qp = CLibrary(c.library_path, qp=True, n_in=x.shape[1]).batch(x)
         out["max_rel_error_qrqp_vs_closed_form"] = rel(qp[:, 0], out_c[:, 0])
     return out

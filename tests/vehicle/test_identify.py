@@ -45,7 +45,11 @@ def test_identification_recovers_the_true_parameters(result, oem_fmu):
     assert [r.figure for r in rows if not r.ok] == [], table(rows)
     assert spec.idle_speed_radps == pytest.approx(true.idle_speed_radps, rel=1e-6)
     assert spec.launch_gear_max == true.launch_gear_max == 2  # found by trying launches
-    assert 0 < result.margin_mps2 < 3.0
+    # the engine's 0.3 s lag, within 10 %; released torque falls at once (the brakes blend), so the filter's
+    # model is lag-free and its one-sided margin far below the former two-sided, lag-free estimate
+    assert spec.torque_lag.time_constant_s == pytest.approx(0.3, rel=0.10) and spec.torque_lag.r2 > 0.99
+    assert spec.torque_lag.release_time_constant_s == 0.0 and spec.torque_lag.dead_time_s < 0.02
+    assert 0 <= result.margin_mps2 < 0.5 * result.margin_former_mps2
 
 
 def test_the_built_in_truck_is_recovered_with_its_declared_axle_and_air_density(truck_result, paper_params):
@@ -55,6 +59,7 @@ def test_the_built_in_truck_is_recovered_with_its_declared_axle_and_air_density(
     assert [r.figure for r in rows if not r.ok] == [], table(rows)
     assert {r.figure for r in rows} >= {"final drive ratio", "gearbox ratio, gear 10"}
     assert truck_result.spec.final_drive_ratio == true.final_drive_ratio  # declared, not measured
+    assert not truck_result.spec.torque_lag.lagged  # no lag: identification says none, not a fitted figure
     assert truck_result.sources == {"mass_kg": "the FMU's vehicle_mass parameter",
                                     "air_density_kgpm3": "the FMU's air_density parameter",
                                     "final_drive_ratio": "the FMU's final_drive_ratio parameter"}

@@ -18,8 +18,9 @@ class CLibrary:
     One instance is not thread-safe (it reuses its buffers); the C itself is re-entrant.
     """
 
-    def __init__(self, path: Path, qp: bool = False) -> None:
+    def __init__(self, path: Path, qp: bool = False, n_in: int = N_IN) -> None:
         self.path = Path(path)
+        self.n_in = n_in  # N_IN, or one more for a filter that reads the actuator's delivered torque
         self._lib = ctypes.CDLL(str(self.path))
         one = self._lib.ecbf_filter_qp if qp else self._lib.ecbf_filter
         batch = self._lib.ecbf_filter_qp_batch if qp else self._lib.ecbf_filter_batch
@@ -27,7 +28,7 @@ class CLibrary:
         one.argtypes = None  # called only with the two buffers below; ctypes skips its per-call argument checks
         batch.argtypes = (ctypes.c_long, _DOUBLE_P, _DOUBLE_P)
         self._one, self._batch = one, batch
-        self._in = (ctypes.c_double * N_IN)()
+        self._in = (ctypes.c_double * n_in)()
         self._out = (ctypes.c_double * N_OUT)()
 
     def __call__(self, values: tuple[float, ...]) -> list[float]:
@@ -38,8 +39,8 @@ class CLibrary:
 
     def batch(self, inputs: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(inputs, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != N_IN:
-            raise ValueError(f"inputs must be n x {N_IN}, got {x.shape}")
+        if x.ndim != 2 or x.shape[1] != self.n_in:
+            raise ValueError(f"inputs must be n x {self.n_in}, got {x.shape}")
         out = np.empty((x.shape[0], N_OUT))
         self._batch(x.shape[0], x.ctypes.data_as(_DOUBLE_P), out.ctypes.data_as(_DOUBLE_P))
         return out

@@ -15,8 +15,9 @@ from ecoassist.safety.design import PAPER_ECBF, EcbfDesign
 from ecoassist.safety.qp import FilterEquations, braking_limit_mps2, evaluate
 
 
-def reference_states(spec_or_params, n: int, seed: int = 0) -> np.ndarray:
-    """n random filter inputs (N_IN columns) over the envelope, a mix of free, active and infeasible steps."""
+def reference_states(spec_or_params, n: int, seed: int = 0, lagged: bool = False) -> np.ndarray:
+    """n random filter inputs (N_IN columns, one more `lagged`: the delivered torque) over the envelope, a mix
+    of free, active and infeasible steps."""
     p = spec_or_params
     decel = braking_limit_mps2(p)
     v = p.vehicle if hasattr(p, "brakes") else p  # TruckParameters or VehicleSpec
@@ -26,11 +27,14 @@ def reference_states(spec_or_params, n: int, seed: int = 0) -> np.ndarray:
     mass = rng.uniform(m_lo, m_hi, n)
     t_min = -brake_limit_nm(mass, decel, r_w)
     t_max = rng.uniform(2e3, 6e4, n)
-    return np.column_stack([
+    x = np.column_stack([
         rng.uniform(0.0, 120.0, n), v_h, np.clip(v_h + rng.uniform(-15.0, 8.0, n), 0.0, None),
         rng.uniform(-5.0, 2.0, n), mass, rng.uniform(-0.08, 0.08, n),
         rng.uniform(1.1 * t_min, 1.1 * t_max), t_min, t_max,
     ])
+    if not lagged:  # (drawn after the others: a lag-free filter's reference vectors stay as they were)
+        return x
+    return np.column_stack([x, rng.uniform(t_min, t_max)])
 
 
 def write_ecbf_package(params, out_dir: Path, design: EcbfDesign = PAPER_ECBF, n_reference: int = 200,
@@ -39,7 +43,7 @@ def write_ecbf_package(params, out_dir: Path, design: EcbfDesign = PAPER_ECBF, n
     a foreign FMU) into out_dir. Everything is generated in memory first and each file written atomically."""
     eq = FilterEquations.of(params, design)
     src = sources(eq, params.name)
-    inputs = reference_states(params, n_reference, seed)
+    inputs = reference_states(params, n_reference, seed, eq.lagged)
     harness = harness_source(inputs, evaluate(eq.closed_form, inputs), evaluate(eq.qp, inputs))
     out_dir = Path(out_dir)
     files = {

@@ -1,0 +1,99 @@
+"""The lag-aware ECBF (issue 16): with a release lag in the spec, the derivation runs on the model with the
+delivered torque as a state and finds relative degree 3; its gains are the paper's poles and −1/τ; the
+generated C equals the CasADi reference; and on a plant whose torque falls with that lag the lag-aware
+filter keeps h ≥ 0 where the lag-free one does not. A spec without a release lag keeps the paper's filter."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ecoassist.safety.derivation import car_following_system, check_gains, derive_ecbf, gap_barrier
+from ecoassist.safety.design import PAPER_ECBF, EcbfDesign, StoppingRow
+from ecoassist.safety.filter import EcbfFilter, back_to_back
+from ecoassist.safety.qp import IN_NAMES, LAGGED_IN_NAMES, FilterEquations
+from ecoassist.vehicle.spec import ActuatorLag, VehicleSpec
+from ecoassist.world.car_following import WorldState
+
+TAU = 0.5
+LEAD_DECEL = 3.0
+GAP0 = 25.0
+
+
+@pytest.fixture(scope="module")
+def specs(paper_params):
+    plain = VehicleSpec.from_parameters(paper_params)
+    return plain, replace(plain, torque_lag=ActuatorLag(TAU, TAU))
+
+
+def test_the_lagged_model_has_relative_degree_three_and_the_actuator_pole(specs):
+    plain, lagged = specs
+    eq = FilterEquations.of(lagged, PAPER_ECBF)
+    assert eq.lagged and eq.in_names == LAGGED_IN_NAMES
+    row = eq.gap_row
+    assert row.relative_degree == 3
+    paper = check_gains(PAPER_ECBF.gains, 2)
+    assert sorted(row.poles) == pytest.approx(sorted([*paper, 1 / TAU]))
+    # the lag-free model keeps the paper's row
+    assert FilterEquations.of(plain, PAPER_ECBF).gap_row.relative_degree == 2
+    assert FilterEquations.of(plain, PAPER_ECBF).in_names == IN_NAMES
+    # without holding the lead's acceleration the derivation refuses (it appears in h'')
+    system = car_following_system(eq.vehicle_dict, TAU)
+    with pytest.raises(Exception, match="appears in L_f"):
+        derive_ecbf(system, gap_barrier(system), (1.0, 2.0, 3.0))
+
+
+def test_a_lag_that_only_slows_rising_torque_keeps_the_lag_free_filter(specs):
+    """oem_demo's brakes blend released torque away at once: its engine lag only makes the truck slower."""
+    plain, _ = specs
+    rising_only = replace(plain, torque_lag=ActuatorLag(time_constant_s=0.3))
+    assert FilterEquations.of(rising_only, PAPER_ECBF).digest() == FilterEquations.of(plain, PAPER_ECBF).digest()
+
+
+def test_generated_c_equals_casadi_for_a_lagged_design(specs, tmp_path):
+    design = EcbfDesign(margin_mps2=0.1, stopping=StoppingRow(8.0, 0.1))
+    out = back_to_back(specs[1], n_states=2000, design=design)
+    assert out["max_rel_error_c_vs_casadi"] < 1e-9 and out["infeasible_flags_equal"]
+    assert 0.05 < out["share_intervened"] < 0.95  # the states exercise the rows
+
+
+def _min_gap(filt: EcbfFilter, spec: VehicleSpec, tau: float) -> float:
+    """A lead braking at LEAD_DECEL from 20 m/s, GAP0 ahead, while the driver asks +0.5 m/s²; the plant delivers
+    the applied torque through a symmetric first-order lag τ (no brake blending)."""
+    dt, m = 0.1, spec.mass_kg
+    z, v, vl, delivered = GAP0, 20.0, 20.0, spec.wheel_torque_for(0.5, 20.0, m, 0.0)
+    lag = ActuatorLag(tau, tau)
+    lo = -spec.brake_limit_nm(m)
+    gaps = []
+    for k in range(200):
+        al = -LEAD_DECEL if vl > 0 else 0.0
+        state = WorldState(step=k, speed=v, mass=m, gap=z, lead_speed=vl, lead_accel_est=al)
+        if k == 0:
+            filt._delivered = delivered  # the observer starts where the plant is
+        proposal = spec.wheel_torque_for(0.5, v, m, 0.0)
+        applied = filt.project(state, proposal, lo, 1e5).torque_nm
+        if k == 0 and filt._lag is not None:
+            filt._delivered = lag.follow(delivered, applied, dt)
+        acting = lag.mean_over(delivered, applied, dt)
+        delivered = lag.follow(delivered, applied, dt)
+        a = (acting / spec.wheel_radius_m - spec.resistance(v, m, 0.0)) / m
+        v_new = max(v + a * dt, 0.0)
+        vl_new = max(vl + al * dt, 0.0)
+        z += 0.5 * ((vl - v) + (vl_new - v_new)) * dt
+        v, vl = v_new, vl_new
+        gaps.append(z)
+    return min(gaps)
+
+
+def test_on_a_lagging_plant_the_lag_aware_filter_keeps_the_gap(specs):
+    plain, lagged = specs
+    z0 = PAPER_ECBF.z0_m
+    unaware = _min_gap(EcbfFilter(plain, PAPER_ECBF, backend="casadi"), plain, TAU)
+    aware = _min_gap(EcbfFilter(lagged, PAPER_ECBF, backend="casadi"), lagged, TAU)
+    print(f"\nmin gap: lag-free filter {unaware:.3f} m, lag-aware {aware:.3f} m (z0 = {z0} m)")
+    assert unaware < z0 - 0.2
+    assert aware >= z0 - 0.01
+    assert math.isfinite(aware) and np.isfinite(unaware)
