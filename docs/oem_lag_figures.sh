@@ -14,7 +14,7 @@ sed -i "s|^extends: safety.yaml|extends: $(pwd)/pipelines/configs/safety.yaml|" 
 rm -rf runs/oem_lag/before runs/oem_lag/after
 $E evaluate --run runs/oem_lag/before --config runs/oem_lag/before.yaml > /dev/null 2>&1
 $E evaluate --run runs/oem_lag/after --config pipelines/configs/oem_lag.yaml > /dev/null 2>&1
-$PY - <<'PY'
+$PY - <<'PY' | tee runs/oem_lag/figures.txt
 import json
 fit = json.load(open("runs/oem_lag/oem_demo_spec.fit.json"))
 lag = fit["fits"]["torque_lag_s"]
