@@ -15,15 +15,29 @@ from ecoassist.safety.design import EcbfDesign
 TOLERANCE = 1e-9  # relative to max(|T|, 1 N·m): the same arithmetic in C and CasADi, up to rounding
 
 
-def hand_derivation(x: np.ndarray, spec, design: EcbfDesign) -> np.ndarray:
+def hand_derivation(x: np.ndarray, spec, design: EcbfDesign, torque_lag_s: float = 0.0) -> np.ndarray:
     """Eq. 13-16 by hand for the design's gap row: a_l + F_r/m - T/(m r_w) >= -k1 (z - z0) - k2 (v_l - v_h)
     (+ margin), solved for T, then the minimal change of T_a within [T_min, T_max]; infeasible -> T_min.
-    Columns of x: z, v_h, v_l, a_l, m, theta, T_a, T_min, T_max."""
-    z, vh, vl, al, m, th, ta, tmin, tmax = x.T
-    (k1, k2), z0, margin = design.gains, design.z0_m, design.margin_mps2
-    fr = 0.5 * spec.air_density_kgpm3 * spec.frontal_area_m2 * spec.drag_coefficient * vh**2 + m * spec.gravity_mps2 * (
-        spec.rolling_resistance * np.cos(th) + np.sin(th))
-    t_ecbf = spec.wheel_radius_m * (m * (al + k1 * (z - z0) + k2 * (vl - vh) - margin) + fr)
+    Columns of x: z, v_h, v_l, a_l, m, theta, T_a, T_min, T_max (and T_d with a lag).
+
+    With a lag tau (the delivered torque T_d a state, dT_d/dt = (T - T_d)/tau, a_l held):
+    a_h = T_d/(m r_w) - F_r/m, h^(2) = a_l - a_h, h^(3) = (rho A c_d v_h / m) a_h - (T - T_d)/(tau m r_w),
+    and the row h^(3) >= -k1 h - k2 h^(1) - k3 h^(2) + margin, K_alpha placing the paper's poles and -1/tau."""
+    z, vh, vl, al, m, th, ta, tmin, tmax = x.T[:9]
+    z0, margin, r_w = design.z0_m, design.margin_mps2, spec.wheel_radius_m
+    rho_cda = spec.air_density_kgpm3 * spec.frontal_area_m2 * spec.drag_coefficient
+    fr = 0.5 * rho_cda * vh**2 + m * spec.gravity_mps2 * (spec.rolling_resistance * np.cos(th) + np.sin(th))
+    if torque_lag_s == 0:
+        k1, k2 = design.gains
+        t_ecbf = r_w * (m * (al + k1 * (z - z0) + k2 * (vl - vh) - margin) + fr)
+    else:
+        p1, p2 = -np.roots([1.0, design.gains[1], design.gains[0]]).real  # the paper's pole magnitudes
+        p3 = 1.0 / torque_lag_s
+        k1, k2, k3 = p1 * p2 * p3, p1 * p2 + p1 * p3 + p2 * p3, p1 + p2 + p3  # (s + p1)(s + p2)(s + p3)
+        td = x[:, 9]
+        a_h = td / (m * r_w) - fr / m
+        t_ecbf = td + torque_lag_s * m * r_w * (rho_cda * vh / m * a_h + k1 * (z - z0) + k2 * (vl - vh)
+                                                 + k3 * (al - a_h) - margin)
     t = np.minimum(np.minimum(ta, t_ecbf), tmax)
     return np.where(t_ecbf < tmin, tmin, np.maximum(t, tmin))
 
@@ -37,10 +51,10 @@ def ecbf_artifacts(cfg: ExperimentConfig, setup: PlantSetup, out_dir: Path, n_st
     filt = EcbfFilter(spec, design)
     package = write_ecbf_package(setup.params or spec, out_dir / "c", design)
     b2b = back_to_back(spec, n_states, design=design)
-    x = reference_states(spec, n_states, 1)
+    x = reference_states(spec, n_states, 1, filt.equations.lagged)
     # the hand derivation is the paper's single ECBF row: compare the generated C of that design
     c_torque = EcbfFilter(spec, design.gap_row_only()).evaluate_inputs(x)[:, 0]
-    hand = hand_derivation(x, spec, design)
+    hand = hand_derivation(x, spec, design, filt.equations.torque_lag_s)
     err_hand = float(np.max(np.abs(c_torque - hand) / np.maximum(np.abs(hand), 1.0)))
     summary = {
         "n_states": n_states,

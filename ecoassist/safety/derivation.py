@@ -273,12 +273,18 @@ class Ecbf:
     @cached_property
     def _eta_function(self) -> ca.Function:
         s = self.system
-        return ca.Function("eta", [s.x, s.w], [self.eta])
+        return ca.Function("eta", [s.x, s.d, s.w], [self.eta])
 
-    def guarantee_values(self, x, w=None) -> np.ndarray:
-        """ν_0 … ν_(r−1) at a state (the guarantee needs all ≥ 0 at t = 0)."""
-        eta = self._eta_function(x, np.zeros(self.system.w.shape) if w is None else w)
-        return guarantee_coefficients(self.poles) @ np.asarray(eta).ravel()
+    def guarantee_values(self, x, w=None, poles: Sequence[float] | None = None, d=None) -> np.ndarray:
+        """ν_0 … ν_(r−1) at a state (the guarantee needs all ≥ 0 at t = 0); `poles`: the same poles in another
+        order (any order factors the chain; the default puts the fastest first); d: the lead's acceleration
+        (0 unless given; it enters η_b only with a lag, through h'')."""
+        if poles is not None and not np.allclose(sorted(poles), sorted(self.poles), rtol=1e-9):
+            raise SafetyError(f"poles {tuple(poles)} are not the row's {self.poles}")
+        zeros = np.zeros
+        eta = self._eta_function(x, zeros(self.system.d.shape) if d is None else d,
+                                 zeros(self.system.w.shape) if w is None else w)
+        return guarantee_coefficients(self.poles if poles is None else poles) @ np.asarray(eta).ravel()
 
     def in_guaranteed_set(self, x, w=None, tol: float = 0.0) -> bool:
         """Whether x0 lies where the ECBF guarantees h(x(t)) ≥ 0 (given a feasible row along the way).

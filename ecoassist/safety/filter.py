@@ -30,7 +30,7 @@ from ecoassist.safety.codegen.build import compiled_library
 from ecoassist.safety.codegen.loader import CLibrary
 from ecoassist.safety.codegen.package import reference_states
 from ecoassist.safety.codegen.templates import sources
-from ecoassist.safety.derivation import SafetyError
+from ecoassist.safety.derivation import SafetyError, check_gains
 from ecoassist.safety.design import PAPER_ECBF, EcbfDesign
 from ecoassist.safety.qp import N_IN, FilterEquations, evaluate
 from ecoassist.world.car_following import FilterOutcome, WorldState
@@ -171,14 +171,32 @@ class EcbfFilter:
 
     # -- the guarantee ----------------------------------------------------------------------------
 
-    def in_guaranteed_set(self, gap: float, speed: float, lead_speed: float, tol: float = 0.0) -> bool:
-        """h ≥ 0 and ḣ + p_1 h ≥ 0 (p_1 the fastest pole): from here the ECBF keeps h ≥ 0 while the row
-        stays feasible (see derivation.Ecbf.in_guaranteed_set)."""
-        return self.gap_row.in_guaranteed_set([gap, speed, lead_speed], tol=tol)
+    def in_guaranteed_set(self, gap: float, speed: float, lead_speed: float, tol: float = 0.0,
+                          delivered_torque: float | None = None, mass: float | None = None, grade: float = 0.0,
+                          lead_accel: float = 0.0) -> bool:
+        """h ≥ 0 and ḣ + p_1 h ≥ 0 (p_1 the paper's fastest pole): from here the ECBF keeps h ≥ 0 while the row
+        stays feasible (see derivation.Ecbf.in_guaranteed_set). With a lag the chain is factored with the
+        paper's poles first and the actuator's last, so the set is the paper's and, in addition, the paper's
+        row holding at the delivered torque (ν_2 ≥ 0; it needs the torque, the mass and the grade)."""
+        if not self.equations.lagged:
+            return self.gap_row.in_guaranteed_set([gap, speed, lead_speed], tol=tol)
+        if delivered_torque is None or mass is None:
+            raise SafetyError("the lagged filter's guaranteed set needs the delivered torque and the mass")
+        nu = self.gap_row.guarantee_values([gap, speed, lead_speed, delivered_torque], [mass, grade],
+                                           poles=self._chain_poles, d=lead_accel)
+        return bool(np.all(nu >= -tol))
+
+    @property
+    def _chain_poles(self) -> tuple[float, ...]:
+        """The paper's poles (of the design's gains, fastest first), then the actuator's, if any."""
+        paper = check_gains(self.design.gains, len(self.design.gains))
+        return (*paper, 1.0 / self.equations.torque_lag_s) if self.equations.lagged else paper
 
     @property
     def fastest_pole(self) -> float:
-        return self.gap_row.poles[0]
+        """p_1 of the guaranteed set's ḣ + p_1 h ≥ 0: the fastest of the paper's poles (with a lag too: see
+        in_guaranteed_set)."""
+        return self._chain_poles[0] if self.equations.lagged else self.gap_row.poles[0]
 
     def __reduce__(self):
         # ctypes handles do not pickle: a worker process rebuilds the filter (the library is cached)

@@ -97,3 +97,22 @@ def test_on_a_lagging_plant_the_lag_aware_filter_keeps_the_gap(specs):
     assert unaware < z0 - 0.2
     assert aware >= z0 - 0.01
     assert math.isfinite(aware) and np.isfinite(unaware)
+
+
+def test_the_lagged_row_matches_its_hand_derivation_and_its_guaranteed_set(specs):
+    from ecoassist.pipelines.ecbf_stage import hand_derivation
+    from ecoassist.safety.codegen import reference_states
+
+    plain, lagged = specs
+    x = reference_states(lagged, 3000, 1, lagged=True)
+    c = EcbfFilter(lagged, PAPER_ECBF).evaluate_inputs(x)[:, 0]
+    hand = hand_derivation(x, lagged, PAPER_ECBF, TAU)
+    assert np.max(np.abs(c - hand) / np.maximum(np.abs(hand), 1.0)) < 1e-9
+    # the paper's set, and the paper's row holding at the delivered torque
+    filt = EcbfFilter(lagged, PAPER_ECBF, backend="casadi")
+    assert filt.fastest_pole == pytest.approx(EcbfFilter(plain, PAPER_ECBF, backend="casadi").fastest_pole)
+    m = lagged.mass_kg
+    coast = lagged.wheel_torque_for(0.0, 15.0, m, 0.0)
+    assert filt.in_guaranteed_set(3.0, 15.0, 15.0, delivered_torque=coast, mass=m)
+    assert not filt.in_guaranteed_set(3.0, 15.0, 15.0, delivered_torque=coast + 3 * m * lagged.wheel_radius_m,
+                                      mass=m)  # accelerating at 3 m/s² more towards it: ν_2 < 0
