@@ -173,7 +173,8 @@ def feasibility_map(
         "gains K_alpha": ", ".join(f"{k:g}" for k in filt.gap_row.gains), "z0_m": z0,
         "margin_mps2": design.margin_mps2, "fastest_pole_per_s": round(pole, 6), "brake_decel_mps2": brake,
         **({"braking row": f"braking distance at {b.decel_mps2:g} m/s²"} if b is not None else {}),
-        **({"stopping row": f"safe against lead braking up to {s.lead_decel_mps2:g} m/s², delay {s.delay_s:g} s"}
+        **({"stopping row": f"safe against lead braking up to {s.lead_decel_mps2:g} m/s², "
+                                      f"delay {filt.equations.stopping_delay_s:g} s"}
            if s is not None else {}),
         "envelope": (f"gap {env.gap_m[0]:g}-{env.gap_m[1]:g} m, closing {env.closing_mps[0]:g}-{env.closing_mps[1]:g}"
                      f" m/s, speed {env.speed_mps[0]:g}-{env.speed_mps[1]:g} m/s, mass "

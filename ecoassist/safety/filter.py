@@ -213,6 +213,9 @@ class EcbfFilter:
             **({"lead_decel_max_mps2": d.stopping.lead_decel_mps2, "delay_s": d.stopping.delay_s}
                if d.stopping is not None else {}),
             "relative_degree": e.relative_degree, "backend": self.backend,
+            **({"torque_lag_s": self.equations.torque_lag_s, "engine_lag_s": self.equations.engine_lag_s,
+                "stopping_delay_s": self.equations.stopping_delay_s}
+               if self.equations.lagged or self.equations.engine_lag_s > 0 else {}),
             "library": str(self.library_path) if self.library_path else None,
         }
 

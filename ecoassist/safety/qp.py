@@ -165,11 +165,15 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
 # --- the truck's filter: a design on a vehicle -------------------------------------------------------
 
 
-def modelled_lag_s(spec_or_params) -> float:
-    """The actuator lag a filter on this vehicle models: a VehicleSpec's safety-relevant one (its release lag;
-    ActuatorLag.safety_relevant). Our parameter sets' FMUs blend released torque away with the brakes: none."""
+def modelled_lag_s(spec_or_params) -> tuple[float, float]:
+    """(the lag the rows model, the engine's lag) of a VehicleSpec or TruckParameters: the safety-relevant
+    release lag (ActuatorLag.safety_relevant; our FMUs blend released torque away with the brakes: none) and
+    the longer of its time constants (the stopping row's extra delay)."""
     lag = getattr(spec_or_params, "torque_lag", None)
-    return float(lag.safety_relevant.release_time_constant_s) if lag is not None else 0.0
+    if lag is None:  # TruckParameters: the engine's lag, released torque blended by the brakes
+        return 0.0, float(spec_or_params.engine.torque_lag_s)
+    return (float(lag.safety_relevant.release_time_constant_s),
+            float(max(lag.time_constant_s, lag.release_time_constant_s)))
 
 
 def braking_limit_mps2(spec_or_params) -> float:
@@ -188,16 +192,27 @@ class FilterEquations:
     design: EcbfDesign
     # the actuator lag the rows model (ActuatorLag.safety_relevant: how fast the delivered torque falls); 0: none
     torque_lag_s: float = 0.0
+    # the engine's own lag (the longer of rising and falling): at full braking the brakes have nothing left
+    # to blend away the engine torque still decaying, so the stopping row brakes this much later
+    engine_lag_s: float = 0.0
 
     @classmethod
     def of(cls, spec_or_params, design: EcbfDesign) -> FilterEquations:
         v = vehicle_constants(spec_or_params)
         return cls(tuple(sorted((k, float(x)) for k, x in v.items())), float(braking_limit_mps2(spec_or_params)),
-                   design, modelled_lag_s(spec_or_params))
+                   design, *modelled_lag_s(spec_or_params))
 
     @property
     def lagged(self) -> bool:
         return self.torque_lag_s > 0.0
+
+    @property
+    def stopping_delay_s(self) -> float:
+        """The stopping row's delay: the design's (one plant step), plus the engine's lag (a first-order lag
+        delivers a step's braking impulse as if it came τ late; at full braking the brakes cannot blend the
+        engine's decaying torque away)."""
+        d = self.design.stopping
+        return (d.delay_s if d is not None else 0.0) + max(self.torque_lag_s, self.engine_lag_s)
 
     @property
     def in_names(self) -> tuple[str, ...]:
@@ -240,7 +255,7 @@ class FilterEquations:
                 raise SafetyError("the stopping row needs a vehicle with a positive braking limit")
             s = d.stopping
             hs = stopping_barrier(base, self.vehicle_dict, d.z0_m, self.brake_decel_mps2, s.lead_decel_mps2,
-                                  s.delay_s + self.torque_lag_s, d.margin_mps2)
+                                  self.stopping_delay_s, d.margin_mps2)
             rows.append(worst_case_lead(derive_ecbf(base, hs, (s.gain,)), s.lead_decel_mps2))
         return tuple(rows)
 
@@ -277,6 +292,7 @@ class FilterEquations:
                 "stopping_gain": s.gain} if s is not None else {}),
             "relative_degree": e.relative_degree,
             **({"torque_lag_s": self.torque_lag_s} if self.lagged else {}),
+            **({"engine_lag_s": self.engine_lag_s} if self.engine_lag_s > 0 else {}),
         }
 
     def digest(self) -> str:

@@ -46,11 +46,20 @@ def test_the_lagged_model_has_relative_degree_three_and_the_actuator_pole(specs)
         derive_ecbf(system, gap_barrier(system), (1.0, 2.0, 3.0))
 
 
-def test_a_lag_that_only_slows_rising_torque_keeps_the_lag_free_filter(specs):
-    """oem_demo's brakes blend released torque away at once: its engine lag only makes the truck slower."""
+def test_a_lag_that_only_slows_rising_torque_keeps_the_paper_row(specs):
+    """oem_demo's brakes blend released torque away at once: its engine lag only makes the truck slower, so
+    the gap row is the paper's; only at full braking, where the brakes have nothing left to blend with, does
+    the engine's decaying torque delay the deceleration: the stopping row brakes τ later."""
     plain, _ = specs
-    rising_only = replace(plain, torque_lag=ActuatorLag(time_constant_s=0.3))
-    assert FilterEquations.of(rising_only, PAPER_ECBF).digest() == FilterEquations.of(plain, PAPER_ECBF).digest()
+    design = EcbfDesign(stopping=StoppingRow(8.0, 0.1))
+    rising_only = FilterEquations.of(replace(plain, torque_lag=ActuatorLag(time_constant_s=0.3)), design)
+    lag_free = FilterEquations.of(plain, design)
+    assert not rising_only.lagged and rising_only.in_names == IN_NAMES
+    assert rising_only.stopping_delay_s == pytest.approx(0.4) and lag_free.stopping_delay_s == pytest.approx(0.1)
+    x = np.array([[30.0, 15.0, 15.0, 0.0, 7500.0, 0.0, 3000.0, -2e4, 1e4]])
+    gap_only = [FilterEquations.of(s, PAPER_ECBF).closed_form(x.T) for s in (plain, replace(
+        plain, torque_lag=ActuatorLag(time_constant_s=0.3)))]
+    assert np.array_equal(np.asarray(gap_only[0]), np.asarray(gap_only[1]))
 
 
 def test_generated_c_equals_casadi_for_a_lagged_design(specs, tmp_path):

@@ -68,7 +68,7 @@ def row_descriptions(eq: FilterEquations) -> list[str]:
                      f", dh_b/dt >= -{b.gain:g} h_b (safe against a lead that holds its speed)")
     if s is not None:
         lines.append(
-            f"stopping row: h_s = z - z0 - {s.delay_s + eq.torque_lag_s:g} v_h + v_l^2 / (2 a_L) - v_h^2 / (2 a_b), "
+            f"stopping row: h_s = z - z0 - {eq.stopping_delay_s:g} v_h + v_l^2 / (2 a_L) - v_h^2 / (2 a_b), "
             f"dh_s/dt >= -{s.gain:g} h_s with the lead braking at its worst"
             f" (a_l = -{s.lead_decel_mps2:g}),"
             f" a_b = {eq.brake_decel_mps2:g} + g (f cos(theta) + sin(theta)) - margin,"
