@@ -1,6 +1,7 @@
 #!/bin/sh
-# Issue 16 on oem_demo: identify the FMU (torque lag, margin), then baseline_ecbf with the former margin
-# (99.5 % of |a - a_nominal|, lag-free model) and with the new one, on pipelines/configs/oem_lag.yaml.
+# Issue 16 on oem_demo: identify the FMU (torque lag, margin), then baseline_ecbf on
+# pipelines/configs/oem_lag.yaml before (the spec without its lag, the former margin: 99.5 % of
+# |a - a_nominal| of a lag-free model) and after (the identified spec: its lag, the new margin).
 # Prints the figures of the README's OEM section. Run from the repository root.
 set -e
 E=${ECOASSIST:-.venv/bin/ecoassist}
@@ -8,9 +9,18 @@ PY=${PYTHON:-.venv/bin/python}
 mkdir -p runs/oem_lag
 $E identify --fmu fmu/build/oem_demo.fmu --map models/signal_maps/oem_demo.yaml -o runs/oem_lag/oem_demo_spec.yaml \
   --mass-range 5000 10000 --against oem_demo > runs/oem_lag/identify.txt
-FORMER=$($PY -c "import json; print(json.load(open('runs/oem_lag/oem_demo_spec.fit.json'))['robust_margin_former_estimate_mps2'])")
-sed "s|^name: oem_lag|name: oem_lag_before\necbf: {margin_mps2: $FORMER}|" pipelines/configs/oem_lag.yaml > runs/oem_lag/before.yaml
-sed -i "s|^extends: safety.yaml|extends: $(pwd)/pipelines/configs/safety.yaml|" runs/oem_lag/before.yaml
+# before: the spec as identification gave it until now (no lag) with the former margin
+$PY - <<'PY'
+import json, yaml
+spec = yaml.safe_load(open("runs/oem_lag/oem_demo_spec.yaml"))
+spec.pop("torque_lag")
+spec["acceleration_residual_mps2"] = json.load(open("runs/oem_lag/oem_demo_spec.fit.json"))[
+    "robust_margin_former_estimate_mps2"]
+yaml.safe_dump(spec, open("runs/oem_lag/before_spec.yaml", "w"), sort_keys=False)
+PY
+sed "s|^name: oem_lag|name: oem_lag_before|; s|^  vehicle: .*|  vehicle: runs/oem_lag/before_spec.yaml|; \
+  s|^extends: safety.yaml|extends: $(pwd)/pipelines/configs/safety.yaml|" pipelines/configs/oem_lag.yaml \
+  > runs/oem_lag/before.yaml
 rm -rf runs/oem_lag/before runs/oem_lag/after
 $E evaluate --run runs/oem_lag/before --config runs/oem_lag/before.yaml > /dev/null 2>&1
 $E evaluate --run runs/oem_lag/after --config pipelines/configs/oem_lag.yaml > /dev/null 2>&1
