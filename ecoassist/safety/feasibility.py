@@ -43,7 +43,9 @@ def infeasible_share(filt: EcbfFilter, env: Envelope, mass: float, grade: float,
                      brake_limit_nm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(share[n_closing, n_gap], infeasible count, valid count) for one mass, grade and a_l.
 
-    a_l is put into the row as given (the radar mode's meaning), whatever the filter's lead mode.
+    a_l is put into the row as given (the radar mode's meaning), whatever the filter's lead mode. A filter
+    whose model has the actuator's lag is asked with the actuator delivering the torque that holds the
+    speed (cruising into the situation).
     """
     z = np.linspace(*env.gap_m, env.n_gap)
     c = np.linspace(*env.closing_mps, env.n_closing)
@@ -56,6 +58,11 @@ def infeasible_share(filt: EcbfFilter, env: Envelope, mass: float, grade: float,
         zz[valid], vv[valid], vl[valid], np.full(n, lead_accel), np.full(n, mass), np.full(n, grade),
         np.full(n, -brake_limit_nm), np.full(n, -brake_limit_nm), np.full(n, np.inf),
     ])
+    if filt.equations.lagged:
+        k = filt.equations.vehicle_dict
+        road = 0.5 * k["air_density"] * k["frontal_area"] * k["drag_coefficient"] * inputs[:, 1] ** 2 + mass * k[
+            "gravity"] * (k["rolling_resistance"] * np.cos(grade) + np.sin(grade))
+        inputs = np.column_stack([inputs, k["wheel_radius"] * road])
     infeasible = np.zeros(valid.shape)
     infeasible[valid] = filt.evaluate_inputs(inputs)[:, 3]
     count = infeasible.sum(axis=2)

@@ -168,12 +168,13 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
 def modelled_lag_s(spec_or_params) -> tuple[float, float]:
     """(the lag the rows model, the engine's lag) of a VehicleSpec or TruckParameters: the safety-relevant
     release lag (ActuatorLag.safety_relevant; our FMUs blend released torque away with the brakes: none) and
-    the longer of its time constants (the stopping row's extra delay)."""
+    the longer of its time constants plus its dead time (the stopping row's extra delay; the dead time is
+    modelled there only)."""
     lag = getattr(spec_or_params, "torque_lag", None)
     if lag is None:  # TruckParameters: the engine's lag, released torque blended by the brakes
         return 0.0, float(spec_or_params.engine.torque_lag_s)
     return (float(lag.safety_relevant.release_time_constant_s),
-            float(max(lag.time_constant_s, lag.release_time_constant_s)))
+            float(max(lag.time_constant_s, lag.release_time_constant_s) + lag.dead_time_s))
 
 
 def braking_limit_mps2(spec_or_params) -> float:
@@ -192,8 +193,8 @@ class FilterEquations:
     design: EcbfDesign
     # the actuator lag the rows model (ActuatorLag.safety_relevant: how fast the delivered torque falls); 0: none
     torque_lag_s: float = 0.0
-    # the engine's own lag (the longer of rising and falling): at full braking the brakes have nothing left
-    # to blend away the engine torque still decaying, so the stopping row brakes this much later
+    # the engine's own lag (the longer of rising and falling, plus any dead time): at full braking the brakes
+    # have nothing left to blend away the engine torque still decaying, so the stopping row brakes this much later
     engine_lag_s: float = 0.0
 
     @classmethod

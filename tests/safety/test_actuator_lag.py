@@ -125,3 +125,19 @@ def test_the_lagged_row_matches_its_hand_derivation_and_its_guaranteed_set(specs
     assert filt.in_guaranteed_set(3.0, 15.0, 15.0, delivered_torque=coast, mass=m)
     assert not filt.in_guaranteed_set(3.0, 15.0, 15.0, delivered_torque=coast + 3 * m * lagged.wheel_radius_m,
                                       mass=m)  # accelerating at 3 m/s² more towards it: ν_2 < 0
+
+
+def test_the_feasibility_map_follows_the_lagged_design(specs, tmp_path):
+    """The lagged filter's map: asked with the actuator holding the speed, its stopping row braking τ later —
+    so no state is feasible for it that is not for the lag-free one."""
+    from ecoassist.safety import feasibility_map
+    from ecoassist.safety.feasibility import Envelope
+
+    env = Envelope(n_gap=30, n_closing=12, n_speed=8, masses_kg=(7500.0,), grades_rad=(0.0,), lead_accels_mps2=(0.0,))
+    design = EcbfDesign(stopping=StoppingRow(8.0, 0.1))
+    free, lagged = (feasibility_map(s, tmp_path / s.name, design, env, backend="casadi", figures=False)["summary"]
+                    for s in (specs[0], replace(specs[1], name="lagged")))
+    key = "infeasible share (a_l = 0 m/s²)"
+    assert lagged[key] > free[key] > 0
+    assert "delay 0.6 s" in lagged["stopping row"] and "delay 0.1 s" in free["stopping row"]
+    assert lagged["gains K_alpha"] == "1.6, 4.8, 4"  # (s + 0.553)(s + 1.447)(s + 2)
