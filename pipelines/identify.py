@@ -47,7 +47,7 @@ def _figure(r: IdentificationResult) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 4, figsize=(16, 3.8))
+    fig, ax = plt.subplots(1, 5, figsize=(20, 3.8))
     c = r.experiments["coast_down"]
     spec = r.spec
     v = np.linspace(0, c["v"].max(), 50)
@@ -68,8 +68,14 @@ def _figure(r: IdentificationResult) -> bytes:
     ax[3].hist(r.experiments["validation"]["residual"], bins=60)
     ax[3].axvline(r.margin_mps2, color="r")
     lag = spec.torque_lag
-    ax[3].set(title=f"residual (lag {lag.time_constant_s:.3g} s modelled); margin {r.margin_mps2:.2f} m/s²",
+    ax[3].set(title=f"residual of the filter's model; margin {r.margin_mps2:.3f} m/s²",
               xlabel="a_meas - a_nominal [m/s²]")
+    s = r.experiments["torque_lag"]
+    ax[4].plot(s["t"], s["force"] / 1000, ".", ms=3, label="m a + F_r")
+    ax[4].plot(s["t"], s["fitted"] / 1000, label="fit")
+    ax[4].set(title=f"torque steps: lag {lag.time_constant_s:.3g} s up, {lag.release_time_constant_s:.3g} s down",
+              xlabel="time after the step up [s]", ylabel="wheel force [kN]")
+    ax[4].legend()
     fig.tight_layout()
     out = io.BytesIO()
     fig.savefig(out, format="png", dpi=100)

@@ -418,6 +418,7 @@ class StepResponse:
     residual_rms: float  # of the fit, as a fraction of the step
     r2: float
     n: int
+    fitted: np.ndarray  # the model's samples, y0 + Δ · shape
 
 
 def _lag_shape(t: np.ndarray, dt: float, tau: float, td: float, mean: bool) -> np.ndarray:
@@ -464,7 +465,8 @@ def fit_step_response(t: np.ndarray, y: np.ndarray, y0: float, mean: bool = Fals
     sse, tau, td, gain = best
     with_level = np.concatenate([[0.0], dy])
     sst = float(np.sum((with_level - np.mean(with_level)) ** 2))
-    return StepResponse(float(tau), float(td), math.sqrt(sse / len(y)) / abs(gain), 1.0 - sse / sst, len(y))
+    return StepResponse(float(tau), float(td), math.sqrt(sse / len(y)) / abs(gain), 1.0 - sse / sst, len(y),
+                        y0 + gain * _lag_shape(t, dt, tau, td, mean))
 
 
 def reports_mean_acceleration(samples: np.ndarray, dt: float) -> bool:
@@ -513,8 +515,8 @@ def _torque_lag(rec: _Recorder, idle: float, governor: float, road: CoastDown, d
     lag = ActuatorLag(time_constant_s=rise.time_constant_s, release_time_constant_s=fall.time_constant_s,
                       dead_time_s=rise.dead_time_s, residual_rms=max(rise.residual_rms, fall.residual_rms),
                       r2=min(rise.r2, fall.r2))
-    samples = {"t": np.concatenate([t, t + t[-1]]), "force": np.concatenate([f_up, f_down]), "low": f_low,
-               "rise_n": rise.n, "fall_n": fall.n}
+    samples = {"t": np.concatenate([t, t + t[-1]]), "force": np.concatenate([f_up, f_down]),
+               "fitted": np.concatenate([rise.fitted, fall.fitted]), "rise_n": rise.n, "fall_n": fall.n}
     return lag, samples
 
 
@@ -700,7 +702,7 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
     experiments = {"gear_sweep": sweep.samples, "coast_down": road.samples, "traction": driveline.samples,
                    "fuel_points": {"w": points.fuel[:, 0], "t": points.fuel[:, 1], "fuel": points.fuel[:, 2]},
                    "motoring": {"w": motoring[:, 0], "t": motoring[:, 1]},
-                   "torque_lag": {k: np.asarray(lag_samples[k]) for k in ("t", "force")},
+                   "torque_lag": {k: np.asarray(lag_samples[k]) for k in ("t", "force", "fitted")},
                    "validation": {"residual": validation.residual,
                                   "residual_lag_free": validation.residual_lag_free}}
     grids = {"speed_radps": maps.speed_grid, "torque_nm": maps.torque_grid, "fuel_gps": maps.fuel,
