@@ -10,6 +10,7 @@ import numpy as np
 
 from ecoassist import __version__
 from ecoassist.safety.codegen.build import HARNESS_COMMAND, EcbfSources
+from ecoassist.safety.derivation import check_gains
 from ecoassist.safety.qp import N_OUT, OUT_NAMES, FilterEquations
 
 # The harness accepts the C when every output is within this of the Python reference, relative to
@@ -77,6 +78,17 @@ def row_descriptions(eq: FilterEquations) -> list[str]:
     return lines
 
 
+def _start_condition(eq: FilterEquations, times: str) -> str:
+    """The guaranteed set's conditions beyond h >= 0 (derivation.Ecbf.in_guaranteed_set). With a lag the chain
+    is factored with the paper's poles first (EcbfFilter.in_guaranteed_set): the paper's set, and its row
+    holding at the delivered torque."""
+    if not eq.lagged:
+        return f"(v_l - v_h) + {eq.gap_row.poles[0]:.6g}{times} h >= 0"
+    p1, p2 = check_gains(eq.design.gains, len(eq.design.gains))
+    return (f"(v_l - v_h) + {p1:.6g}{times} h >= 0 and h'' + {p1 + p2:.6g}{times} h' + {p1 * p2:.6g}{times} h >= 0"
+            f" (h'' = a_l - a_h at the delivered torque T_d)")
+
+
 def header_source(eq: FilterEquations, params_name: str) -> str:
     e = eq.gap_row
     k = ", ".join(f"{g:g}" for g in e.gains)
@@ -105,7 +117,7 @@ def header_source(eq: FilterEquations, params_name: str) -> str:
  * When no torque in [T_min, T_max] satisfies the rows, both return T* = T_min and flag the step; a
  * non-finite input (NaN or inf, except T_max = +inf) fails closed the same way (T* = 0 if T_min itself
  * is not finite). The outputs h and bound are those of row (1).
- * The guarantee h >= 0 holds from states with h >= 0 and (v_l - v_h) + {e.poles[0]:.6g} h >= 0 while the
+ * The guarantee h >= 0 holds from states with h >= 0 and {_start_condition(eq, "")} while the
  * rows stay feasible (braking authority); a sampled controller meets it up to its sampling error.
  *
  * Inputs, in[ECBF_N_IN] (SI units):
@@ -319,7 +331,7 @@ The filter enforces {len(eq.rows)} row(s):
 
 Design: z0 = {d.z0_m:g} m, K_alpha = {list(e.gains)} (poles {poles} 1/s), margin {d.margin_mps2:g} m/s^2,
 relative degree {e.relative_degree} of h = z - z0 (computed from the model).
-The guarantee h >= 0 needs, at the start, h >= 0 and (v_l - v_h) + {e.poles[0]:.6g} * h >= 0, and enough
+The guarantee h >= 0 needs, at the start, h >= 0 and {_start_condition(eq, " *")}, and enough
 braking authority along the way; call it at the plant's communication rate.
 Design hash: `{eq.digest()}`.
 """
