@@ -108,6 +108,8 @@ class EcbfFilter:
         self._lag = spec_or_params.torque_lag if self.equations.lagged else None
         self._step_s = step_s
         self._delivered = 0.0
+        if self._lag is None:  # no observer to step: the loop calls the projection itself
+            self.project = self._project  # type: ignore[method-assign]
 
     # -- the loop -----------------------------------------------------------------------------------
 
