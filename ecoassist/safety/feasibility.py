@@ -43,7 +43,9 @@ def infeasible_share(filt: EcbfFilter, env: Envelope, mass: float, grade: float,
                      brake_limit_nm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(share[n_closing, n_gap], infeasible count, valid count) for one mass, grade and a_l.
 
-    a_l is put into the row as given (the radar mode's meaning), whatever the filter's lead mode.
+    a_l is put into the row as given (the radar mode's meaning), whatever the filter's lead mode. A filter
+    whose model has the actuator's lag is asked with the actuator delivering the torque that holds the
+    speed (cruising into the situation).
     """
     z = np.linspace(*env.gap_m, env.n_gap)
     c = np.linspace(*env.closing_mps, env.n_closing)
@@ -56,6 +58,11 @@ def infeasible_share(filt: EcbfFilter, env: Envelope, mass: float, grade: float,
         zz[valid], vv[valid], vl[valid], np.full(n, lead_accel), np.full(n, mass), np.full(n, grade),
         np.full(n, -brake_limit_nm), np.full(n, -brake_limit_nm), np.full(n, np.inf),
     ])
+    if filt.equations.lagged:
+        k = filt.equations.vehicle_dict
+        road = 0.5 * k["air_density"] * k["frontal_area"] * k["drag_coefficient"] * inputs[:, 1] ** 2 + mass * k[
+            "gravity"] * (k["rolling_resistance"] * np.cos(grade) + np.sin(grade))
+        inputs = np.column_stack([inputs, k["wheel_radius"] * road])
     infeasible = np.zeros(valid.shape)
     infeasible[valid] = filt.evaluate_inputs(inputs)[:, 3]
     count = infeasible.sum(axis=2)
@@ -173,7 +180,8 @@ def feasibility_map(
         "gains K_alpha": ", ".join(f"{k:g}" for k in filt.gap_row.gains), "z0_m": z0,
         "margin_mps2": design.margin_mps2, "fastest_pole_per_s": round(pole, 6), "brake_decel_mps2": brake,
         **({"braking row": f"braking distance at {b.decel_mps2:g} m/s²"} if b is not None else {}),
-        **({"stopping row": f"safe against lead braking up to {s.lead_decel_mps2:g} m/s², delay {s.delay_s:g} s"}
+        **({"stopping row": f"safe against lead braking up to {s.lead_decel_mps2:g} m/s², "
+                                      f"delay {filt.equations.stopping_delay_s:g} s"}
            if s is not None else {}),
         "envelope": (f"gap {env.gap_m[0]:g}-{env.gap_m[1]:g} m, closing {env.closing_mps[0]:g}-{env.closing_mps[1]:g}"
                      f" m/s, speed {env.speed_mps[0]:g}-{env.speed_mps[1]:g} m/s, mass "

@@ -13,7 +13,8 @@ measured; `identify` runs them in turn, each using what the earlier ones found:
 - launches -> the highest gear that launches the truck (launch_gear_max);
 - operating-point sweep -> full-load curve, fuel map;
 - motoring sweeps, braking from near the governor in each gear -> the motoring curve over the whole range;
-- validation drive -> the nominal model's acceleration residual and the robust ECBF margin.
+- torque steps up and down at constant gear -> the actuator lag (time constants, dead time, fit quality);
+- validation drive -> the nominal model's acceleration residual (lag included) and the robust ECBF margin.
 Samples taken while the torque is still settling (SETTLE_S after a change) are left out, so a
 first-order torque lag does not bias the fits.
 
@@ -35,7 +36,7 @@ from ecoassist.errors import PlantError, SignalMapError
 from ecoassist.models.engine import RPM_TO_RADPS
 from ecoassist.plant.base import Plant
 from ecoassist.plant.signals import OUTPUTS, PlantOutputs
-from ecoassist.vehicle.spec import Grid1D, Grid2D, VehicleSpec
+from ecoassist.vehicle.spec import ActuatorLag, Grid1D, Grid2D, VehicleSpec
 
 SETTLE_S = 1.5
 ISA_AIR_DENSITY = 1.225  # kg/m3, sea level at 15 degC
@@ -50,6 +51,10 @@ EXTEND_CELLS = 4  # the motoring curve's end cells (100 rpm each) whose line con
 # the experiments read the engine's operating point (speed ratios, governor, fuel map); engine_max_torque
 # and wheel_torque are used when the plant has them (else: full-traction samples, and m a + F_r)
 NEEDS = ("engine_speed", "engine_torque")
+# a step response whose first sample already covers this share of the step has no lag the sampling resolves
+# (tau < dt / ln(1 / (1 - share)), 0.026 s at 0.1 s): reported as 0, not as a fitted noise figure
+NO_LAG_SHARE = 0.98
+LAG_RECORD_S = 2.5  # each torque step is followed this long (> 5 tau for tau up to 0.5 s)
 # samples of consecutive steps: one row per step, one column per output, named as in the signal table
 SAMPLE = np.dtype([(name, float) for name in OUTPUTS])
 
@@ -60,6 +65,7 @@ class Fit:
     residual_rms: float
     n: int
     unit: str = ""
+    r2: float | None = None  # where the fit is a regression that has one
 
 
 @dataclass
@@ -68,17 +74,19 @@ class IdentificationResult:
     grids: dict[str, np.ndarray]
     fits: dict[str, Fit]
     margin_mps2: float
+    margin_former_mps2: float  # the estimate before the lag and the one-sided margin (for comparison)
     experiments: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
     # what was given rather than measured (mass, air density, final drive) -> where it came from
     sources: dict[str, str] = field(default_factory=dict)
 
     def summary(self) -> dict:
         return {
-            "fits": {k: {"value": f.value, "residual_rms": f.residual_rms, "n": f.n, "unit": f.unit}
-                     for k, f in self.fits.items()},
+            "fits": {k: {"value": f.value, "residual_rms": f.residual_rms, "n": f.n, "unit": f.unit,
+                         **({"r2": f.r2} if f.r2 is not None else {})} for k, f in self.fits.items()},
             "gear_ratios_total": [self.spec.total_ratio(g) for g in range(1, self.spec.n_gears + 1)],
             "final_drive_ratio": self.spec.final_drive_ratio,
             "robust_margin_mps2": self.margin_mps2,
+            "robust_margin_former_estimate_mps2": self.margin_former_mps2,
             "given": self.sources,
         }
 
@@ -404,6 +412,115 @@ def _motoring_points(rec: _Recorder, idle: float, governor: float, driveline: Tr
 
 
 @dataclass(frozen=True)
+class StepResponse:
+    time_constant_s: float
+    dead_time_s: float
+    residual_rms: float  # of the fit, as a fraction of the step
+    r2: float
+    n: int
+    fitted: np.ndarray  # the model's samples, y0 + Δ · shape
+
+
+def _lag_shape(t: np.ndarray, dt: float, tau: float, td: float, mean: bool) -> np.ndarray:
+    """The unit step response of a lag τ after a dead time t_d, at the sample times t (end of each step), or
+    averaged over each step when `mean` (a plant that reports its acceleration as Δv / Δt does that)."""
+    if not mean:
+        s = np.clip(t - td, 0.0, None)
+        return (s > 0).astype(float) if tau == 0.0 else 1.0 - np.exp(-s / tau)
+    a, b = np.clip(t - dt - td, 0.0, None), np.clip(t - td, 0.0, None)
+    area = b - a if tau == 0.0 else (b - a) - tau * (np.exp(-a / tau) - np.exp(-b / tau))
+    return area / dt
+
+
+def fit_step_response(t: np.ndarray, y: np.ndarray, y0: float, mean: bool = False) -> StepResponse:
+    """A first-order lag after a dead time, y(t) = y0 + Δ (1 − exp(−(t − t_d)/τ)) for t > t_d (else y0),
+    fitted to samples y at the ends of the steps t = dt, 2 dt, … after a step at t = 0, read as the value at
+    the end of each step or, with `mean`, as the mean over it (`_lag_shape`): τ and t_d on a grid, then on
+    a finer one around the best, Δ by least squares for each. The two readings differ by a dead time
+    alone (a mean over the step looks like the value ~dt / 2 later), so which one the plant uses must be
+    known, not fitted. A first sample already NO_LAG_SHARE of the way is no lag (τ = t_d = 0). R² is over
+    the samples with the level before the step."""
+    dt = float(t[0])
+    dy = y - y0
+    first = dy[0] / np.median(dy[-max(3, len(y) // 5):])
+    if first >= NO_LAG_SHARE:
+        grids = [(np.zeros(1), np.zeros(1))]
+    else:
+        grids = [(np.concatenate([[0.0], np.geomspace(0.01, 3.0, 120)]), np.arange(0.0, 1.0 + 1e-9, dt / 5))]
+    best = (np.inf, 0.0, 0.0, 0.0)
+    for refine in range(3):
+        taus, delays = grids[-1]
+        for td in delays:
+            for tau in taus:
+                shape = _lag_shape(t, dt, tau, td, mean)
+                gain = float(shape @ dy / max(shape @ shape, 1e-12))
+                sse = float(np.sum((dy - gain * shape) ** 2))
+                if sse < best[0] * (1.0 - 1e-9):  # ties keep the shorter lag and delay
+                    best = (sse, tau, td, gain)
+        if best[1] == 0.0 and best[2] == 0.0:
+            break
+        width = 0.05 / 4**refine
+        grids.append((best[1] * np.linspace(1 - width, 1 + width, 41),
+                      np.clip(best[2] + dt * np.linspace(-width, width, 21), 0.0, None)))
+    sse, tau, td, gain = best
+    with_level = np.concatenate([[0.0], dy])
+    sst = float(np.sum((with_level - np.mean(with_level)) ** 2))
+    return StepResponse(float(tau), float(td), math.sqrt(sse / len(y)) / abs(gain), 1.0 - sse / sst, len(y),
+                        y0 + gain * _lag_shape(t, dt, tau, td, mean))
+
+
+def reports_mean_acceleration(samples: np.ndarray, dt: float) -> bool:
+    """Whether the plant's acceleration is its speed change over the step (Δv / Δt), as our FMUs report it,
+    rather than the value at the step's end."""
+    a, v = samples["vehicle_acceleration"][1:], samples["vehicle_speed"]
+    return bool(np.allclose(a, np.diff(v) / dt, rtol=1e-6, atol=1e-6))
+
+
+def _torque_lag(rec: _Recorder, idle: float, governor: float, road: CoastDown, driveline: Traction,
+                full_load_nm: float) -> tuple[ActuatorLag, dict[str, np.ndarray]]:
+    """Torque steps at constant gear: drive up to 3rd (or the top gear, if lower), hold a small traction
+    torque until the response has settled, then step the request up by about 0.8 m/s² and, LAG_RECORD_S
+    later, back down. The wheel force is what the acceleration says, m a + F_r(v) (the road load moves
+    with the speed during the step); each step's response is fitted by `fit_step_response`, as a mean over
+    the step where the plant's acceleration is Δv / Δt. The step stays within 60 % of the engine's full
+    load, so the engine gives what is asked and only its dynamics show."""
+    gear = min(3, rec.n_gears)
+    ratio, eta = driveline.gear_ratios[gear - 1], driveline.efficiency.value
+    low = 0.15 * rec.traction_nm
+    high = min(low + 0.6 * rec.traction_nm, 0.6 * full_load_nm * ratio * eta)
+    o = rec.reset()
+    for _ in range(3000):  # up one gear at a time, each once the clutch has locked
+        if o.gear == gear and not o.shift_in_progress and o.engine_speed > 1.3 * idle:
+            break
+        up = o.gear < gear and o.engine_speed > 1.8 * idle and not o.shift_in_progress
+        o = rec.step(2.0 * rec.traction_nm, o.gear + 1 if up else o.gear)
+    else:
+        raise PlantError(f"identification: could not lock the clutch in gear {gear} (torque-lag experiment)")
+    before = _samples(rec.run(low, gear, 2 * rec.settle))[-rec.settle:]
+    n = int(math.ceil(LAG_RECORD_S / rec.dt))
+    up = _samples(rec.run(high, gear, n))
+    down = _samples(rec.run(low, gear, n))
+    if np.any(up["engine_speed"] > 0.95 * governor) or np.any(np.concatenate([up, down])["gear"] != gear):
+        raise PlantError("identification: the torque-lag steps left the gear or reached the governor")
+    m = road.mass_kg
+
+    def force(s: np.ndarray) -> np.ndarray:
+        return m * s["vehicle_acceleration"] + road.resistance_n(s["vehicle_speed"])
+
+    t = rec.dt * np.arange(1, n + 1)
+    f_low, f_up, f_down = float(np.median(force(before))), force(up), force(down)
+    mean = reports_mean_acceleration(np.concatenate([up, down]), rec.dt)
+    rise = fit_step_response(t, f_up, f_low, mean)
+    fall = fit_step_response(t, f_down, float(np.median(f_up[-rec.settle:])), mean)
+    lag = ActuatorLag(time_constant_s=rise.time_constant_s, release_time_constant_s=fall.time_constant_s,
+                      dead_time_s=rise.dead_time_s, residual_rms=max(rise.residual_rms, fall.residual_rms),
+                      r2=min(rise.r2, fall.r2))
+    samples = {"t": np.concatenate([t, t + t[-1]]), "force": np.concatenate([f_up, f_down]),
+               "fitted": np.concatenate([rise.fitted, fall.fitted]), "rise_n": rise.n, "fall_n": fall.n}
+    return lag, samples
+
+
+@dataclass(frozen=True)
 class EngineMaps:
     speed_grid: np.ndarray
     torque_grid: np.ndarray
@@ -462,16 +579,45 @@ def _fuel_grid(pts: np.ndarray, speed_grid: np.ndarray, torque_grid: np.ndarray)
     return np.maximum(np.where(np.isfinite(lin), lin, near), 0.0)
 
 
-def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) -> tuple[float, np.ndarray]:
-    """Drive a speed trace with proportional tracking, as in operation: the residual of the nominal
-    model (measured - nominal acceleration), and its 99.5 % quantile, offered as the robust ECBF margin."""
+@dataclass(frozen=True)
+class Validation:
+    """The validation drive's residuals a_measured − a_nominal, the nominal acceleration from the torque
+    the filter's model of the actuator delivers (`ActuatorLag.safety_relevant` followed from the applied
+    requests) or, for comparison, from the request itself; and the robust margin."""
+
+    residual: np.ndarray  # the filter's model, lag included where it has one, every step with the truck moving
+    residual_lag_free: np.ndarray  # the request as delivered at once, shift steps left out (the former estimate)
+
+    @property
+    def margin_mps2(self) -> float:
+        """The 99.5 % quantile of the residual's positive part: the rows bound the truck's acceleration from
+        above (every row is violated by more acceleration than modelled, never by less), so only a plant
+        that accelerates more than the model eats into h. A traction interruption and the step in which
+        traction resumes only take traction away (the brakes, which are not interrupted, deliver negative
+        requests), so shift steps are kept, and contribute nothing."""
+        return _quantile(np.maximum(self.residual, 0.0))
+
+    @property
+    def two_sided_lag_free_mps2(self) -> float:
+        """The former estimate: 99.5 % of |a − a_nominal| for a lag-free model, shift steps left out."""
+        return _quantile(np.abs(self.residual_lag_free))
+
+
+def _quantile(x: np.ndarray) -> float:
+    return float(np.quantile(x, 0.995)) if x.size else 0.0
+
+
+def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) -> Validation:
+    """Drive a speed trace with proportional tracking, as in operation: the residuals of the nominal model."""
     if speeds is None:
         t = np.arange(0, 240, rec.dt)
         speeds = np.clip(8 + 7 * np.sin(2 * np.pi * t / 60) + 3 * np.sin(2 * np.pi * t / 17), 0, None)
     m = rec.mass or spec.mass_kg
     o = rec.reset()
-    resid = []
+    resid, resid_free = [], []
     gear = 1
+    lag = spec.torque_lag.safety_relevant  # the filter's model of the actuator
+    delivered = 0.0  # the lag's state, followed from the requests as the filter's observer does
     for v_ref in speeds[1:]:
         a_cmd = float(np.clip(1.0 * (v_ref - o.vehicle_speed), -3.0, 1.5))
         torque = spec.wheel_torque_for(a_cmd, o.vehicle_speed, m, 0.0)
@@ -484,11 +630,14 @@ def _validation(rec: _Recorder, spec: VehicleSpec, speeds: np.ndarray | None) ->
         applied = min(max(torque, lo), hi)
         v0 = o.vehicle_speed
         o = rec.step(applied, gear)
-        if not o.shift_in_progress and v0 > 0.5:
-            nominal = (applied / spec.wheel_radius_m - spec.resistance(v0, m, 0.0)) / m
-            resid.append(o.vehicle_acceleration - nominal)
-    r = np.asarray(resid)
-    return float(np.quantile(np.abs(r), 0.995)) if r.size else 0.0, r
+        acting = lag.mean_over(delivered, applied, rec.dt)
+        delivered = lag.follow(delivered, applied, rec.dt)
+        if v0 > 0.5:
+            resist = spec.resistance(v0, m, 0.0)
+            resid.append(o.vehicle_acceleration - (acting / spec.wheel_radius_m - resist) / m)
+            if not o.shift_in_progress:
+                resid_free.append(o.vehicle_acceleration - (applied / spec.wheel_radius_m - resist) / m)
+    return Validation(np.asarray(resid), np.asarray(resid_free))
 
 
 def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified", air_density: float | None = None,
@@ -521,6 +670,7 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
     points = _operating_points(rec, idle, governor, seed)
     motoring = _motoring_points(rec, idle, governor, driveline, float(points.full_load[:, 1].max()))
     maps = _engine_maps(points, motoring, idle, governor)
+    lag, lag_samples = _torque_lag(rec, idle, governor, road, driveline, float(np.max(maps.full_load)))
     spec = VehicleSpec(
         name=name, mass_kg=mass_kg, mass_min_kg=mass_kg, mass_max_kg=mass_kg,
         wheel_radius_m=driveline.wheel_radius.value, frontal_area_m2=road.cda_m2.value, drag_coefficient=1.0,
@@ -531,9 +681,10 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
         governor_speed_radps=governor, fuel_density_kgpl=fuel_density,
         full_load=Grid1D.of(maps.speed_grid, maps.full_load), motoring=Grid1D.of(maps.speed_grid, maps.motoring),
         fuel_map=Grid2D.of(maps.speed_grid, maps.torque_grid, maps.fuel),
-        max_fuel_rate_gps=float(np.max(points.fuel[:, 2])), launch_gear_max=launch_max,
+        max_fuel_rate_gps=float(np.max(points.fuel[:, 2])), launch_gear_max=launch_max, torque_lag=lag,
     )
-    margin, resid = _validation(rec, spec, validation_speeds)
+    validation = _validation(rec, spec, validation_speeds)
+    margin = validation.margin_mps2
     fits = {
         "rolling_resistance": road.rolling_resistance, "cda_m2": road.cda_m2,
         "wheel_radius_m": driveline.wheel_radius, "efficiency": driveline.efficiency,
@@ -543,16 +694,22 @@ def identify(plant: Plant, mass_kg: float | None = None, name: str = "identified
         "idle_speed_rpm": Fit(idle / RPM_TO_RADPS, 0.0, 10, "rpm"),
         "governor_speed_rpm": governor_fit,
         "shift_time_s": sweep.shift_time,
+        "torque_lag_s": Fit(lag.time_constant_s, lag.residual_rms, int(lag_samples["rise_n"]), "s", lag.r2),
+        "torque_release_lag_s": Fit(lag.release_time_constant_s, lag.residual_rms, int(lag_samples["fall_n"]), "s",
+                                    lag.r2),
+        "torque_dead_time_s": Fit(lag.dead_time_s, lag.residual_rms, int(lag_samples["rise_n"]), "s", lag.r2),
     }
     experiments = {"gear_sweep": sweep.samples, "coast_down": road.samples, "traction": driveline.samples,
                    "fuel_points": {"w": points.fuel[:, 0], "t": points.fuel[:, 1], "fuel": points.fuel[:, 2]},
                    "motoring": {"w": motoring[:, 0], "t": motoring[:, 1]},
-                   "validation": {"residual": resid}}
+                   "torque_lag": {k: np.asarray(lag_samples[k]) for k in ("t", "force", "fitted")},
+                   "validation": {"residual": validation.residual,
+                                  "residual_lag_free": validation.residual_lag_free}}
     grids = {"speed_radps": maps.speed_grid, "torque_nm": maps.torque_grid, "fuel_gps": maps.fuel,
              "full_load_nm": maps.full_load, "motoring_nm": maps.motoring}
     sources = {"mass_kg": mass_from, "air_density_kgpm3": air_from, "final_drive_ratio": final_from}
-    return IdentificationResult(replace(spec, acceleration_residual_mps2=margin), grids, fits, margin, experiments,
-                                sources)
+    return IdentificationResult(replace(spec, acceleration_residual_mps2=margin), grids, fits, margin,
+                                validation.two_sided_lag_free_mps2, experiments, sources)
 
 
 def _given(value: float | None, declared: float | None, default: float | None, signal: str, default_is: str
