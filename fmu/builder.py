@@ -32,7 +32,7 @@ FMU_DIR = Path(__file__).resolve().parent
 RUNTIME_DIR = FMU_DIR / "runtime"
 BUILD_DIR = FMU_DIR / "build"
 RUNTIME_SOURCES = ("fmi2_cosim.c", "truck_runtime.c")
-RUNTIME_HEADERS = ("runtime.h",)
+RUNTIME_HEADERS = ("runtime.h", "truck_state.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 GENERATED_SOURCES = ("truck_casadi.c",)
 KIND = {"fixed": 0, "tunable": 1, "input": 2, "output": 3}
@@ -120,6 +120,8 @@ def model_config_header(
         f"#define N_STATES {len(TruckModel.from_parameters(params).state_names)}",
         f"#define INTEGRATION_STEP {params.simulation.integration_step_s!r}",
         f"#define CAN_GET_SET_STATE {int(options.can_get_and_set_state)}",
+        '#define MODEL_STATE_HEADER "truck_state.h"',
+        "#define MODEL_FEEDTHROUGH 0",  # outputs change only in doStep and initialization
     ]
     for prefix, group in (("R", reals), ("I", ints), ("B", bools)):
         lines += [f"#define {prefix}_{v.internal_key} {k}" for k, v in enumerate(group)]
@@ -172,13 +174,39 @@ def _fmt(x) -> str:
 def model_description_xml(
     params: TruckParameters, variables: list[Variable], options: FmuOptions, guid: str
 ) -> bytes:
+    return fmi2_model_description(
+        variables, guid=guid, model_identifier=options.model_identifier, model_name=options.model_name,
+        description=f"{options.description}; parameter set '{params.name}'",
+        source_files=RUNTIME_SOURCES + GENERATED_SOURCES, can_get_and_set_state=options.can_get_and_set_state,
+        stop_time_s=100.0, step_size_s=max(0.1, params.simulation.integration_step_s),
+        # the truck's outputs are its state after the last doStep: no input reaches them directly
+        output_dependencies={v.name: () for v in variables if v.causality == "output"},
+    )
+
+
+def fmi2_model_description(
+    variables: list[Variable],
+    *,
+    guid: str,
+    model_identifier: str,
+    model_name: str,
+    description: str,
+    source_files: tuple[str, ...],
+    can_get_and_set_state: bool,
+    stop_time_s: float,
+    step_size_s: float,
+    output_dependencies: dict[str, tuple[str, ...]] | None = None,
+) -> bytes:
+    """The modelDescription.xml of an FMI 2.0 co-simulation FMU over fmi2_cosim.c, for any variable
+    table. `output_dependencies` names, per output, the inputs it depends on directly (empty: none);
+    an output it does not name depends on all of them (the standard's default)."""
     root = ET.Element(
         "fmiModelDescription",
         {
             "fmiVersion": "2.0",
-            "modelName": options.model_name,
+            "modelName": model_name,
             "guid": guid,
-            "description": f"{options.description}; parameter set '{params.name}'",
+            "description": description,
             "generationTool": f"EcoAssist {VERSION} (CasADi {ca.__version__})",
             "variableNamingConvention": "flat",
             "numberOfEventIndicators": "0",
@@ -188,7 +216,7 @@ def model_description_xml(
         root,
         "CoSimulation",
         {
-            "modelIdentifier": options.model_identifier,
+            "modelIdentifier": model_identifier,
             "needsExecutionTool": "false",
             "canHandleVariableCommunicationStepSize": "true",
             "canInterpolateInputs": "false",
@@ -196,13 +224,13 @@ def model_description_xml(
             "canRunAsynchronuously": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false",
             "canNotUseMemoryManagementFunctions": "false",
-            "canGetAndSetFMUstate": _fmt(options.can_get_and_set_state),
-            "canSerializeFMUstate": _fmt(options.can_get_and_set_state),
+            "canGetAndSetFMUstate": _fmt(can_get_and_set_state),
+            "canSerializeFMUstate": _fmt(can_get_and_set_state),
             "providesDirectionalDerivative": "false",
         },
     )
     files = ET.SubElement(cs, "SourceFiles")
-    for name in RUNTIME_SOURCES + GENERATED_SOURCES:
+    for name in source_files:
         ET.SubElement(files, "File", {"name": name})
     units = sorted({v.unit for v in variables if v.unit})
     ud = ET.SubElement(root, "UnitDefinitions")
@@ -218,14 +246,15 @@ def model_description_xml(
             attrs["offset"] = repr(unit.offset)
         ET.SubElement(el, "BaseUnit", attrs)
     ET.SubElement(
-        root,
-        "DefaultExperiment",
-        {"startTime": "0.0", "stopTime": "100.0", "stepSize": repr(max(0.1, params.simulation.integration_step_s))},
+        root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(stop_time_s)),
+                                    "stepSize": repr(float(step_size_s))},
     )
     mv = ET.SubElement(root, "ModelVariables")
     counters = {"Real": 0, "Integer": 0, "Boolean": 0}
     outputs = []
+    index_of: dict[str, int] = {}
     for index, v in enumerate(variables, start=1):
+        index_of[v.name] = index
         vr = counters[v.type]
         counters[v.type] += 1
         attrs = {
@@ -249,15 +278,19 @@ def model_description_xml(
             tattrs["start"] = _fmt(int(start) if v.type == "Integer" else bool(start) if v.type == "Boolean"
                                    else float(start))
         if v.causality == "output":
-            outputs.append(index)
+            outputs.append(v)
         ET.SubElement(sv, v.type, tattrs)
     ms = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(ms, "Outputs")
-    for i in outputs:
-        ET.SubElement(out_el, "Unknown", {"index": str(i)})
+    deps = output_dependencies or {}
+    for v in outputs:
+        attrs = {"index": str(index_of[v.name])}
+        if v.name in deps:
+            attrs["dependencies"] = " ".join(str(index_of[d]) for d in deps[v.name])
+        ET.SubElement(out_el, "Unknown", attrs)
     init_el = ET.SubElement(ms, "InitialUnknowns")
-    for i in outputs:
-        ET.SubElement(init_el, "Unknown", {"index": str(i)})
+    for v in outputs:
+        ET.SubElement(init_el, "Unknown", {"index": str(index_of[v.name])})
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
@@ -269,7 +302,9 @@ def fmi_include_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def compile_binary(sources_dir: Path, out_so: Path) -> None:
+def compile_binary(
+    sources_dir: Path, out_so: Path, sources: tuple[str, ...] = RUNTIME_SOURCES + GENERATED_SOURCES
+) -> None:
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
         raise BuildError("no C compiler found (gcc or cc on PATH)")
@@ -278,7 +313,7 @@ def compile_binary(sources_dir: Path, out_so: Path) -> None:
         # hidden visibility: only the fmi2 API is exported, so the model code is called directly (no PLT)
         gcc, "-shared", "-fPIC", "-O3", "-fno-math-errno", "-std=c99", "-Wall", "-fvisibility=hidden",
         "-I", str(sources_dir),
-        *(str(sources_dir / s) for s in RUNTIME_SOURCES + GENERATED_SOURCES),
+        *(str(sources_dir / s) for s in sources),
         "-o", str(out_so), "-lm",
     ]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True)

@@ -1,6 +1,7 @@
 /* FMI 2.0 co-simulation interface over runtime.h: instance life cycle, value access through the
  * generated tables (value reference = slot; external = internal * scale + offset), doStep with time
  * kept as an integer count of integration steps, reset, and FMU state get/set/serialize.
+ * Outputs that depend directly on inputs (MODEL_FEEDTHROUGH) are recomputed before they are read.
  * Every failing call logs a message naming the instance and the problem. */
 #include <math.h>
 #include <stdarg.h>
@@ -154,8 +155,19 @@ static fmi2Status check_settable(Instance *inst, int kind, const char *name) {
     return fmi2OK;
 }
 
+/* Direct-feedthrough outputs follow the inputs set since the last read (only once initialized: before
+ * that, outputs are start values). */
+static void update_outputs(Instance *inst) {
+#if MODEL_FEEDTHROUGH
+    if (inst->phase == STEPPING) model_update_outputs(&inst->state);
+#else
+    (void)inst;
+#endif
+}
+
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     Instance *inst = (Instance *)c;
+    update_outputs(inst);
     for (size_t k = 0; k < nvr; k++) {
         fmi2ValueReference j = vr[k];
         if (j >= N_REAL) return fail(inst, "fmi2GetReal: %s", "unknown value reference");
@@ -186,6 +198,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
     Instance *inst = (Instance *)c;
+    update_outputs(inst);
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_INTEGER) return fail(inst, "fmi2GetInteger: %s", "unknown value reference");
         value[k] = inst->state.i[vr[k]];
@@ -211,6 +224,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
     Instance *inst = (Instance *)c;
+    update_outputs(inst);
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_BOOLEAN) return fail(inst, "fmi2GetBoolean: %s", "unknown value reference");
         value[k] = inst->state.b[vr[k]];

@@ -1,9 +1,12 @@
-/* The seam between the generic FMI 2.0 co-simulation layer (fmi2_cosim.c) and the plant's
- * discrete logic (truck_runtime.c). model_config.h is generated from the variable table. */
+/* The seam between the generic FMI 2.0 co-simulation layer (fmi2_cosim.c) and a model's discrete
+ * logic (truck_runtime.c for the plant, scenario_runtime.c for the scenario). model_config.h is
+ * generated from the variable table; it names the model's own state header (MODEL_STATE_HEADER,
+ * which defines MODEL_STATE_FIELDS) and says whether outputs depend directly on inputs. */
 #ifndef ECOASSIST_RUNTIME_H
 #define ECOASSIST_RUNTIME_H
 
 #include "model_config.h"
+#include MODEL_STATE_HEADER
 
 /* Everything that makes up the FMU's state: copied whole by fmi2GetFMUstate. */
 typedef struct {
@@ -11,9 +14,7 @@ typedef struct {
     int i[N_INTEGER > 0 ? N_INTEGER : 1];
     int b[N_BOOLEAN > 0 ? N_BOOLEAN : 1];
     long long steps;       /* integration steps since initialization: time = start + steps * h */
-    int gear;              /* engaged gear; the target gear while shifting */
-    int shift_steps_left;  /* integration steps of traction interruption still to come */
-    double x[N_STATES];    /* speed, distance, fuel mass[, lagged engine torque] */
+    MODEL_STATE_FIELDS
 } ModelState;
 
 /* Set every variable to its start value. */
@@ -25,5 +26,11 @@ int model_initialize(ModelState *s, char *msg, int msg_len);
 /* Advance n integration steps with the inputs held. Returns 0 (ok), 1 (discard: the state became
  * non-finite) or -1 (error: bad input); on non-zero a message is written. */
 int model_do_step(ModelState *s, long long n, char *msg, int msg_len);
+
+#if MODEL_FEEDTHROUGH
+/* Outputs that depend directly on inputs (the modelDescription declares which): recomputed from the
+ * current inputs before any output is read, once initialized. */
+void model_update_outputs(ModelState *s);
+#endif
 
 #endif
