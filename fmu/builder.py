@@ -14,6 +14,7 @@ import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -98,6 +99,42 @@ def _c_double(x: float) -> str:
     return repr(float(x))
 
 
+def variable_tables_c(variables: list[Variable]) -> str:
+    """The C tables fmi2_cosim.c reads (start values, scales, ranges, kinds, names), for any variable table."""
+    reals = [v for v in variables if v.type == "Real"]
+    ints = [v for v in variables if v.type == "Integer"]
+    bools = [v for v in variables if v.type == "Boolean"]
+
+    def start_internal(v: Variable) -> float:
+        s = 0.0 if v.start is None else float(v.start)
+        return (s - v.offset) / v.scale
+
+    text = _c_array("double", "REAL_START", [start_internal(v) for v in reals], _c_double)
+    text += _c_array("double", "REAL_SCALE", [v.scale for v in reals], _c_double)
+    text += _c_array("double", "REAL_OFFSET", [v.offset for v in reals], _c_double)
+    text += _c_array("double", "REAL_MIN", [-float("inf") if v.min is None else v.min for v in reals], _c_double)
+    text += _c_array("double", "REAL_MAX", [float("inf") if v.max is None else v.max for v in reals], _c_double)
+    text += _c_array("int", "REAL_KIND", [_kind(v) for v in reals], str)
+    text += _c_array("char *const", "REAL_NAME", [v.name for v in reals], lambda s: f'"{s}"')
+    text += _c_array("int", "INTEGER_START", [int(v.start or 0) for v in ints], str)
+    text += _c_array("int", "INTEGER_MIN", [int(v.min) if v.min is not None else -2147483647 for v in ints], str)
+    text += _c_array("int", "INTEGER_MAX", [int(v.max) if v.max is not None else 2147483647 for v in ints], str)
+    text += _c_array("int", "INTEGER_KIND", [_kind(v) for v in ints], str)
+    text += _c_array("char *const", "INTEGER_NAME", [v.name for v in ints], lambda s: f'"{s}"')
+    text += _c_array("int", "BOOLEAN_START", [int(bool(v.start)) for v in bools], str)
+    return text
+
+
+def variable_slots_c(variables: list[Variable]) -> list[str]:
+    """The counts and the slot of every variable by type (N_REAL, R_<key>, ...), as #define lines."""
+    kinds = (("R", "Real"), ("I", "Integer"), ("B", "Boolean"))
+    lines = [f"#define N_{kind.upper()} {sum(v.type == kind for v in variables)}" for _, kind in kinds]
+    for prefix, kind in kinds:
+        group = [v for v in variables if v.type == kind]
+        lines += [f"#define {prefix}_{v.internal_key} {k}" for k, v in enumerate(group)]
+    return lines
+
+
 def model_config_header(
     params: TruckParameters, variables: list[Variable], options: FmuOptions, guid: str
 ) -> str:
@@ -132,23 +169,7 @@ def model_config_header(
     assert keys[first : first + params.n_gears] == [f"gear_ratio_{i + 1}" for i in range(params.n_gears)]
     text = "\n".join(lines) + "\n"
 
-    def start_internal(v: Variable) -> float:
-        s = 0.0 if v.start is None else float(v.start)
-        return (s - v.offset) / v.scale
-
-    text += _c_array("double", "REAL_START", [start_internal(v) for v in reals], _c_double)
-    text += _c_array("double", "REAL_SCALE", [v.scale for v in reals], _c_double)
-    text += _c_array("double", "REAL_OFFSET", [v.offset for v in reals], _c_double)
-    text += _c_array("double", "REAL_MIN", [-float("inf") if v.min is None else v.min for v in reals], _c_double)
-    text += _c_array("double", "REAL_MAX", [float("inf") if v.max is None else v.max for v in reals], _c_double)
-    text += _c_array("int", "REAL_KIND", [_kind(v) for v in reals], str)
-    text += _c_array("char *const", "REAL_NAME", [v.name for v in reals], lambda s: f'"{s}"')
-    text += _c_array("int", "INTEGER_START", [int(v.start or 0) for v in ints], str)
-    text += _c_array("int", "INTEGER_MIN", [int(v.min) if v.min is not None else -2147483647 for v in ints], str)
-    text += _c_array("int", "INTEGER_MAX", [int(v.max) if v.max is not None else 2147483647 for v in ints], str)
-    text += _c_array("int", "INTEGER_KIND", [_kind(v) for v in ints], str)
-    text += _c_array("char *const", "INTEGER_NAME", [v.name for v in ints], lambda s: f'"{s}"')
-    text += _c_array("int", "BOOLEAN_START", [int(bool(v.start)) for v in bools], str)
+    text += variable_tables_c(variables)
     text += "#endif\n"
     return text
 
@@ -339,6 +360,32 @@ def platform_dir() -> str:
     return fmpy.platform  # e.g. linux64
 
 
+def package_fmu(
+    out: Path,
+    *,
+    model_identifier: str,
+    runtime_files: tuple[str, ...],
+    generate: Callable[[Path], None],
+    c_sources: tuple[str, ...],
+    model_description: bytes,
+) -> None:
+    """The one way an FMU of ours is made: runtime files from fmu/runtime/ and the FMI headers into
+    sources/, `generate(sources)` adds the model's generated files, gcc builds the binary, and the tree
+    is zipped deterministically into `out` (atomically)."""
+    with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
+        root = Path(tmpdir) / "fmu"
+        src = root / "sources"
+        src.mkdir(parents=True)
+        for name in runtime_files:
+            shutil.copy(RUNTIME_DIR / name, src / name)
+        for name in FMI_HEADERS:
+            shutil.copy(fmi_include_dir() / name, src / name)
+        generate(src)
+        (root / "modelDescription.xml").write_bytes(model_description)
+        compile_binary(src, root / "binaries" / platform_dir() / f"{model_identifier}.so", c_sources)
+        _zip_dir(root, out)
+
+
 def build_fmu(
     params: TruckParameters,
     out: Path,
@@ -353,19 +400,14 @@ def build_fmu(
     variables = variables or rename(truck_variables(params), options.renames)
     guid = compute_guid(params, variables, options)
     check_writable(out)  # before the compile, not after it
-    with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
-        root = Path(tmpdir) / "fmu"
-        src = root / "sources"
-        src.mkdir(parents=True)
-        for name in RUNTIME_SOURCES + RUNTIME_HEADERS:
-            shutil.copy(RUNTIME_DIR / name, src / name)
-        for name in FMI_HEADERS:
-            shutil.copy(fmi_include_dir() / name, src / name)
+
+    def generate(src: Path) -> None:
         generate_casadi_code(model, src)
         (src / "model_config.h").write_text(model_config_header(params, variables, options, guid))
-        (root / "modelDescription.xml").write_bytes(model_description_xml(params, variables, options, guid))
-        compile_binary(src, root / "binaries" / platform_dir() / f"{options.model_identifier}.so")
-        _zip_dir(root, out)
+
+    package_fmu(out, model_identifier=options.model_identifier, runtime_files=RUNTIME_SOURCES + RUNTIME_HEADERS,
+                generate=generate, c_sources=RUNTIME_SOURCES + GENERATED_SOURCES,
+                model_description=model_description_xml(params, variables, options, guid))
     sha = hashlib.sha256(out.read_bytes()).hexdigest()
     return BuildResult(path=out, guid=guid, sha256=sha)
 
