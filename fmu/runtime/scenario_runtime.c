@@ -29,17 +29,21 @@ static double grade_at(const ModelState *s, double d) {
     return GRADE_VALUE[N_GRADE_POINTS - 1];
 }
 
+/* Python's `x ** 2` calls libm's pow, which is not always x * x (glibc's pow is within an ulp, not
+ * correctly rounded); gcc folds pow(x, 2.0) into x * x, so the call goes through a pointer it cannot see. */
+static double (*volatile libm_pow)(double, double) = pow;
+
 /* idm_acceleration of ecoassist/world/driver.py */
 static double idm(const ModelState *s, double v, double v_rel, double gap, int visible) {
     double a_max = s->r[R_idm_a_max], z0 = s->r[R_idm_z0];
-    double free_road = a_max * (1.0 - pow(v / s->r[R_idm_v0], s->r[R_idm_delta]));
+    double free_road = a_max * (1.0 - libm_pow(v / s->r[R_idm_v0], s->r[R_idm_delta]));
     double z_app, z_star, a;
     if (!visible) return free_road;
     z_app = gap < s->r[R_idm_approach_gap] ? v_rel * v / (2.0 * sqrt(a_max * s->r[R_idm_b])) : 0.0;
     z_star = z0 + s->r[R_idm_tau] * v - z_app;
     if (!(z_star > z0)) z_star = z0;
     if (!(gap > 1e-3)) gap = 1e-3;
-    a = free_road - a_max * pow(z_star / gap, 2.0);
+    a = free_road - a_max * libm_pow(z_star / gap, 2.0);
     return a > -MAX_DEMANDED_DECEL ? a : -MAX_DEMANDED_DECEL;
 }
 

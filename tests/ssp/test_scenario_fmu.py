@@ -1,7 +1,7 @@
 """The scenario FMU against the world: stepped with the truck's recorded trajectory of an ARTEMIS
 Urban episode, it shows what the world showed the controller at every step (radar gap, lead speed and
 its radar estimate of the lead acceleration, lead visibility, road grade, the driver's demand, the
-collision), to float tolerance."""
+collision), bit for bit."""
 
 from __future__ import annotations
 
@@ -78,8 +78,7 @@ def test_the_scenario_fmu_shows_what_the_world_showed(name, scenario_fmus, truck
     fmu = _stepped(path, world["distance"], world["speed"], cfg.step_s)
     for w, f in zip(WORLD, FMU, strict=True):
         worst = float(np.max(np.abs(fmu[w] - world[w])))
-        print(f"{f}: max |fmu - world| = {worst:g}")
-        assert np.allclose(fmu[w], world[w], rtol=1e-12, atol=1e-12), f"{f}: off by up to {worst:g}"
+        assert np.array_equal(fmu[w], world[w]), f"{f}: off by up to {worst:g}"
     # the episode exercises what it claims to
     if name == "rich":
         visible = world["lead_visible"].astype(bool)
