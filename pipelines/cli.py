@@ -196,6 +196,18 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     return bound_cli(args, _experiment(args))
 
 
+def _cmd_export_ssp(args: argparse.Namespace) -> int:
+    from ecoassist.pipelines.ssp_cli import export_ssp_cli
+
+    return export_ssp_cli(args)
+
+
+def _cmd_run_ssp(args: argparse.Namespace) -> int:
+    from ecoassist.pipelines.ssp_cli import run_ssp_cli
+
+    return run_ssp_cli(args)
+
+
 def _plant_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plant (a foreign FMU instead of the built-in truck)")
     g.add_argument("--fmu", help="FMI 2.0 co-simulation FMU")
@@ -312,6 +324,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_arguments(p)
     p.set_defaults(handler=_cmd_bound)
+
+    from ecoassist.pipelines.ssp_cli import add_export_arguments, add_run_arguments
+
+    p = sub.add_parser("export-ssp", help="the car-following system as an SSP 1.0 package: a scenario FMU (lead on a "
+                       "cycle, radar, IDM driver), the assistant FMU and the plant FMU, connected")
+    add_export_arguments(p)
+    p.set_defaults(handler=_cmd_export_ssp)
+
+    p = sub.add_parser("run-ssp", help="run an SSP package with our co-simulation master (Gauss-Seidel, the world "
+                       "loop's order)")
+    add_run_arguments(p)
+    p.set_defaults(handler=_cmd_run_ssp)
 
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
