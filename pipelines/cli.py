@@ -196,6 +196,19 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     return bound_cli(args, _experiment(args))
 
 
+def _cmd_export_controller(args: argparse.Namespace) -> int:
+    from ecoassist.pipelines.export_controller import export_controller
+
+    info = export_controller(Path(args.policy), Path(args.output), Path(args.run) if args.run else None,
+                             Path(args.config) if args.config else None)
+    print(f"exported {info['fmu']}\n  {info['mode']} policy {info['policy']} ({info['policy_sha256'][:16]}) for "
+          f"'{info['vehicle']}', {info['gears']} gears, agent period {info['agent_period']} steps\n"
+          f"  GUID: {info['guid']}\n  sha256: {info['sha256']}\n  compiled: {info['compile_command']}")
+    for c in info["checks"]:
+        print(f"  [{'ok' if c['passed'] else 'FAIL'}] {c['name']}: {c['detail']}")
+    return 0 if all(c["passed"] for c in info["checks"]) else 1
+
+
 def _plant_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("plant (a foreign FMU instead of the built-in truck)")
     g.add_argument("--fmu", help="FMI 2.0 co-simulation FMU")
@@ -312,6 +325,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_arguments(p)
     p.set_defaults(handler=_cmd_bound)
+
+    p = sub.add_parser("export-controller", help="export a trained policy with its baseline, gear mask and ECBF as an "
+                       "FMI 2.0 co-simulation FMU (C99), and check it")
+    p.add_argument("--policy", required=True, help="policy file (runs/<run>/policies/seedN.pt)")
+    p.add_argument("--run", help="its run directory (default: where config.yaml is beside the policy or above it)")
+    p.add_argument("--config", help="experiment config the policy was trained under (instead of the run's)")
+    p.add_argument("-o", "--output", default="assistant.fmu", help="the FMU to write (default assistant.fmu)")
+    p.set_defaults(handler=_cmd_export_controller)
 
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
     p.add_argument("--config", help="experiment config (default: paper.yaml)")

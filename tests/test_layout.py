@@ -19,7 +19,7 @@ FOLDERS = {"ecoassist": "ecoassist", "models": "ecoassist.models", "fmu": "ecoas
            "pipelines": "ecoassist.pipelines"}
 # Lower imports nothing above it. Parts of one rank do not import each other.
 LAYERS = {"": 0, "errors": 0, "io": 1, "models": 2, "fmu": 3, "plant": 4, "vehicle": 5, "world": 6,
-          "safety": 7, "agents": 7, "envs": 8, "bound": 8, "reporting": 9, "pipelines": 10}
+          "safety": 7, "agents": 7, "envs": 8, "bound": 8, "deploy": 8, "reporting": 9, "pipelines": 10}
 
 
 def _modules() -> dict[str, Path]:

@@ -1,0 +1,179 @@
+"""`AssistantFmu`: one instance of an exported assistant FMU over fmpy, stepped with one set and one
+get per variable type on ctypes buffers allocated once (fmpy's ctypes bindings, the status checked
+inline), so that what is timed is the FMU, not the wrapper."""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2Boolean,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Integer,
+    fmi2Real,
+    fmi2ValueReference,
+)
+
+from ecoassist.errors import FmuError
+from ecoassist.plant.archive import open_fmu
+
+REAL_IN = ("radar_gap", "lead_speed", "lead_accel", "ego_speed", "ego_accel", "a_des", "mass", "grade")
+INT_IN = ("gear",)
+BOOL_IN = ("lead_visible", "shifting")
+REAL_OUT = ("wheel_torque_request", "h")
+INT_OUT = ("gear_request",)
+BOOL_OUT = ("intervened", "infeasible")
+_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+
+
+@dataclass(frozen=True)
+class AssistantInputs:
+    radar_gap: float
+    lead_speed: float
+    lead_accel: float
+    ego_speed: float
+    ego_accel: float
+    a_des: float
+    mass: float
+    grade: float
+    gear: int
+    lead_visible: bool
+    shifting: bool
+
+
+@dataclass(frozen=True)
+class AssistantOutputs:
+    wheel_torque_request: float
+    h: float
+    gear_request: int
+    intervened: bool
+    infeasible: bool
+
+
+def _buffer(ctype, n: int):
+    return (ctype * max(n, 1))()
+
+
+class AssistantFmu:
+    """reset() then step(inputs) per communication step; close() at the end (or use `with`)."""
+
+    def __init__(self, path: str | Path, instance_name: str = "assistant", agent_period: int | None = None) -> None:
+        self.path = Path(path)
+        self._opened = open_fmu(self.path)
+        self._messages: list[str] = []
+        try:
+            md = self._opened.model_description
+            self.guid, self.sha256 = md.guid, self._opened.sha256
+            by_name = {v.name: v for v in md.modelVariables}
+            missing = [n for n in (*REAL_IN, *INT_IN, *BOOL_IN, *REAL_OUT, *INT_OUT, *BOOL_OUT, "agent_period")
+                       if n not in by_name]
+            if missing:
+                raise FmuError(f"{self.path}: not an EcoAssist assistant FMU (no {', '.join(missing)})")
+            self.step_s = float(md.defaultExperiment.stepSize)
+            self.agent_period = int(by_name["agent_period"].start) if agent_period is None else int(agent_period)
+            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self._opened.unzipdir),
+                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+            self._cb = self._callbacks()
+            self._fmu.instantiate(callbacks=self._cb)
+        except BaseException:
+            self._opened.close()
+            raise
+        c = self._fmu.component
+
+        def vrs(names):
+            return (fmi2ValueReference * len(names))(*(by_name[n].valueReference for n in names))
+
+        self._vr = {k: vrs(n) for k, n in (("ri", REAL_IN), ("ii", INT_IN), ("bi", BOOL_IN), ("ro", REAL_OUT),
+                                           ("io", INT_OUT), ("bo", BOOL_OUT))}
+        self._period_vr = vrs(("agent_period",))
+        self._ri, self._ii, self._bi = _buffer(fmi2Real, 8), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
+        self._ro, self._io, self._bo = _buffer(fmi2Real, 2), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
+        dll = self._fmu.dll
+        self._c = c
+        self._set_real, self._set_int, self._set_bool = dll.fmi2SetReal, dll.fmi2SetInteger, dll.fmi2SetBoolean
+        self._get_real, self._get_int, self._get_bool = dll.fmi2GetReal, dll.fmi2GetInteger, dll.fmi2GetBoolean
+        self._do_step = dll.fmi2DoStep
+        self._t = 0.0
+        self._k = 0
+        self._initialized = False
+
+    def _logger(self, component, instance_name, status, category, message) -> None:
+        text = message.decode("utf-8", "replace") if message else ""
+        self._messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
+
+    def _callbacks(self) -> fmi2CallbackFunctions:
+        from fmpy import calloc, free
+        from fmpy.logging import addLoggerProxy
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(cb))
+        return cb
+
+    def _fail(self, what: str) -> FmuError:
+        detail = "; ".join(self._messages)
+        self._messages.clear()
+        return FmuError(f"{self.path}: {what}" + (f": {detail}" if detail else ""))
+
+    def reset(self) -> None:
+        """Back to the start (fmi2Reset after the first run), agent_period set, initialized at t = 0."""
+        f = self._fmu
+        if self._initialized:
+            f.reset()
+        period = (fmi2Integer * 1)(self.agent_period)
+        if self._set_int(self._c, self._period_vr, 1, period) != 0:
+            raise self._fail(f"agent_period = {self.agent_period} refused")
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        self._initialized = True
+        self._t, self._k = 0.0, 0
+
+    def step_raw(self, real_in: tuple[float, ...], gear: int, lead_visible: bool, shifting: bool) -> None:
+        """Set the inputs (REAL_IN's order), one doStep; the outputs stay in the buffers (outputs())."""
+        self._ri[:] = real_in
+        self._ii[0] = gear
+        self._bi[0], self._bi[1] = lead_visible, shifting
+        c = self._c
+        t = self._k * self.step_s
+        if (self._set_real(c, self._vr["ri"], 8, self._ri) | self._set_int(c, self._vr["ii"], 1, self._ii)
+                | self._set_bool(c, self._vr["bi"], 2, self._bi)):
+            raise self._fail(f"setting the inputs at t = {t:.3f} s failed")
+        if self._do_step(c, t, self.step_s, 1) != 0:
+            raise self._fail(f"fmi2DoStep at t = {t:.3f} s failed")
+        self._k += 1
+        if (self._get_real(c, self._vr["ro"], 2, self._ro) | self._get_int(c, self._vr["io"], 1, self._io)
+                | self._get_bool(c, self._vr["bo"], 2, self._bo)):
+            raise self._fail(f"reading the outputs at t = {t:.3f} s failed")
+
+    def outputs(self) -> AssistantOutputs:
+        return AssistantOutputs(self._ro[0], self._ro[1], self._io[0], bool(self._bo[0]), bool(self._bo[1]))
+
+    def step(self, x: AssistantInputs) -> AssistantOutputs:
+        self.step_raw((x.radar_gap, x.lead_speed, x.lead_accel, x.ego_speed, x.ego_accel, x.a_des, x.mass, x.grade),
+                      x.gear, x.lead_visible, x.shifting)
+        return self.outputs()
+
+    def close(self) -> None:
+        try:
+            if self._initialized:
+                self._fmu.terminate()
+            self._fmu.freeInstance()
+        except Exception:  # noqa: BLE001 - closing must not mask the error that led here
+            pass
+        finally:
+            self._opened.close()
+
+    def __enter__(self) -> AssistantFmu:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
