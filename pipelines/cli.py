@@ -196,6 +196,19 @@ def _cmd_bound(args: argparse.Namespace) -> int:
     return bound_cli(args, _experiment(args))
 
 
+def _cmd_export_controller(args: argparse.Namespace) -> int:
+    from ecoassist.pipelines.export_controller import export_controller
+
+    info = export_controller(Path(args.policy), Path(args.output), Path(args.run) if args.run else None,
+                             Path(args.config) if args.config else None)
+    print(f"exported {info['fmu']}\n  {info['mode']} policy {info['policy']} ({info['policy_sha256'][:16]}) for "
+          f"'{info['vehicle']}', {info['gears']} gears, agent period {info['agent_period']} steps\n"
+          f"  GUID: {info['guid']}\n  sha256: {info['sha256']}\n  compiled: {info['compile_command']}")
+    for c in info["checks"]:
+        print(f"  [{'ok' if c['passed'] else 'FAIL'}] {c['name']}: {c['detail']}")
+    return 0 if all(c["passed"] for c in info["checks"]) else 1
+
+
 def _cmd_export_ssp(args: argparse.Namespace) -> int:
     from ecoassist.pipelines.ssp_cli import export_ssp_cli
 
@@ -324,6 +337,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_arguments(p)
     p.set_defaults(handler=_cmd_bound)
+
+    p = sub.add_parser("export-controller", help="export a trained policy with its baseline, gear mask and ECBF as an "
+                       "FMI 2.0 co-simulation FMU (C99), and check it")
+    p.add_argument("--policy", required=True, help="policy file (runs/<run>/policies/seedN.pt)")
+    p.add_argument("--run", help="its run directory (default: where config.yaml is beside the policy or above it)")
+    p.add_argument("--config", help="experiment config the policy was trained under (instead of the run's)")
+    p.add_argument("-o", "--output", default="assistant.fmu", help="the FMU to write (default assistant.fmu)")
+    p.set_defaults(handler=_cmd_export_controller)
 
     from ecoassist.pipelines.ssp_cli import add_export_arguments, add_run_arguments
 
