@@ -71,8 +71,8 @@ def model_description_xml(table: tuple[Variable, ...], guid: str, step_s: float,
             outputs.append(index)
     ms = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(ms, "Outputs")
-    for i in outputs:
-        ET.SubElement(out_el, "Unknown", {"index": str(i)})
+    for i in outputs:  # outputs change in doStep only (the command for the step): no input reaches them directly
+        ET.SubElement(out_el, "Unknown", {"index": str(i), "dependencies": ""})
     init_el = ET.SubElement(ms, "InitialUnknowns")
     for i in outputs:
         ET.SubElement(init_el, "Unknown", {"index": str(i)})
