@@ -18,8 +18,14 @@ _SCENARIO_KEYS = {"cycle": "cycle", "initial_gap": "initial_gap_m", "mass": "mas
 
 
 def add_export_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--assistant", help="the assistant FMU (ecoassist export-controller); without it the package "
-                   "names the assistant by its interface and runs with `run-ssp --baseline` only")
+    p.add_argument("--assistant", help="the assistant FMU (ecoassist export-controller); without it (and without "
+                   "--policy) the package names the assistant by its interface and runs with `run-ssp --baseline` only")
+    p.add_argument("--policy", help="a policy file to export as the assistant FMU first (beside the package, "
+                   "<output>.assistant.fmu), under its run's config.yaml")
+    p.add_argument("--compare", action="store_true", help="with --policy: run the package by our master and compare "
+                   "it with the world loop (the same FMU in the world, and the Python rl_ecbf)")
+    p.add_argument("--readme", help="with --compare: write the comparison between the '<!-- ssp-equivalence:begin -->' "
+                   "and '<!-- ssp-equivalence:end -->' markers of this file")
     p.add_argument("--plant", help="the plant FMU (default: the built-in truck of --params, built if needed)")
     p.add_argument("--params", default="paper", help="parameter set of the built-in truck (default paper)")
     p.add_argument("--scenario", help="scenario YAML (the world's ScenarioConfig); the options below override it")
@@ -61,6 +67,16 @@ def export_ssp_cli(args: argparse.Namespace) -> int:
     from ecoassist.ssp.system import export_system
 
     cfg = _scenario(args)
+    if (args.compare or args.readme) and not args.policy:
+        raise ConfigError("command line: --compare and --readme need --policy (the Python loop to compare with)")
+    if args.policy and args.assistant:
+        raise ConfigError("command line: give --assistant or --policy, not both")
+    if args.policy:
+        from ecoassist.pipelines.export_controller import export_controller
+
+        info = export_controller(Path(args.policy), Path(args.output).with_suffix(".assistant.fmu"), check=False)
+        args.assistant = info["fmu"]
+        print(f"exported {info['fmu']} from {args.policy}: GUID {info['guid']}, sha256 {info['sha256']}")
     if args.plant:
         plant = Path(args.plant)
     else:
@@ -79,7 +95,79 @@ def export_ssp_cli(args: argparse.Namespace) -> int:
     print("  SSP 1.0 schema: " + ("valid" if not errors else "INVALID\n    " + "\n    ".join(errors)))
     if not args.assistant:
         print("  no assistant FMU: run it with `ecoassist run-ssp --baseline`")
-    return 0 if not errors else 1
+    if errors:
+        return 1
+    if args.compare:
+        summary = compare_with_world(out.path, Path(args.assistant), Path(args.policy), cfg, plant)
+        print(summary)
+        if args.readme:
+            from ecoassist.pipelines.results import replace_between
+
+            readme = Path(args.readme)
+            command = " ".join(["ecoassist export-ssp", *args.argv[1:]]) if hasattr(args, "argv") else "export-ssp"
+            body = f"`{command}` wrote:\n\n```text\n{summary}\n```\n"
+            write_text_atomic(readme, replace_between(readme.read_text(), "ssp-equivalence", body, readme))
+            print(f"wrote the comparison into {readme}")
+    return 0
+
+
+def compare_with_world(ssp: Path, assistant: Path, policy: Path, cfg, plant: Path) -> str:
+    """The package run by our master against the world loop on the same episode: the world running the
+    same assistant FMU (FmuController), and the Python rl_ecbf (torch policy, CasADi ECBF). Wall times are
+    of this machine as it is (say whether it was loaded)."""
+    import time
+
+    import numpy as np
+
+    from ecoassist.deploy.controller import FmuController
+    from ecoassist.pipelines.assembly import load_policy, make_adapter, make_filter, vehicle_of
+    from ecoassist.pipelines.export_controller import config_of_policy
+    from ecoassist.plant import FmuPlant
+    from ecoassist.ssp.master import run_ssp
+    from ecoassist.ssp.system import STOP_ON
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.controllers import PolicyController
+    from ecoassist.world.episode import run_episode
+    from ecoassist.world.metrics import mpg
+
+    exp = config_of_policy(policy)
+    spec, _ = vehicle_of(exp)
+    t0 = time.perf_counter()
+    res = run_ssp(ssp, stop_on=STOP_ON)
+    t_ssp = time.perf_counter() - t0
+    ctl = FmuController(assistant)
+    try:
+        t0 = time.perf_counter()
+        with FmuPlant(plant) as p:
+            same = run_episode(CarFollowingWorld(p, spec, exp.reward, ctl.reported_filter()), ctl, cfg)
+        t_fmu = time.perf_counter() - t0
+    finally:
+        ctl.close()
+    t0 = time.perf_counter()
+    with FmuPlant(plant) as p:
+        world = CarFollowingWorld(p, spec, exp.reward, make_filter(exp.ecbf, spec, exp.plant.step_s))
+        py = run_episode(world, PolicyController(load_policy(policy, exp, spec), make_adapter(exp, spec)), cfg)
+    t_py = time.perf_counter() - t0
+    pairs = (("speed", "Plant.vehicle_speed"), ("distance", "Plant.distance"), ("fuel_mass", "Plant.fuel_mass"),
+             ("gear", "Plant.gear"), ("torque_applied", "Assistant.wheel_torque_request"))
+    n_ssp = len(res.time_s) - (1 if res.stopped_by else 0)  # sweeps in which the plant stepped
+    last = n_ssp - 1
+    m_ssp = mpg(res.columns["Plant.distance"][last], res.columns["Plant.fuel_mass"][last], spec.fuel_density_kgpl)
+    lines = [f"episode: lead on {cfg.cycle}, {cfg.driver_name} driver, initial gap {cfg.initial_gap_m:g} m, "
+             f"{cfg.mass_kg:g} kg; assistant from {policy.name}",
+             f"{'loop':<34}{'steps':>7}{'collision':>11}{'MPG':>10}{'wall s':>8}",
+             f"{'SSP package, our master':<34}{n_ssp:>7}{'yes' if res.stopped_by else 'no':>11}{m_ssp:>10.4f}"
+             f"{t_ssp:>8.2f}"]
+    for label, ep, t in (("world + the same assistant FMU", same, t_fmu), ("world + Python rl_ecbf", py, t_py)):
+        lines.append(f"{label:<34}{len(ep.trace['speed']):>7}{'yes' if ep.metrics['collisions'] else 'no':>11}"
+                     f"{ep.metrics['mpg']:>10.4f}{t:>8.2f}")
+    for label, ep in (("world + the same assistant FMU", same), ("world + Python rl_ecbf", py)):
+        n = min(n_ssp, len(ep.trace["speed"]))
+        diffs = ", ".join(f"{w} {float(np.max(np.abs(np.asarray(res.columns[m][:n], float) - ep.trace[w][:n]))):.3g}"
+                          for w, m in pairs)
+        rel = abs(m_ssp - ep.metrics["mpg"]) / ep.metrics["mpg"]
+        lines.append(f"SSP vs {label}: max |diff| {diffs}; MPG {100 * rel:.2g} % apart")
+    return "\n".join(lines)
 
 
 def run_ssp_cli(args: argparse.Namespace) -> int:
