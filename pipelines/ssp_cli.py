@@ -154,7 +154,7 @@ def compare_with_world(ssp: Path, assistant: Path, policy: Path, cfg, plant: Pat
     last = n_ssp - 1
     m_ssp = mpg(res.columns["Plant.distance"][last], res.columns["Plant.fuel_mass"][last], spec.fuel_density_kgpl)
     lines = [f"episode: lead on {cfg.cycle}, {cfg.driver_name} driver, initial gap {cfg.initial_gap_m:g} m, "
-             f"{cfg.mass_kg:g} kg; assistant from {policy.name}",
+             f"{cfg.mass_kg:g} kg; assistant from {policy.name}; wall s: this machine as it was, load included",
              f"{'loop':<34}{'steps':>7}{'collision':>11}{'MPG':>10}{'wall s':>8}",
              f"{'SSP package, our master':<34}{n_ssp:>7}{'yes' if res.stopped_by else 'no':>11}{m_ssp:>10.4f}"
              f"{t_ssp:>8.2f}"]
