@@ -101,3 +101,44 @@ def test_a_scenario_whose_events_the_truck_triggers_is_refused(tmp_path):
     cfg = scenario("conscientious", cut_ins=[{"time_s": 10.0, "gap_m": 15.0}])
     with pytest.raises(ConfigError, match="cut_ins"):
         build_scenario_fmu(cfg, tmp_path / "s.fmu")
+
+
+def test_reset_and_a_restored_state_repeat_the_run(scenario_fmus):
+    """fmi2Reset and fmi2SetFMUstate give back exactly the run from there (the radar filter and the
+    collision latch are part of the state)."""
+    _, path = scenario_fmus["distracted"]
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="scenario")
+    outs = [vr[n] for n in ("radar_gap", "lead_accel", "a_des")]
+
+    def run(k0: int, n: int) -> list[tuple]:
+        rows = []
+        for k in range(k0, k0 + n):
+            fmu.setReal([vr["ego_distance"], vr["ego_speed"]], [0.9 * k * 0.1 * 8.0, 8.0 if k > 5 else 0.5 * k])
+            rows.append((*fmu.getReal(outs), *fmu.getBoolean([vr["lead_visible"]])))
+            fmu.doStep(k * 0.1, 0.1)
+        return rows
+
+    try:
+        fmu.instantiate()
+        for _ in range(2):
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            first = run(0, 100)
+            state = fmu.getFMUstate()
+            tail = run(100, 100)
+            fmu.setFMUstate(state)
+            assert run(100, 100) == tail
+            fmu.freeFMUstate(state)
+            fmu.reset()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        assert run(0, 100) == first and len({r[2] for r in first}) > 50  # the demand varies: not a trivial run
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
