@@ -28,6 +28,7 @@ def add_export_arguments(p: argparse.ArgumentParser) -> None:
                    "and '<!-- ssp-equivalence:end -->' markers of this file")
     p.add_argument("--plant", help="the plant FMU (default: the built-in truck of --params, built if needed)")
     p.add_argument("--params", default="paper", help="parameter set of the built-in truck (default paper)")
+    p.add_argument("--map", help="the signal map of a foreign --plant (canonical signal -> its variable and unit)")
     p.add_argument("--scenario", help="scenario YAML (the world's ScenarioConfig); the options below override it")
     p.add_argument("--cycle", help="the lead's drive cycle (name or CSV; default artemis_urban)")
     p.add_argument("--driver", help="driver preset: conscientious, distracted, distracted_50m (default conscientious)")
@@ -45,6 +46,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    "instead of the package's assistant FMU")
     p.add_argument("--params", default="paper", help="parameter set the baseline and the MPG's fuel density come "
                    "from (default paper)")
+    p.add_argument("--map", help="the signal map of the package's plant, if it is a foreign FMU (for the summary's "
+                   "distance and fuel)")
     p.add_argument("--stop-s", type=float, help="stop time [s] (default: the package's DefaultExperiment)")
     p.add_argument("--csv", help="write every sweep's outputs here (one column per Component.output)")
 
@@ -86,7 +89,8 @@ def export_ssp_cli(args: argparse.Namespace) -> int:
     for what, path in (("plant", plant), ("assistant", Path(args.assistant) if args.assistant else None)):
         if path is not None and not path.is_file():
             raise ConfigError(f"{path}: the {what} FMU does not exist")
-    out = export_system(Path(args.output), cfg, plant, Path(args.assistant) if args.assistant else None)
+    out = export_system(Path(args.output), cfg, plant, Path(args.assistant) if args.assistant else None,
+                        plant_map=Path(args.map) if args.map else None)
     errors = validate_ssd(out.path)
     b = out.scenario.build
     print(f"wrote {out.path}: {out.n_steps} steps of {out.step_s:g} s, lead on {cfg.cycle}, {cfg.driver_name} "
@@ -98,6 +102,8 @@ def export_ssp_cli(args: argparse.Namespace) -> int:
     if errors:
         return 1
     if args.compare:
+        if args.map:
+            raise ConfigError("command line: --compare runs the world on the built-in truck; drop --map and --plant")
         summary = compare_with_world(out.path, Path(args.assistant), Path(args.policy), cfg, plant)
         print(summary)
         if args.readme:
@@ -184,7 +190,17 @@ def run_ssp_cli(args: argparse.Namespace) -> int:
     res = run_ssp(Path(args.ssp), stop_s=args.stop_s, stop_on=STOP_ON, replace=replace)
     n = len(res.time_s)
     last = n - 2 if res.stopped_by else n - 1  # a collision's sweep stops before the plant steps
-    dist, fuel = res.columns["Plant.distance"][last], res.columns["Plant.fuel_mass"][last]
+    names = {"distance": ("distance", 1.0, 0.0), "fuel_mass": ("fuel_mass", 1.0, 0.0)}
+    if args.map:
+        from ecoassist.plant.signal_map import SignalMap
+
+        entries = SignalMap.load(args.map).entries
+        names = {n: (entries[n].variable, entries[n].factor, entries[n].offset) for n in names if n in entries}
+    if set(names) != {"distance", "fuel_mass"}:
+        raise ConfigError(f"{args.map}: distance and fuel_mass must be mapped for the summary")
+    (dv, df, do), (fv, ff, fo) = names["distance"], names["fuel_mass"]
+    dist = df * res.columns[f"Plant.{dv}"][last] + do  # the canonical units: m
+    fuel = ff * res.columns[f"Plant.{fv}"][last] + fo  # and g
     print(f"ran {args.ssp} ({' -> '.join(res.order)}, {n} sweeps): distance {dist:.1f} m, fuel {fuel:.1f} g, "
           f"{mpg(dist, fuel, spec.fuel_density_kgpl):.3f} MPG, "
           f"{'collision at ' + format(res.time_s[-1], '.1f') + ' s' if res.stopped_by else 'no collision'}")

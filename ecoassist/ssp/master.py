@@ -133,10 +133,33 @@ class MasterResult:
     order: tuple[str, ...] = field(default=())
 
 
-def _routes(system: SystemStructure) -> dict[str, list[tuple[str, str, str]]]:
-    """Per component: (its input, the start component, its output) of each connection into it."""
+Route = tuple[str, str, str, tuple[float, float, float, float] | None]
+
+
+def _conversion(system: SystemStructure, ca: Connector, cb: Connector, where: str):
+    """(factor_a, offset_a, factor_b, offset_b) for a Real connection between two units of one dimension
+    (SSP 1.0: the importing tool converts), None where no conversion is needed."""
+    if ca.unit == cb.unit or ca.type != "Real":
+        return None
+    ua, ub = system.units.get(ca.unit or ""), system.units.get(cb.unit or "")
+    if ua is None or ub is None or ua.exponents != ub.exponents:
+        raise SspError(f"{system.name}: connection {where} joins units {ca.unit} and {cb.unit}, which "
+                       f"{'are not both in the SSD Units' if ua is None or ub is None else 'differ in dimension'}")
+    return ua.factor, ua.offset, ub.factor, ub.offset
+
+
+def _convert(value: Value, conv) -> Value:
+    if conv is None:
+        return value
+    fa, oa, fb, ob = conv
+    return ((fa * value + oa) - ob) / fb  # through SI, as the FMUs' own conversions (signal maps) do
+
+
+def _routes(system: SystemStructure) -> dict[str, list[Route]]:
+    """Per component: (its input, the start component, its output, the unit conversion) of each
+    connection into it."""
     by_name = {c.name: c for c in system.components}
-    routes: dict[str, list[tuple[str, str, str]]] = {c.name: [] for c in system.components}
+    routes: dict[str, list[Route]] = {c.name: [] for c in system.components}
     for k in system.connections:
         a, b = by_name.get(k.start_element), by_name.get(k.end_element)
         if a is None or b is None:
@@ -146,10 +169,8 @@ def _routes(system: SystemStructure) -> dict[str, list[tuple[str, str, str]]]:
         if ca is None or cb is None or ca.kind != "output" or cb.kind != "input":
             raise SspError(f"{system.name}: connection {k.start_element}.{k.start_connector} -> {k.end_element}."
                            f"{k.end_connector} is not from an output connector to an input connector")
-        if ca.unit != cb.unit:
-            raise SspError(f"{system.name}: connection {k.start_element}.{k.start_connector} [{ca.unit}] -> "
-                           f"{k.end_element}.{k.end_connector} [{cb.unit}]: unit conversion is not supported")
-        routes[b.name].append((k.end_connector, a.name, k.start_connector))
+        where = f"{k.start_element}.{k.start_connector} -> {k.end_element}.{k.end_connector}"
+        routes[b.name].append((k.end_connector, a.name, k.start_connector, _conversion(system, ca, cb, where)))
     return routes
 
 
@@ -160,7 +181,7 @@ def _check_order(system: SystemStructure, slots: dict[str, Slot], routes) -> Non
     for i, name in enumerate(order):
         if not slots[name].feedthrough:
             continue
-        for _, src, out in routes[name]:
+        for _, src, out, _ in routes[name]:
             if slots[src].feedthrough and order.index(src) >= i:
                 raise SspError(f"{system.name}: {name} reads {src}.{out} directly, but {src} comes at or after it "
                                "in the element order; put it before")
@@ -196,7 +217,7 @@ def run_system(system: SystemStructure, slots: dict[str, Slot], step_s: float, s
         row: dict[str, Value] = {}
         for name in order:
             slot = slots[name]
-            slot.set({inp: values[(src, out)] for inp, src, out in routes[name]})
+            slot.set({inp: _convert(values[(src, out)], conv) for inp, src, out, conv in routes[name]})
             if slot.feedthrough:
                 got = slot.get()
                 values.update(((name, o), v) for o, v in got.items())

@@ -12,7 +12,7 @@ from __future__ import annotations
 import io
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -63,6 +63,15 @@ class Connection:
 
 
 @dataclass(frozen=True)
+class UnitDef:
+    """A unit of the SSD's Units: SI base-unit exponents and the affine map si = factor * value + offset."""
+
+    exponents: tuple[tuple[str, int], ...]
+    factor: float = 1.0
+    offset: float = 0.0
+
+
+@dataclass(frozen=True)
 class SystemStructure:
     name: str
     components: tuple[Component, ...]  # in the SSD's element order: the master's Gauss-Seidel order
@@ -70,6 +79,7 @@ class SystemStructure:
     parameters: dict[str, float | int | bool]  # hierarchical name -> value
     start_s: float
     stop_s: float | None
+    units: dict[str, UnitDef] = field(default_factory=dict)
 
 
 def _q(prefix: str, tag: str) -> str:
@@ -280,11 +290,21 @@ def read_ssp(path: Path) -> tuple[SystemStructure, zipfile.ZipFile]:
             ps = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
             values = {} if ps is None else _parameter_set(ps, f"{path}:{SSD_NAME}")
         parameters.update({prefix + k: v for k, v in values.items()})  # later bindings take priority
+    units = {}
+    for u in root.findall("ssd:Units/ssc:Unit", NS):
+        b = u.find("ssc:BaseUnit", NS)
+        attrs = {} if b is None else dict(b.attrib)
+        try:
+            units[u.get("name")] = UnitDef(
+                tuple(sorted((k, int(attrs[k])) for k in _BASE_UNITS if int(attrs.get(k, 0)))),
+                float(attrs.get("factor", 1.0)), float(attrs.get("offset", 0.0)))
+        except ValueError:
+            raise SspError(f"{path}: unit {u.get('name')!r} has a malformed BaseUnit") from None
     exp = root.find("ssd:DefaultExperiment", NS)
     start = float(exp.get("startTime", 0.0)) if exp is not None else 0.0
     stop = float(exp.get("stopTime")) if exp is not None and exp.get("stopTime") else None
     return SystemStructure(system.get("name", root.get("name")), tuple(components), connections, parameters,
-                           start, stop), zf
+                           start, stop, units), zf
 
 
 def validate_ssd(path: Path) -> list[str]:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ecoassist.ssp.controller_slot import INPUTS, OUTPUTS
 from ecoassist.ssp.scenario_fmu import DEFAULT_LEAD_ACCEL_FILTER_S, ScenarioFmu, build_scenario_fmu
-from ecoassist.ssp.ssd import ComponentSpec, Connection, Connector, write_ssp
+from ecoassist.ssp.ssd import ComponentSpec, Connection, Connector, SspError, write_ssp
 from ecoassist.world.scenario import ScenarioConfig
 
 SCENARIO, ASSISTANT, PLANT = "Scenario", "Assistant", "Plant"
@@ -55,11 +55,31 @@ class SystemExport:
     step_s: float
 
 
-def episode_parameters(cfg: ScenarioConfig, lead_accel_filter_s: float = DEFAULT_LEAD_ACCEL_FILTER_S) -> dict:
-    """The package's parameter set: the episode's values by hierarchical name."""
+def plant_variables(plant_fmu: Path, plant_map: Path | None) -> dict[str, tuple[str, float, float]]:
+    """Canonical plant signal -> (the FMU's variable, factor, offset: canonical SI = factor * value + offset):
+    the identity for our own FMUs, the signal map's entries for a foreign one."""
+    from fmpy import read_model_description
+
+    from ecoassist.plant.signal_map import SignalMap
+
+    md = read_model_description(str(plant_fmu), validate=False)
+    smap = SignalMap.load(plant_map) if plant_map else SignalMap.identity(md)
+    resolved = smap.resolve(md, plant_fmu)
+    return {n: (v.name, smap.entries[n].factor, smap.entries[n].offset) for n, v in resolved.items()}
+
+
+def episode_parameters(cfg: ScenarioConfig, lead_accel_filter_s: float = DEFAULT_LEAD_ACCEL_FILTER_S,
+                       plant: dict[str, tuple[str, float, float]] | None = None) -> dict:
+    """The package's parameter set: the episode's values by hierarchical name (the plant's mass in its
+    FMU's unit)."""
     d = cfg.driver
+    plant = plant or {"vehicle_mass": ("vehicle_mass", 1.0, 0.0)}
+    mass = {}
+    if "vehicle_mass" in plant:
+        var, factor, offset = plant["vehicle_mass"]
+        mass[f"{PLANT}.{var}"] = (cfg.mass_kg - offset) / factor
     return {
-        f"{PLANT}.vehicle_mass": cfg.mass_kg,
+        **mass,
         f"{ASSISTANT}.mass": cfg.mass_kg,  # an input's start value: the mass is a constant of the episode
         f"{SCENARIO}.initial_gap": cfg.initial_gap_m,
         f"{SCENARIO}.radar_range": cfg.radar_range_m,
@@ -72,14 +92,29 @@ def episode_parameters(cfg: ScenarioConfig, lead_accel_filter_s: float = DEFAULT
 
 
 def export_system(out: Path, cfg: ScenarioConfig, plant_fmu: Path, assistant_fmu: Path | None,
-                  lead_accel_filter_s: float = DEFAULT_LEAD_ACCEL_FILTER_S) -> SystemExport:
+                  lead_accel_filter_s: float = DEFAULT_LEAD_ACCEL_FILTER_S,
+                  plant_map: Path | None = None) -> SystemExport:
     """Write the SSP package of one episode. Without `assistant_fmu` the package names the assistant by
-    its interface only (resources/assistant.fmu absent): it runs with a stand-in in that slot."""
+    its interface only (resources/assistant.fmu absent): it runs with a stand-in in that slot. A foreign
+    plant comes with its signal map: its connectors are the FMU's variables in the FMU's units, and the
+    importing tool converts units across the connections (SSP 1.0), as our master does."""
+    plant = plant_variables(plant_fmu, plant_map)
+    needed = {k.start_connector for k in CONNECTIONS if k.start_element == PLANT} | \
+        {k.end_connector for k in CONNECTIONS if k.end_element == PLANT}
+    missing = sorted(needed - set(plant))
+    if missing:
+        raise SspError(f"{plant_fmu}: the system needs the plant signals {', '.join(missing)}; map them")
+
+    def named(k: Connection) -> Connection:
+        rename = lambda el, c: plant[c][0] if el == PLANT else c  # noqa: E731
+        return Connection(k.start_element, rename(k.start_element, k.start_connector), k.end_element,
+                          rename(k.end_element, k.end_connector))
+
     with tempfile.TemporaryDirectory(prefix="ecoassist-ssp-") as tmp:
         scen = build_scenario_fmu(cfg, Path(tmp) / "scenario.fmu", lead_accel_filter_s)
         assistant: ComponentSpec = (ASSISTANT, assistant_fmu) if assistant_fmu else (ASSISTANT, ASSISTANT_INTERFACE)
         components: list[ComponentSpec] = [(SCENARIO, scen.build.path), assistant, (PLANT, plant_fmu)]
-        write_ssp(out, "EcoAssistCarFollowing", components, list(CONNECTIONS),
-                  episode_parameters(cfg, lead_accel_filter_s), scen.n_steps * cfg.step_s,
+        write_ssp(out, "EcoAssistCarFollowing", components, [named(k) for k in CONNECTIONS],
+                  episode_parameters(cfg, lead_accel_filter_s, plant), scen.n_steps * cfg.step_s,
                   f"Truck with the EcoAssist assistant behind a lead on {cfg.cycle}, {cfg.driver_name} driver")
     return SystemExport(out, scen, scen.n_steps, cfg.step_s)
