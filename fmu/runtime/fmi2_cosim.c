@@ -155,13 +155,24 @@ static fmi2Status check_settable(Instance *inst, int kind, const char *name) {
     return fmi2OK;
 }
 
-/* Direct-feedthrough outputs follow the inputs set since the last read (only once initialized: before
- * that, outputs are start values). */
+/* Outputs read in initialization mode are those the initialization gives; once initialized, direct-
+ * feedthrough outputs follow the inputs set since the last read. */
 static void update_outputs(Instance *inst) {
+    if (inst->phase == INITIALIZING) {
+        /* the outputs the initialization will give (InitialUnknowns), for masters that exchange values in
+         * initialization mode: computed on a copy, so exiting initialization still starts from the values set */
+        ModelState tmp = inst->state;
+        char msg[256];
+        if (model_initialize(&tmp, msg, sizeof(msg)) != 0) return; /* reported by fmi2ExitInitializationMode */
+        for (int k = 0; k < N_REAL; k++)
+            if (REAL_KIND[k] == KIND_OUTPUT) inst->state.r[k] = tmp.r[k];
+        for (int k = 0; k < N_INTEGER; k++)
+            if (INTEGER_KIND[k] == KIND_OUTPUT) inst->state.i[k] = tmp.i[k];
+        memcpy(inst->state.b, tmp.b, sizeof(tmp.b)); /* Booleans are outputs only (fmi2SetBoolean refuses all) */
+        return;
+    }
 #if MODEL_FEEDTHROUGH
     if (inst->phase == STEPPING) model_update_outputs(&inst->state);
-#else
-    (void)inst;
 #endif
 }
 
