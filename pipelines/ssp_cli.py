@@ -9,7 +9,7 @@ import csv
 import io
 from pathlib import Path
 
-from ecoassist.errors import ConfigError
+from ecoassist.errors import ConfigError, EcoAssistError
 from ecoassist.io import write_text_atomic
 from ecoassist.models.parameters import DEFAULT_MASS_KG, load_parameters
 
@@ -154,6 +154,16 @@ def compare_with_world(ssp: Path, assistant: Path, policy: Path, cfg, plant: Pat
         world = CarFollowingWorld(p, spec, exp.reward, make_filter(exp.ecbf, spec, exp.plant.step_s))
         py = run_episode(world, PolicyController(load_policy(policy, exp, spec), make_adapter(exp, spec)), cfg)
     t_py = time.perf_counter() - t0
+    try:
+        from ecoassist.ssp.libcosim_run import run_libcosim
+
+        t0 = time.perf_counter()
+        lc = run_libcosim(ssp, len(res.time_s), exp.plant.step_s)
+        t_lc = time.perf_counter() - t0
+        lc_row = (f"{'SSP package, libcosim (Jacobi)':<34}{lc['steps']:>7}{'yes' if lc['stopped'] else 'no':>11}"
+                  f"{mpg(lc['distance'], lc['fuel_mass'], spec.fuel_density_kgpl):>10.4f}{t_lc:>8.2f}")
+    except (ImportError, EcoAssistError) as exc:  # libcosimpy is optional; say why there is no row
+        lc_row = f"SSP package, libcosim: not run ({exc})"
     pairs = (("speed", "Plant.vehicle_speed"), ("distance", "Plant.distance"), ("fuel_mass", "Plant.fuel_mass"),
              ("gear", "Plant.gear"), ("torque_applied", "Assistant.wheel_torque_request"))
     n_ssp = len(res.time_s) - (1 if res.stopped_by else 0)  # sweeps in which the plant stepped
@@ -163,7 +173,7 @@ def compare_with_world(ssp: Path, assistant: Path, policy: Path, cfg, plant: Pat
              f"{cfg.mass_kg:g} kg; assistant from {policy.name}; wall s: this machine as it was, load included",
              f"{'loop':<34}{'steps':>7}{'collision':>11}{'MPG':>10}{'wall s':>8}",
              f"{'SSP package, our master':<34}{n_ssp:>7}{'yes' if res.stopped_by else 'no':>11}{m_ssp:>10.4f}"
-             f"{t_ssp:>8.2f}"]
+             f"{t_ssp:>8.2f}", lc_row]
     for label, ep, t in (("world + the same assistant FMU", same, t_fmu), ("world + Python rl_ecbf", py, t_py)):
         lines.append(f"{label:<34}{len(ep.trace['speed']):>7}{'yes' if ep.metrics['collisions'] else 'no':>11}"
                      f"{ep.metrics['mpg']:>10.4f}{t:>8.2f}")

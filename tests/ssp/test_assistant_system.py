@@ -12,8 +12,6 @@ the paper's Fig. 3A), against our world loop.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from fmpy.ssp.ssd import read_ssd
@@ -21,28 +19,20 @@ from fmpy.ssp.ssd import read_ssd
 from ecoassist.deploy.controller import FmuController
 from ecoassist.pipelines.assembly import load_policy, make_adapter, make_filter, vehicle_of
 from ecoassist.pipelines.config import load_experiment
-from ecoassist.pipelines.export_controller import export_controller
 from ecoassist.plant import FmuPlant
 from ecoassist.ssp.master import run_ssp
 from ecoassist.ssp.ssd import validate_ssd
-from ecoassist.ssp.system import STOP_ON, export_system
+from ecoassist.ssp.system import STOP_ON
 from ecoassist.world.car_following import CarFollowingWorld
 from ecoassist.world.controllers import PolicyController
 from ecoassist.world.episode import run_episode
+from ecoassist.world.metrics import mpg
 
-from .conftest import DISTRACTED
+from .conftest import DISTRACTED, POLICIES
 
-POLICIES = Path(__file__).resolve().parents[2] / "pipelines" / "policies" / "paper"
 PAIRS = (("speed", "Plant.vehicle_speed"), ("distance", "Plant.distance"), ("fuel_mass", "Plant.fuel_mass"),
          ("gear", "Plant.gear"), ("torque_applied", "Assistant.wheel_torque_request"),
          ("intervened", "Assistant.intervened"))
-
-
-@pytest.fixture(scope="module")
-def system(tmp_path_factory, truck_fmu):
-    d = tmp_path_factory.mktemp("assistant_system")
-    assistant = Path(export_controller(POLICIES / "seed0.pt", d / "assistant.fmu", check=False)["fmu"])
-    return assistant, export_system(d / "system.ssp", DISTRACTED, truck_fmu, assistant).path
 
 
 @pytest.fixture(scope="module")
@@ -83,8 +73,6 @@ def test_the_package_runs_as_the_python_rl_ecbf_loop(ssp_run, truck_fmu):
     assert np.max(np.abs(got["Plant.distance"] - ep.trace["distance"])) <= 1e-4
     assert np.array_equal(got["Plant.gear"], ep.trace["gear"])
     assert ep.trace["intervened"].any()  # the filter acts in this episode: the comparison covers it
-    from ecoassist.world.metrics import mpg
-
     m = mpg(got["Plant.distance"][-1], got["Plant.fuel_mass"][-1], spec.fuel_density_kgpl)
     assert m == pytest.approx(ep.metrics["mpg"], rel=1e-3)
 
