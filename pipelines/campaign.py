@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ecoassist.errors import ConfigError
-from ecoassist.pipelines.config import CampaignSection
+from ecoassist.pipelines.config import FMU_CONTROLLER, CampaignSection
 from ecoassist.world.trace import EpisodeId
 
 RL_CONTROLLERS = ("rl_ecbf", "rl")
@@ -89,6 +89,10 @@ def check_campaign(campaign: CampaignSection, file: str = "campaign", prefix: st
         check(f"grades_rad[{i}]", lambda g=g: scenario(grade_rad=g))
     for i, d in enumerate(campaign.drivers):
         check(f"drivers[{i}]", lambda d=d: scenario(d.name, initial_gap_m=d.initial_gap_m))
+    for i, c in enumerate(campaign.controllers):
+        if c.startswith(FMU_CONTROLLER) and not Path(c[len(FMU_CONTROLLER):]).is_file():
+            raise ConfigError(f"{file}: {prefix}controllers[{i}]: {c[len(FMU_CONTROLLER):]}: no such assistant FMU "
+                              "(write one with `ecoassist export-controller`)")
     episodes = expand(campaign)
     if campaign.randomized is not None:  # each sampled scenario once (its controllers share it)
         for ep in {e.index: e for e in episodes}.values():

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ecoassist.errors import ConfigError
 from ecoassist.models.config_file import checked_on_load, load_yaml_mapping, validate, validated_as
@@ -208,6 +208,20 @@ class RandomizedCampaign(_Strict):
         return self
 
 
+BUILT_IN_CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
+FMU_CONTROLLER = "fmu:"  # fmu:<path>: an exported assistant FMU (`ecoassist export-controller`), filtering itself
+
+
+def _controller_name(name: str) -> str:
+    if name in BUILT_IN_CONTROLLERS or (name.startswith(FMU_CONTROLLER) and len(name) > len(FMU_CONTROLLER)):
+        return name
+    raise ValueError(f"unknown controller {name!r}: one of {', '.join(BUILT_IN_CONTROLLERS)}, or fmu:<path> of an "
+                     "exported assistant FMU")
+
+
+ControllerName = Annotated[str, AfterValidator(_controller_name)]
+
+
 class CampaignSection(_Strict):
     cycles: list[CycleName] = Field(default_factory=lambda: ["artemis_urban"], min_length=1)
     masses_kg: list[MassKg] = Field(default_factory=lambda: [DEFAULT_MASS_KG], min_length=1)
@@ -219,11 +233,10 @@ class CampaignSection(_Strict):
         ],
         min_length=1,
     )
-    controllers: list[Literal["baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf",
-                              "rl"]] = Field(
+    controllers: list[ControllerName] = Field(
         default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1,
         description="baseline_tuned_ecbf: the dwell chosen on the validation episodes (`ecoassist tune-baseline`), "
-        "behind the ECBF",
+        "behind the ECBF; fmu:<path>: an exported assistant FMU, with its own ECBF",
     )
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
     baseline_dwell_s: float | None = Field(

@@ -31,7 +31,7 @@ from tqdm import tqdm
 from ecoassist.errors import ConfigError
 from ecoassist.pipelines import episode_log
 from ecoassist.pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
-from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
+from ecoassist.pipelines.config import FMU_CONTROLLER, CampaignSection, ExperimentConfig
 from ecoassist.pipelines.workers import CTX, init_worker_process
 from ecoassist.world.metrics import noteworthy
 
@@ -104,6 +104,13 @@ def _controller(ep: EpisodeSpec):
     from ecoassist.world.controllers import BaselineController, PolicyController
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
+    if ep.controller.startswith(FMU_CONTROLLER):  # filters itself: the world must not filter again
+        from ecoassist.deploy.controller import FmuController
+
+        fmus = _WORKER.setdefault("fmus", {})
+        if ep.controller not in fmus:
+            fmus[ep.controller] = FmuController(ep.controller[len(FMU_CONTROLLER):], name=ep.controller)
+        return fmus[ep.controller], False
     dwell = _baseline_dwell(ep.controller)
     if dwell is not None:
         return BaselineController(spec, dwell, cfg.plant.step_s), ep.controller in ("baseline_ecbf", TUNED)
@@ -135,8 +142,9 @@ def run_one(ep: EpisodeSpec) -> dict:
         cfg = _WORKER["cfg"]
         ctl, filtered = _controller(ep)
         rec["dwell_s"] = _baseline_dwell(ep.controller)
+        own = getattr(ctl, "reported_filter", None)  # an assistant FMU reports its own ECBF's outcome
         world = CarFollowingWorld(_WORKER["plant"], _WORKER["setup"].spec, cfg.reward,
-                                  _WORKER["filter"] if filtered else None)
+                                  own() if own else _WORKER["filter"] if filtered else None)
         result = run_episode(world, ctl, scenario_of(ep, cfg.plant.step_s))
     except Exception as exc:  # recorded, not lost: the campaign goes on
         rec.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))

@@ -17,7 +17,8 @@ _FIELDS = {  # variable -> the C expression that holds it
     "radar_gap": "inst->in.radar_gap", "lead_speed": "inst->in.lead_speed", "lead_accel": "inst->in.lead_accel",
     "ego_speed": "inst->in.ego_speed", "ego_accel": "inst->in.ego_accel", "a_des": "inst->in.a_des",
     "mass": "inst->in.mass", "grade": "inst->in.grade", "wheel_torque_request": "inst->out.torque",
-    "h": "inst->out.h", "gear": "inst->in.gear", "gear_request": "inst->out.gear",
+    "h": "inst->out.h", "wheel_torque_proposed": "inst->out.proposed", "gear": "inst->in.gear",
+    "gear_request": "inst->out.gear",
     "agent_period": "inst->agent_period", "lead_visible": "inst->in.lead_visible", "shifting": "inst->in.shifting",
     "intervened": "inst->out.intervened", "infeasible": "inst->out.infeasible",
 }
@@ -82,6 +83,7 @@ static void set_defaults(Core *c) {
 @DEFAULTS@
     c->out.torque = 0.0;
     c->out.h = NAN;
+    c->out.proposed = 0.0;
     c->out.gear = c->in.gear;
     c->phase = INSTANTIATED;
 }

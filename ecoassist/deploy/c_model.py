@@ -53,6 +53,7 @@ typedef struct {
 
 typedef struct {
     double torque; /* wheel torque request after the ECBF [N m] */
+    double proposed; /* the torque before the ECBF [N m] */
     double h;      /* barrier value [m], NaN without a lead in range */
     int gear;      /* gear request */
     int intervened, infeasible;
@@ -408,6 +409,7 @@ int asst_step(AsstState *s, int agent_period, const AsstInputs *in, AsstOutputs 
     proposed = s->cmd_torque;
 #endif
     out->gear = gear;
+    out->proposed = proposed;
     if (in->lead_visible) { /* the ECBF (ecoassist/safety/filter.py EcbfFilter.project) */
         t_max = max_traction(in->ego_speed, in->gear);
         x[ECBF_IN_GAP_M] = in->radar_gap;

@@ -39,6 +39,8 @@ def variables(agent_period: int, mass_kg: float, radar_range_m: float, n_gears: 
         Variable("grade", "Real", "input", "rad", "road grade (uphill > 0)", 0.0),
         Variable("wheel_torque_request", "Real", "output", "N.m",
                  "wheel torque to apply (traction > 0, braking < 0), after the ECBF filter"),
+        Variable("wheel_torque_proposed", "Real", "output", "N.m",
+                 "the assistant's wheel torque before the ECBF filter (what the filter was given)"),
         Variable("h", "Real", "output", "m", "barrier value h = gap - z0 (NaN without a lead in radar range)"),
         Variable("gear", "Integer", "input", "", "engaged gear (the target gear while shifting)", 1, 1, n_gears),
         Variable("gear_request", "Integer", "output", "", "requested absolute gear", None, 1, n_gears),

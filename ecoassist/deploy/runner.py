@@ -26,7 +26,7 @@ from ecoassist.plant.archive import open_fmu
 REAL_IN = ("radar_gap", "lead_speed", "lead_accel", "ego_speed", "ego_accel", "a_des", "mass", "grade")
 INT_IN = ("gear",)
 BOOL_IN = ("lead_visible", "shifting")
-REAL_OUT = ("wheel_torque_request", "h")
+REAL_OUT = ("wheel_torque_request", "wheel_torque_proposed", "h")
 INT_OUT = ("gear_request",)
 BOOL_OUT = ("intervened", "infeasible")
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
@@ -50,6 +50,7 @@ class AssistantInputs:
 @dataclass(frozen=True)
 class AssistantOutputs:
     wheel_torque_request: float
+    wheel_torque_proposed: float
     h: float
     gear_request: int
     intervened: bool
@@ -93,7 +94,7 @@ class AssistantFmu:
                                            ("io", INT_OUT), ("bo", BOOL_OUT))}
         self._period_vr = vrs(("agent_period",))
         self._ri, self._ii, self._bi = _buffer(fmi2Real, 8), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
-        self._ro, self._io, self._bo = _buffer(fmi2Real, 2), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
+        self._ro, self._io, self._bo = _buffer(fmi2Real, 3), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
         dll = self._fmu.dll
         self._c = c
         self._set_real, self._set_int, self._set_bool = dll.fmi2SetReal, dll.fmi2SetInteger, dll.fmi2SetBoolean
@@ -150,12 +151,13 @@ class AssistantFmu:
         if self._do_step(c, t, self.step_s, 1) != 0:
             raise self._fail(f"fmi2DoStep at t = {t:.3f} s failed")
         self._k += 1
-        if (self._get_real(c, self._vr["ro"], 2, self._ro) | self._get_int(c, self._vr["io"], 1, self._io)
+        if (self._get_real(c, self._vr["ro"], 3, self._ro) | self._get_int(c, self._vr["io"], 1, self._io)
                 | self._get_bool(c, self._vr["bo"], 2, self._bo)):
             raise self._fail(f"reading the outputs at t = {t:.3f} s failed")
 
     def outputs(self) -> AssistantOutputs:
-        return AssistantOutputs(self._ro[0], self._ro[1], self._io[0], bool(self._bo[0]), bool(self._bo[1]))
+        r = self._ro
+        return AssistantOutputs(r[0], r[1], r[2], self._io[0], bool(self._bo[0]), bool(self._bo[1]))
 
     def step(self, x: AssistantInputs) -> AssistantOutputs:
         self.step_raw((x.radar_gap, x.lead_speed, x.lead_accel, x.ego_speed, x.ego_accel, x.a_des, x.mass, x.grade),

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -44,10 +45,12 @@ class EpisodeId:
     @cached_property
     def key(self) -> str:
         """The episode's name in the log, in file names and for `evaluate --only`."""
+        # a controller named by a path (fmu:runs/x/assistant.fmu) is one file name: fmu_runs_x_assistant.fmu
+        controller = re.sub(r"[^A-Za-z0-9_.-]", "_", self.controller)
         if self.index is not None:
-            return f"r{self.index:06d}_{self.cycle_name}_{self.controller}_s{self.seed}"
+            return f"r{self.index:06d}_{self.cycle_name}_{controller}_s{self.seed}"
         return (f"{self.cycle_name}_m{self.mass_kg:g}_g{self.grade_rad:g}_{self.driver}_gap{self.initial_gap_m:g}"
-                f"_{self.controller}_s{self.seed}")
+                f"_{controller}_s{self.seed}")
 
 
 @dataclass(frozen=True)

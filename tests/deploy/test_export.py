@@ -132,3 +132,34 @@ def test_oem_demo_assistant_matches_python(oem, mode, tmp_path):
         _assert_equivalent(eq)
     else:  # a gear decision at a threshold may tip the other way in closed loop (equivalence.py)
         assert eq.passed, eq
+
+
+def test_a_campaign_runs_the_fmu_as_a_controller_and_the_world_does_not_filter_again(shipped_fmu, tmp_path):
+    import shutil
+
+    from ecoassist.pipelines.config import load_experiment
+    from ecoassist.pipelines.evaluate import evaluate
+
+    run = tmp_path / "run"
+    (run / "policies").mkdir(parents=True)
+    shutil.copy(SHIPPED / "seed0.pt", run / "policies" / "seed0.pt")
+    cfg = load_experiment(SHIPPED / "config.yaml")
+    camp = cfg.campaign.model_copy(update={"cycles": ["nycc"], "drivers": cfg.campaign.drivers[:1], "seeds": [0],
+                                           "controllers": ["rl_ecbf", f"fmu:{shipped_fmu}"], "workers": 1})
+    records = {r["controller"]: r for r in evaluate(cfg, run, camp, progress=False)}
+    assert all(r["status"] == "ok" for r in records.values()), [r.get("error") for r in records.values()]
+    py, fmu = records["rl_ecbf"]["metrics"], records[f"fmu:{shipped_fmu}"]["metrics"]
+    assert fmu["interventions"] > 0 and fmu == py  # the shipped policy's FMU is the Python rl_ecbf, bit for bit
+    assert "/" not in records[f"fmu:{shipped_fmu}"]["key"]  # one trace file name
+
+
+def test_a_campaign_refuses_a_missing_assistant_fmu(tmp_path):
+    from ecoassist.errors import ConfigError
+    from ecoassist.pipelines.campaign import check_campaign
+    from ecoassist.pipelines.config import CampaignSection
+
+    camp = CampaignSection(controllers=["baseline", f"fmu:{tmp_path / 'none.fmu'}"])
+    with pytest.raises(ConfigError, match=r"controllers\[1\]: .*none\.fmu: no such assistant FMU"):
+        check_campaign(camp)
+    with pytest.raises(ValueError, match="unknown controller 'fmu'"):
+        CampaignSection(controllers=["fmu"])
