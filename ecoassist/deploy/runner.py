@@ -96,10 +96,20 @@ class AssistantFmu:
         self._ri, self._ii, self._bi = _buffer(fmi2Real, 8), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
         self._ro, self._io, self._bo = _buffer(fmi2Real, 3), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
         dll = self._fmu.dll
-        self._c = c
-        self._set_real, self._set_int, self._set_bool = dll.fmi2SetReal, dll.fmi2SetInteger, dll.fmi2SetBoolean
-        self._get_real, self._get_int, self._get_bool = dll.fmi2GetReal, dll.fmi2GetInteger, dll.fmi2GetBoolean
-        self._do_step = dll.fmi2DoStep
+
+        def raw(name: str):
+            # a function object of our own (dll[name] is not cached): no argtypes, so ctypes converts
+            # nothing per call; the step passes the prebuilt buffers and ctypes scalars below
+            fn = dll[name]
+            fn.restype, fn.argtypes = ctypes.c_int, None
+            return fn
+
+        self._set_real, self._set_int, self._set_bool = raw("fmi2SetReal"), raw("fmi2SetInteger"), raw("fmi2SetBoolean")
+        self._get_real, self._get_int, self._get_bool = raw("fmi2GetReal"), raw("fmi2GetInteger"), raw("fmi2GetBoolean")
+        self._do_step = raw("fmi2DoStep")
+        self._cptr = ctypes.c_void_p(c)
+        self._n = {k: ctypes.c_size_t(k) for k in (1, 2, 3, 8)}
+        self._step = ctypes.c_double(self.step_s)
         self._t = 0.0
         self._k = 0
         self._initialized = False
@@ -130,7 +140,7 @@ class AssistantFmu:
         if self._initialized:
             f.reset()
         period = (fmi2Integer * 1)(self.agent_period)
-        if self._set_int(self._c, self._period_vr, 1, period) != 0:
+        if self._set_int(self._cptr, self._period_vr, self._n[1], period) != 0:
             raise self._fail(f"agent_period = {self.agent_period} refused")
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
@@ -143,16 +153,16 @@ class AssistantFmu:
         self._ri[:] = real_in
         self._ii[0] = gear
         self._bi[0], self._bi[1] = lead_visible, shifting
-        c = self._c
+        c, vr, n = self._cptr, self._vr, self._n
         t = self._k * self.step_s
-        if (self._set_real(c, self._vr["ri"], 8, self._ri) | self._set_int(c, self._vr["ii"], 1, self._ii)
-                | self._set_bool(c, self._vr["bi"], 2, self._bi)):
+        if (self._set_real(c, vr["ri"], n[8], self._ri) | self._set_int(c, vr["ii"], n[1], self._ii)
+                | self._set_bool(c, vr["bi"], n[2], self._bi)):
             raise self._fail(f"setting the inputs at t = {t:.3f} s failed")
-        if self._do_step(c, t, self.step_s, 1) != 0:
+        if self._do_step(c, ctypes.c_double(t), self._step, 1) != 0:
             raise self._fail(f"fmi2DoStep at t = {t:.3f} s failed")
         self._k += 1
-        if (self._get_real(c, self._vr["ro"], 3, self._ro) | self._get_int(c, self._vr["io"], 1, self._io)
-                | self._get_bool(c, self._vr["bo"], 2, self._bo)):
+        if (self._get_real(c, vr["ro"], n[3], self._ro) | self._get_int(c, vr["io"], n[1], self._io)
+                | self._get_bool(c, vr["bo"], n[2], self._bo)):
             raise self._fail(f"reading the outputs at t = {t:.3f} s failed")
 
     def outputs(self) -> AssistantOutputs:
