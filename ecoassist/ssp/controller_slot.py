@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from ecoassist.ssp.ssd import SspError
 from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.car_following import SafetyFilter, WorldState
 from ecoassist.world.controllers import Controller
@@ -15,7 +16,7 @@ from ecoassist.world.controllers import Controller
 # the assistant FMU's interface (fixed by the lead; ecoassist/deploy/interface.py on the export branch)
 INPUTS = ("radar_gap", "lead_speed", "lead_accel", "lead_visible", "ego_speed", "ego_accel", "a_des", "gear",
           "shifting", "mass", "grade")
-OUTPUTS = ("wheel_torque_request", "gear_request", "h", "intervened", "infeasible")
+OUTPUTS = ("wheel_torque_request", "wheel_torque_proposed", "gear_request", "h", "intervened", "infeasible")
 
 
 class ControllerSlot:
@@ -27,15 +28,16 @@ class ControllerSlot:
     def __init__(self, controller: Controller, spec: VehicleSpec, safety_filter: SafetyFilter | None = None) -> None:
         self.controller, self.spec, self.safety_filter = controller, spec, safety_filter
         self._in: dict[str, float | int | bool] = {}
-        self._out: dict[str, float | int | bool] = {"wheel_torque_request": 0.0, "gear_request": 1, "h": math.nan,
-                                                     "intervened": False, "infeasible": False}
+        self._out: dict[str, float | int | bool] = {"wheel_torque_request": 0.0, "wheel_torque_proposed": 0.0,
+                                                     "gear_request": 1, "h": math.nan, "intervened": False,
+                                                     "infeasible": False}
         self._started = False
         self._last_applied = 0.0
 
     def initialize(self, parameters: Mapping[str, float | int | bool], start_s: float) -> None:
         unknown = set(parameters) - set(INPUTS)
         if unknown:
-            raise ValueError(f"the controller slot has no inputs {', '.join(sorted(unknown))}")
+            raise SspError(f"the controller slot has no inputs {', '.join(sorted(unknown))}")
         self._in = dict(parameters)
         self._started = False
 
@@ -49,7 +51,7 @@ class ControllerSlot:
         i = self._in
         missing = [n for n in INPUTS if n not in i]
         if missing:
-            raise ValueError(f"the controller slot has no value for {', '.join(missing)} (connect or bind them)")
+            raise SspError(f"the controller slot has no value for {', '.join(missing)} (connect or bind them)")
         return WorldState(
             step=int(round(t / h)), time_s=t, speed=float(i["ego_speed"]), accel=float(i["ego_accel"]),
             gear=int(i["gear"]), shift_in_progress=bool(i["shifting"]), mass=float(i["mass"]),
@@ -70,8 +72,8 @@ class ControllerSlot:
                                              self.spec.max_traction_nm(s.speed, s.gear))
             torque, h_value, intervened, infeasible = out.torque_nm, out.h, out.intervened, out.infeasible
         self._last_applied = torque
-        self._out = {"wheel_torque_request": torque, "gear_request": cmd.gear, "h": h_value,
-                     "intervened": intervened, "infeasible": infeasible}
+        self._out = {"wheel_torque_request": torque, "wheel_torque_proposed": cmd.torque_nm, "gear_request": cmd.gear,
+                     "h": h_value, "intervened": intervened, "infeasible": infeasible}
 
     def close(self) -> None:
         pass

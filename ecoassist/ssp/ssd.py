@@ -200,6 +200,9 @@ def write_ssp(out: Path, name: str, components: list[ComponentSpec], connections
     """The .ssp zip (deterministic, written atomically): SystemStructure.ssd, resources/*.fmu and the SSV."""
     files = {SSD_NAME: system_structure_xml(name, components, connections, parameters, stop_s, description),
              SSV_NAME: parameter_values_xml(name, parameters)}
+    sources = [_source(n, w) for n, w in components]
+    if len(set(sources)) != len(sources):
+        raise SspError(f"{out}: two components would be stored as the same file ({', '.join(sources)}); rename one")
     for comp_name, what in components:
         if isinstance(what, Path):
             files[_source(comp_name, what)] = what.read_bytes()

@@ -39,7 +39,8 @@ CONNECTIONS = tuple(Connection(*a, *b) for a, b in (
 ))
 
 _UNITS = {"radar_gap": "m", "lead_speed": "m/s", "lead_accel": "m/s2", "ego_speed": "m/s", "ego_accel": "m/s2",
-          "a_des": "m/s2", "mass": "kg", "grade": "rad", "wheel_torque_request": "N.m", "h": "m"}
+          "a_des": "m/s2", "mass": "kg", "grade": "rad", "wheel_torque_request": "N.m", "wheel_torque_proposed": "N.m",
+          "h": "m"}
 _TYPES = {"lead_visible": "Boolean", "shifting": "Boolean", "intervened": "Boolean", "infeasible": "Boolean",
           "gear": "Integer", "gear_request": "Integer"}
 # the assistant's connectors by the interface alone, for a system run with a stand-in in its slot
