@@ -61,8 +61,12 @@ def _scenario(args: argparse.Namespace):
     update = {key: getattr(args, arg) for arg, key in _SCENARIO_KEYS.items() if getattr(args, arg) is not None}
     if args.driver:
         update |= {"driver": driver_preset(args.driver), "driver_name": args.driver}
+    from ecoassist.ssp.scenario_fmu import refuse_triggered_events
+
     where = args.scenario or "command line"
-    return validate(ScenarioConfig, {**base.model_dump(), **update}, where, ConfigError)
+    cfg = validate(ScenarioConfig, {**base.model_dump(), **update}, where, ConfigError)
+    refuse_triggered_events(cfg, where)
+    return cfg
 
 
 def export_ssp_cli(args: argparse.Namespace) -> int:

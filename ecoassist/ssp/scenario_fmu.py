@@ -88,7 +88,7 @@ def scenario_variables(cfg: ScenarioConfig, lead_accel_filter_s: float = DEFAULT
     ]
 
 
-def _refuse_triggered_events(cfg: ScenarioConfig, where: str) -> None:
+def refuse_triggered_events(cfg: ScenarioConfig, where: str) -> None:
     triggered = [b for b in cfg.lead_brakes if b.headway_s is not None]
     if triggered or cfg.cut_ins:
         raise ConfigError(
@@ -152,7 +152,7 @@ def _guid(variables: list[Variable], data: str) -> str:
 def build_scenario_fmu(cfg: ScenarioConfig, out: Path,
                        lead_accel_filter_s: float = DEFAULT_LEAD_ACCEL_FILTER_S) -> ScenarioFmu:
     """Build the scenario FMU of `cfg` into `out` (written atomically; reproducible bytes)."""
-    _refuse_triggered_events(cfg, str(out))
+    refuse_triggered_events(cfg, str(out))
     variables = scenario_variables(cfg, lead_accel_filter_s)
     offset, v = lead_offsets(cfg)
     data = scenario_data_header(cfg, offset, v)
