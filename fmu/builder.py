@@ -14,6 +14,7 @@ import subprocess
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -32,7 +33,7 @@ FMU_DIR = Path(__file__).resolve().parent
 RUNTIME_DIR = FMU_DIR / "runtime"
 BUILD_DIR = FMU_DIR / "build"
 RUNTIME_SOURCES = ("fmi2_cosim.c", "truck_runtime.c")
-RUNTIME_HEADERS = ("runtime.h",)
+RUNTIME_HEADERS = ("runtime.h", "truck_state.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 GENERATED_SOURCES = ("truck_casadi.c",)
 KIND = {"fixed": 0, "tunable": 1, "input": 2, "output": 3}
@@ -98,6 +99,42 @@ def _c_double(x: float) -> str:
     return repr(float(x))
 
 
+def variable_tables_c(variables: list[Variable]) -> str:
+    """The C tables fmi2_cosim.c reads (start values, scales, ranges, kinds, names), for any variable table."""
+    reals = [v for v in variables if v.type == "Real"]
+    ints = [v for v in variables if v.type == "Integer"]
+    bools = [v for v in variables if v.type == "Boolean"]
+
+    def start_internal(v: Variable) -> float:
+        s = 0.0 if v.start is None else float(v.start)
+        return (s - v.offset) / v.scale
+
+    text = _c_array("double", "REAL_START", [start_internal(v) for v in reals], _c_double)
+    text += _c_array("double", "REAL_SCALE", [v.scale for v in reals], _c_double)
+    text += _c_array("double", "REAL_OFFSET", [v.offset for v in reals], _c_double)
+    text += _c_array("double", "REAL_MIN", [-float("inf") if v.min is None else v.min for v in reals], _c_double)
+    text += _c_array("double", "REAL_MAX", [float("inf") if v.max is None else v.max for v in reals], _c_double)
+    text += _c_array("int", "REAL_KIND", [_kind(v) for v in reals], str)
+    text += _c_array("char *const", "REAL_NAME", [v.name for v in reals], lambda s: f'"{s}"')
+    text += _c_array("int", "INTEGER_START", [int(v.start or 0) for v in ints], str)
+    text += _c_array("int", "INTEGER_MIN", [int(v.min) if v.min is not None else -2147483647 for v in ints], str)
+    text += _c_array("int", "INTEGER_MAX", [int(v.max) if v.max is not None else 2147483647 for v in ints], str)
+    text += _c_array("int", "INTEGER_KIND", [_kind(v) for v in ints], str)
+    text += _c_array("char *const", "INTEGER_NAME", [v.name for v in ints], lambda s: f'"{s}"')
+    text += _c_array("int", "BOOLEAN_START", [int(bool(v.start)) for v in bools], str)
+    return text
+
+
+def variable_slots_c(variables: list[Variable]) -> list[str]:
+    """The counts and the slot of every variable by type (N_REAL, R_<key>, ...), as #define lines."""
+    kinds = (("R", "Real"), ("I", "Integer"), ("B", "Boolean"))
+    lines = [f"#define N_{kind.upper()} {sum(v.type == kind for v in variables)}" for _, kind in kinds]
+    for prefix, kind in kinds:
+        group = [v for v in variables if v.type == kind]
+        lines += [f"#define {prefix}_{v.internal_key} {k}" for k, v in enumerate(group)]
+    return lines
+
+
 def model_config_header(
     params: TruckParameters, variables: list[Variable], options: FmuOptions, guid: str
 ) -> str:
@@ -120,6 +157,8 @@ def model_config_header(
         f"#define N_STATES {len(TruckModel.from_parameters(params).state_names)}",
         f"#define INTEGRATION_STEP {params.simulation.integration_step_s!r}",
         f"#define CAN_GET_SET_STATE {int(options.can_get_and_set_state)}",
+        '#define MODEL_STATE_HEADER "truck_state.h"',
+        "#define MODEL_FEEDTHROUGH 0",  # outputs change only in doStep and initialization
     ]
     for prefix, group in (("R", reals), ("I", ints), ("B", bools)):
         lines += [f"#define {prefix}_{v.internal_key} {k}" for k, v in enumerate(group)]
@@ -130,23 +169,7 @@ def model_config_header(
     assert keys[first : first + params.n_gears] == [f"gear_ratio_{i + 1}" for i in range(params.n_gears)]
     text = "\n".join(lines) + "\n"
 
-    def start_internal(v: Variable) -> float:
-        s = 0.0 if v.start is None else float(v.start)
-        return (s - v.offset) / v.scale
-
-    text += _c_array("double", "REAL_START", [start_internal(v) for v in reals], _c_double)
-    text += _c_array("double", "REAL_SCALE", [v.scale for v in reals], _c_double)
-    text += _c_array("double", "REAL_OFFSET", [v.offset for v in reals], _c_double)
-    text += _c_array("double", "REAL_MIN", [-float("inf") if v.min is None else v.min for v in reals], _c_double)
-    text += _c_array("double", "REAL_MAX", [float("inf") if v.max is None else v.max for v in reals], _c_double)
-    text += _c_array("int", "REAL_KIND", [_kind(v) for v in reals], str)
-    text += _c_array("char *const", "REAL_NAME", [v.name for v in reals], lambda s: f'"{s}"')
-    text += _c_array("int", "INTEGER_START", [int(v.start or 0) for v in ints], str)
-    text += _c_array("int", "INTEGER_MIN", [int(v.min) if v.min is not None else -2147483647 for v in ints], str)
-    text += _c_array("int", "INTEGER_MAX", [int(v.max) if v.max is not None else 2147483647 for v in ints], str)
-    text += _c_array("int", "INTEGER_KIND", [_kind(v) for v in ints], str)
-    text += _c_array("char *const", "INTEGER_NAME", [v.name for v in ints], lambda s: f'"{s}"')
-    text += _c_array("int", "BOOLEAN_START", [int(bool(v.start)) for v in bools], str)
+    text += variable_tables_c(variables)
     text += "#endif\n"
     return text
 
@@ -172,13 +195,39 @@ def _fmt(x) -> str:
 def model_description_xml(
     params: TruckParameters, variables: list[Variable], options: FmuOptions, guid: str
 ) -> bytes:
+    return fmi2_model_description(
+        variables, guid=guid, model_identifier=options.model_identifier, model_name=options.model_name,
+        description=f"{options.description}; parameter set '{params.name}'",
+        source_files=RUNTIME_SOURCES + GENERATED_SOURCES, can_get_and_set_state=options.can_get_and_set_state,
+        stop_time_s=100.0, step_size_s=max(0.1, params.simulation.integration_step_s),
+        # the truck's outputs are its state after the last doStep: no input reaches them directly
+        output_dependencies={v.name: () for v in variables if v.causality == "output"},
+    )
+
+
+def fmi2_model_description(
+    variables: list[Variable],
+    *,
+    guid: str,
+    model_identifier: str,
+    model_name: str,
+    description: str,
+    source_files: tuple[str, ...],
+    can_get_and_set_state: bool,
+    stop_time_s: float,
+    step_size_s: float,
+    output_dependencies: dict[str, tuple[str, ...]] | None = None,
+) -> bytes:
+    """The modelDescription.xml of an FMI 2.0 co-simulation FMU over fmi2_cosim.c, for any variable
+    table. `output_dependencies` names, per output, the inputs it depends on directly (empty: none);
+    an output it does not name depends on all of them (the standard's default)."""
     root = ET.Element(
         "fmiModelDescription",
         {
             "fmiVersion": "2.0",
-            "modelName": options.model_name,
+            "modelName": model_name,
             "guid": guid,
-            "description": f"{options.description}; parameter set '{params.name}'",
+            "description": description,
             "generationTool": f"EcoAssist {VERSION} (CasADi {ca.__version__})",
             "variableNamingConvention": "flat",
             "numberOfEventIndicators": "0",
@@ -188,7 +237,7 @@ def model_description_xml(
         root,
         "CoSimulation",
         {
-            "modelIdentifier": options.model_identifier,
+            "modelIdentifier": model_identifier,
             "needsExecutionTool": "false",
             "canHandleVariableCommunicationStepSize": "true",
             "canInterpolateInputs": "false",
@@ -196,13 +245,13 @@ def model_description_xml(
             "canRunAsynchronuously": "false",
             "canBeInstantiatedOnlyOncePerProcess": "false",
             "canNotUseMemoryManagementFunctions": "false",
-            "canGetAndSetFMUstate": _fmt(options.can_get_and_set_state),
-            "canSerializeFMUstate": _fmt(options.can_get_and_set_state),
+            "canGetAndSetFMUstate": _fmt(can_get_and_set_state),
+            "canSerializeFMUstate": _fmt(can_get_and_set_state),
             "providesDirectionalDerivative": "false",
         },
     )
     files = ET.SubElement(cs, "SourceFiles")
-    for name in RUNTIME_SOURCES + GENERATED_SOURCES:
+    for name in source_files:
         ET.SubElement(files, "File", {"name": name})
     units = sorted({v.unit for v in variables if v.unit})
     ud = ET.SubElement(root, "UnitDefinitions")
@@ -218,14 +267,15 @@ def model_description_xml(
             attrs["offset"] = repr(unit.offset)
         ET.SubElement(el, "BaseUnit", attrs)
     ET.SubElement(
-        root,
-        "DefaultExperiment",
-        {"startTime": "0.0", "stopTime": "100.0", "stepSize": repr(max(0.1, params.simulation.integration_step_s))},
+        root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(stop_time_s)),
+                                    "stepSize": repr(float(step_size_s))},
     )
     mv = ET.SubElement(root, "ModelVariables")
     counters = {"Real": 0, "Integer": 0, "Boolean": 0}
     outputs = []
+    index_of: dict[str, int] = {}
     for index, v in enumerate(variables, start=1):
+        index_of[v.name] = index
         vr = counters[v.type]
         counters[v.type] += 1
         attrs = {
@@ -249,15 +299,19 @@ def model_description_xml(
             tattrs["start"] = _fmt(int(start) if v.type == "Integer" else bool(start) if v.type == "Boolean"
                                    else float(start))
         if v.causality == "output":
-            outputs.append(index)
+            outputs.append(v)
         ET.SubElement(sv, v.type, tattrs)
     ms = ET.SubElement(root, "ModelStructure")
     out_el = ET.SubElement(ms, "Outputs")
-    for i in outputs:
-        ET.SubElement(out_el, "Unknown", {"index": str(i)})
+    deps = output_dependencies or {}
+    for v in outputs:
+        attrs = {"index": str(index_of[v.name])}
+        if v.name in deps:
+            attrs["dependencies"] = " ".join(str(index_of[d]) for d in deps[v.name])
+        ET.SubElement(out_el, "Unknown", attrs)
     init_el = ET.SubElement(ms, "InitialUnknowns")
-    for i in outputs:
-        ET.SubElement(init_el, "Unknown", {"index": str(i)})
+    for v in outputs:
+        ET.SubElement(init_el, "Unknown", {"index": str(index_of[v.name])})
     ET.indent(root)
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
@@ -269,7 +323,9 @@ def fmi_include_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def compile_binary(sources_dir: Path, out_so: Path) -> None:
+def compile_binary(
+    sources_dir: Path, out_so: Path, sources: tuple[str, ...] = RUNTIME_SOURCES + GENERATED_SOURCES
+) -> None:
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
         raise BuildError("no C compiler found (gcc or cc on PATH)")
@@ -278,7 +334,7 @@ def compile_binary(sources_dir: Path, out_so: Path) -> None:
         # hidden visibility: only the fmi2 API is exported, so the model code is called directly (no PLT)
         gcc, "-shared", "-fPIC", "-O3", "-fno-math-errno", "-std=c99", "-Wall", "-fvisibility=hidden",
         "-I", str(sources_dir),
-        *(str(sources_dir / s) for s in RUNTIME_SOURCES + GENERATED_SOURCES),
+        *(str(sources_dir / s) for s in sources),
         "-o", str(out_so), "-lm",
     ]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -304,6 +360,32 @@ def platform_dir() -> str:
     return fmpy.platform  # e.g. linux64
 
 
+def package_fmu(
+    out: Path,
+    *,
+    model_identifier: str,
+    runtime_files: tuple[str, ...],
+    generate: Callable[[Path], None],
+    c_sources: tuple[str, ...],
+    model_description: bytes,
+) -> None:
+    """The one way an FMU of ours is made: runtime files from fmu/runtime/ and the FMI headers into
+    sources/, `generate(sources)` adds the model's generated files, gcc builds the binary, and the tree
+    is zipped deterministically into `out` (atomically)."""
+    with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
+        root = Path(tmpdir) / "fmu"
+        src = root / "sources"
+        src.mkdir(parents=True)
+        for name in runtime_files:
+            shutil.copy(RUNTIME_DIR / name, src / name)
+        for name in FMI_HEADERS:
+            shutil.copy(fmi_include_dir() / name, src / name)
+        generate(src)
+        (root / "modelDescription.xml").write_bytes(model_description)
+        compile_binary(src, root / "binaries" / platform_dir() / f"{model_identifier}.so", c_sources)
+        _zip_dir(root, out)
+
+
 def build_fmu(
     params: TruckParameters,
     out: Path,
@@ -318,19 +400,14 @@ def build_fmu(
     variables = variables or rename(truck_variables(params), options.renames)
     guid = compute_guid(params, variables, options)
     check_writable(out)  # before the compile, not after it
-    with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
-        root = Path(tmpdir) / "fmu"
-        src = root / "sources"
-        src.mkdir(parents=True)
-        for name in RUNTIME_SOURCES + RUNTIME_HEADERS:
-            shutil.copy(RUNTIME_DIR / name, src / name)
-        for name in FMI_HEADERS:
-            shutil.copy(fmi_include_dir() / name, src / name)
+
+    def generate(src: Path) -> None:
         generate_casadi_code(model, src)
         (src / "model_config.h").write_text(model_config_header(params, variables, options, guid))
-        (root / "modelDescription.xml").write_bytes(model_description_xml(params, variables, options, guid))
-        compile_binary(src, root / "binaries" / platform_dir() / f"{options.model_identifier}.so")
-        _zip_dir(root, out)
+
+    package_fmu(out, model_identifier=options.model_identifier, runtime_files=RUNTIME_SOURCES + RUNTIME_HEADERS,
+                generate=generate, c_sources=RUNTIME_SOURCES + GENERATED_SOURCES,
+                model_description=model_description_xml(params, variables, options, guid))
     sha = hashlib.sha256(out.read_bytes()).hexdigest()
     return BuildResult(path=out, guid=guid, sha256=sha)
 

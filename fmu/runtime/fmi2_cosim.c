@@ -1,6 +1,7 @@
 /* FMI 2.0 co-simulation interface over runtime.h: instance life cycle, value access through the
  * generated tables (value reference = slot; external = internal * scale + offset), doStep with time
  * kept as an integer count of integration steps, reset, and FMU state get/set/serialize.
+ * Outputs that depend directly on inputs (MODEL_FEEDTHROUGH) are recomputed before they are read.
  * Every failing call logs a message naming the instance and the problem. */
 #include <math.h>
 #include <stdarg.h>
@@ -189,16 +190,22 @@ static fmi2Status check_settable(Instance *inst, int kind, const char *name) {
  * to pass the initial values along its connections) and must get what the start values set so far
  * give, not the outputs' defaults. They are computed on a copy: fmi2ExitInitializationMode still
  * initializes from the start values as they are then. NULL (and an error logged) when the start
- * values are inconsistent. */
+ * values are inconsistent. Once initialized, direct-feedthrough outputs follow the inputs set since
+ * the last read. */
 static const ModelState *readable_state(Instance *inst, ModelState *scratch) {
     char msg[256];
-    if (inst->phase != INITIALIZING) return &inst->state;
-    *scratch = inst->state;
-    if (model_initialize(scratch, msg, sizeof(msg)) != 0) {
-        fail(inst, "the initial outputs cannot be computed: %s", msg);
-        return NULL;
+    if (inst->phase == INITIALIZING) {
+        *scratch = inst->state;
+        if (model_initialize(scratch, msg, sizeof(msg)) != 0) {
+            fail(inst, "the initial outputs cannot be computed: %s", msg);
+            return NULL;
+        }
+        return scratch;
     }
-    return scratch;
+#if MODEL_FEEDTHROUGH
+    if (inst->phase == STEPPING) model_update_outputs(&inst->state);
+#endif
+    return &inst->state;
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
