@@ -197,16 +197,25 @@ def _cmd_bound(args: argparse.Namespace) -> int:
 
 
 def _cmd_export_controller(args: argparse.Namespace) -> int:
-    from ecoassist.pipelines.export_controller import export_controller
+    from ecoassist.pipelines.export_controller import comparison_text, export_controller, write_readme
 
     info = export_controller(Path(args.policy), Path(args.output), Path(args.run) if args.run else None,
-                             Path(args.config) if args.config else None)
+                             Path(args.config) if args.config else None, compare=args.compare or bool(args.readme))
     print(f"exported {info['fmu']}\n  {info['mode']} policy {info['policy']} ({info['policy_sha256'][:16]}) for "
           f"'{info['vehicle']}', {info['gears']} gears, agent period {info['agent_period']} steps\n"
           f"  GUID: {info['guid']}\n  sha256: {info['sha256']}\n  compiled: {info['compile_command']}")
     for c in info["checks"]:
         print(f"  [{'ok' if c['passed'] else 'FAIL'}] {c['name']}: {c['detail']}")
-    return 0 if all(c["passed"] for c in info["checks"]) else 1
+    ok = all(c["passed"] for c in info["checks"])
+    if "comparison" in info:
+        command = " ".join(["ecoassist", *args.argv])
+        print(comparison_text(info, info["comparison"], command))
+        cmp = info["comparison"]
+        ok = ok and cmp["closed_loop"]["passed"] and cmp["open_loop"]["passed"]
+        if args.readme:
+            write_readme(Path(args.readme), info, command)
+            print(f"wrote the interface and the equivalence figures into {args.readme}")
+    return 0 if ok else 1
 
 
 def _plant_options(p: argparse.ArgumentParser) -> None:
@@ -332,6 +341,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", help="its run directory (default: where config.yaml is beside the policy or above it)")
     p.add_argument("--config", help="experiment config the policy was trained under (instead of the run's)")
     p.add_argument("-o", "--output", default="assistant.fmu", help="the FMU to write (default assistant.fmu)")
+    p.add_argument("--compare", action="store_true", help="drive ARTEMIS Urban (conscientious, 7.5 t) with the FMU "
+                   "and with the Python rl_ecbf and compare (writes <fmu>.equivalence.json)")
+    p.add_argument("--readme", help="also write the interface table and the comparison into this file, between "
+                   "'<!-- assistant-interface:begin/end -->' and "
+                   "'<!-- assistant-equivalence-<config name>:begin/end -->'")
     p.set_defaults(handler=_cmd_export_controller)
 
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")

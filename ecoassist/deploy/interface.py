@@ -65,8 +65,9 @@ def value_references(table: tuple[Variable, ...]) -> dict[str, int]:
 
 def markdown_table(table: tuple[Variable, ...]) -> str:
     """The interface as a Markdown table (the README's)."""
-    rows = ["| name | causality | type | unit | start | meaning |", "|---|---|---|---|---|---|"]
+    rows = ["| name | causality | type | unit | start | range | meaning |", "|---|---|---|---|---|---|---|"]
     for v in table:
         start = "" if v.start is None else str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:g}"
-        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit} | {start} | {v.description} |")
+        span = "" if v.min is None else f"{v.min}..{'' if v.max is None else v.max}"
+        rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit} | {start} | {span} | {v.description} |")
     return "\n".join(rows)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -201,6 +202,10 @@ def _cover(run: RunData) -> Table:
             rows.append([f"Policy seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
     if not ckpts and not any(s.summary and s.summary.get("policy_sha256") for s in run.train):
         rows.append(["Checkpoints / policies", "MISSING"])
+    for e in run.exports:  # an assistant FMU exported from this run's policies
+        rows.append([f"Exported assistant {Path(str(e.get('fmu', '?'))).name}",
+                     f"GUID {e.get('guid', 'MISSING')}, sha256 {e.get('sha256', 'MISSING')} (policy sha256 "
+                     f"{short_hash(e.get('policy_sha256'))})"])
     versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
     rows.append(["Versions", ", ".join(f"{k} {v}" for k, v in versions.items()) or "MISSING"])
     return Table(["Item", "Value"], rows)

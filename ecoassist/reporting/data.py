@@ -98,6 +98,7 @@ class RunData:
     baseline_tuning: dict[str, Any] | None = None  # baseline_tuning.json: the dwell sweep on validation episodes
     ablation: dict[str, Any] | None = None  # ablation.json: the training recipe's ablation (`ecoassist results`)
     bound: list[dict[str, Any]] = field(default_factory=list)  # bound/*.json: `ecoassist bound` results
+    exports: list[dict[str, Any]] = field(default_factory=list)  # exports/*.json: `ecoassist export-controller`
     train: list[TrainSeed] = field(default_factory=list)
     episodes: list[Episode] = field(default_factory=list)
     torn_lines: int = 0
@@ -334,6 +335,11 @@ def load_run(run_dir: Path) -> RunData:
         res = read(f"bound/{path.name}", json_dict)
         if res is not None and "front" in res and "reference" in res:
             run.bound.append(res)
+
+    for path in sorted((run_dir / "exports").glob("*.json")) if (run_dir / "exports").is_dir() else []:
+        res = read(f"exports/{path.name}", json_dict)
+        if res is not None:
+            run.exports.append(res)
 
     train_dir = run_dir / "train"
     seed_dirs = sorted((p for p in train_dir.glob("seed*") if p.is_dir() and _seed_of(p) is not None),

@@ -163,3 +163,16 @@ def test_a_campaign_refuses_a_missing_assistant_fmu(tmp_path):
         check_campaign(camp)
     with pytest.raises(ValueError, match="unknown controller 'fmu'"):
         CampaignSection(controllers=["fmu"])
+
+
+def test_the_readme_interface_table_is_the_table():
+    """README's table is written by `export-controller --readme`; a changed table without a rerun fails here."""
+    import re
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = re.search(r"<!-- assistant-interface:begin -->\n(.*?)\n\n\(start values", readme, re.S)
+    assert section is not None
+    from ecoassist.deploy.interface import markdown_table
+
+    spec = VehicleSpec.from_parameters(load_parameters("paper"))
+    assert section.group(1) == markdown_table(variables(5, spec.mass_kg, 350.0, spec.n_gears))
