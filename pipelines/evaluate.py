@@ -109,7 +109,7 @@ def _controller(ep: EpisodeSpec):
 
         fmus = _WORKER.setdefault("fmus", {})
         if ep.controller not in fmus:
-            fmus[ep.controller] = FmuController(ep.controller[len(FMU_CONTROLLER):], name=ep.controller)
+            fmus[ep.controller] = FmuController(ep.controller[len(FMU_CONTROLLER):], name=ep.controller, spec=spec)
         return fmus[ep.controller], False
     dwell = _baseline_dwell(ep.controller)
     if dwell is not None:

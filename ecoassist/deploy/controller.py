@@ -12,13 +12,21 @@ import math
 from pathlib import Path
 
 from ecoassist.deploy.runner import AssistantFmu, AssistantOutputs
+from ecoassist.errors import ConfigError
+from ecoassist.vehicle.spec import VehicleSpec
 from ecoassist.world.car_following import FilterOutcome, WorldState
 from ecoassist.world.controllers import Command
 
 
 class FmuController:
-    def __init__(self, path: str | Path, name: str | None = None, instance_name: str = "assistant") -> None:
+    def __init__(self, path: str | Path, name: str | None = None, instance_name: str = "assistant",
+                 spec: VehicleSpec | None = None) -> None:
+        """`spec`: the world's vehicle, whose gear count the FMU must have been exported for."""
         self.fmu = AssistantFmu(path, instance_name)
+        if spec is not None and self.fmu.n_gears != spec.n_gears:
+            self.fmu.close()
+            raise ConfigError(f"{path}: an assistant for {self.fmu.n_gears} gears, but the plant's vehicle has "
+                              f"{spec.n_gears} ('{spec.name}'); export one from a policy of this plant")
         self.name = name or f"fmu:{Path(path).name}"
         self.last: AssistantOutputs | None = None
         self._propose = False

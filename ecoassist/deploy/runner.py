@@ -77,6 +77,8 @@ class AssistantFmu:
             if missing:
                 raise FmuError(f"{self.path}: not an EcoAssist assistant FMU (no {', '.join(missing)})")
             self.step_s = float(md.defaultExperiment.stepSize)
+            gear = by_name["gear"]
+            self.n_gears = int(gear.max) if gear.max is not None else 0
             self.agent_period = int(by_name["agent_period"].start) if agent_period is None else int(agent_period)
             self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self._opened.unzipdir),
                                   modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
