@@ -115,7 +115,7 @@ def test_missing_checkpoint_is_one_clear_error(tmp_path):
     "body, message",
     [
         ("", r"campaign\.yaml: empty campaign"),
-        ("controllers: [magic]\n", r"campaign\.yaml: controllers\[0\]: Input should be"),
+        ("controllers: [magic]\n", r"campaign\.yaml: controllers\[0\]: .*unknown controller 'magic'"),
         ("cycles: []\n", r"campaign\.yaml: cycles: List should have at least 1 item"),
         ("workers: 0\n", r"campaign\.yaml: workers"),
         ("seeds: [0]\ncolour: red\n", r"campaign\.yaml: colour: unknown key"),
