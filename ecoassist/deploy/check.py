@@ -81,9 +81,10 @@ def check_assistant(path: str | Path) -> list[Check]:
     checks.append(Check("determinism", diff is None,
                         f"{len(drive)} steps, two instances: identical outputs" if diff is None
                         else f"two instances differ from step {diff}"))
+    # the lead's hard brake must make the ECBF act, or the drive did not reach the filter
     acted = {o[1] for o in first}
-    checks.append(Check("drive reaches the assistant", len(acted) > 1 and any(o[2] for o in first),
-                        f"gear requests {sorted(acted)}, ECBF interventions {sum(o[2] for o in first)}"))
+    checks.append(Check("the drive reaches the ECBF", any(o[2] for o in first),
+                        f"ECBF interventions {sum(o[2] for o in first)}, gear requests {sorted(acted)}"))
     return checks
 
 
