@@ -176,3 +176,11 @@ def test_the_readme_interface_table_is_the_table():
 
     spec = VehicleSpec.from_parameters(load_parameters("paper"))
     assert section.group(1) == markdown_table(variables(5, spec.mass_kg, 350.0, spec.n_gears))
+
+
+def test_a_third_party_master_runs_it(shipped_fmu):
+    """fmpy's own simulate_fmu (its master, its start values: no lead in range, a truck at rest) runs it."""
+    import fmpy
+
+    r = fmpy.simulate_fmu(str(shipped_fmu), stop_time=2.0, output=["wheel_torque_request", "gear_request"])
+    assert len(r) == 21 and r["wheel_torque_request"][-1] > 0.0 and set(r["gear_request"]) == {1}
