@@ -163,3 +163,24 @@ def test_a_campaign_refuses_a_missing_assistant_fmu(tmp_path):
         check_campaign(camp)
     with pytest.raises(ValueError, match="unknown controller 'fmu'"):
         CampaignSection(controllers=["fmu"])
+
+
+def test_the_readme_interface_table_is_the_table():
+    """README's table is written by `export-controller --readme`; a changed table without a rerun fails here."""
+    import re
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    section = re.search(r"<!-- assistant-interface:begin -->\n(.*?)\n\n\(start values", readme, re.S)
+    assert section is not None
+    from ecoassist.deploy.interface import markdown_table
+
+    spec = VehicleSpec.from_parameters(load_parameters("paper"))
+    assert section.group(1) == markdown_table(variables(5, spec.mass_kg, 350.0, spec.n_gears))
+
+
+def test_a_third_party_master_runs_it(shipped_fmu):
+    """fmpy's own simulate_fmu (its master, its start values: no lead in range, a truck at rest) runs it."""
+    import fmpy
+
+    r = fmpy.simulate_fmu(str(shipped_fmu), stop_time=2.0, output=["wheel_torque_request", "gear_request"])
+    assert len(r) == 21 and r["wheel_torque_request"][-1] > 0.0 and set(r["gear_request"]) == {1}
