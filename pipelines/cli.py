@@ -201,11 +201,15 @@ def _cmd_bound(args: argparse.Namespace) -> int:
 def _cmd_export_controller(args: argparse.Namespace) -> int:
     from ecoassist.pipelines.export_controller import comparison_text, export_controller, write_readme
 
+    onnx = None if args.onnx is None else Path(args.onnx or Path(args.output).with_suffix(".onnx"))
     info = export_controller(Path(args.policy), Path(args.output), Path(args.run) if args.run else None,
-                             Path(args.config) if args.config else None, compare=args.compare or bool(args.readme))
+                             Path(args.config) if args.config else None, compare=args.compare or bool(args.readme),
+                             onnx=onnx)
     print(f"exported {info['fmu']}\n  {info['mode']} policy {info['policy']} ({info['policy_sha256'][:16]}) for "
           f"'{info['vehicle']}', {info['gears']} gears, agent period {info['agent_period']} steps\n"
           f"  GUID: {info['guid']}\n  sha256: {info['sha256']}\n  compiled: {info['compile_command']}")
+    if "onnx" in info:
+        print(f"  actor as ONNX: {info['onnx']} (sha256 {info['onnx_sha256']})")
     for c in info["checks"]:
         print(f"  [{'ok' if c['passed'] else 'FAIL'}] {c['name']}: {c['detail']}")
     ok = all(c["passed"] for c in info["checks"])
@@ -357,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="assistant.fmu", help="the FMU to write (default assistant.fmu)")
     p.add_argument("--compare", action="store_true", help="drive ARTEMIS Urban (conscientious, 7.5 t) with the FMU "
                    "and with the Python rl_ecbf and compare (writes <fmu>.equivalence.json)")
+    p.add_argument("--onnx", nargs="?", const="", metavar="PATH", help="also write the actor alone as ONNX (the "
+                   "normalized observation in; the deterministic torque action and the gear logits out; default "
+                   "PATH: the FMU's name with .onnx)")
     p.add_argument("--readme", help="also write the interface table and the comparison into this file, between "
                    "'<!-- assistant-interface:begin/end -->' and "
                    "'<!-- assistant-equivalence-<config name>:begin/end -->'")

@@ -57,10 +57,10 @@ def run_dir_of(policy: Path, run_dir: Path | None) -> Path | None:
 
 
 def export_controller(policy: Path, out: Path, run_dir: Path | None = None, config: Path | None = None,
-                      check: bool = True, compare: bool = False) -> dict:
-    """Export, then check (and with `compare`, drive ARTEMIS Urban with it and with the Python rl_ecbf);
-    returns what was written and found (printed by the command). Inside a run, its manifest goes to
-    <run>/exports/<name>.json."""
+                      check: bool = True, compare: bool = False, onnx: Path | None = None) -> dict:
+    """Export, then check (and with `compare`, drive ARTEMIS Urban with it and with the Python rl_ecbf;
+    with `onnx`, also write the actor alone as ONNX there); returns what was written and found (printed
+    by the command). Inside a run, its manifest goes to <run>/exports/<name>.json."""
     from ecoassist.deploy.check import check_assistant
     from ecoassist.deploy.package import export_fmu
     from ecoassist.io import write_json_atomic
@@ -75,6 +75,12 @@ def export_controller(policy: Path, out: Path, run_dir: Path | None = None, conf
             "vehicle": design.spec.name, "gears": design.spec.n_gears, "agent_period": design.agent_period,
             "mass_kg": design.spec.mass_kg, "radar_range_m": design.radar_range_m,
             "compile_command": result.compile_command}
+    if onnx is not None:
+        from ecoassist.deploy.onnx import export_actor_onnx
+        from ecoassist.pipelines.provenance import sha256_file
+
+        written = export_actor_onnx(policy, Path(onnx))
+        info["onnx"], info["onnx_sha256"] = str(written), sha256_file(written)
     if check:
         info["checks"] = [asdict(c) for c in check_assistant(result.path)]
     if compare:

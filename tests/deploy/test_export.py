@@ -41,8 +41,18 @@ def _artemis():
 @pytest.fixture(scope="module")
 def shipped_fmu(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("export") / "assistant.fmu"
-    assert main(["export-controller", "--policy", str(SHIPPED / "seed0.pt"), "-o", str(out)]) == 0
+    assert main(["export-controller", "--policy", str(SHIPPED / "seed0.pt"), "-o", str(out), "--onnx"]) == 0
     return out
+
+
+def test_onnx_asks_for_the_actor_beside_the_fmu(shipped_fmu):
+    """`--onnx` without a path writes the same policy's actor as <fmu>.onnx."""
+    import hashlib
+
+    from ecoassist.deploy.onnx import actor_metadata
+
+    meta = actor_metadata(shipped_fmu.with_suffix(".onnx"))
+    assert meta["ecoassist.policy_sha256"] == hashlib.sha256((SHIPPED / "seed0.pt").read_bytes()).hexdigest()
 
 
 def _assert_equivalent(eq) -> None:
