@@ -53,6 +53,23 @@ class FmuOptions:
     can_get_and_set_state: bool = True
     description: str = "Longitudinal truck with 10-speed AMT (EcoAssist built-in plant)"
     renames: dict[str, tuple[str, str | None, float, float]] = field(default_factory=dict)
+    # declare the parameter set's mass range as the vehicle_mass parameter's min/max (an OEM FMU's
+    # loading range, which `ecoassist init` reads); off, the wide 1-60 t bounds of any truck
+    declare_mass_range: bool = False
+
+
+def fmu_variables(params: TruckParameters, options: FmuOptions) -> list[Variable]:
+    """The variable table of an FMU of these options: the truck's, renamed, with its declared bounds."""
+    from dataclasses import replace
+
+    from ecoassist.models.variables import rename
+
+    variables = truck_variables(params)
+    if options.declare_mass_range:
+        v = params.vehicle
+        variables = [replace(x, min=v.mass_min_kg, max=v.mass_max_kg) if x.name == "vehicle_mass"
+                     else x for x in variables]
+    return rename(variables, options.renames)
 
 
 @dataclass(frozen=True)
@@ -311,11 +328,9 @@ def build_fmu(
     variables: list[Variable] | None = None,
 ) -> BuildResult:
     """Build the truck FMU of a parameter set into `out` (written atomically)."""
-    from ecoassist.models.variables import rename
-
     options = options or FmuOptions()
     model = TruckModel.from_parameters(params)
-    variables = variables or rename(truck_variables(params), options.renames)
+    variables = variables or fmu_variables(params, options)
     guid = compute_guid(params, variables, options)
     check_writable(out)  # before the compile, not after it
     with tempfile.TemporaryDirectory(prefix="ecoassist-fmu-") as tmpdir:
@@ -354,11 +369,9 @@ def fmu_guid(path: Path) -> str | None:
 
 def ensure_fmu(params: TruckParameters, out: Path | None = None, options: FmuOptions | None = None) -> BuildResult:
     """Build unless `out` already holds the FMU of exactly this model, parameter set and runtime."""
-    from ecoassist.models.variables import rename
-
     options = options or FmuOptions()
     out = out or default_fmu_path(params)
-    guid = compute_guid(params, rename(truck_variables(params), options.renames), options)
+    guid = compute_guid(params, fmu_variables(params, options), options)
     if out.exists() and fmu_guid(out) == guid:
         return BuildResult(path=out, guid=guid, sha256=hashlib.sha256(out.read_bytes()).hexdigest())
     return build_fmu(params, out, options)
@@ -378,4 +391,5 @@ def variant_options(name: str) -> tuple[TruckParameters, FmuOptions]:
         description=v.description,
         can_get_and_set_state=v.can_get_and_set_state,
         renames=v.renames,
+        declare_mass_range=v.declares_mass_range,
     )

@@ -31,6 +31,7 @@ UNITS: dict[str, Unit] = {
     "g": Unit((_KG,), 1e-3),
     "m": Unit((_M,)),
     "km": Unit((_M,), 1000.0),
+    "mi": Unit((_M,), 1609.344),  # international mile, exactly
     "m2": Unit((("m", 2),)),
     "kg/m3": Unit((_KG, ("m", -3))),
     "s": Unit((_S,)),

@@ -44,6 +44,7 @@ STEADY_WINDOW_S, STEADY_BAND = 3.0, 0.002
 # the motoring sweeps ask the engine for this share of its peak torque as braking: more than any engine's
 # drag, so it sits on its motoring curve, yet little enough that the truck slows gently in the high gears
 MOTORING_REQUEST = 0.3
+TORQUE_FALL_S = 5.0  # the longest a lagging engine may take to reach its motoring curve
 # the final drive's source when the FMU declares none (speeds give only the products of gearbox and axle)
 TOTALS_ONLY = "not declared: the gear ratios are the totals"
 EXTEND_CELLS = 4  # the motoring curve's end cells (100 rpm each) whose line continues it to idle and governor
@@ -296,7 +297,8 @@ def _braking(rec: _Recorder, sweep: GearSweep, road: CoastDown, driveline: Tract
     brake = brake[brake["vehicle_speed"] > 0.5]
     ratios, eta = driveline.gear_ratios, driveline.efficiency.value
     m, r_w = road.mass_kg, driveline.wheel_radius.value
-    engine_at_wheel = np.array([te * ratios[int(g) - 1] / eta
+    # the driveline's loss runs the engine's way: a lagging engine still drives (te > 0) early in the stop
+    engine_at_wheel = np.array([te * ratios[int(g) - 1] * (eta if te >= 0 else 1 / eta)
                                 for te, g in zip(brake["engine_torque"], brake["gear"], strict=True)])
     if rec.has("wheel_torque"):
         wheel = brake["wheel_torque"]
@@ -396,7 +398,11 @@ def _motoring_points(rec: _Recorder, idle: float, governor: float, driveline: Tr
         sweep = rec.run(wheel, gear, rec.settle)
         while len(sweep) < 3000 and sweep[-1].engine_speed > 1.1 * idle:
             sweep += rec.run(wheel, gear, 10)
-        seg = _samples(sweep)[rec.settle:]
+        seg = _samples(sweep)
+        # a lagging engine falls from its traction torque onto the curve, and the curve rises as the speed
+        # falls: the samples from the lowest torque of the first seconds on are on the curve
+        first = seg["engine_torque"][rec.settle:rec.settle + int(math.ceil(TORQUE_FALL_S / rec.dt))]
+        seg = seg[rec.settle + (int(np.argmin(first)) if len(first) else 0):]
         seg = seg[(seg["gear"] == gear) & ~seg["shift_in_progress"].astype(bool) & (seg["engine_speed"] > 1.05 * idle)
                   & (seg["engine_torque"] > 0.9 * asked)]
         points.append(_columns(seg, "engine_speed", "engine_torque"))

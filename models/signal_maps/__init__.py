@@ -4,3 +4,4 @@ from pathlib import Path
 
 SIGNAL_MAPS = Path(__file__).resolve().parent
 OEM_DEMO_MAP = SIGNAL_MAPS / "oem_demo.yaml"
+BOX_DEMO_MAP = SIGNAL_MAPS / "box_demo.yaml"
