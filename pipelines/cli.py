@@ -158,6 +158,23 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_init(args: argparse.Namespace) -> int:
+    from ecoassist.pipelines.init import init_config
+
+    out = Path(args.output) if args.output else Path(f"{Path(args.fmu).stem}.yaml")
+    r = init_config(Path(args.fmu), Path(args.map) if args.map else None, out, Path(args.vehicle) if args.vehicle
+                    else None, args.force, args.mass, tuple(args.mass_range) if args.mass_range else None,
+                    args.air_density)
+    for note in r.notes:
+        print(f"  {note}")
+    c = r.cfg
+    print(f"  training: {c.training.total_steps} agent steps per seed, seeds {c.campaign.seeds} side by side\n"
+          f"  campaign: {', '.join(c.campaign.cycles)}; masses {c.campaign.masses_kg} kg; "
+          f"{len(c.campaign.drivers)} drivers; {len(c.campaign.controllers)} controllers")
+    print(f"wrote {r.config}\nnext: ecoassist run --config {r.config} --train   (without --train: the baselines only)")
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from ecoassist.pipelines.run import run_main
 
@@ -166,7 +183,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         cfg = cfg.model_copy(update={"campaign": cfg.campaign.model_copy(update={"allow_other_plant": True})})
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     with _locked(args, run_dir):
-        return run_main(cfg, train=args.train, out=run_dir, report_dir=Path(args.report) if args.report else None)
+        return run_main(cfg, train=args.train, out=run_dir, report_dir=Path(args.report) if args.report else None,
+                        steps=args.steps)
 
 
 def _cmd_results(args: argparse.Namespace) -> int:
@@ -313,9 +331,27 @@ def build_parser() -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(handler=_cmd_bound)
 
+    p = sub.add_parser("init", help="the newcomer's path: identify a foreign FMU and write a complete, commented "
+                       "experiment config for it, for `ecoassist run --config`")
+    p.add_argument("--fmu", required=True, help="FMI 2.0 co-simulation FMU")
+    p.add_argument("--map", help="signal map YAML (canonical signal -> FMU variable)")
+    p.add_argument("-o", "--output", help="config to write (default <fmu name>.yaml here); the identified vehicle "
+                   "spec goes beside it as <name>.vehicle.yaml")
+    p.add_argument("--vehicle", help="an existing vehicle spec to use instead of identifying the FMU")
+    p.add_argument("--force", action="store_true", help="overwrite an existing config and vehicle spec")
+    p.add_argument("--mass", type=float, help="vehicle mass of the experiments [kg] (default: the FMU's vehicle_mass "
+                   "start value)")
+    p.add_argument("--mass-range", type=float, nargs=2, metavar=("MIN", "MAX"), help="mass range [kg] (default: "
+                   "the FMU's declared min and max of vehicle_mass)")
+    p.add_argument("--air-density", type=float, help="air density of the FMU's drag [kg/m3] (default: its "
+                   "air_density parameter if mapped, else 1.225)")
+    p.set_defaults(handler=_cmd_init)
+
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
     p.add_argument("--train", action="store_true", help="retrain the policies from scratch instead of the shipped ones")
+    p.add_argument("--steps", type=int, help="with --train: agent steps per seed (default: the config's; a shorter "
+                   "run shortens the warm start in proportion)")
     p.add_argument("--out", help="run directory (default runs/<config name>)")
     p.add_argument("--report", help="report directory (default reports/<run name>)")
     p.add_argument("--allow-other-plant", action="store_true", help="evaluate shipped or trained policies on a "

@@ -78,7 +78,7 @@ def with_policy_dwell_of(cfg: ExperimentConfig, trained_config: Path) -> Experim
 
 
 def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None,
-             report_dir: Path | None = None) -> int:
+             report_dir: Path | None = None, steps: int | None = None) -> int:
     from ecoassist.pipelines.ecbf_stage import ecbf_artifacts
     from ecoassist.plant.check import check_fmu
     from ecoassist.reporting import write_report
@@ -100,12 +100,12 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
     ecbf = ecbf_artifacts(cfg, setup, run_dir / "ecbf")
 
     if train:
-        from ecoassist.pipelines.train import train as train_run
+        from ecoassist.pipelines.train import train_seeds
 
         _stage("training from scratch")
         seeds = list(cfg.campaign.seeds)
-        for seed in seeds:
-            train_run(cfg, run_dir, seed=seed)
+        # side by side, one process each, as many as the campaign has workers (its cores)
+        train_seeds(cfg, run_dir, seeds, min(len(seeds), cfg.campaign.workers), total_steps=steps)
     else:
         _stage("policies")
         seeds = [s for s in cfg.campaign.seeds if policy_path(run_dir, s).exists()]

@@ -285,6 +285,16 @@ def _training_state(ckpt: Path, state: dict) -> dict:
     return training
 
 
+def warm_start_steps(clone_steps: int, critic_steps: int, config_total: int, total: int) -> tuple[int, int]:
+    """The warm start's baseline and critic-only steps for a run of `total` agent steps: the config's, or,
+    when a shorter run is asked for (`--steps`), scaled by the same share, so that a short run is short
+    (the critic-only steps are part of `total`; at least one baseline step is kept to start from)."""
+    if total >= config_total:
+        return clone_steps, critic_steps
+    share = total / config_total
+    return max(1, round(clone_steps * share)), round(critic_steps * share)
+
+
 def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_steps: int | None = None,
           resume: bool = False, progress: bool = True) -> dict:
     import torch
@@ -384,11 +394,14 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
             if ws.enabled:
                 from ecoassist.pipelines.warm_start import warm_start
 
-                warm = _plain(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), ws.clone_steps,
-                                         ws.critic_steps, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
-                print(f"warm start: {ws.clone_steps} baseline steps ({warm['demos']} kept as demonstrations"
+                clone, critic = warm_start_steps(ws.clone_steps, ws.critic_steps, cfg.training.total_steps, total)
+                warm = _plain(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), clone,
+                                         critic, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
+                print(f"warm start: {clone} baseline steps ({warm['demos']} kept as demonstrations"
                       + (f", cloned, loss {warm['bc_loss']:.3f}" if "bc_loss" in warm else "")
-                      + f"), {ws.critic_steps} critic-only steps", flush=True)
+                      + f"), {critic} critic-only steps"
+                      + (f" (the config's {ws.clone_steps} and {ws.critic_steps} scaled to --steps {total})"
+                         if (clone, critic) != (ws.clone_steps, ws.critic_steps) else ""), flush=True)
                 save_checkpoint()  # a resume never redoes the warm start
             if validator is not None:
                 validator(agent)  # the starting point (e.g. the warm-started policy) is a candidate too
