@@ -259,7 +259,8 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
         episodes = [by_key[k] for k in dict.fromkeys(only)]
         campaign = campaign.model_copy(update={"traces": "all"})
     setup = plant_setup(cfg)
-    setup.open(instance_name=f"eval-{os.getpid()}").close()  # as a worker opens it: a bad FMU or map fails here
+    with setup.open(instance_name=f"eval-{os.getpid()}") as probe:  # as a worker opens it: a bad FMU or map fails here
+        reset_strategy = probe.info.reset_strategy
     jsonl = log_path(run_dir)
     records, torn = episode_log.read_log(jsonl)
     done = {k for k, r in records.items() if r.get("status") == "ok" and not only}
@@ -273,6 +274,9 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
         # a policy that does not fit, or was trained on another plant: refused now
         load_policy(policy_path(run_dir, seed), cfg, setup.spec, allow_other_plant=campaign.allow_other_plant)
     # everything is checked: from here on the run directory is written
+    from ecoassist.pipelines.provenance import record_plant
+
+    record_plant(cfg, setup, run_dir, reset_strategy)  # so that `report` after a plain evaluate knows the plant
     if any(e.controller in RL_CONTROLLERS for e in episodes):
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
     tuned = None

@@ -98,10 +98,54 @@ def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir
                      "guid": md.guid, "sha256": sha256_file(setup.fmu_path), "generation_tool": md.generationTool,
                      "gears": len(setup.spec.gear_ratios)},
         "signal_map": rows,
+        "signal_map_path": str(setup.map_path) if setup.map_path else None,
         "reset_strategy": reset_strategy,
         "vehicle_spec": str(spec_path) if spec_path else None,
+        "identified": identified_parameters(setup.spec),
         "identification": fit,
         "margin_mps2": margin,
         "margin_source": "config ecbf.margin_mps2" if cfg.ecbf.margin_mps2 is not None else
         "the vehicle spec's acceleration residual (identification: 99.5 % quantile of |a_FMU - a_nominal|)",
     })
+
+
+def identified_parameters(spec) -> list[dict]:
+    """The nominal model's figures for the report (what the ECBF and the baselines assume of the FMU): the
+    resistance, the driveline with every gear, the engine's limits and, where the spec has one, its torque lag."""
+    rpm = 30.0 / 3.141592653589793
+    rows = [("mass (nominal)", spec.mass_kg, "kg"), ("mass range", f"{spec.mass_min_kg:g} .. {spec.mass_max_kg:g}",
+                                                      "kg"),
+            ("rolling resistance f", spec.rolling_resistance, ""),
+            ("C_d·A", spec.frontal_area_m2 * spec.drag_coefficient, "m2"),
+            ("air density", spec.air_density_kgpm3, "kg/m3"), ("wheel radius", spec.wheel_radius_m, "m"),
+            ("final drive ratio", spec.final_drive_ratio, ""),
+            *((f"gear {g} ratio" + (" (total)" if spec.final_drive_ratio == 1.0 else ""), r, "")
+              for g, r in enumerate(spec.gear_ratios, start=1)),
+            ("driveline efficiency", spec.efficiency, ""), ("shift time", spec.shift_time_s, "s"),
+            ("launch gears", f"1 .. {spec.launch_gear_max}", ""),
+            ("service-brake deceleration", spec.brake_max_deceleration_mps2, "m/s2"),
+            ("idle speed", spec.idle_speed_radps * rpm, "rpm"),
+            ("governor speed", spec.governor_speed_radps * rpm, "rpm"),
+            ("peak fuel rate", spec.max_fuel_rate_gps, "g/s"),
+            ("acceleration residual (robust margin)", spec.acceleration_residual_mps2, "m/s2")]
+    lag = getattr(spec, "torque_lag_s", None)  # the lag-aware spec's field, where it has one
+    if lag is not None:
+        rows.append(("engine-torque lag (time constant)", lag, "s"))
+    dead = getattr(spec, "torque_dead_time_s", None)
+    if dead is not None:
+        rows.append(("engine-torque dead time", dead, "s"))
+    return [{"parameter": p, "value": v, "unit": u} for p, v, u in rows]
+
+
+def record_plant(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, reset_strategy: str) -> None:
+    """What any command that drives episodes into a run leaves about its plant, so that `report` finds it
+    whichever command made the run: the foreign FMU's record, and a manifest and config where the run has
+    none yet (train and run write their own)."""
+    from ecoassist.io import write_json_atomic, write_text_atomic
+    from ecoassist.pipelines.config import dump_config
+
+    write_foreign_plant_record(cfg, setup, run_dir, reset_strategy)
+    if not (run_dir / "manifest.json").exists():
+        write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name}))
+    if not (run_dir / "config.yaml").exists():
+        write_text_atomic(run_dir / "config.yaml", dump_config(cfg))

@@ -40,6 +40,9 @@ PARAMETER_SETS = {
     "realistic": "realistic — Table 1 with a realistic truck drag coefficient (C_d = 0.63)",
 }
 
+# Identification fits whose key would read as a parameter they are not
+FIT_LABELS = {"fuel_map_gps": "fuel map: mean fuel rate of the sweep (residual: of the map's fit)"}
+
 # The paper's Table 2 (conscientious driver, ARTEMIS Urban): IDM only, IDM with RL-ECBF assist.
 PAPER_TABLE2 = {
     "mpg": ("6.875", "7.31"),
@@ -184,11 +187,7 @@ def _cover(run: RunData) -> Table:
         ["Created", str(m.get("created", "MISSING"))],
         ["Git commit", str(m.get("git_commit") or "MISSING")],
         ["Config", f"{run.config_name or 'MISSING'} (sha256 {m.get('config_sha256') or 'MISSING'})"],
-        ["Parameter set", PARAMETER_SETS.get(ps or "", f"{ps} (custom parameter set)" if ps else "MISSING")],
-        ["FMU", f"{fmu.get('model_name', 'MISSING')} — {fmu.get('generation_tool', '')}".rstrip(" —")],
-        ["FMU GUID", str(fmu.get("guid") or "MISSING")],
-        ["FMU sha256", str(fmu.get("sha256") or "MISSING")],
-        ["FMU signal map", str(fmu.get("signal_map") or "canonical names")],
+        *_plant_rows(run, fmu, ps),
         ["ECBF code sha256", str(ecbf.get("code_sha256") or "MISSING")],
         ["ECBF gains K_α, z0", _gains(run, ecbf)],
     ]
@@ -204,6 +203,31 @@ def _cover(run: RunData) -> Table:
     versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
     rows.append(["Versions", ", ".join(f"{k} {v}" for k, v in versions.items()) or "MISSING"])
     return Table(["Item", "Value"], rows)
+
+
+def _plant_rows(run: RunData, fmu: dict[str, Any], ps: str | None) -> list[list[str]]:
+    """What was run: the built-in truck's parameter set, or the foreign FMU, its map and its identified spec."""
+    fr = run.foreign or {}
+    ident = fr.get("identity") if isinstance(fr.get("identity"), dict) else {}
+    fmu = {**{k: ident.get(k) for k in ("path", "guid", "sha256", "model_name", "generation_tool")}, **fmu} \
+        if run.foreign_plant else fmu
+    rows = []
+    if run.foreign_plant:
+        rows += [["Plant", f"foreign FMU {fmu.get('path') or run.cfg('plant', 'fmu') or 'MISSING'}"],
+                 ["Vehicle spec (nominal model)", str(fr.get("vehicle_spec") or run.cfg("plant", "vehicle")
+                                                      or "MISSING")]]
+        smap = fmu.get("signal_map") or fr.get("signal_map_path") or run.cfg("plant", "map")
+        map_row = str(smap) if smap else "none: the FMU's own variable names are the canonical ones"
+    else:
+        rows.append(["Parameter set", PARAMETER_SETS.get(ps or "", f"{ps} (custom parameter set)" if ps
+                                                         else "MISSING")])
+        map_row = "canonical names (the built-in truck)"
+    return rows + [
+        ["FMU", f"{fmu.get('model_name', 'MISSING')} — {fmu.get('generation_tool') or ''}".rstrip(" —")],
+        ["FMU GUID", str(fmu.get("guid") or "MISSING")],
+        ["FMU sha256", str(fmu.get("sha256") or "MISSING")],
+        ["FMU signal map", map_row],
+    ]
 
 
 def _gains(run: RunData, ecbf: dict[str, Any]) -> str:
@@ -248,7 +272,9 @@ def _table2(run: RunData) -> Table:
     why = pick_note(run, "conscientious", cond)
     cap = (f"Conscientious driver, {condition_label(cond)}{' (' + why + ')' if why else ''}. rl_ecbf: mean ± "
            f"sample std over {n_seeds} seed(s); "
-           f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}")
+           f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}"
+           + (" Plant: a foreign FMU, not the paper's truck: the paper's columns are there for reference only."
+              if run.foreign_plant else ""))
     return Table(cols, rows, caption=cap)
 
 
@@ -534,11 +560,19 @@ def _foreign(run: RunData) -> list[tuple[str, Table]]:
             for r in fr.get("signal_map") or [] if isinstance(r, dict)]
     out.append(("Signal map", Table(["Canonical signal", "FMU variable", "Map unit", "FMU unit", "Factor", "Offset",
                                      "Causality", "Type"], rows)))
+    ident = [[str(r.get("parameter", "")), num(r["value"]) if isinstance(r.get("value"), int | float)
+              else str(r.get("value", "")), str(r.get("unit", ""))]
+             for r in fr.get("identified") or [] if isinstance(r, dict)]
+    if ident:
+        out.append(("Identified parameters", Table(["Parameter", "Value", "Unit"], ident,
+                                                   caption="The nominal model the ECBF and the baselines use "
+                                                   "(the vehicle spec).")))
     fits = fr.get("identification") or {}
-    fit_rows = [[k, num(v.get("value")), str(v.get("unit", "")), num(v.get("residual_rms")), value(v.get("n"))]
+    fit_rows = [[FIT_LABELS.get(k, k), num(v.get("value")), str(v.get("unit", "")), num(v.get("residual_rms")),
+                 value(v.get("n"))]
                 for k, v in (fits.get("fits") or {}).items() if isinstance(v, dict)]
     if fit_rows:
-        out.append(("Identification fits", Table(["Parameter", "Value", "Unit", "Residual RMS", "Samples"],
+        out.append(("Identification fits", Table(["Fit", "Value", "Unit", "Residual RMS", "Samples"],
                                                  fit_rows)))
     out.append(("Robust ECBF", Table(["Item", "Value"], [[k, value(fr.get(k))] for k in
                                                          ("reset_strategy", "vehicle_spec", "margin_mps2",

@@ -134,7 +134,15 @@ class RunData:
             return PAPER_ECBF.z0_m
 
     @property
+    def foreign_plant(self) -> bool:
+        """The run's plant is a foreign FMU (its record, or a config naming one), not the built-in truck."""
+        return bool(self.foreign) or bool(self.cfg("plant", "fmu"))
+
+    @property
     def parameter_set(self) -> str | None:
+        """The built-in truck's parameter set; None on a foreign FMU (whose config still carries the default)."""
+        if self.foreign_plant:
+            return None
         p = (self.manifest or {}).get("parameter_set") or self.cfg("plant", "params")
         return str(p) if p else None
 

@@ -6,6 +6,7 @@ foreign-FMU section and without paper wording."""
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -70,6 +71,18 @@ campaign:
     html = (report / "report.html").read_text()
     assert "Foreign FMU" in html and "TqWhlReq" in html and str(spec_path) in html
     assert "Table 1 as printed" not in html and "as in the paper" not in html and "canonical names" not in html
+    assert "Identified parameters" in html and "gear 6 ratio" in html and "mean fuel rate of the sweep" in html
+
+    # a plain `evaluate` into a fresh run records its plant too: `report` keeps the foreign-FMU section
+    campaign = tmp_path / "campaign.yaml"
+    campaign.write_text(f"cycles: [{cycle}]\nmasses_kg: [7500]\ndrivers: [{{name: distracted, initial_gap_m: 60}}]\n"
+                        "controllers: [baseline_ecbf]\nworkers: 1\n")
+    plain = tmp_path / "plain"
+    assert main(["evaluate", "--run", str(plain), "--config", str(tiny), "--campaign", str(campaign)]) == 0
+    assert main(["report", "--run", str(plain), "--out", str(tmp_path / "plain_report")]) == 0
+    html = (tmp_path / "plain_report" / "report.html").read_text()
+    assert "Foreign FMU" in html and str(OEM_DEMO_MAP) in html and str(spec_path) in html
+    assert "canonical names" not in html and "Table 1 as printed" not in html
 
 
 def test_init_takes_the_masses_the_fmu_declares(tmp_path):
@@ -82,7 +95,8 @@ def test_init_takes_the_masses_the_fmu_declares(tmp_path):
     cfg = load_experiment(out)
     assert cfg.campaign.masses_kg == [5000.0, 6500.0, 7200.0]
     assert "wltc3b" not in cfg.campaign.cycles and "artemis_urban" in cfg.campaign.cycles
-    assert "left out: " in out.read_text()
+    comments = re.sub(r"\s*\n\s*#\s*", " ", out.read_text())  # the wrapped comment lines as one
+    assert re.search(r"left out: [a-z0-9_, ]*wltc3b", comments)
 
 
 def test_init_refuses_a_missing_fmu_with_one_line(tmp_path, capsys):
