@@ -274,9 +274,11 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
         # a policy that does not fit, or was trained on another plant: refused now
         load_policy(policy_path(run_dir, seed), cfg, setup.spec, allow_other_plant=campaign.allow_other_plant)
     # everything is checked: from here on the run directory is written
-    from ecoassist.pipelines.provenance import record_plant
+    from ecoassist.pipelines.provenance import write_foreign_plant_record
 
-    record_plant(cfg, setup, run_dir, reset_strategy)  # so that `report` after a plain evaluate knows the plant
+    # a foreign FMU's record (its identity, map, spec), so that `report` after a plain evaluate knows the plant;
+    # not the manifest or config.yaml, which say a run or training made the run directory
+    write_foreign_plant_record(cfg, setup, run_dir, reset_strategy)
     if any(e.controller in RL_CONTROLLERS for e in episodes):
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
     tuned = None

@@ -135,17 +135,3 @@ def identified_parameters(spec) -> list[dict]:
     if dead is not None:
         rows.append(("engine-torque dead time", dead, "s"))
     return [{"parameter": p, "value": v, "unit": u} for p, v, u in rows]
-
-
-def record_plant(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path, reset_strategy: str) -> None:
-    """What any command that drives episodes into a run leaves about its plant, so that `report` finds it
-    whichever command made the run: the foreign FMU's record, and a manifest and config where the run has
-    none yet (train and run write their own)."""
-    from ecoassist.io import write_json_atomic, write_text_atomic
-    from ecoassist.pipelines.config import dump_config
-
-    write_foreign_plant_record(cfg, setup, run_dir, reset_strategy)
-    if not (run_dir / "manifest.json").exists():
-        write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {"run": run_dir.name}))
-    if not (run_dir / "config.yaml").exists():
-        write_text_atomic(run_dir / "config.yaml", dump_config(cfg))

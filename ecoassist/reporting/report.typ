@@ -87,7 +87,16 @@
   let header = if b.kv { () } else {
     (table.header(..b.columns.enumerate().map(((j, c)) => table.cell(align: aligns.at(j), strong(c)))),)
   }
-  block(width: 100%, above: 0.6em, below: if b.caption == "" { 1.2em } else { 0.4em }, {
+  // a short table moves to the next page whole; a long one starts only where its header and a few rows
+  // fit (an empty unbreakable block of that height goes first, then is taken back), so that neither
+  // leaves a header, or the heading stuck to it, alone at a page's bottom
+  let short = b.rows.len() <= 12
+  if not short {
+    block(breakable: false, width: 100%, height: 9em, above: 0.6em, below: 0pt, [])
+    v(-9em)
+  }
+  block(width: 100%, breakable: not short, above: if short { 0.6em } else { 0pt },
+        below: if b.caption == "" { 1.2em } else { 0.4em }, {
     set text(size: b.size * 1pt)
     set par(leading: 0.4em)
     table(
