@@ -178,6 +178,8 @@ def _cmd_init(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from ecoassist.pipelines.run import run_main
 
+    if args.steps is not None and not args.train:
+        raise ConfigError("--steps sets the training length: it needs --train")
     cfg = _experiment(args, campaign=True)
     if args.allow_other_plant:
         cfg = cfg.model_copy(update={"campaign": cfg.campaign.model_copy(update={"allow_other_plant": True})})

@@ -218,7 +218,11 @@ def render(model: BaseModel, notes: dict[str, str], prefix: str = "", depth: int
 
 
 def config_text(cfg: ExperimentConfig, notes: dict[str, str], header: list[str]) -> str:
-    return "\n".join([*(f"# {h}" if h else "#" for h in header), *render(cfg, notes)]) + "\n"
+    """The header (prose wrapped; indented lines, the commands, kept whole) and every key of `cfg`."""
+    lines = []
+    for h in header:
+        lines += ["#"] if not h else [f"# {h}"] if h.startswith("  ") else [f"# {x}" for x in textwrap.wrap(h, 108)]
+    return "\n".join([*lines, *render(cfg, notes)]) + "\n"
 
 
 def init_config(fmu: Path, signal_map: Path | None, out: Path, vehicle: Path | None = None, force: bool = False,
@@ -256,6 +260,12 @@ def init_config(fmu: Path, signal_map: Path | None, out: Path, vehicle: Path | N
         "",
         f"  ecoassist run --config {out} --train   # trains policies for this FMU, evaluates, reports",
         f"  ecoassist run --config {out}           # the baselines only (no policies trained for it yet)",
+        "",
+        f"Vehicle spec ({spec_path.name}): {spec.n_gears} gears, total ratios "
+        f"{', '.join(f'{spec.total_ratio(g):.4g}' for g in range(1, spec.n_gears + 1))}; r_w "
+        f"{spec.wheel_radius_m:.4g} m; C_d·A {spec.frontal_area_m2 * spec.drag_coefficient:.4g} m2; f "
+        f"{spec.rolling_resistance:.4g}; governor {spec.governor_speed_radps * 30 / math.pi:.0f} rpm; robust margin "
+        f"{spec.acceleration_residual_mps2:.3f} m/s2.",
         "",
         "Every key is here, with its meaning; the FMU-specific values say where they come from. Unchanged",
         "from the paper config (pipelines/configs/paper.yaml): the reward, the ECBF's rows and gains, the MPO",
