@@ -87,3 +87,12 @@ def test_critic_phase_moves_only_the_critic(truck_fmu, paper_params, monkeypatch
         assert phases[0] == "clone" and set(phases) <= {"clone", "critic"}  # the log tells who drove
         assert phases == sorted(phases)  # clone rows, then critic rows
         assert env.phase == "mpo"
+
+
+def test_a_shorter_run_shortens_the_warm_start_in_proportion():
+    from ecoassist.pipelines.train import warm_start_steps
+
+    assert warm_start_steps(10_000, 5_000, 40_000, 40_000) == (10_000, 5_000)
+    assert warm_start_steps(10_000, 5_000, 40_000, 80_000) == (10_000, 5_000)  # a longer run keeps the config's
+    assert warm_start_steps(10_000, 5_000, 40_000, 4_000) == (1_000, 500)
+    assert warm_start_steps(10_000, 5_000, 40_000, 2) == (1, 0)  # at least one baseline step to start from
