@@ -44,6 +44,7 @@ STEADY_WINDOW_S, STEADY_BAND = 3.0, 0.002
 # the motoring sweeps ask the engine for this share of its peak torque as braking: more than any engine's
 # drag, so it sits on its motoring curve, yet little enough that the truck slows gently in the high gears
 MOTORING_REQUEST = 0.3
+TRACTION_SAMPLES = 30  # samples the traction fit wants at least
 TORQUE_FALL_S = 5.0  # the longest a lagging engine may take to reach its motoring curve
 # the final drive's source when the FMU declares none (speeds give only the products of gearbox and axle)
 TOTALS_ONLY = "not declared: the gear ratios are the totals"
@@ -256,7 +257,11 @@ def _traction(rec: _Recorder, idle: float, sweep: GearSweep, road: CoastDown) ->
     """Known wheel torques in the low gears: the wheel radius from m a + F_r = T / r_w (least squares),
     then the gear ratios, and the driveline efficiency from wheel vs engine torque."""
     runs, requested = [], []
-    for gear in range(1, min(3, rec.n_gears) + 1):
+    for gear in range(1, rec.n_gears + 1):
+        # the low gears, at least three, and more while they leave too few samples: in a short first gear a
+        # lagging engine reaches the governor before its torque has settled
+        if gear > 3 and sum(len(r) for r in runs) >= TRACTION_SAMPLES:
+            break
         for frac in (1.0, 1.8, 2.6):
             torque = frac * rec.traction_nm
             rec.reset()
