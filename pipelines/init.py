@@ -17,7 +17,7 @@ import textwrap
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 from pydantic import BaseModel
@@ -25,6 +25,9 @@ from pydantic import BaseModel
 from ecoassist.errors import ConfigError
 from ecoassist.io import check_writable, write_text_atomic
 from ecoassist.pipelines.config import ExperimentConfig, load_experiment
+
+if TYPE_CHECKING:
+    from ecoassist.vehicle.spec import VehicleSpec
 
 # Training speed that sizes the budget: agent steps per second of wall time of one seed on one core,
 # everything of `ecoassist train` included (warm start, MPO updates, a validation after every episode),
@@ -116,7 +119,8 @@ def training_budget(steps_per_s: float = MEASURED_STEPS_PER_S) -> int:
     return max(1000, int(steps_per_s * TRAINING_WALL_S * BUDGET_SHARE) // 1000 * 1000)
 
 
-def build_config(name: str, fmu: Path, signal_map: Path | None, vehicle: Path, spec, mass_range: tuple[float, float],
+def build_config(name: str, fmu: Path, signal_map: Path | None, vehicle: Path, spec: VehicleSpec,
+                 mass_range: tuple[float, float], mass_from: str = "the FMU's declared range of its mass parameter"
                  ) -> tuple[ExperimentConfig, dict[str, str]]:
     """The experiment for this FMU (the paper config's settings where the FMU does not decide) and the
     comments saying why each FMU-specific value is what it is."""
@@ -169,11 +173,11 @@ def build_config(name: str, fmu: Path, signal_map: Path | None, vehicle: Path, s
         "training.warm_start": f"the paper config's {ws.clone_steps} baseline and {ws.critic_steps} critic-only "
                                f"steps of its {paper.training.total_steps}, scaled to this budget where it is "
                                "shorter",
-        "training.randomization.mass_kg": "the FMU's mass range (as campaign.masses_kg)",
-        "training.validation.masses_kg": "the FMU's lightest, nominal and heaviest mass",
+        "training.randomization.mass_kg": f"the mass range: {mass_from}",
+        "training.validation.masses_kg": "the lightest, nominal and heaviest mass",
         "campaign.cycles": f"the shipped evaluation cycles whose top speed the truck reaches ({km_h:.0f} km/h at "
                            "its governor in top gear)" + (f"; left out: {', '.join(dropped)}" if dropped else ""),
-        "campaign.masses_kg": "the FMU's lightest, nominal and heaviest mass",
+        "campaign.masses_kg": f"the lightest, nominal and heaviest mass ({mass_from})",
         "campaign.seeds": "the training seeds",
         "campaign.workers": "episodes in parallel: one per core",
     }
@@ -253,7 +257,7 @@ def init_config(fmu: Path, signal_map: Path | None, out: Path, vehicle: Path | N
         notes.append(f"identified: {spec_path} (+ its maps, .fit.json, .fit.png); robust margin "
                      f"{result.margin_mps2:.3f} m/s2")
     name = out.stem
-    cfg, key_notes = build_config(name, fmu, signal_map, spec_path, spec, (lo, hi))
+    cfg, key_notes = build_config(name, fmu, signal_map, spec_path, spec, (lo, hi), mass_from)
     header = [
         f"Experiment config for {fmu.name}, written by `ecoassist init` on "
         f"{datetime.now(UTC).isoformat(timespec='seconds')}.",
