@@ -29,13 +29,14 @@ from ecoassist.pipelines.config import ExperimentConfig, load_experiment
 if TYPE_CHECKING:
     from ecoassist.vehicle.spec import VehicleSpec
 
-# Training speed that sizes the budget: agent steps per second of wall time of one seed on one core,
-# everything of `ecoassist train` included (warm start, MPO updates, a validation after every episode),
-# the paper config's agent. Measured on this project's 2-core machine with other jobs on it (load
-# average 2.2-2.9; an idle machine is faster) by `ecoassist train` of the paper config on oem_demo,
-# 6000 agent steps (warm start 1500 + 750), dwell 4 s: 60.0 s wall (README, "Swapping in an OEM FMU").
-MEASURED_STEPS_PER_S = 100.0
-MEASURED_ON = "oem_demo, 6000 agent steps in 60 s, under load"
+# Training speed that sizes the budget: agent steps per second of wall time of one seed, everything of
+# `ecoassist train` included (torch.compile, warm start, MPO updates, a validation after every episode),
+# with two seeds side by side as `run --train` trains them. Measured on this project's 2-core machine
+# with other jobs on it (load average 4.9-6.5; an idle machine is faster) by `ecoassist run --config
+# <init's config for oem_demo> --train --steps 20000`: 753 s wall per seed (README, "Swapping in an OEM
+# vehicle FMU"). One seed alone, on a lighter load (2.2-2.9), ran 100 steps/s.
+MEASURED_STEPS_PER_S = 26.5
+MEASURED_ON = "oem_demo, two seeds side by side, 20000 agent steps in 753 s each, under load"
 TRAINING_WALL_S = 3600.0  # one hour per seed; `run --train` trains the seeds side by side, one core each
 BUDGET_SHARE = 0.8  # of the hour: the rest for the baseline's dwell sweep, which training runs first
 TRAINING_SEEDS = (0, 1)  # two seeds, one per core
