@@ -255,7 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help=f"experiment config (default {DEFAULT_CONFIG.name})")
     p.add_argument("--out", help="run directory (default runs/<config name>)")
     p.add_argument("--seeds", type=int, nargs="+", help="training seeds (default: the config's)")
-    p.add_argument("--steps", type=int, help="agent steps (default: the config's)")
+    p.add_argument("--steps", type=int, help="agent steps (default: the config's; a run shorter than the warm start "
+                   "shortens it in proportion)")
     p.add_argument("--resume", action="store_true", help="continue from the run's last checkpoint")
     p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel, one process each (default 1)")
     p.add_argument("--engine", choices=("local", "ray"), default="local", help="local processes (default) or Ray "
@@ -352,8 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="the main job: build and check the FMU, generate the ECBF, evaluate, report")
     p.add_argument("--config", help="experiment config (default: paper.yaml)")
     p.add_argument("--train", action="store_true", help="retrain the policies from scratch instead of the shipped ones")
-    p.add_argument("--steps", type=int, help="with --train: agent steps per seed (default: the config's; a shorter "
-                   "run shortens the warm start in proportion)")
+    p.add_argument("--steps", type=int, help="with --train: agent steps per seed (default: the config's; a run shorter "
+                   "than the warm start shortens it in proportion)")
     p.add_argument("--out", help="run directory (default runs/<config name>)")
     p.add_argument("--report", help="report directory (default reports/<run name>)")
     p.add_argument("--allow-other-plant", action="store_true", help="evaluate shipped or trained policies on a "

@@ -287,9 +287,11 @@ def _training_state(ckpt: Path, state: dict) -> dict:
 
 def warm_start_steps(clone_steps: int, critic_steps: int, config_total: int, total: int) -> tuple[int, int]:
     """The warm start's baseline and critic-only steps for a run of `total` agent steps: the config's, or,
-    when a shorter run is asked for (`--steps`), scaled by the same share, so that a short run is short
-    (the critic-only steps are part of `total`; at least one baseline step is kept to start from)."""
-    if total >= config_total:
+    when a run shorter than the config's and than its warm start is asked for (`--steps`), scaled by the
+    run's share of the config's, so that a short try is short (the critic-only steps are part of `total`;
+    at least one baseline step is kept to start from). A shorter run that holds the whole warm start keeps
+    it: so `--steps` can stop a run early that `--resume` continues as if it had not stopped."""
+    if total >= config_total or clone_steps + critic_steps <= total:
         return clone_steps, critic_steps
     share = total / config_total
     return max(1, round(clone_steps * share)), round(critic_steps * share)

@@ -96,3 +96,4 @@ def test_a_shorter_run_shortens_the_warm_start_in_proportion():
     assert warm_start_steps(10_000, 5_000, 40_000, 80_000) == (10_000, 5_000)  # a longer run keeps the config's
     assert warm_start_steps(10_000, 5_000, 40_000, 4_000) == (1_000, 500)
     assert warm_start_steps(10_000, 5_000, 40_000, 2) == (1, 0)  # at least one baseline step to start from
+    assert warm_start_steps(10_000, 5_000, 40_000, 20_000) == (10_000, 5_000)  # it fits: a stop to resume from
