@@ -40,6 +40,9 @@ MEASURED_ON = "oem_demo, two seeds side by side, 20000 agent steps in 753 s each
 TRAINING_WALL_S = 3600.0  # one hour per seed; `run --train` trains the seeds side by side, one core each
 BUDGET_SHARE = 0.8  # of the hour: the rest for the baseline's dwell sweep, which training runs first
 TRAINING_SEEDS = (0, 1)  # two seeds, one per core
+# a truck's gross mass over its empty mass stays below this (a class-2 rigid truck 12 t / 4.7 t, a 40 t
+# semi ~2.7): declared bounds wider than that are the variable's limits, not its loading range
+LOADING_RATIO_MAX = 4.0
 EVALUATION_CYCLES = ("artemis_urban", "nycc", "wltc3b", "hwfet", "us06")  # the paper config's: all but ftp75
 
 
@@ -90,9 +93,14 @@ def mass_choice(mass: FmuMass, given_kg: float | None, given_range: tuple[float,
     if given_range is not None:
         lo, hi = given_range
         why = "--mass-range"
-    elif mass.min_kg is not None and mass.max_kg is not None:
+    elif (mass.min_kg is not None and mass.max_kg is not None and mass.min_kg > 0
+          and mass.max_kg / mass.min_kg <= LOADING_RATIO_MAX):
         lo, hi = mass.min_kg, mass.max_kg
         why = "the FMU's declared range of its mass parameter (min..max)"
+    elif mass.min_kg is not None and mass.max_kg is not None:
+        lo = hi = nominal
+        why = (f"the FMU's declared bounds {mass.min_kg:g}..{mass.max_kg:g} kg are a variable's limits, not a "
+               f"truck's loading range (more than {LOADING_RATIO_MAX:g}x): its start value only (give --mass-range)")
     else:
         lo = hi = nominal
         why = "the FMU declares no range of its mass parameter: its start value only (give --mass-range)"

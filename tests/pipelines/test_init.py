@@ -99,6 +99,16 @@ def test_init_takes_the_masses_the_fmu_declares(tmp_path):
     assert re.search(r"left out: [a-z0-9_, ]*wltc3b", comments)
 
 
+def test_wide_variable_limits_are_not_taken_for_a_loading_range(truck_fmu, tmp_path):
+    """The built-in truck declares vehicle_mass 1..60 t (any truck's limits): its start value is taken."""
+    out = tmp_path / "truck.yaml"
+    assert main(["init", "--fmu", str(truck_fmu), "-o", str(out)]) == 0
+    assert load_experiment(out).campaign.masses_kg == [7500.0]
+    assert main(["init", "--fmu", str(truck_fmu), "-o", str(out), "--force", "--vehicle",
+                 str(tmp_path / "truck.vehicle.yaml"), "--mass-range", "6000", "9000"]) == 0
+    assert load_experiment(out).campaign.masses_kg == [6000.0, 7500.0, 9000.0]
+
+
 def test_init_refuses_a_missing_fmu_with_one_line(tmp_path, capsys):
     assert main(["init", "--fmu", str(tmp_path / "nope.fmu"), "-o", str(tmp_path / "x.yaml")]) == 2
     err = capsys.readouterr().err
