@@ -128,10 +128,20 @@ def identified_parameters(spec) -> list[dict]:
             ("governor speed", spec.governor_speed_radps * rpm, "rpm"),
             ("peak fuel rate", spec.max_fuel_rate_gps, "g/s"),
             ("acceleration residual (robust margin)", spec.acceleration_residual_mps2, "m/s2")]
-    lag = getattr(spec, "torque_lag_s", None)  # the lag-aware spec's field, where it has one
-    if lag is not None:
-        rows.append(("engine-torque lag (time constant)", lag, "s"))
-    dead = getattr(spec, "torque_dead_time_s", None)
-    if dead is not None:
-        rows.append(("engine-torque dead time", dead, "s"))
+    rows += _lag_rows(spec)
     return [{"parameter": p, "value": v, "unit": u} for p, v, u in rows]
+
+
+def _lag_rows(spec) -> list[tuple[str, object, str]]:
+    """The actuator's lag where the spec has one (a lag-aware spec's `torque_lag`: time constants, dead time
+    and the fit's quality; or a plain `torque_lag_s`), read by name so that a spec without it shows none."""
+    lag = getattr(spec, "torque_lag", None)
+    if lag is not None:
+        rows = [("torque lag, rising (time constant)", getattr(lag, "time_constant_s", None), "s"),
+                ("torque lag, released (time constant)", getattr(lag, "release_time_constant_s", None), "s"),
+                ("torque dead time", getattr(lag, "dead_time_s", None), "s"),
+                ("torque-lag fit: residual RMS (of the step)", getattr(lag, "residual_rms", None), ""),
+                ("torque-lag fit: R²", getattr(lag, "r2", None), "")]
+        return [r for r in rows if isinstance(r[1], int | float)]
+    tau = getattr(spec, "torque_lag_s", None)
+    return [("torque lag (time constant)", tau, "s")] if isinstance(tau, int | float) else []

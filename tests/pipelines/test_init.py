@@ -113,3 +113,33 @@ def test_init_refuses_a_missing_fmu_with_one_line(tmp_path, capsys):
     assert main(["init", "--fmu", str(tmp_path / "nope.fmu"), "-o", str(tmp_path / "x.yaml")]) == 2
     err = capsys.readouterr().err
     assert "nope.fmu: no such FMU" in err and not (tmp_path / "x.yaml").exists()
+
+
+def test_the_identified_parameters_have_every_gear_and_the_lag_where_the_spec_has_one():
+    from dataclasses import dataclass
+
+    from ecoassist.models.parameters import load_parameters
+    from ecoassist.pipelines.provenance import identified_parameters
+    from ecoassist.vehicle.spec import VehicleSpec
+
+    spec = VehicleSpec.from_parameters(load_parameters("box_demo"))
+    rows = {r["parameter"]: r["value"] for r in identified_parameters(spec)}
+    assert rows["final drive ratio"] == 4.11 and rows["gear 10 ratio"] == 1.0 and "gear 11 ratio" not in rows
+    assert not any("lag" in k for k in rows)  # this spec has none
+
+    @dataclass(frozen=True)
+    class Lag:  # the shape of a lag-aware spec's torque_lag
+        time_constant_s: float = 0.45
+        dead_time_s: float = 0.05
+        r2: float = 0.998
+
+    class Lagged:
+        def __init__(self, spec: VehicleSpec) -> None:
+            self._spec, self.torque_lag = spec, Lag()
+
+        def __getattr__(self, name: str):
+            return getattr(self._spec, name)
+
+    rows = {r["parameter"]: r["value"] for r in identified_parameters(Lagged(spec))}
+    assert rows["torque lag, rising (time constant)"] == 0.45 and rows["torque dead time"] == 0.05
+    assert rows["torque-lag fit: R²"] == 0.998
