@@ -487,15 +487,10 @@ def reports_mean_acceleration(samples: np.ndarray, dt: float) -> bool:
     return bool(np.allclose(a, np.diff(v) / dt, rtol=1e-6, atol=1e-6))
 
 
-def _torque_lag(rec: _Recorder, idle: float, governor: float, road: CoastDown, driveline: Traction,
-                full_load_nm: float) -> tuple[ActuatorLag, dict[str, np.ndarray]]:
-    """Torque steps at constant gear: drive up to 3rd (or the top gear, if lower), hold a small traction
-    torque until the response has settled, then step the request up by about 0.8 m/s² and, LAG_RECORD_S
-    later, back down. The wheel force is what the acceleration says, m a + F_r(v) (the road load moves
-    with the speed during the step); each step's response is fitted by `fit_step_response`, as a mean over
-    the step where the plant's acceleration is Δv / Δt. The step stays within 60 % of the engine's full
-    load, so the engine gives what is asked and only its dynamics show."""
-    gear = min(3, rec.n_gears)
+def _torque_steps(rec: _Recorder, gear: int, idle: float, governor: float, driveline: Traction,
+                  full_load_nm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+    """The settled low request, the step up and the step down of `_torque_lag` in `gear` (samples), or
+    None when they reach the governor or leave the gear."""
     ratio, eta = driveline.gear_ratios[gear - 1], driveline.efficiency.value
     low = 0.15 * rec.traction_nm
     high = min(low + 0.6 * rec.traction_nm, 0.6 * full_load_nm * ratio * eta)
@@ -512,7 +507,28 @@ def _torque_lag(rec: _Recorder, idle: float, governor: float, road: CoastDown, d
     up = _samples(rec.run(high, gear, n))
     down = _samples(rec.run(low, gear, n))
     if np.any(up["engine_speed"] > 0.95 * governor) or np.any(np.concatenate([up, down])["gear"] != gear):
-        raise PlantError("identification: the torque-lag steps left the gear or reached the governor")
+        return None
+    return before, up, down, n
+
+
+def _torque_lag(rec: _Recorder, idle: float, governor: float, road: CoastDown, driveline: Traction,
+                full_load_nm: float) -> tuple[ActuatorLag, dict[str, np.ndarray]]:
+    """Torque steps at constant gear: drive up to 3rd (or the top gear, if lower), hold a small traction
+    torque until the response has settled, then step the request up by about 0.8 m/s² and, LAG_RECORD_S
+    later, back down. The wheel force is what the acceleration says, m a + F_r(v) (the road load moves
+    with the speed during the step); each step's response is fitted by `fit_step_response`, as a mean over
+    the step where the plant's acceleration is Δv / Δt. The step stays within 60 % of the engine's full
+    load, so the engine gives what is asked and only its dynamics show. A truck whose 3rd gear is too
+    short for the steps (a light one on a deep gearbox reaches the governor in them) takes the next
+    gear up that holds them."""
+    for gear in range(min(3, rec.n_gears), rec.n_gears + 1):
+        steps = _torque_steps(rec, gear, idle, governor, driveline, full_load_nm)
+        if steps is not None:
+            break
+    else:
+        raise PlantError("identification: the torque-lag steps reached the governor or left the gear in every "
+                         f"gear from {min(3, rec.n_gears)} up")
+    before, up, down, n = steps
     m = road.mass_kg
 
     def force(s: np.ndarray) -> np.ndarray:

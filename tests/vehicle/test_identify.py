@@ -73,6 +73,7 @@ def test_the_second_variant_is_recovered_through_its_own_names_and_units(box_fmu
     assert next(x for x in rows if x.figure == "motoring curve (of its value)").error <= 0.03, table(rows)
     assert {x.figure for x in rows} >= {"final drive ratio", "gearbox ratio, gear 10", "governor speed"}
     assert r.spec.mass_kg == 6500.0 and r.spec.final_drive_ratio == 4.11 and r.spec.air_density_kgpm3 == 1.2
+    assert 0 <= r.margin_mps2 < 0.5 * r.margin_former_mps2  # its lag is a rising one too (see oem_demo's test)
 
 
 def test_the_built_in_truck_is_recovered_with_its_declared_axle_and_air_density(truck_result, paper_params):
