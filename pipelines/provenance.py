@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ecoassist.pipelines.assembly import PlantSetup
 from ecoassist.pipelines.config import ExperimentConfig
+from ecoassist.vehicle.spec import VehicleSpec
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -109,7 +110,7 @@ def write_foreign_plant_record(cfg: ExperimentConfig, setup: PlantSetup, run_dir
     })
 
 
-def identified_parameters(spec) -> list[dict]:
+def identified_parameters(spec: VehicleSpec) -> list[dict]:
     """The nominal model's figures for the report (what the ECBF and the baselines assume of the FMU): the
     resistance, the driveline with every gear, the engine's limits and, where the spec has one, its torque lag."""
     rpm = 30.0 / 3.141592653589793
@@ -132,16 +133,13 @@ def identified_parameters(spec) -> list[dict]:
     return [{"parameter": p, "value": v, "unit": u} for p, v, u in rows]
 
 
-def _lag_rows(spec) -> list[tuple[str, object, str]]:
-    """The actuator's lag where the spec has one (a lag-aware spec's `torque_lag`: time constants, dead time
-    and the fit's quality; or a plain `torque_lag_s`), read by name so that a spec without it shows none."""
-    lag = getattr(spec, "torque_lag", None)
-    if lag is not None:
-        rows = [("torque lag, rising (time constant)", getattr(lag, "time_constant_s", None), "s"),
-                ("torque lag, released (time constant)", getattr(lag, "release_time_constant_s", None), "s"),
-                ("torque dead time", getattr(lag, "dead_time_s", None), "s"),
-                ("torque-lag fit: residual RMS (of the step)", getattr(lag, "residual_rms", None), ""),
-                ("torque-lag fit: R²", getattr(lag, "r2", None), "")]
-        return [r for r in rows if isinstance(r[1], int | float)]
-    tau = getattr(spec, "torque_lag_s", None)
-    return [("torque lag (time constant)", tau, "s")] if isinstance(tau, int | float) else []
+def _lag_rows(spec: VehicleSpec) -> list[tuple[str, object, str]]:
+    """The actuator's lag (time constants, dead time, the fit's quality), or one row saying there is none."""
+    lag = spec.torque_lag
+    if not lag.lagged:
+        return [("torque lag", "none", "")]
+    return [("torque lag, rising (time constant)", lag.time_constant_s, "s"),
+            ("torque lag, released (time constant)", lag.release_time_constant_s, "s"),
+            ("torque dead time", lag.dead_time_s, "s"),
+            ("torque-lag fit: residual RMS (of the step)", lag.residual_rms, ""),
+            ("torque-lag fit: R²", lag.r2, "")]

@@ -116,30 +116,14 @@ def test_init_refuses_a_missing_fmu_with_one_line(tmp_path, capsys):
 
 
 def test_the_identified_parameters_have_every_gear_and_the_lag_where_the_spec_has_one():
-    from dataclasses import dataclass
-
     from ecoassist.models.parameters import load_parameters
     from ecoassist.pipelines.provenance import identified_parameters
     from ecoassist.vehicle.spec import VehicleSpec
 
-    spec = VehicleSpec.from_parameters(load_parameters("box_demo"))
-    rows = {r["parameter"]: r["value"] for r in identified_parameters(spec)}
-    assert rows["final drive ratio"] == 4.11 and rows["gear 10 ratio"] == 1.0 and "gear 11 ratio" not in rows
-    assert not any("lag" in k for k in rows)  # this spec has none
-
-    @dataclass(frozen=True)
-    class Lag:  # the shape of a lag-aware spec's torque_lag
-        time_constant_s: float = 0.45
-        dead_time_s: float = 0.05
-        r2: float = 0.998
-
-    class Lagged:
-        def __init__(self, spec: VehicleSpec) -> None:
-            self._spec, self.torque_lag = spec, Lag()
-
-        def __getattr__(self, name: str):
-            return getattr(self._spec, name)
-
-    rows = {r["parameter"]: r["value"] for r in identified_parameters(Lagged(spec))}
-    assert rows["torque lag, rising (time constant)"] == 0.45 and rows["torque dead time"] == 0.05
-    assert rows["torque-lag fit: R²"] == 0.998
+    box = {r["parameter"]: r["value"] for r in identified_parameters(VehicleSpec.from_parameters(
+        load_parameters("box_demo")))}
+    assert box["final drive ratio"] == 4.11 and box["gear 10 ratio"] == 1.0 and "gear 11 ratio" not in box
+    assert box["torque lag, rising (time constant)"] == 0.45  # box_demo's engine lags
+    truck = {r["parameter"]: r["value"] for r in identified_parameters(VehicleSpec.from_parameters(
+        load_parameters("paper")))}
+    assert "gear 10 ratio" in truck and truck["torque lag"] == "none"  # the built-in truck has none
