@@ -38,6 +38,8 @@ FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 GENERATED_SOURCES = ("truck_casadi.c",)
 KIND = {"fixed": 0, "tunable": 1, "input": 2, "output": 3}
 ZIP_DATE = (2020, 1, 1, 0, 0, 0)
+# the plant's and the scenario's compile flags (a model can pass its own to package_fmu)
+CFLAGS = ("-O3", "-fno-math-errno", "-std=c99", "-Wall")
 VERSION = "0.1.0"
 
 
@@ -139,6 +141,8 @@ def variable_tables_c(variables: list[Variable]) -> str:
     text += _c_array("int", "INTEGER_KIND", [_kind(v) for v in ints], str)
     text += _c_array("char *const", "INTEGER_NAME", [v.name for v in ints], lambda s: f'"{s}"')
     text += _c_array("int", "BOOLEAN_START", [int(bool(v.start)) for v in bools], str)
+    text += _c_array("int", "BOOLEAN_KIND", [_kind(v) for v in bools], str)
+    text += _c_array("char *const", "BOOLEAN_NAME", [v.name for v in bools], lambda s: f'"{s}"')
     return text
 
 
@@ -231,13 +235,15 @@ def fmi2_model_description(
     description: str,
     source_files: tuple[str, ...],
     can_get_and_set_state: bool,
-    stop_time_s: float,
+    stop_time_s: float | None,
     step_size_s: float,
     output_dependencies: dict[str, tuple[str, ...]] | None = None,
+    variable_step: bool = True,
 ) -> bytes:
     """The modelDescription.xml of an FMI 2.0 co-simulation FMU over fmi2_cosim.c, for any variable
     table. `output_dependencies` names, per output, the inputs it depends on directly (empty: none);
-    an output it does not name depends on all of them (the standard's default)."""
+    an output it does not name depends on all of them (the standard's default). `variable_step`
+    False declares a model built with FIXED_COMMUNICATION_STEP; no `stop_time_s`, no stopTime."""
     root = ET.Element(
         "fmiModelDescription",
         {
@@ -256,7 +262,7 @@ def fmi2_model_description(
         {
             "modelIdentifier": model_identifier,
             "needsExecutionTool": "false",
-            "canHandleVariableCommunicationStepSize": "true",
+            "canHandleVariableCommunicationStepSize": _fmt(variable_step),
             "canInterpolateInputs": "false",
             "maxOutputDerivativeOrder": "0",
             "canRunAsynchronuously": "false",
@@ -283,10 +289,10 @@ def fmi2_model_description(
         if unit.offset != 0.0:
             attrs["offset"] = repr(unit.offset)
         ET.SubElement(el, "BaseUnit", attrs)
-    ET.SubElement(
-        root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(stop_time_s)),
-                                    "stepSize": repr(float(step_size_s))},
-    )
+    experiment = {"startTime": "0.0", "stepSize": repr(float(step_size_s))}
+    if stop_time_s is not None:
+        experiment = {"startTime": "0.0", "stopTime": repr(float(stop_time_s)), "stepSize": repr(float(step_size_s))}
+    ET.SubElement(root, "DefaultExperiment", experiment)
     mv = ET.SubElement(root, "ModelVariables")
     counters = {"Real": 0, "Integer": 0, "Boolean": 0}
     outputs = []
@@ -341,7 +347,8 @@ def fmi_include_dir() -> Path:
 
 
 def compile_binary(
-    sources_dir: Path, out_so: Path, sources: tuple[str, ...] = RUNTIME_SOURCES + GENERATED_SOURCES
+    sources_dir: Path, out_so: Path, sources: tuple[str, ...] = RUNTIME_SOURCES + GENERATED_SOURCES,
+    cflags: tuple[str, ...] = CFLAGS,
 ) -> None:
     gcc = shutil.which("gcc") or shutil.which("cc")
     if gcc is None:
@@ -349,7 +356,7 @@ def compile_binary(
     out_so.parent.mkdir(parents=True, exist_ok=True)
     cmd = [
         # hidden visibility: only the fmi2 API is exported, so the model code is called directly (no PLT)
-        gcc, "-shared", "-fPIC", "-O3", "-fno-math-errno", "-std=c99", "-Wall", "-fvisibility=hidden",
+        gcc, "-shared", "-fPIC", *cflags, "-fvisibility=hidden",
         "-I", str(sources_dir),
         *(str(sources_dir / s) for s in sources),
         "-o", str(out_so), "-lm",
@@ -385,6 +392,7 @@ def package_fmu(
     generate: Callable[[Path], None],
     c_sources: tuple[str, ...],
     model_description: bytes,
+    cflags: tuple[str, ...] = CFLAGS,
 ) -> None:
     """The one way an FMU of ours is made: runtime files from fmu/runtime/ and the FMI headers into
     sources/, `generate(sources)` adds the model's generated files, gcc builds the binary, and the tree
@@ -399,7 +407,7 @@ def package_fmu(
             shutil.copy(fmi_include_dir() / name, src / name)
         generate(src)
         (root / "modelDescription.xml").write_bytes(model_description)
-        compile_binary(src, root / "binaries" / platform_dir() / f"{model_identifier}.so", c_sources)
+        compile_binary(src, root / "binaries" / platform_dir() / f"{model_identifier}.so", c_sources, cflags)
         _zip_dir(root, out)
 
 

@@ -1,12 +1,15 @@
-"""The assistant FMU's variables: one table, read by the modelDescription, the C wrapper, the
-Controller that drives the FMU and the README's interface table, so they cannot disagree.
+"""The assistant FMU's variables: one table, read by the modelDescription and the C variable tables
+(both written by fmu/builder.py from `fmu_variables`), the Controller that drives the FMU and the
+README's interface table, so they cannot disagree.
 
-Value references are per type, in table order."""
+Value references are per type, in table order (the builder's slots)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Literal
+
+from ecoassist.models.variables import Variable as FmuVariable
 
 Causality = Literal["input", "output", "parameter"]
 VarType = Literal["Real", "Integer", "Boolean"]
@@ -71,3 +74,16 @@ def markdown_table(table: tuple[Variable, ...]) -> str:
         span = "" if v.min is None else f"{v.min}..{'' if v.max is None else v.max}"
         rows.append(f"| `{v.name}` | {v.causality} | {v.type} | {v.unit} | {start} | {span} | {v.description} |")
     return "\n".join(rows)
+
+
+def _variability(v: Variable) -> str:
+    if v.causality == "parameter":
+        return "fixed"
+    return "continuous" if v.type == "Real" and v.causality == "input" else "discrete"
+
+
+def fmu_variables(table: tuple[Variable, ...]) -> list[FmuVariable]:
+    """The table as the builder's variables (fmu/builder.py writes the modelDescription and the C
+    tables from them): SI values, no scaling; an Integer's range is its declared min/max."""
+    return [FmuVariable(v.name, v.type, v.causality, _variability(v), v.unit or None, v.description, v.start,
+                        v.min, v.max) for v in table]

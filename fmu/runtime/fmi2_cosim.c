@@ -2,7 +2,14 @@
  * generated tables (value reference = slot; external = internal * scale + offset), doStep with time
  * kept as an integer count of integration steps, reset, and FMU state get/set/serialize.
  * Outputs that depend directly on inputs (MODEL_FEEDTHROUGH) are recomputed before they are read.
- * Every failing call logs a message naming the instance and the problem. */
+ * Every failing call logs a message naming the instance and the problem.
+ *
+ * model_config.h may also set (both default 0):
+ *   FIXED_COMMUNICATION_STEP  doStep takes exactly one integration step (a model that counts its
+ *                             steps, canHandleVariableCommunicationStepSize=false);
+ *   MODEL_CHECKS_INPUTS       input values are not range-checked when set: model_do_step checks
+ *                             them and fails the step naming the input (declared min/max then
+ *                             describe the model, e.g. its gears, and a bad value is a step error). */
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -10,6 +17,13 @@
 
 #include "fmi2Functions.h"
 #include "runtime.h"
+
+#ifndef FIXED_COMMUNICATION_STEP
+#define FIXED_COMMUNICATION_STEP 0
+#endif
+#ifndef MODEL_CHECKS_INPUTS
+#define MODEL_CHECKS_INPUTS 0
+#endif
 
 enum Phase { INSTANTIATED, INITIALIZING, STEPPING, TERMINATED, FAILED };
 enum Kind { KIND_FIXED = 0, KIND_TUNABLE = 1, KIND_INPUT = 2, KIND_OUTPUT = 3 };
@@ -186,6 +200,11 @@ static fmi2Status check_settable(Instance *inst, int kind, const char *name) {
     return fmi2OK;
 }
 
+/* Whether a set value is range-checked here (parameters always; inputs unless the model checks them). */
+static int range_checked(int kind) {
+    return !(MODEL_CHECKS_INPUTS && kind == KIND_INPUT);
+}
+
 /* Every output is an InitialUnknown, so in initialization mode a master may read it (libcosim does,
  * to pass the initial values along its connections) and must get what the start values set so far
  * give, not the outputs' defaults. They are computed on a copy: fmi2ExitInitializationMode still
@@ -230,7 +249,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         if (check_settable(inst, REAL_KIND[j], REAL_NAME[j]) != fmi2OK) return fmi2Error;
         if (REAL_KIND[j] != KIND_INPUT && !isfinite(value[k]))
             return fail(inst, "non-finite value for %s", REAL_NAME[j]);
-        if (value[k] < REAL_MIN[j] || value[k] > REAL_MAX[j]) {
+        if (range_checked(REAL_KIND[j]) && (value[k] < REAL_MIN[j] || value[k] > REAL_MAX[j])) {
             logf_(inst, fmi2Error, "logStatusError", "%s=%g is outside [%g, %g]", REAL_NAME[j], value[k],
                   REAL_MIN[j], REAL_MAX[j]);
             return fmi2Error;
@@ -259,7 +278,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         fmi2ValueReference j = vr[k];
         if (j >= N_INTEGER) return fail(inst, "fmi2SetInteger: %s", "unknown value reference");
         if (check_settable(inst, INTEGER_KIND[j], INTEGER_NAME[j]) != fmi2OK) return fmi2Error;
-        if (value[k] < INTEGER_MIN[j] || value[k] > INTEGER_MAX[j]) {
+        if (range_checked(INTEGER_KIND[j]) && (value[k] < INTEGER_MIN[j] || value[k] > INTEGER_MAX[j])) {
             logf_(inst, fmi2Error, "logStatusError", "%s=%d is outside [%d, %d]", INTEGER_NAME[j], value[k],
                   INTEGER_MIN[j], INTEGER_MAX[j]);
             return fmi2Error;
@@ -283,10 +302,13 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
     Instance *inst = (Instance *)c;
-    (void)vr;
-    (void)value;
-    if (nvr == 0) return fmi2OK;
-    return fail(inst, "%s", "the model has no settable Boolean variables");
+    for (size_t k = 0; k < nvr; k++) {
+        fmi2ValueReference j = vr[k];
+        if (j >= N_BOOLEAN) return fail(inst, "fmi2SetBoolean: %s", "unknown value reference");
+        if (check_settable(inst, BOOLEAN_KIND[j], BOOLEAN_NAME[j]) != fmi2OK) return fmi2Error;
+        inst->state.b[j] = value[k] != fmi2False;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
@@ -418,6 +440,11 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     int rc;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (inst->phase != STEPPING) return fail(inst, "%s", "fmi2DoStep outside step mode");
+    if (FIXED_COMMUNICATION_STEP && (n != 1 || fabs(n_real - 1.0) > 1e-9)) {
+        logf_(inst, fmi2Error, "logStatusError", "communication step %g s: this FMU steps at its fixed %g s "
+              "only (what it holds is counted in those steps)", communicationStepSize, INTEGRATION_STEP);
+        return fmi2Error;
+    }
     if (n < 1 || fabs(n_real - (double)n) > 1e-6) {
         logf_(inst, fmi2Error, "logStatusError", "communication step %g s is not a positive multiple of the "
               "integration step %g s", communicationStepSize, INTEGRATION_STEP);
