@@ -16,7 +16,7 @@ import torch
 from fmpy import read_model_description
 
 from ecoassist.deploy.controller import FmuController
-from ecoassist.deploy.package import CFLAGS
+from ecoassist.deploy.package import CFLAGS, SOURCE_FILES
 from ecoassist.pipelines.assembly import load_policy, make_adapter, make_filter, plant_setup
 from ecoassist.pipelines.config import load_experiment
 from ecoassist.pipelines.export_controller import assistant_design
@@ -56,7 +56,7 @@ def _c_loop_ns(fmu: Path, rows: np.ndarray) -> float:
             zf.extractall(d)
         src, exe, data = Path(d) / "sources", Path(d) / "loop", Path(d) / "inputs.bin"
         rows.astype(np.float64).tofile(data)
-        sources = [str(src / f) for f in ("fmi2_assistant.c", "assistant.c", "ecbf.c")]
+        sources = [str(src / f) for f in SOURCE_FILES]
         subprocess.run(["gcc", *CFLAGS, "-I", str(src), str(Path(__file__).parent / "c" / "assistant_loop.c"),
                         *sources, "-o", str(exe), "-lm"], check=True)
         args = [md.guid, str(data), str(len(rows)), "5", *(str(vr[n]) for n in names)]

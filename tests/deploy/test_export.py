@@ -67,7 +67,7 @@ def test_shipped_policy_exports_a_valid_fmu_with_its_sources(shipped_fmu, capsys
     md = read_model_description(str(shipped_fmu), validate=True)
     with zipfile.ZipFile(shipped_fmu) as zf:
         names = set(zf.namelist())
-    assert {"sources/assistant.c", "sources/ecbf.c", "sources/fmi2_assistant.c",
+    assert {"sources/assistant.c", "sources/ecbf.c", "sources/fmi2_cosim.c", "sources/assistant_runtime.c",
             "binaries/linux64/ecoassist_assistant.so"} <= names
     assert md.coSimulation.modelIdentifier == "ecoassist_assistant"
     assert float(md.defaultExperiment.stepSize) == 0.1
