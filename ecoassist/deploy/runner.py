@@ -8,20 +8,11 @@ import ctypes
 from dataclasses import dataclass
 from pathlib import Path
 
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2Boolean,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2Integer,
-    fmi2Real,
-    fmi2ValueReference,
-)
+from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
 from ecoassist.errors import FmuError
 from ecoassist.plant.archive import open_fmu
+from ecoassist.plant.slave import callbacks, slave_of
 
 REAL_IN = ("radar_gap", "lead_speed", "lead_accel", "ego_speed", "ego_accel", "a_des", "mass", "grade")
 INT_IN = ("gear",)
@@ -29,7 +20,6 @@ BOOL_IN = ("lead_visible", "shifting")
 REAL_OUT = ("wheel_torque_request", "wheel_torque_proposed", "h")
 INT_OUT = ("gear_request",)
 BOOL_OUT = ("intervened", "infeasible")
-_STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 
 
 @dataclass(frozen=True)
@@ -80,9 +70,8 @@ class AssistantFmu:
             gear = by_name["gear"]
             self.n_gears = int(gear.max) if gear.max is not None else 0
             self.agent_period = int(by_name["agent_period"].start) if agent_period is None else int(agent_period)
-            self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self._opened.unzipdir),
-                                  modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
-            self._cb = self._callbacks()
+            self._fmu = slave_of(self._opened, instance_name)
+            self._cb = callbacks(self._messages.append)
             self._fmu.instantiate(callbacks=self._cb)
         except BaseException:
             self._opened.close()
@@ -115,21 +104,6 @@ class AssistantFmu:
         self._t = 0.0
         self._k = 0
         self._initialized = False
-
-    def _logger(self, component, instance_name, status, category, message) -> None:
-        text = message.decode("utf-8", "replace") if message else ""
-        self._messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
-
-    def _callbacks(self) -> fmi2CallbackFunctions:
-        from fmpy import calloc, free
-        from fmpy.logging import addLoggerProxy
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
-        return cb
 
     def _fail(self, what: str) -> FmuError:
         detail = "; ".join(self._messages)

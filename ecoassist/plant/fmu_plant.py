@@ -20,26 +20,18 @@ from pathlib import Path
 from typing import Literal
 
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2Integer,
-    fmi2Real,
-    fmi2ValueReference,
-)
+from fmpy.fmi2 import FMU2Slave, fmi2Integer, fmi2Real, fmi2ValueReference
 
 from ecoassist.errors import FmuError, PlantError
 from ecoassist.plant.archive import OpenedFmu, open_fmu
 from ecoassist.plant.base import PlantInfo
 from ecoassist.plant.signal_map import Mapping, SignalMap
 from ecoassist.plant.signals import BY_NAME, OUTPUTS, PARAMETERS, PlantOutputs
+from ecoassist.plant.slave import STATUS as _STATUS
+from ecoassist.plant.slave import callbacks, slave_of
 from ecoassist.plant.trace import CallTrace
 
 ResetStrategy = Literal["auto", "state", "reset", "reinstantiate"]
-_STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
 _OUTPUTS_OF_TYPE = {t: tuple(n for n in OUTPUTS if BY_NAME[n].type == t) for t in ("Real", "Integer", "Boolean")}
 _new_record = tuple.__new__
 
@@ -230,22 +222,10 @@ class FmuPlant:
         self._int_in = (fmi2Integer * 1)()
         self._last_gear_request: int | None = None
 
-    def _logger(self, component, instance_name, status, category, message) -> None:
-        text = message.decode("utf-8", "replace") if message else ""
-        self._messages.append(f"[{_STATUS[status] if 0 <= status < 6 else status}] {text}")
+    def _log(self, line: str) -> None:
+        self._messages.append(line)
         if self._logging:
-            print(f"{self.path.name}: {self._messages[-1]}")
-
-    def _callbacks(self) -> fmi2CallbackFunctions:
-        from fmpy import calloc, free
-        from fmpy.logging import addLoggerProxy
-
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(self._logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(cb))
-        return cb
+            print(f"{self.path.name}: {line}")
 
     def _error(self, what: str, exc: Exception | None = None) -> PlantError:
         detail = "; ".join(self._messages) or (str(exc) if exc else "")
@@ -259,19 +239,13 @@ class FmuPlant:
             raise self._error(f"{what} returned {_STATUS[exc.status].lower()}", exc) from None
 
     def _instantiate(self) -> None:
-        md = self._opened.model_description
         try:
             if self._trace is not None:
                 self._trace.enter("loading the binary", self.time)
-            self._fmu = FMU2Slave(
-                guid=md.guid,
-                unzipDirectory=str(self._opened.unzipdir),
-                modelIdentifier=md.coSimulation.modelIdentifier,
-                instanceName=self._instance_name,
-            )
+            self._fmu = slave_of(self._opened, self._instance_name)
             if self._trace is not None:
                 self._trace.attach(self._fmu, lambda: self.time)
-            self._cb = self._callbacks()
+            self._cb = callbacks(self._log)
             self._fmu.instantiate(callbacks=self._cb, loggingOn=self._logging)
         except Exception as exc:
             raise FmuError(f"{self.path}: cannot instantiate: {exc}; {'; '.join(self._messages)}") from None
