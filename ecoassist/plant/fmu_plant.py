@@ -14,6 +14,7 @@ import ctypes
 import math
 import shutil
 import struct
+import weakref
 from collections import deque
 from collections.abc import Callable
 from pathlib import Path
@@ -245,7 +246,8 @@ class FmuPlant:
             self._fmu = slave_of(self._opened, self._instance_name)
             if self._trace is not None:
                 self._trace.attach(self._fmu, lambda: self.time)
-            self._cb = callbacks(self._log)
+            me = weakref.ref(self)  # the callbacks must not keep the plant alive
+            self._cb = callbacks(lambda line: (p := me()) is not None and p._log(line))
             self._fmu.instantiate(callbacks=self._cb, loggingOn=self._logging)
         except Exception as exc:
             raise FmuError(f"{self.path}: cannot instantiate: {exc}; {'; '.join(self._messages)}") from None
