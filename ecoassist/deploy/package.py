@@ -69,6 +69,7 @@ def model_config_header(design: AssistantDesign, guid: str) -> str:
         "#define MODEL_FEEDTHROUGH 0",  # the outputs are the command of the last doStep
         "#define FIXED_COMMUNICATION_STEP 1",  # the action hold and the baseline's dwell count plant steps
         "#define MODEL_CHECKS_INPUTS 1",  # asst_step refuses a bad input naming it, at the step
+        "#define MODEL_OWN_DEFAULTS 1",  # the assistant's state and its outputs before the first step
     ]
     return "\n".join(lines) + "\n" + variable_tables_c(table) + "#endif\n"
 

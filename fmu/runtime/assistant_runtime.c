@@ -5,7 +5,6 @@
  * (MODEL_CHECKS_INPUTS): a non-finite value or a gear out of range fails the step naming the input. */
 #include <math.h>
 #include <stdio.h>
-#include <string.h>
 
 #include "runtime.h"
 
@@ -20,10 +19,6 @@ static void initial_outputs(ModelState *s) {
 }
 
 void model_set_defaults(ModelState *s) {
-    memset(s, 0, sizeof(*s));
-    for (int k = 0; k < N_REAL; k++) s->r[k] = REAL_START[k];
-    for (int k = 0; k < N_INTEGER; k++) s->i[k] = INTEGER_START[k];
-    for (int k = 0; k < N_BOOLEAN; k++) s->b[k] = BOOLEAN_START[k];
     asst_reset(&s->asst);
     initial_outputs(s);
 }

@@ -2,6 +2,7 @@
  * generated tables (value reference = slot; external = internal * scale + offset), doStep with time
  * kept as an integer count of integration steps, reset, and FMU state get/set/serialize.
  * Outputs that depend directly on inputs (MODEL_FEEDTHROUGH) are recomputed before they are read.
+ * Every variable starts at its start value; a model with MODEL_OWN_DEFAULTS adds its own defaults.
  * Every failing call logs a message naming the instance and the problem.
  *
  * model_config.h may also set (both default 0):
@@ -73,6 +74,17 @@ static fmi2Status fail(Instance *inst, const char *fmt, const char *detail) {
     return fmi2Error;
 }
 
+/* Every variable at its start value, the rest of the state zeroed, then the model's own defaults. */
+static void set_defaults(ModelState *s) {
+    memset(s, 0, sizeof(*s));
+    for (int k = 0; k < N_REAL; k++) s->r[k] = REAL_START[k];
+    for (int k = 0; k < N_INTEGER; k++) s->i[k] = INTEGER_START[k];
+    for (int k = 0; k < N_BOOLEAN; k++) s->b[k] = BOOLEAN_START[k];
+#if MODEL_OWN_DEFAULTS
+    model_set_defaults(s);
+#endif
+}
+
 static double now(const Instance *inst) {
     return inst->experiment.start_time + (double)inst->state.steps * INTEGRATION_STEP;
 }
@@ -105,7 +117,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         functions->freeMemory(inst);
         return NULL;
     }
-    model_set_defaults(&inst->state);
+    set_defaults(&inst->state);
     inst->phase = INSTANTIATED;
     return inst;
 }
@@ -183,7 +195,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
 
 fmi2Status fmi2Reset(fmi2Component c) {
     Instance *inst = (Instance *)c;
-    model_set_defaults(&inst->state);
+    set_defaults(&inst->state);
     memset(&inst->experiment, 0, sizeof(inst->experiment));
     inst->phase = INSTANTIATED;
     return fmi2OK;
@@ -199,6 +211,10 @@ static fmi2Status check_settable(Instance *inst, int kind, const char *name) {
         return fail(inst, "cannot set fixed parameter %s after initialization", name);
     return fmi2OK;
 }
+
+/* A value reference of a type with n variables (a signed compare: n may be 0, and -Wextra would call
+ * `vr >= 0` always true). */
+static int known(fmi2ValueReference vr, long long n) { return (long long)vr < n; }
 
 /* Whether a set value is range-checked here (parameters always; inputs unless the model checks them). */
 static int range_checked(int kind) {
@@ -234,7 +250,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (!s) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         fmi2ValueReference j = vr[k];
-        if (j >= N_REAL) return fail(inst, "fmi2GetReal: %s", "unknown value reference");
+        if (!known(j, N_REAL)) return fail(inst, "fmi2GetReal: %s", "unknown value reference");
         value[k] = s->r[j] * REAL_SCALE[j] + REAL_OFFSET[j];
     }
     return fmi2OK;
@@ -245,7 +261,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     for (size_t k = 0; k < nvr; k++) {
         fmi2ValueReference j = vr[k];
         double internal;
-        if (j >= N_REAL) return fail(inst, "fmi2SetReal: %s", "unknown value reference");
+        if (!known(j, N_REAL)) return fail(inst, "fmi2SetReal: %s", "unknown value reference");
         if (check_settable(inst, REAL_KIND[j], REAL_NAME[j]) != fmi2OK) return fmi2Error;
         if (REAL_KIND[j] != KIND_INPUT && !isfinite(value[k]))
             return fail(inst, "non-finite value for %s", REAL_NAME[j]);
@@ -266,7 +282,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     const ModelState *s = readable_state(inst, &scratch);
     if (!s) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
-        if (vr[k] >= N_INTEGER) return fail(inst, "fmi2GetInteger: %s", "unknown value reference");
+        if (!known(vr[k], N_INTEGER)) return fail(inst, "fmi2GetInteger: %s", "unknown value reference");
         value[k] = s->i[vr[k]];
     }
     return fmi2OK;
@@ -276,7 +292,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     Instance *inst = (Instance *)c;
     for (size_t k = 0; k < nvr; k++) {
         fmi2ValueReference j = vr[k];
-        if (j >= N_INTEGER) return fail(inst, "fmi2SetInteger: %s", "unknown value reference");
+        if (!known(j, N_INTEGER)) return fail(inst, "fmi2SetInteger: %s", "unknown value reference");
         if (check_settable(inst, INTEGER_KIND[j], INTEGER_NAME[j]) != fmi2OK) return fmi2Error;
         if (range_checked(INTEGER_KIND[j]) && (value[k] < INTEGER_MIN[j] || value[k] > INTEGER_MAX[j])) {
             logf_(inst, fmi2Error, "logStatusError", "%s=%d is outside [%d, %d]", INTEGER_NAME[j], value[k],
@@ -294,7 +310,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     const ModelState *s = readable_state(inst, &scratch);
     if (!s) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
-        if (vr[k] >= N_BOOLEAN) return fail(inst, "fmi2GetBoolean: %s", "unknown value reference");
+        if (!known(vr[k], N_BOOLEAN)) return fail(inst, "fmi2GetBoolean: %s", "unknown value reference");
         value[k] = s->b[vr[k]];
     }
     return fmi2OK;
@@ -304,7 +320,7 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     Instance *inst = (Instance *)c;
     for (size_t k = 0; k < nvr; k++) {
         fmi2ValueReference j = vr[k];
-        if (j >= N_BOOLEAN) return fail(inst, "fmi2SetBoolean: %s", "unknown value reference");
+        if (!known(j, N_BOOLEAN)) return fail(inst, "fmi2SetBoolean: %s", "unknown value reference");
         if (check_settable(inst, BOOLEAN_KIND[j], BOOLEAN_NAME[j]) != fmi2OK) return fmi2Error;
         inst->state.b[j] = value[k] != fmi2False;
     }

@@ -17,8 +17,15 @@ typedef struct {
     MODEL_STATE_FIELDS
 } ModelState;
 
-/* Set every variable to its start value. */
+#ifndef MODEL_OWN_DEFAULTS
+#define MODEL_OWN_DEFAULTS 0
+#endif
+
+#if MODEL_OWN_DEFAULTS
+/* The model's own fields and any output that is not its start value, called after the runtime has
+ * zeroed the state and set every variable to its start value (instantiation, fmi2Reset). */
 void model_set_defaults(ModelState *s);
+#endif
 
 /* Called on leaving initialization mode; returns 0 or writes a message and returns -1. */
 int model_initialize(ModelState *s, char *msg, int msg_len);

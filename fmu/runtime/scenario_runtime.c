@@ -8,7 +8,6 @@
  * Every expression follows the Python one operation by operation, so the results agree bit for bit. */
 #include <math.h>
 #include <stdio.h>
-#include <string.h>
 
 #include "runtime.h"
 #include "scenario_data.h"
@@ -83,13 +82,6 @@ static void commit(ModelState *s, const Picture *p) {
     s->lead_speed_prev = p->lead_speed;
     s->accel_est = p->accel_est;
     s->collided = p->collided;
-}
-
-void model_set_defaults(ModelState *s) {
-    memset(s, 0, sizeof(*s));
-    for (int k = 0; k < N_REAL; k++) s->r[k] = REAL_START[k];
-    for (int k = 0; k < N_INTEGER; k++) s->i[k] = INTEGER_START[k];
-    for (int k = 0; k < N_BOOLEAN; k++) s->b[k] = BOOLEAN_START[k];
 }
 
 int model_initialize(ModelState *s, char *msg, int msg_len) {

@@ -56,13 +56,6 @@ static void current_inputs(const ModelState *s, double *u) {
     u[4] = s->gear <= s->i[I_launch_gear_max] ? 1.0 : 0.0;
 }
 
-void model_set_defaults(ModelState *s) {
-    memset(s, 0, sizeof(*s));
-    for (int k = 0; k < N_REAL; k++) s->r[k] = REAL_START[k];
-    for (int k = 0; k < N_INTEGER; k++) s->i[k] = INTEGER_START[k];
-    for (int k = 0; k < N_BOOLEAN; k++) s->b[k] = BOOLEAN_START[k];
-}
-
 int model_initialize(ModelState *s, char *msg, int msg_len) {
     double u[5], p[N_MODEL_PARAMS];
     int g = s->i[I_initial_gear];
