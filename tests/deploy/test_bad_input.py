@@ -1,5 +1,6 @@
 """What the assistant FMU and the exporter refuse, each with one message naming the file and the problem;
-and the one FMI leniency (a repeated fmi2SetupExperiment before the first step, for libcosim)."""
+and the one FMI leniency, the plant runtime's (an identical fmi2SetupExperiment repeated in initialization
+mode, for libcosim)."""
 
 from __future__ import annotations
 
@@ -65,6 +66,8 @@ def test_setup_experiment_again_before_the_first_step_is_accepted_after_it_refus
     s = _slave(plain_fmu, tmp_path)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        s.setupExperiment(startTime=1.0)  # another experiment than the one being initialized
     s.setupExperiment(startTime=0.0)  # what libcosim does when a start value is set
     s.exitInitializationMode()
     s.doStep(0.0, 0.1)
