@@ -86,6 +86,11 @@ def _kind(v: Variable) -> int:
     return KIND[v.variability] if v.causality == "parameter" else KIND[v.causality]
 
 
+def guid_of(d: str) -> str:
+    """An FMU GUID from the hex sha256 of everything that shapes the FMU (the same inputs, the same GUID)."""
+    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
+
+
 def compute_guid(params: TruckParameters, variables: list[Variable], options: FmuOptions) -> str:
     h = hashlib.sha256()
     h.update(params.digest().encode())
@@ -98,8 +103,7 @@ def compute_guid(params: TruckParameters, variables: list[Variable], options: Fm
     h.update(ca.__version__.encode())
     h.update(repr([v.__dict__ for v in variables]).encode())
     h.update(repr(options).encode())
-    d = h.hexdigest()
-    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
+    return guid_of(h.hexdigest())
 
 
 # --- C generation --------------------------------------------------------------------------------------

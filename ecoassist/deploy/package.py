@@ -19,6 +19,7 @@ from ecoassist.fmu.builder import (
     RUNTIME_DIR,
     BuildError,
     fmi2_model_description,
+    guid_of,
     package_fmu,
     variable_slots_c,
     variable_tables_c,
@@ -84,8 +85,7 @@ def generated_sources(design: AssistantDesign) -> tuple[dict[str, str], str]:
                  repr(interface_of(design)), " ".join(CFLAGS), ca.__version__):
         h.update(part.encode())
         h.update(b"\0")
-    d = h.hexdigest()
-    guid = f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
+    guid = guid_of(h.hexdigest())
     files = {**model, "ecbf.c": ecbf.c, "ecbf.h": ecbf.h, "model_config.h": model_config_header(design, guid)}
     return files, guid
 

@@ -23,6 +23,7 @@ from ecoassist.fmu.builder import (
     _c_array,
     _c_double,
     fmi2_model_description,
+    guid_of,
     package_fmu,
     variable_slots_c,
     variable_tables_c,
@@ -145,8 +146,7 @@ def _guid(variables: list[Variable], data: str) -> str:
     h.update(Path(__file__).read_bytes())
     h.update(repr([v.__dict__ for v in variables]).encode())
     h.update(data.encode())
-    d = h.hexdigest()
-    return f"{{{d[:8]}-{d[8:12]}-{d[12:16]}-{d[16:20]}-{d[20:32]}}}"
+    return guid_of(h.hexdigest())
 
 
 def build_scenario_fmu(cfg: ScenarioConfig, out: Path,
