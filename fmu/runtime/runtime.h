@@ -1,7 +1,8 @@
-/* The seam between the generic FMI 2.0 co-simulation layer (fmi2_cosim.c) and a model's discrete
- * logic (truck_runtime.c for the plant, scenario_runtime.c for the scenario). model_config.h is
- * generated from the variable table; it names the model's own state header (MODEL_STATE_HEADER,
- * which defines MODEL_STATE_FIELDS) and says whether outputs depend directly on inputs. */
+/* The seam between the one FMI 2.0 co-simulation layer (fmi2_cosim.c) and a model's logic
+ * (truck_runtime.c for the plant, scenario_runtime.c for the scenario, assistant_runtime.c for the
+ * exported assistant). model_config.h is generated from the variable table; it names the model's own
+ * state header (MODEL_STATE_HEADER, which defines MODEL_STATE_FIELDS), says whether outputs depend
+ * directly on inputs, and sets the options fmi2_cosim.c lists. */
 #ifndef ECOASSIST_RUNTIME_H
 #define ECOASSIST_RUNTIME_H
 

@@ -75,6 +75,24 @@ def test_setup_experiment_again_before_the_first_step_is_accepted_after_it_refus
         s.setupExperiment(startTime=0.0)
     with pytest.raises(FMICallException):
         s.doStep(0.1, 0.05)  # the hold and the dwell count plant steps: no other step size
+    with pytest.raises(FMICallException):
+        s.doStep(0.1, 0.2)  # not even a multiple of it
+    s.freeInstance()
+
+
+def test_the_initial_outputs_are_readable_in_initialization_mode(plain_fmu, tmp_path):
+    md = read_model_description(str(plain_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = _slave(plain_fmu, tmp_path)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    s.setInteger([vr["gear"]], [3])
+    s.setBoolean([vr["lead_visible"]], [True])
+    assert s.getInteger([vr["gear_request"]]) == [3]  # the engaged gear until the first step
+    torque, h = s.getReal([vr["wheel_torque_request"], vr["h"]])
+    assert torque == 0.0 and math.isnan(h) and s.getBoolean([vr["intervened"]]) == [False]
+    with pytest.raises(FMICallException):
+        s.setBoolean([vr["intervened"]], [True])  # an output
     s.freeInstance()
 
 
