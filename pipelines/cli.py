@@ -84,6 +84,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     cfg = _experiment(args)
     run_dir = Path(args.out) if args.out else Path("runs") / cfg.name
     seeds = args.seeds if args.seeds else [cfg.training.seed]
+    if args.agent == "sb3-sac":
+        from ecoassist.pipelines.train_sb3 import train_sac_seeds
+
+        if args.workers != 1 or args.engine != "local" or args.ship:
+            raise ConfigError("--agent sb3-sac trains its seeds one after another here: drop --workers, --engine "
+                              "and --ship (copy its policies with `cp`, see pipelines/policies/paper/TRAINING.md)")
+        with _locked(args, run_dir):
+            train_sac_seeds(cfg, run_dir, seeds, total_steps=args.steps, resume=args.resume, action=args.sb3_action)
+        return 0
     with _locked(args, run_dir):
         train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume,
                     engine=args.engine, address=args.address)
@@ -242,6 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "tasks (a local Ray on 127.0.0.1, or the cluster at --address; the run directory must be shared)")
     p.add_argument("--address", help="a running Ray cluster for --engine ray")
     p.add_argument("--ship", action="store_true", help="copy the policies to pipelines/policies/<config> for `run`")
+    p.add_argument("--agent", choices=("mpo", "sb3-sac"), default="mpo", help="mpo (ours, default) or sb3-sac: "
+                   "stable-baselines3's SAC on the same task, budget and validation (policies/sb3_sac_seed<k>.pt)")
+    p.add_argument("--sb3-action", choices=("plain", "residual"), default="plain", help="sb3-sac: the paper's "
+                   "torque and gear steps from scratch (default) or the config's residual action")
     _plant_options(p)
     p.set_defaults(handler=_cmd_train)
 

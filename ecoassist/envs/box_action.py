@@ -3,6 +3,8 @@ without Tuple or Dict action spaces."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -26,6 +28,25 @@ class BoxAction(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
     def action(self, action: np.ndarray) -> tuple[np.ndarray, int] | dict:
-        a = np.asarray(action, dtype=np.float32)
-        torque, gear = a[:1], int(np.digitize(a[1], GEAR_CUTS))
+        torque, gear = hybrid_action(action)
         return {"torque": torque, "gear": gear} if self._as_dict else (torque, gear)
+
+
+def hybrid_action(action: np.ndarray) -> tuple[np.ndarray, int]:
+    """(torque [u], gear option) of a Box action [u, gear command]."""
+    a = np.asarray(action, dtype=np.float32)
+    return a[:1], int(np.digitize(a[1], GEAR_CUTS))
+
+
+class BoxPolicy:
+    """A policy of the Box action (e.g. an SB3 actor: `act(obs, deterministic, action_mask)` gives
+    [u, gear command]) as one of the hybrid action, so that the `PolicyController` drives it through
+    the experiment's adapter exactly as `BoxAction` fed the env in training."""
+
+    def __init__(self, policy: Any) -> None:
+        self.policy = policy
+        self.observation_space = getattr(policy, "observation_space", None)
+
+    def act(self, obs: np.ndarray, deterministic: bool = True,
+            action_mask: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        return hybrid_action(self.policy.act(obs, deterministic=deterministic, action_mask=action_mask))

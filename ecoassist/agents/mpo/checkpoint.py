@@ -34,6 +34,21 @@ class SpaceMismatch(CheckpointError):
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """The state dict of an MPO checkpoint file, refused unless it is one (see the module docstring)."""
     path = Path(path)
+    state = read_weights_only(path)
+    found = state.get("format") if isinstance(state, dict) else type(state).__name__
+    if found != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path}: not an EcoAssist MPO checkpoint (format {found!r}, "
+                              f"expected {CHECKPOINT_FORMAT!r})")
+    missing = [k for k in REQUIRED if k not in state]
+    if missing:
+        raise CheckpointError(f"{path}: incomplete checkpoint (no {', '.join(missing)})")
+    return state
+
+
+def read_weights_only(path: Path) -> Any:
+    """What a torch file holds, read with `weights_only` (tensors and plain containers); a missing,
+    empty, foreign, damaged or pickled file is one CheckpointError naming it. Any format of ours reads
+    through here (MPO checkpoints, the SB3 actor files)."""
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found" if not path.exists() else f"{path}: not a file")
     try:
@@ -57,13 +72,6 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     except Exception as exc:  # torch's reader raises anything from EOFError to OSError on a damaged archive
         raise CheckpointError(f"{path}: not a readable checkpoint (truncated, or not a torch file: "
                               f"{type(exc).__name__})") from None
-    found = state.get("format") if isinstance(state, dict) else type(state).__name__
-    if found != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not an EcoAssist MPO checkpoint (format {found!r}, "
-                              f"expected {CHECKPOINT_FORMAT!r})")
-    missing = [k for k in REQUIRED if k not in state]
-    if missing:
-        raise CheckpointError(f"{path}: incomplete checkpoint (no {', '.join(missing)})")
     return state
 
 
