@@ -11,7 +11,7 @@ from ecoassist.models.parameters import TruckParameters, load_parameters
 from ecoassist.pipelines.config import EcbfSection, ExperimentConfig
 from ecoassist.plant import FmuPlant
 from ecoassist.vehicle.spec import VehicleSpec
-from ecoassist.world.adapter import PolicyAdapter
+from ecoassist.world.adapter import Mode, PolicyAdapter
 from ecoassist.world.env import EcoAssistEnv
 from ecoassist.world.scenario import ScenarioConfig, scenario
 
@@ -90,10 +90,12 @@ def with_tuned_baseline(cfg: ExperimentConfig, setup: PlantSetup, run_dir: Path)
         update={"policy": p.model_copy(update={"baseline_dwell_s": dwell})})})
 
 
-def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float = 350.0) -> PolicyAdapter:
-    """The policy's adapter of this experiment: the same for training, validation and evaluation."""
+def make_adapter(cfg: ExperimentConfig, spec: VehicleSpec, radar_range_m: float = 350.0,
+                 mode: Mode | None = None) -> PolicyAdapter:
+    """The policy's adapter of this experiment: the same for training, validation and evaluation (`mode`:
+    another policy mode than the config's, for a policy trained on it, e.g. the SB3 peer's)."""
     p = cfg.training.policy
-    return PolicyAdapter(spec, radar_range_m, cfg.training.agent_period, p.mode, p.residual_scale,
+    return PolicyAdapter(spec, radar_range_m, cfg.training.agent_period, mode or p.mode, p.residual_scale,
                          residual_dwell(cfg, spec), cfg.plant.step_s, p.dwell_factors)
 
 
@@ -136,6 +138,32 @@ def load_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, state: dic
             raise
         raise CheckpointError(f"{path}: a policy of the {other[0]} mode ({n} observations), but the config's training."
                               f"policy.mode is {adapter.mode} ({len(adapter.obs_names)} observations)") from None
+
+
+def load_sb3_policy(path: Path, cfg: ExperimentConfig, spec: VehicleSpec, allow_other_plant: bool = False):
+    """The SB3 SAC peer's policy file (ecoassist/agents/sb3_actor.py, read with weights_only; a pickle is
+    refused) as (a hybrid-action policy, its policy mode): the experiment's adapter drives it in the mode its
+    observation has (the peer trains on the plain action by default, the MPO on the residual one); refused
+    with one line naming the file if it fits neither mode or was trained on another plant."""
+    from ecoassist.agents.sb3_actor import read_sac_actor
+    from ecoassist.envs.box_action import BoxPolicy
+    from ecoassist.errors import CheckpointError
+    from ecoassist.world.adapter import observation_names
+
+    actor, extra = read_sac_actor(path)
+    trained_on = extra.get("plant")
+    if trained_on is not None and trained_on != plant_fingerprint(spec) and not allow_other_plant:
+        raise CheckpointError(f"{path}: trained on another plant ({_describe_plant(trained_on)}), not on this one "
+                              f"({_describe_plant(plant_fingerprint(spec))}): evaluate it on its own plant, train one "
+                              "for this plant, or pass --allow-other-plant")
+    n_obs = actor.observation_space.shape[0] if actor.observation_space.shape else None
+    modes = [m for m in ("plain", "residual") if len(observation_names(m)) == n_obs]
+    if not modes or actor.action_space.shape != (2,):
+        raise CheckpointError(f"{path}: a SAC actor of {n_obs} observations and action shape "
+                              f"{actor.action_space.shape}: not a policy of this task (plain: "
+                              f"{len(observation_names('plain'))} observations, residual: "
+                              f"{len(observation_names('residual'))}; action [u, gear command])")
+    return BoxPolicy(actor), modes[0]
 
 
 def make_env(cfg: ExperimentConfig, plant: FmuPlant, spec: VehicleSpec, safety_filter, train: bool = True):

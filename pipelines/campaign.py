@@ -16,7 +16,15 @@ from ecoassist.errors import ConfigError
 from ecoassist.pipelines.config import CampaignSection
 from ecoassist.world.trace import EpisodeId
 
-RL_CONTROLLERS = ("rl_ecbf", "rl")
+RL_CONTROLLERS = ("rl_ecbf", "rl", "sb3_ecbf")
+PEER = "sb3_ecbf"  # the stable-baselines3 SAC peer (pipelines/train_sb3.py), with its own seeds
+
+
+def controller_seeds(campaign: CampaignSection, controller: str) -> list[int]:
+    """The seeds a controller is driven with: a trained one's all, a deterministic baseline's the first."""
+    if controller == PEER:
+        return list(campaign.sb3_seeds or campaign.seeds)
+    return list(campaign.seeds) if controller in RL_CONTROLLERS else list(campaign.seeds[:1])
 
 
 UNFILTERED_TWIN = {"baseline_ecbf": "baseline_dwell", "rl_ecbf": "rl"}
@@ -44,8 +52,7 @@ def expand(campaign: CampaignSection) -> list[EpisodeSpec]:
     out = []
     for cyc, m, g, d, c in itertools.product(campaign.cycles, campaign.masses_kg, campaign.grades_rad,
                                              campaign.drivers, campaign.controllers):
-        seeds = campaign.seeds if c in RL_CONTROLLERS else campaign.seeds[:1]
-        out += [EpisodeSpec(cyc, m, g, d.name, d.initial_gap_m, c, s) for s in seeds]
+        out += [EpisodeSpec(cyc, m, g, d.name, d.initial_gap_m, c, s) for s in controller_seeds(campaign, c)]
     if not out:
         raise ConfigError("the campaign has no episodes")
     return out
@@ -145,11 +152,10 @@ def sample_episodes(campaign: CampaignSection) -> list[EpisodeSpec]:
                                       "waves": int(rng.integers(1, 4))}]
         driver = r.drivers[int(rng.integers(len(r.drivers)))]
         base = (cycle, u(r.mass_kg), u(r.grade_rad), driver, u(r.initial_gap_m))
-        seed = campaign.seeds[i % len(campaign.seeds)]
         unfiltered = rng.uniform() < r.unfiltered_share
         controllers = list(campaign.controllers) + ([UNFILTERED_TWIN[c] for c in campaign.controllers
                                                      if c in UNFILTERED_TWIN] if unfiltered else [])
         sample = json.dumps(extras, sort_keys=True)
-        out += [EpisodeSpec(*base, c, seed if c in RL_CONTROLLERS else campaign.seeds[0], index=i, scenario=sample)
+        out += [EpisodeSpec(*base, c, (s := controller_seeds(campaign, c))[i % len(s)], index=i, scenario=sample)
                 for c in dict.fromkeys(controllers)]
     return out

@@ -87,11 +87,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if args.agent == "sb3-sac":
         from ecoassist.pipelines.train_sb3 import train_sac_seeds
 
-        if args.workers != 1 or args.engine != "local" or args.ship:
-            raise ConfigError("--agent sb3-sac trains its seeds one after another here: drop --workers, --engine "
-                              "and --ship (copy its policies with `cp`, see pipelines/policies/paper/TRAINING.md)")
+        if args.workers != 1 or args.engine != "local":
+            raise ConfigError("--agent sb3-sac trains its seeds one after another in this process: drop --workers "
+                              "and --engine")
         with _locked(args, run_dir):
             train_sac_seeds(cfg, run_dir, seeds, total_steps=args.steps, resume=args.resume, action=args.sb3_action)
+        if args.ship:
+            from ecoassist.pipelines.ship import ship_sb3
+
+            print(f"shipped to {ship_sb3(cfg, run_dir, seeds, 'ecoassist ' + ' '.join(sys.argv[1:]))}")
         return 0
     with _locked(args, run_dir):
         train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume,

@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from ecoassist.errors import ConfigError
 from ecoassist.pipelines import episode_log
-from ecoassist.pipelines.campaign import RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
+from ecoassist.pipelines.campaign import PEER, RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
 from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
 from ecoassist.pipelines.workers import CTX, init_worker_process
 from ecoassist.world.metrics import noteworthy
@@ -64,8 +64,18 @@ def campaign_status(run_dir: Path, campaign: CampaignSection) -> CampaignStatus:
     return CampaignStatus(len(status), status.count("ok"), sum(s not in (None, "ok") for s in status))
 
 
-def policy_path(run_dir: Path, seed: int) -> Path:
-    return run_dir / "policies" / f"seed{seed}.pt"
+def policy_path(run_dir: Path, seed: int, controller: str = "rl_ecbf") -> Path:
+    """The policy file a trained controller drives with: the MPO's seed<k>.pt, the SB3 peer's sb3_sac_seed<k>.pt."""
+    return run_dir / "policies" / (f"sb3_sac_seed{seed}.pt" if controller == PEER else f"seed{seed}.pt")
+
+
+def load_controller_policy(path: Path, controller: str, cfg: ExperimentConfig, spec, allow_other_plant: bool):
+    """(policy, its policy mode) of a trained controller's file, refused with one line if it does not fit."""
+    from ecoassist.pipelines.assembly import load_policy, load_sb3_policy
+
+    if controller == PEER:
+        return load_sb3_policy(path, cfg, spec, allow_other_plant)
+    return load_policy(path, cfg, spec, allow_other_plant=allow_other_plant), cfg.training.policy.mode
 
 
 # -- worker ---------------------------------------------------------------------------------------------
@@ -100,25 +110,26 @@ def _baseline_dwell(controller: str) -> float | None:
 
 
 def _controller(ep: EpisodeSpec):
-    from ecoassist.pipelines.assembly import load_policy, make_adapter
     from ecoassist.world.controllers import BaselineController, PolicyController
 
     cfg, spec = _WORKER["cfg"], _WORKER["setup"].spec
     dwell = _baseline_dwell(ep.controller)
     if dwell is not None:
         return BaselineController(spec, dwell, cfg.plant.step_s), ep.controller in ("baseline_ecbf", TUNED)
-    path = policy_path(_WORKER["run_dir"], ep.seed)
+    path = policy_path(_WORKER["run_dir"], ep.seed, ep.controller)
     if path not in _WORKER["policies"]:
         if not path.exists():
             raise ConfigError(f"{path}: trained policy not found (train with `ecoassist train`)")
         import torch
 
         torch.set_num_threads(1)  # one worker per core
-        _WORKER["policies"][path] = load_policy(path, cfg, spec,
-                                                allow_other_plant=_WORKER["campaign"].allow_other_plant)
+        _WORKER["policies"][path] = load_controller_policy(path, ep.controller, cfg, spec,
+                                                           _WORKER["campaign"].allow_other_plant)
+    from ecoassist.pipelines.assembly import make_adapter
 
-    ctl = PolicyController(_WORKER["policies"][path], make_adapter(cfg, spec), name=ep.controller)
-    return ctl, ep.controller == "rl_ecbf"
+    policy, mode = _WORKER["policies"][path]
+    ctl = PolicyController(policy, make_adapter(cfg, spec, mode=mode), name=ep.controller)
+    return ctl, ep.controller in ("rl_ecbf", PEER)
 
 
 
@@ -263,15 +274,16 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     jsonl = log_path(run_dir)
     records, torn = episode_log.read_log(jsonl)
     done = {k for k, r in records.items() if r.get("status") == "ok" and not only}
-    missing = sorted({str(policy_path(run_dir, e.seed)) for e in episodes if e.controller in RL_CONTROLLERS
-                      and e.key not in done and not policy_path(run_dir, e.seed).exists()})
+    needed = sorted({(policy_path(run_dir, e.seed, e.controller), e.controller) for e in episodes
+                     if e.controller in RL_CONTROLLERS and e.key not in done})
+    missing = [str(p) for p, _ in needed if not p.exists()]
     if missing:
-        raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`)")
-    from ecoassist.pipelines.assembly import load_policy
-
-    for seed in sorted({e.seed for e in episodes if e.controller in RL_CONTROLLERS and e.key not in done}):
+        raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`"
+                          + (", `--agent sb3-sac` for sb3_ecbf)" if any(PEER in m or "sb3" in m for m in missing)
+                             else ")"))
+    for path, controller in needed:
         # a policy that does not fit, or was trained on another plant: refused now
-        load_policy(policy_path(run_dir, seed), cfg, setup.spec, allow_other_plant=campaign.allow_other_plant)
+        load_controller_policy(path, controller, cfg, setup.spec, campaign.allow_other_plant)
     # everything is checked: from here on the run directory is written
     if any(e.controller in RL_CONTROLLERS for e in episodes):
         cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training

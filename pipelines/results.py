@@ -27,7 +27,8 @@ from ecoassist.pipelines.evaluate import load_records
 from ecoassist.reporting.data import chosen_dwell_row
 
 BASELINES = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf")
-RL = ("rl_ecbf", "rl")
+RL = ("rl_ecbf", "sb3_ecbf", "rl")
+PEER = "sb3_ecbf"  # the stable-baselines3 SAC peer (pipelines/train_sb3.py)
 TUNED = "baseline_tuned_ecbf"
 REFERENCE_CYCLE = "artemis_urban"
 
@@ -45,9 +46,10 @@ def _ok(records: list[dict]) -> list[dict]:
     return [r for r in records if r.get("status") == "ok" and r.get("metrics")]
 
 
-def _summaries(run_dir: Path) -> dict[int, dict]:
+def _summaries(run_dir: Path, prefix: str = "seed") -> dict[int, dict]:
+    """The training summaries of the MPO's seeds (train/seed<k>), or with prefix "sb3_sac_seed" the SB3 peer's."""
     out = {}
-    for p in sorted((run_dir / "train").glob("seed*/summary.json")):
+    for p in sorted((run_dir / "train").glob(f"{prefix}*/summary.json")):
         s = _read(p)
         if not isinstance(s, dict) or not isinstance(s.get("seed"), int):
             raise ConfigError(f"{p}: not a training summary (no seed)")
@@ -96,19 +98,21 @@ def campaign_tables(run_dir: Path) -> str:
                          f"{_pm([m['z_min'] for m in ms], d)} | {_pm([m['shifts'] for m in ms], 0)} | "
                          f"{_pm([m.get('gear_refusals') for m in ms], 0)} | "
                          f"{sum(int(m['collisions']) for m in ms)} of {len(ms)} |")
-        tuned, rl = by[TUNED], by["rl_ecbf"]
-        if tuned and rl:
-            t = tuned[0]
-            dom = sum(m["mpg"] >= t["mpg"] and m["a_rms"] <= t["a_rms"] for m in rl)
-            gain = [100.0 * (m["mpg"] / t["mpg"] - 1.0) for m in rl]
-            lines += ["", f"rl_ecbf vs {TUNED}: MPG {_pm(gain, 2)} % (paper: +6.34 % over its baseline); "
-                          f"{dom} of {len(rl)} seeds have MPG ≥ and a_rms ≤ the tuned baseline's."]
+        tuned = by[TUNED]
+        for c, paper in (("rl_ecbf", " (paper: +6.34 % over its baseline)"), (PEER, "")):
+            rl = by[c]
+            if tuned and rl:
+                t = tuned[0]
+                dom = sum(m["mpg"] >= t["mpg"] and m["a_rms"] <= t["a_rms"] for m in rl)
+                gain = [100.0 * (m["mpg"] / t["mpg"] - 1.0) for m in rl]
+                lines += ["", f"{c} vs {TUNED}: MPG {_pm(gain, 2)} %{paper}; "
+                              f"{dom} of {len(rl)} seeds have MPG ≥ and a_rms ≤ the tuned baseline's."]
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 
 
-def training_table(run_dir: Path) -> str:
-    sums = _summaries(run_dir)
+def training_table(run_dir: Path, prefix: str = "seed") -> str:
+    sums = _summaries(run_dir, prefix)
     if not sums:
         return "(no training summaries in this run)"
     tv = tuned_validation(run_dir)
@@ -191,6 +195,9 @@ def results(run_dir: Path, ablation: Sequence[tuple[str, Path]] = (), readme: Pa
             safety: Path | None = None) -> str:
     """The Markdown tables; an ablation is also stored in the run (ablation.json) for its report."""
     body = f"{campaign_tables(run_dir)}\n\n**Training** (`{run_dir}`)\n\n{training_table(run_dir)}\n"
+    if _summaries(run_dir, "sb3_sac_seed"):
+        body += (f"\n**Training of the peer, {PEER}** (stable-baselines3 SAC, `train --agent sb3-sac`; the same "
+                 f"validation episodes, budget and wall-time clock)\n\n{training_table(run_dir, 'sb3_sac_seed')}\n")
     abl = ""
     if ablation:
         rows = ablation_rows(ablation)

@@ -14,8 +14,9 @@ from ecoassist.errors import FmuError
 from ecoassist.io import copy_atomic, write_json_atomic
 from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.pipelines.assembly import plant_setup
+from ecoassist.pipelines.campaign import PEER, controller_seeds
 from ecoassist.pipelines.config import ExperimentConfig
-from ecoassist.pipelines.evaluate import RL_CONTROLLERS, campaign_status, evaluate, policy_path
+from ecoassist.pipelines.evaluate import campaign_status, evaluate, policy_path
 from ecoassist.pipelines.provenance import manifest, sha256_file, write_foreign_plant_record
 from ecoassist.pipelines.tune_baseline import TUNING_FILE, tune_baseline
 
@@ -62,6 +63,14 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
         if log_src.is_dir():
             copy_atomic(log_src, run_dir / "train" / f"seed{seed}")
         seeds.append(seed)
+    if PEER in cfg.campaign.controllers:  # the SB3 peer's, where shipped (its rows are MISSING otherwise)
+        for seed in controller_seeds(cfg.campaign, PEER):
+            pol = src / policy_path(Path(), seed, PEER)
+            if pol.exists():
+                copy_atomic(pol, policy_path(run_dir, seed, PEER))
+                log_src = src / "train" / f"sb3_sac_seed{seed}"
+                if log_src.is_dir():
+                    copy_atomic(log_src, run_dir / "train" / f"sb3_sac_seed{seed}")
     return seeds
 
 
@@ -106,6 +115,11 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         seeds = list(cfg.campaign.seeds)
         for seed in seeds:
             train_run(cfg, run_dir, seed=seed)
+        if PEER in cfg.campaign.controllers:
+            from ecoassist.pipelines.train_sb3 import train_sac
+
+            for seed in controller_seeds(cfg.campaign, PEER):
+                train_sac(cfg, run_dir, seed=seed)
     else:
         _stage("policies")
         seeds = [s for s in cfg.campaign.seeds if policy_path(run_dir, s).exists()]
@@ -120,11 +134,12 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         cfg = with_policy_dwell_of(cfg, run_dir / "config.yaml" if (run_dir / "config.yaml").exists()
                                    else shipped_dir(cfg) / "config.yaml")
     campaign = cfg.campaign
-    if not seeds:
-        campaign = campaign.model_copy(update={"controllers": [c for c in campaign.controllers
-                                                               if c not in RL_CONTROLLERS]})
-    else:
-        campaign = campaign.model_copy(update={"seeds": seeds})
+    peer_seeds = [s for s in controller_seeds(campaign, PEER) if policy_path(run_dir, s, PEER).exists()]
+    if PEER in campaign.controllers and not peer_seeds:
+        print(f"no SB3 peer policies (policies/sb3_sac_seed<k>.pt): its rows ({PEER}) MISSING")
+    dropped = ({"rl_ecbf", "rl"} if not seeds else set()) | ({PEER} if not peer_seeds else set())
+    campaign = campaign.model_copy(update={"controllers": [c for c in campaign.controllers if c not in dropped],
+                                           "seeds": seeds or campaign.seeds, "sb3_seeds": peer_seeds or None})
 
     _stage("baseline: dwell tuned on the validation episodes")
     tuning = tune_baseline(cfg, setup, run_dir)
@@ -135,6 +150,9 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
 
     checkpoints = {f"seed{s}": {"path": str(policy_path(run_dir, s)), "sha256": sha256_file(policy_path(run_dir, s))}
                    for s in seeds}
+    checkpoints |= {f"sb3_sac_seed{s}": {"path": str(policy_path(run_dir, s, PEER)),
+                                         "sha256": sha256_file(policy_path(run_dir, s, PEER))}
+                    for s in peer_seeds if PEER in campaign.controllers}
     write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {
         "run": run_dir.name, "ecbf": ecbf, "checkpoints": checkpoints,
         "baseline_tuning": {"path": str(run_dir / TUNING_FILE), "chosen_dwell_s": tuning["chosen_dwell_s"],

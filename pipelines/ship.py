@@ -50,5 +50,68 @@ the start of `ecoassist train` to the seed's last validation, per process.
 | seed | agent steps | updates | episodes | collisions | wall (min) | kept at step (val. reward, MPG) | sha256 |
 |---|---|---|---|---|---|---|---|
 {chr(10).join(rows)}
-""")
+""" + _peer_section(dst))
+    return dst
+
+
+PEER_BEGIN, PEER_END = "<!-- sb3:begin -->", "<!-- sb3:end -->"
+
+
+def _peer_section(dst: Path) -> str:
+    """The SB3 peer's section of an existing TRAINING.md (kept when the MPO's policies are shipped again)."""
+    old = (dst / "TRAINING.md").read_text() if (dst / "TRAINING.md").exists() else ""
+    i, j = old.find(PEER_BEGIN), old.find(PEER_END)
+    return "\n" + old[i:j + len(PEER_END)] + "\n" if 0 <= i < j else ""
+
+
+def ship_sb3(cfg: ExperimentConfig, run_dir: Path, seeds: list[int], command: str) -> Path:
+    """Copy the SB3 SAC peer's policies (weights-only actors) and training logs beside the MPO's, and
+    write their section of TRAINING.md (replacing the one there)."""
+    from ecoassist.pipelines.results import tuned_validation
+    from ecoassist.pipelines.train_sb3 import SAC_SETTINGS, paths
+
+    dst = shipped_dir(cfg)
+    rows = []
+    for seed in seeds:
+        p = paths(run_dir, seed)
+        copy_atomic(p["policy"], dst / p["policy"].name)
+        copy_atomic(p["summary"].parent, dst / "train" / p["summary"].parent.name)
+        s = json.loads(p["summary"].read_text())
+        kept = [v for v in s.get("validation") or [] if v.get("kept")]
+        best = (f"{kept[-1]['env_steps']} ({kept[-1]['reward_mean']:.4f}, {kept[-1]['mpg']:.2f} MPG)" if kept
+                else "final")
+        rows.append(f"| {seed} | {s['action']} | {s['total_steps']} | {s['learner_steps']} | {s['episodes']} | "
+                    f"{s['collisions']} | {s['wall_time_s'] / 60:.1f} | {best} | `{s['policy_sha256'][:16]}` |")
+    tv = tuned_validation(run_dir) or tuned_validation(dst)
+    tuned = f"{tv['reward_mean']:.4f} (dwell {tv['dwell_s']:g} s)" if tv else "– (no dwell sweep)"
+    adapted = ", ".join(f"{k} {v}" for k, v in (("gamma", SAC_SETTINGS.gamma),
+                                                 ("hidden sizes", list(SAC_SETTINGS.hidden_sizes))))
+    section = f"""{PEER_BEGIN}
+## The peer: stable-baselines3 SAC (`sb3_sac_seed<k>.pt`, controller `sb3_ecbf`)
+
+Produced by
+
+```sh
+{command}
+```
+
+SAC from scratch (no cloning, no demonstrations) on the same env (BoxAction over the experiment's
+EcoAssistEnv: reward, ECBF, FTP-75 with the randomization, agent period, each episode's scenario as the
+MPO's stream), budget and validation; SB3's defaults but {adapted} (the MPO's,
+pipelines/train_sb3.py `SacSettings`). A policy file is the deterministic actor, weights only
+(ecoassist/agents/sb3_actor.py), with the plant fingerprint; the tuned baseline scores {tuned} on the
+validation episodes. Wall time: from the start of the seed's training to its last validation,
+one seed at a time.
+
+| seed | action | agent steps | updates | episodes | collisions | wall (min) | kept at (val. reward, MPG) | sha256 |
+|---|---|---|---|---|---|---|---|---|
+{chr(10).join(rows)}
+{PEER_END}
+"""
+    md = dst / "TRAINING.md"
+    text = md.read_text() if md.exists() else f"# Shipped policies: {cfg.name}\n"
+    i, j = text.find(PEER_BEGIN), text.find(PEER_END)
+    text = (text[:i] + section.rstrip("\n") + text[j + len(PEER_END):]) if 0 <= i < j else \
+        text.rstrip("\n") + "\n\n" + section
+    write_text_atomic(md, text)
     return dst

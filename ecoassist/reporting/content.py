@@ -220,25 +220,29 @@ def _requirements(verdicts: list[Verdict]) -> Table:
 
 def _table2(run: RunData) -> Table:
     cond = pick_condition(run, "conscientious")
+    peer = bool(run.select(controller="sb3_ecbf"))  # the SB3 SAC peer's column, where the campaign drove it
     cols = ["Metric", "Paper: IDM only", "Paper: RL-ECBF", "Ours: baseline", "Ours: baseline_dwell",
-            "Ours: baseline_tuned_ecbf", "Ours: rl_ecbf"]
+            "Ours: baseline_tuned_ecbf", "Ours: rl_ecbf"] + (["Peer: sb3_ecbf"] if peer else [])
     if cond is None or run.randomized:
-        rows = [[label, *PAPER_TABLE2[k], "MISSING", "MISSING", "MISSING", "MISSING"] for k, label in TABLE2_ROWS]
+        rows = [[label, *PAPER_TABLE2[k], *["MISSING"] * (len(cols) - 3)] for k, label in TABLE2_ROWS]
         why = RANDOMIZED_NOTE if run.randomized and cond is not None else "no evaluation episodes"
         return Table(cols, rows, caption=f"Conscientious driver: {why} (MISSING).")
     rows = []
-    n_seeds = 0
+    n_seeds = n_peer = 0
     for k, label in TABLE2_ROWS:
-        b, d, t, r = (stat(run, c, "conscientious", cond, k)
-                      for c in ("baseline", "baseline_dwell", "baseline_tuned_ecbf", "rl_ecbf"))
+        b, d, t, r, q = (stat(run, c, "conscientious", cond, k)
+                         for c in ("baseline", "baseline_dwell", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf"))
         n_seeds = max(n_seeds, r.n)
-        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), t.text(), r.text()])
+        n_peer = max(n_peer, q.n)
+        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), t.text(), r.text()] + ([q.text()] if peer else []))
         if k == "mpg":  # the paper quotes the MPG change; ours against the baselines
             rows.append(["MPG change", "–", "+6.34 % vs IDM only", "–",
                          f"{pct(pct_change(d.mean, b.mean))} vs baseline",
                          f"{pct(pct_change(t.mean, b.mean))} vs baseline",
                          f"{pct(pct_change(r.mean, b.mean))} vs baseline, {pct(pct_change(r.mean, d.mean))} vs "
-                         f"baseline_dwell, {pct(pct_change(r.mean, t.mean))} vs baseline_tuned_ecbf"])
+                         f"baseline_dwell, {pct(pct_change(r.mean, t.mean))} vs baseline_tuned_ecbf"]
+                        + ([f"{pct(pct_change(q.mean, b.mean))} vs baseline, {pct(pct_change(q.mean, t.mean))} vs "
+                            "baseline_tuned_ecbf"] if peer else []))
     ps = run.parameter_set
     note = {"paper": " Parameter set `paper` (C_d = 0.08 as printed), as in the paper.",
             "realistic": " Parameter set `realistic` (C_d = 0.63): absolute MPG is not comparable with the paper's."}
@@ -248,7 +252,9 @@ def _table2(run: RunData) -> Table:
     why = pick_note(run, "conscientious", cond)
     cap = (f"Conscientious driver, {condition_label(cond)}{' (' + why + ')' if why else ''}. rl_ecbf: mean ± "
            f"sample std over {n_seeds} seed(s); "
-           f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}")
+           f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}"
+           + (f" sb3_ecbf: stable-baselines3 SAC trained on the same task, budget and validation, behind the same "
+              f"ECBF; mean ± sample std over {n_peer} seed(s)." if peer else ""))
     return Table(cols, rows, caption=cap)
 
 

@@ -17,8 +17,8 @@ import yaml
 from ecoassist.safety.design import PAPER_ECBF
 from ecoassist.world.trace import EpisodeId, Trace, cell_value, read_trace
 
-CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
-FILTERED = ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf")
+CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf", "rl")
+FILTERED = ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf")
 UNFILTERED = ("baseline", "baseline_dwell", "rl")
 CONTROLLER_LABELS = {
     "baseline": "baseline (IDM only, literal)",
@@ -26,6 +26,7 @@ CONTROLLER_LABELS = {
     "baseline_ecbf": "baseline_ecbf (dwell + ECBF)",
     "baseline_tuned_ecbf": "baseline_tuned_ecbf (dwell tuned on validation + ECBF)",
     "rl_ecbf": "rl_ecbf (MPO + ECBF)",
+    "sb3_ecbf": "sb3_ecbf (stable-baselines3 SAC + ECBF, the peer)",
     "rl": "rl (MPO, no filter)",
 }
 
