@@ -115,3 +115,17 @@ def test_pickles_and_sb3_zips_are_refused(sac_model, tmp_path):
     torch.save({**state, "hidden_sizes": [8, 16], "format": SAC_ACTOR_FORMAT}, bent)
     with pytest.raises(CheckpointError, match="bent.pt: malformed SAC actor"):
         read_sac_actor(bent)
+
+
+def test_the_peer_is_driven_with_its_own_seeds():
+    from ecoassist.pipelines.campaign import expand
+    from ecoassist.pipelines.config import CampaignSection, RandomizedCampaign
+
+    grid = CampaignSection(controllers=["baseline_ecbf", "rl_ecbf", "sb3_ecbf"], seeds=[0, 1, 2], sb3_seeds=[5, 6])
+    seeds = {c: sorted(e.seed for e in expand(grid) if e.controller == c) for c in grid.controllers}
+    assert seeds == {"baseline_ecbf": [0, 0], "rl_ecbf": [0, 0, 1, 1, 2, 2], "sb3_ecbf": [5, 5, 6, 6]}
+    assert sorted(e.seed for e in expand(grid.model_copy(update={"sb3_seeds": None}))
+                  if e.controller == "sb3_ecbf") == [0, 0, 1, 1, 2, 2]
+    sampled = expand(grid.model_copy(update={"randomized": RandomizedCampaign(scenarios=4)}))
+    assert [e.seed for e in sampled if e.controller == "sb3_ecbf"] == [5, 6, 5, 6]
+    assert [e.seed for e in sampled if e.controller == "rl_ecbf"] == [0, 1, 2, 0]
