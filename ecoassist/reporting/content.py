@@ -199,6 +199,9 @@ def _cover(run: RunData) -> Table:
     for s in run.train:
         if s.summary and s.summary.get("policy_sha256"):
             rows.append([f"Policy seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
+    for s in run.peer_train:
+        if s.summary and s.summary.get("policy_sha256"):
+            rows.append([f"Policy sb3_ecbf (SAC) seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
     if not ckpts and not any(s.summary and s.summary.get("policy_sha256") for s in run.train):
         rows.append(["Checkpoints / policies", "MISSING"])
     versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
@@ -338,6 +341,14 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
                      num(mpg10), count(kept["env_steps"]) if kept else "–",
                      num(kept["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),
                      short_hash(sm.get("policy_sha256"))])
+    for s in run.peer_train:  # the SB3 peer's seeds: rows only (the curves are the MPO's)
+        sm, kept = s.summary or {}, s.kept
+        n = len(s.episodes["episode"]) if s.episodes is not None and "episode" in s.episodes else 0
+        last = numeric(s.episodes, "mpg", n)[-10:] if n else np.array([])
+        rows.append([f"sb3_ecbf (SAC) {s.seed}", count(s.n_episodes), count(sm.get("total_steps")),
+                     count(sm.get("collisions")), num(float(np.nanmean(last)) if np.isfinite(last).any() else math.nan),
+                     count(kept["env_steps"]) if kept else "–", num(kept["reward_mean"]) if kept else "–",
+                     num(sm.get("wall_time_s")), short_hash(sm.get("policy_sha256"))])
     tuned = _tuned_validation_reward(run)
     ref = (f" The tuned baseline (baseline_tuned_ecbf) scores {tuned:.4f} on the same validation episodes."
            if tuned is not None else "")

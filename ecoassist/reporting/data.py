@@ -100,6 +100,7 @@ class RunData:
     ablation: dict[str, Any] | None = None  # ablation.json: the training recipe's ablation (`ecoassist results`)
     bound: list[dict[str, Any]] = field(default_factory=list)  # bound/*.json: `ecoassist bound` results
     train: list[TrainSeed] = field(default_factory=list)
+    peer_train: list[TrainSeed] = field(default_factory=list)  # train/sb3_sac_seed*/: the SB3 peer (sb3_ecbf)
     episodes: list[Episode] = field(default_factory=list)
     torn_lines: int = 0
     problems: list[str] = field(default_factory=list)  # what could not be read, for the report
@@ -267,8 +268,8 @@ def read_episodes(path: Path) -> tuple[list[Episode], int]:
     return list(out.values()), bad
 
 
-def _seed_of(path: Path) -> int | None:
-    m = re.fullmatch(r"seed(\d+)", path.name)
+def _seed_of(path: Path, prefix: str = "seed") -> int | None:
+    m = re.fullmatch(rf"{prefix}(\d+)", path.name)
     return int(m.group(1)) if m else None
 
 
@@ -346,6 +347,14 @@ def load_run(run_dir: Path) -> RunData:
         cols = read(f"{rel}/episodes.csv", read_csv_columns)
         summary = read(f"{rel}/summary.json", json_dict)
         run.train.append(TrainSeed(seed=_seed_of(d) or 0, episodes=cols, summary=summary))
+    peer_dirs = sorted((p for p in train_dir.glob("sb3_sac_seed*") if p.is_dir()
+                        and _seed_of(p, "sb3_sac_seed") is not None),
+                       key=lambda p: _seed_of(p, "sb3_sac_seed") or 0) if train_dir.is_dir() else []
+    for d in peer_dirs:  # optional: a run without the peer lacks nothing
+        rel = f"train/{d.name}"
+        cols = read(f"{rel}/episodes.csv", read_csv_columns)
+        summary = read(f"{rel}/summary.json", json_dict)
+        run.peer_train.append(TrainSeed(seed=_seed_of(d, "sb3_sac_seed") or 0, episodes=cols, summary=summary))
 
     parsed = read("eval/episodes.jsonl", read_episodes)
     if parsed is not None:

@@ -98,5 +98,6 @@ campaign:
   # policies/sb3_sac_seed<k>.pt), behind the same filter
   controllers: [baseline, baseline_dwell, baseline_ecbf, baseline_tuned_ecbf, rl_ecbf, sb3_ecbf, rl]
   seeds: [0, 1, 2, 3, 4]
+  sb3_seeds: [0, 1, 2]       # the peer's shipped seeds (pipelines/policies/paper/TRAINING.md)
   baseline_dwell_s: null     # baseline_dwell / baseline_ecbf (continuity): max(2 s, 2 x shift time) = 2 s here
   workers: 2
