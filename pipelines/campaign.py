@@ -16,13 +16,16 @@ from ecoassist.errors import ConfigError
 from ecoassist.pipelines.config import CampaignSection
 from ecoassist.world.trace import EpisodeId
 
-RL_CONTROLLERS = ("rl_ecbf", "rl", "sb3_ecbf")
-PEER = "sb3_ecbf"  # the stable-baselines3 SAC peer (pipelines/train_sb3.py), with its own seeds
+# the stable-baselines3 SAC peers (pipelines/train_sb3.py), with their own seeds: controller -> the stem
+# of their files (policies/<stem><k>.pt, train/<stem><k>/), on the paper's action and on the residual one
+PEERS = {"sb3_ecbf": "sb3_sac_seed", "sb3_residual_ecbf": "sb3_sac_residual_seed"}
+PEER_ACTION = {"sb3_ecbf": "plain", "sb3_residual_ecbf": "residual"}
+RL_CONTROLLERS = ("rl_ecbf", "rl", *PEERS)
 
 
 def controller_seeds(campaign: CampaignSection, controller: str) -> list[int]:
     """The seeds a controller is driven with: a trained one's all, a deterministic baseline's the first."""
-    if controller == PEER:
+    if controller in PEERS:
         return list(campaign.sb3_seeds or campaign.seeds)
     return list(campaign.seeds) if controller in RL_CONTROLLERS else list(campaign.seeds[:1])
 

@@ -95,7 +95,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.ship:
             from ecoassist.pipelines.ship import ship_sb3
 
-            print(f"shipped to {ship_sb3(cfg, run_dir, seeds, 'ecoassist ' + ' '.join(sys.argv[1:]))}")
+            cmd = "ecoassist " + " ".join(sys.argv[1:])
+            print(f"shipped to {ship_sb3(cfg, run_dir, seeds, cmd, args.sb3_action)}")
         return 0
     with _locked(args, run_dir):
         train_seeds(cfg, run_dir, seeds, args.workers, total_steps=args.steps, resume=args.resume,
@@ -256,7 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", help="a running Ray cluster for --engine ray")
     p.add_argument("--ship", action="store_true", help="copy the policies to pipelines/policies/<config> for `run`")
     p.add_argument("--agent", choices=("mpo", "sb3-sac"), default="mpo", help="mpo (ours, default) or sb3-sac: "
-                   "stable-baselines3's SAC on the same task, budget and validation (policies/sb3_sac_seed<k>.pt)")
+                   "stable-baselines3's SAC on the same task, budget and validation "
+                   "(policies/sb3_sac[_residual]_seed<k>.pt)")
     p.add_argument("--sb3-action", choices=("plain", "residual"), default="plain", help="sb3-sac: the paper's "
                    "torque and gear steps from scratch (default) or the config's residual action")
     _plant_options(p)

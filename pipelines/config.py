@@ -220,14 +220,15 @@ class CampaignSection(_Strict):
         min_length=1,
     )
     controllers: list[Literal["baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf",
-                              "rl", "sb3_ecbf"]] = Field(
+                              "rl", "sb3_ecbf", "sb3_residual_ecbf"]] = Field(
         default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1,
         description="baseline_tuned_ecbf: the dwell chosen on the validation episodes (`ecoassist tune-baseline`), "
-        "behind the ECBF; sb3_ecbf: the stable-baselines3 SAC peer (`train --agent sb3-sac`) behind the ECBF",
+        "behind the ECBF; sb3_ecbf, sb3_residual_ecbf: the stable-baselines3 SAC peer (`train --agent sb3-sac`, on "
+        "the paper's action or the residual one) behind the ECBF",
     )
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
-    sb3_seeds: list[int] | None = Field(None, min_length=1, description="seeds of sb3_ecbf "
-                                        "(policies/sb3_sac_seed<k>.pt); default: the campaign's seeds")
+    sb3_seeds: list[int] | None = Field(None, min_length=1, description="seeds of sb3_ecbf and sb3_residual_ecbf "
+                                        "(policies/sb3_sac[_residual]_seed<k>.pt); default: the campaign's seeds")
     baseline_dwell_s: float | None = Field(
         None, ge=0, le=20, description="minimum dwell of the anti-chatter baseline (baseline_dwell, baseline_ecbf); "
         "default max(2 s, 2 x shift time). baseline_tuned_ecbf's dwell is chosen on the validation episodes instead"

@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from ecoassist.errors import ConfigError
 from ecoassist.pipelines import episode_log
-from ecoassist.pipelines.campaign import PEER, RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
+from ecoassist.pipelines.campaign import PEERS, RL_CONTROLLERS, EpisodeSpec, check_campaign, expand, scenario_of
 from ecoassist.pipelines.config import CampaignSection, ExperimentConfig
 from ecoassist.pipelines.workers import CTX, init_worker_process
 from ecoassist.world.metrics import noteworthy
@@ -65,15 +65,15 @@ def campaign_status(run_dir: Path, campaign: CampaignSection) -> CampaignStatus:
 
 
 def policy_path(run_dir: Path, seed: int, controller: str = "rl_ecbf") -> Path:
-    """The policy file a trained controller drives with: the MPO's seed<k>.pt, the SB3 peer's sb3_sac_seed<k>.pt."""
-    return run_dir / "policies" / (f"sb3_sac_seed{seed}.pt" if controller == PEER else f"seed{seed}.pt")
+    """The policy file a trained controller drives with: the MPO's seed<k>.pt, an SB3 peer's (PEERS) its own."""
+    return run_dir / "policies" / f"{PEERS.get(controller, 'seed')}{seed}.pt"
 
 
 def load_controller_policy(path: Path, controller: str, cfg: ExperimentConfig, spec, allow_other_plant: bool):
     """(policy, its policy mode) of a trained controller's file, refused with one line if it does not fit."""
     from ecoassist.pipelines.assembly import load_policy, load_sb3_policy
 
-    if controller == PEER:
+    if controller in PEERS:
         return load_sb3_policy(path, cfg, spec, allow_other_plant)
     return load_policy(path, cfg, spec, allow_other_plant=allow_other_plant), cfg.training.policy.mode
 
@@ -129,7 +129,7 @@ def _controller(ep: EpisodeSpec):
 
     policy, mode = _WORKER["policies"][path]
     ctl = PolicyController(policy, make_adapter(cfg, spec, mode=mode), name=ep.controller)
-    return ctl, ep.controller in ("rl_ecbf", PEER)
+    return ctl, ep.controller == "rl_ecbf" or ep.controller in PEERS
 
 
 
@@ -279,8 +279,8 @@ def evaluate(cfg: ExperimentConfig, run_dir: Path, campaign: CampaignSection | N
     missing = [str(p) for p, _ in needed if not p.exists()]
     if missing:
         raise ConfigError(f"missing trained policy: {', '.join(missing)} (train with `ecoassist train`"
-                          + (", `--agent sb3-sac` for sb3_ecbf)" if any(PEER in m or "sb3" in m for m in missing)
-                             else ")"))
+                          + (", `--agent sb3-sac [--sb3-action residual]` for the SB3 peers)"
+                             if any("sb3_sac" in m for m in missing) else ")"))
     for path, controller in needed:
         # a policy that does not fit, or was trained on another plant: refused now
         load_controller_policy(path, controller, cfg, setup.spec, campaign.allow_other_plant)

@@ -23,12 +23,12 @@ import numpy as np
 
 from ecoassist.errors import ConfigError
 from ecoassist.io import write_json_atomic, write_text_atomic
+from ecoassist.pipelines.campaign import PEER_ACTION, PEERS
 from ecoassist.pipelines.evaluate import load_records
 from ecoassist.reporting.data import chosen_dwell_row
 
 BASELINES = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf")
-RL = ("rl_ecbf", "sb3_ecbf", "rl")
-PEER = "sb3_ecbf"  # the stable-baselines3 SAC peer (pipelines/train_sb3.py)
+RL = ("rl_ecbf", *PEERS, "rl")
 TUNED = "baseline_tuned_ecbf"
 REFERENCE_CYCLE = "artemis_urban"
 
@@ -99,7 +99,7 @@ def campaign_tables(run_dir: Path) -> str:
                          f"{_pm([m.get('gear_refusals') for m in ms], 0)} | "
                          f"{sum(int(m['collisions']) for m in ms)} of {len(ms)} |")
         tuned = by[TUNED]
-        for c, paper in (("rl_ecbf", " (paper: +6.34 % over its baseline)"), (PEER, "")):
+        for c, paper in (("rl_ecbf", " (paper: +6.34 % over its baseline)"), *((p, "") for p in PEERS)):
             rl = by[c]
             if tuned and rl:
                 t = tuned[0]
@@ -195,9 +195,11 @@ def results(run_dir: Path, ablation: Sequence[tuple[str, Path]] = (), readme: Pa
             safety: Path | None = None) -> str:
     """The Markdown tables; an ablation is also stored in the run (ablation.json) for its report."""
     body = f"{campaign_tables(run_dir)}\n\n**Training** (`{run_dir}`)\n\n{training_table(run_dir)}\n"
-    if _summaries(run_dir, "sb3_sac_seed"):
-        body += (f"\n**Training of the peer, {PEER}** (stable-baselines3 SAC, `train --agent sb3-sac`; the same "
-                 f"validation episodes, budget and wall-time clock)\n\n{training_table(run_dir, 'sb3_sac_seed')}\n")
+    for peer, stem in PEERS.items():
+        if _summaries(run_dir, stem):
+            body += (f"\n**Training of the peer {peer}** (stable-baselines3 SAC, `train --agent sb3-sac --sb3-action "
+                     f"{PEER_ACTION[peer]}`; the same validation episodes and budget; wall from the start of the "
+                     f"seed's training)\n\n{training_table(run_dir, stem)}\n")
     abl = ""
     if ablation:
         rows = ablation_rows(ablation)

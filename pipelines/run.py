@@ -14,7 +14,7 @@ from ecoassist.errors import FmuError
 from ecoassist.io import copy_atomic, write_json_atomic
 from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.pipelines.assembly import plant_setup
-from ecoassist.pipelines.campaign import PEER, controller_seeds
+from ecoassist.pipelines.campaign import PEER_ACTION, PEERS, controller_seeds
 from ecoassist.pipelines.config import ExperimentConfig
 from ecoassist.pipelines.evaluate import campaign_status, evaluate, policy_path
 from ecoassist.pipelines.provenance import manifest, sha256_file, write_foreign_plant_record
@@ -63,14 +63,14 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
         if log_src.is_dir():
             copy_atomic(log_src, run_dir / "train" / f"seed{seed}")
         seeds.append(seed)
-    if PEER in cfg.campaign.controllers:  # the SB3 peer's, where shipped (its rows are MISSING otherwise)
-        for seed in controller_seeds(cfg.campaign, PEER):
-            pol = src / policy_path(Path(), seed, PEER)
+    for peer in (c for c in cfg.campaign.controllers if c in PEERS):  # the SB3 peers', where shipped
+        for seed in controller_seeds(cfg.campaign, peer):
+            pol = src / policy_path(Path(), seed, peer)
             if pol.exists():
-                copy_atomic(pol, policy_path(run_dir, seed, PEER))
-                log_src = src / "train" / f"sb3_sac_seed{seed}"
+                copy_atomic(pol, policy_path(run_dir, seed, peer))
+                log_src = src / "train" / f"{PEERS[peer]}{seed}"
                 if log_src.is_dir():
-                    copy_atomic(log_src, run_dir / "train" / f"sb3_sac_seed{seed}")
+                    copy_atomic(log_src, run_dir / "train" / log_src.name)
     return seeds
 
 
@@ -115,11 +115,11 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         seeds = list(cfg.campaign.seeds)
         for seed in seeds:
             train_run(cfg, run_dir, seed=seed)
-        if PEER in cfg.campaign.controllers:
+        for peer in (c for c in cfg.campaign.controllers if c in PEERS):
             from ecoassist.pipelines.train_sb3 import train_sac
 
-            for seed in controller_seeds(cfg.campaign, PEER):
-                train_sac(cfg, run_dir, seed=seed)
+            for seed in controller_seeds(cfg.campaign, peer):
+                train_sac(cfg, run_dir, seed=seed, action=PEER_ACTION[peer])
     else:
         _stage("policies")
         seeds = [s for s in cfg.campaign.seeds if policy_path(run_dir, s).exists()]
@@ -134,10 +134,14 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
         cfg = with_policy_dwell_of(cfg, run_dir / "config.yaml" if (run_dir / "config.yaml").exists()
                                    else shipped_dir(cfg) / "config.yaml")
     campaign = cfg.campaign
-    peer_seeds = [s for s in controller_seeds(campaign, PEER) if policy_path(run_dir, s, PEER).exists()]
-    if PEER in campaign.controllers and not peer_seeds:
-        print(f"no SB3 peer policies (policies/sb3_sac_seed<k>.pt): its rows ({PEER}) MISSING")
-    dropped = ({"rl_ecbf", "rl"} if not seeds else set()) | ({PEER} if not peer_seeds else set())
+    # the SB3 peers: the seeds whose policies every peer of the campaign has; a peer without any is dropped
+    have = {c: {s for s in controller_seeds(campaign, c) if policy_path(run_dir, s, c).exists()}
+            for c in campaign.controllers if c in PEERS}
+    for c in [c for c, found in have.items() if not found]:
+        print(f"no SB3 peer policies (policies/{PEERS[c]}<k>.pt): its rows ({c}) MISSING")
+        del have[c]
+    peer_seeds = sorted(set.intersection(*have.values())) if have else []
+    dropped = ({"rl_ecbf", "rl"} if not seeds else set()) | {c for c in PEERS if c not in have or not peer_seeds}
     campaign = campaign.model_copy(update={"controllers": [c for c in campaign.controllers if c not in dropped],
                                            "seeds": seeds or campaign.seeds, "sb3_seeds": peer_seeds or None})
 
@@ -150,9 +154,9 @@ def run_main(cfg: ExperimentConfig, train: bool = False, out: Path | None = None
 
     checkpoints = {f"seed{s}": {"path": str(policy_path(run_dir, s)), "sha256": sha256_file(policy_path(run_dir, s))}
                    for s in seeds}
-    checkpoints |= {f"sb3_sac_seed{s}": {"path": str(policy_path(run_dir, s, PEER)),
-                                         "sha256": sha256_file(policy_path(run_dir, s, PEER))}
-                    for s in peer_seeds if PEER in campaign.controllers}
+    checkpoints |= {f"{PEERS[c]}{s}": {"path": str(policy_path(run_dir, s, c)),
+                                       "sha256": sha256_file(policy_path(run_dir, s, c))}
+                    for c in have for s in peer_seeds}
     write_json_atomic(run_dir / "manifest.json", manifest(cfg, setup, {
         "run": run_dir.name, "ecbf": ecbf, "checkpoints": checkpoints,
         "baseline_tuning": {"path": str(run_dir / TUNING_FILE), "chosen_dwell_s": tuning["chosen_dwell_s"],

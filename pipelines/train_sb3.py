@@ -9,7 +9,8 @@ collision, on the same randomized episodes, is kept). Different: the agent is SB
 defaults except `SAC_SETTINGS`' adapted ones, it starts from scratch (no cloning, no demonstrations),
 and by default on the paper's plain action (`--sb3-action residual`: on the residual one).
 
-Files (beside the MPO's in one run directory): policies/sb3_sac_seed<k>.pt (the actor, weights only,
+Files (beside the MPO's in one run directory; `sb3_sac_residual_seed<k>` for the residual action, the
+controller sb3_residual_ecbf): policies/sb3_sac_seed<k>.pt (the actor, weights only,
 `ecoassist/agents/sb3_actor.py`, with the plant fingerprint and the validation record),
 checkpoints/sb3_sac_seed<k>.pt (the whole learner, its replay and the run's training state, also as
 plain tensors and containers: read with weights_only like every checkpoint of ours; `--resume`
@@ -70,8 +71,10 @@ class SacSettings:
 SAC_SETTINGS = SacSettings()
 
 
-def paths(run_dir: Path, seed: int) -> dict[str, Path]:
-    name = f"sb3_sac_seed{seed}"
+def paths(run_dir: Path, seed: int, action: SB3Action = "plain") -> dict[str, Path]:
+    from ecoassist.pipelines.campaign import PEER_ACTION, PEERS
+
+    name = f"{next(PEERS[c] for c, a in PEER_ACTION.items() if a == action)}{seed}"
     return {"policy": run_dir / "policies" / f"{name}.pt", "checkpoint": run_dir / "checkpoints" / f"{name}.pt",
             "log": run_dir / "train" / name / "episodes.csv", "summary": run_dir / "train" / name / "summary.json"}
 
@@ -212,7 +215,7 @@ def train_sac(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, tot
     seed = cfg.training.seed if seed is None else seed
     total = cfg.training.total_steps if total_steps is None else total_steps
     cfg = sb3_config(cfg, action)
-    p = paths(run_dir, seed)
+    p = paths(run_dir, seed, action)
 
     # -- checks: nothing is written until they have passed
     state = training = None

@@ -199,9 +199,9 @@ def _cover(run: RunData) -> Table:
     for s in run.train:
         if s.summary and s.summary.get("policy_sha256"):
             rows.append([f"Policy seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
-    for s in run.peer_train:
+    for peer, s in run.peer_train:
         if s.summary and s.summary.get("policy_sha256"):
-            rows.append([f"Policy sb3_ecbf (SAC) seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
+            rows.append([f"Policy {peer} (SAC) seed {s.seed}", f"sha256 {s.summary['policy_sha256']}"])
     if not ckpts and not any(s.summary and s.summary.get("policy_sha256") for s in run.train):
         rows.append(["Checkpoints / policies", "MISSING"])
     versions = m.get("versions") if isinstance(m.get("versions"), dict) else {}
@@ -223,29 +223,31 @@ def _requirements(verdicts: list[Verdict]) -> Table:
 
 def _table2(run: RunData) -> Table:
     cond = pick_condition(run, "conscientious")
-    peer = bool(run.select(controller="sb3_ecbf"))  # the SB3 SAC peer's column, where the campaign drove it
+    # the SB3 SAC peers' columns, where the campaign drove them
+    peers = [c for c in ("sb3_ecbf", "sb3_residual_ecbf") if run.select(controller=c)]
     cols = ["Metric", "Paper: IDM only", "Paper: RL-ECBF", "Ours: baseline", "Ours: baseline_dwell",
-            "Ours: baseline_tuned_ecbf", "Ours: rl_ecbf"] + (["Peer: sb3_ecbf"] if peer else [])
+            "Ours: baseline_tuned_ecbf", "Ours: rl_ecbf"] + [f"Peer: {c}" for c in peers]
     if cond is None or run.randomized:
         rows = [[label, *PAPER_TABLE2[k], *["MISSING"] * (len(cols) - 3)] for k, label in TABLE2_ROWS]
         why = RANDOMIZED_NOTE if run.randomized and cond is not None else "no evaluation episodes"
         return Table(cols, rows, caption=f"Conscientious driver: {why} (MISSING).")
     rows = []
-    n_seeds = n_peer = 0
+    n_seeds, n_peer = 0, dict.fromkeys(peers, 0)
     for k, label in TABLE2_ROWS:
-        b, d, t, r, q = (stat(run, c, "conscientious", cond, k)
-                         for c in ("baseline", "baseline_dwell", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf"))
+        b, d, t, r = (stat(run, c, "conscientious", cond, k)
+                      for c in ("baseline", "baseline_dwell", "baseline_tuned_ecbf", "rl_ecbf"))
+        qs = [stat(run, c, "conscientious", cond, k) for c in peers]
         n_seeds = max(n_seeds, r.n)
-        n_peer = max(n_peer, q.n)
-        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), t.text(), r.text()] + ([q.text()] if peer else []))
+        n_peer = {c: max(n_peer[c], q.n) for c, q in zip(peers, qs, strict=True)}
+        rows.append([label, *PAPER_TABLE2[k], b.text(), d.text(), t.text(), r.text(), *(q.text() for q in qs)])
         if k == "mpg":  # the paper quotes the MPG change; ours against the baselines
             rows.append(["MPG change", "–", "+6.34 % vs IDM only", "–",
                          f"{pct(pct_change(d.mean, b.mean))} vs baseline",
                          f"{pct(pct_change(t.mean, b.mean))} vs baseline",
                          f"{pct(pct_change(r.mean, b.mean))} vs baseline, {pct(pct_change(r.mean, d.mean))} vs "
-                         f"baseline_dwell, {pct(pct_change(r.mean, t.mean))} vs baseline_tuned_ecbf"]
-                        + ([f"{pct(pct_change(q.mean, b.mean))} vs baseline, {pct(pct_change(q.mean, t.mean))} vs "
-                            "baseline_tuned_ecbf"] if peer else []))
+                         f"baseline_dwell, {pct(pct_change(r.mean, t.mean))} vs baseline_tuned_ecbf",
+                         *(f"{pct(pct_change(q.mean, b.mean))} vs baseline, {pct(pct_change(q.mean, t.mean))} vs "
+                           "baseline_tuned_ecbf" for q in qs)])
     ps = run.parameter_set
     note = {"paper": " Parameter set `paper` (C_d = 0.08 as printed), as in the paper.",
             "realistic": " Parameter set `realistic` (C_d = 0.63): absolute MPG is not comparable with the paper's."}
@@ -253,11 +255,12 @@ def _table2(run: RunData) -> Table:
     tuned = (f" baseline_tuned_ecbf: the dwell chosen on the validation episodes ({gnum(chosen)} s), behind the "
              "ECBF." if isinstance(chosen, int | float) else "")
     why = pick_note(run, "conscientious", cond)
+    what = {"sb3_ecbf": "from scratch on the paper's action", "sb3_residual_ecbf": "on the residual action"}
     cap = (f"Conscientious driver, {condition_label(cond)}{' (' + why + ')' if why else ''}. rl_ecbf: mean ± "
            f"sample std over {n_seeds} seed(s); "
            f"baselines are deterministic (one episode).{tuned}{note.get(ps or '', '')}"
-           + (f" sb3_ecbf: stable-baselines3 SAC trained on the same task, budget and validation, behind the same "
-              f"ECBF; mean ± sample std over {n_peer} seed(s)." if peer else ""))
+           + "".join(f" {c}: stable-baselines3 SAC {what[c]}, trained on the same task, budget and validation, "
+                     f"behind the same ECBF; mean ± sample std over {n_peer[c]} seed(s)." for c in peers))
     return Table(cols, rows, caption=cap)
 
 
@@ -341,11 +344,11 @@ def _training(run: RunData) -> tuple[list[TrainCurve], Table, str]:
                      num(mpg10), count(kept["env_steps"]) if kept else "–",
                      num(kept["reward_mean"]) if kept else "–", num(sm.get("wall_time_s")),
                      short_hash(sm.get("policy_sha256"))])
-    for s in run.peer_train:  # the SB3 peer's seeds: rows only (the curves are the MPO's)
+    for peer, s in run.peer_train:  # the SB3 peers' seeds: rows only (the curves are the MPO's)
         sm, kept = s.summary or {}, s.kept
         n = len(s.episodes["episode"]) if s.episodes is not None and "episode" in s.episodes else 0
         last = numeric(s.episodes, "mpg", n)[-10:] if n else np.array([])
-        rows.append([f"sb3_ecbf (SAC) {s.seed}", count(s.n_episodes), count(sm.get("total_steps")),
+        rows.append([f"{peer} (SAC) {s.seed}", count(s.n_episodes), count(sm.get("total_steps")),
                      count(sm.get("collisions")), num(float(np.nanmean(last)) if np.isfinite(last).any() else math.nan),
                      count(kept["env_steps"]) if kept else "–", num(kept["reward_mean"]) if kept else "–",
                      num(sm.get("wall_time_s")), short_hash(sm.get("policy_sha256"))])

@@ -17,8 +17,11 @@ import yaml
 from ecoassist.safety.design import PAPER_ECBF
 from ecoassist.world.trace import EpisodeId, Trace, cell_value, read_trace
 
-CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf", "rl")
-FILTERED = ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf")
+CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf",
+               "sb3_residual_ecbf", "rl")
+FILTERED = ("baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "sb3_ecbf", "sb3_residual_ecbf")
+# the SB3 peers' training directories (train/<stem><k>/, pipelines/campaign.py PEERS) -> their controller
+PEER_STEMS = {"sb3_sac_seed": "sb3_ecbf", "sb3_sac_residual_seed": "sb3_residual_ecbf"}
 UNFILTERED = ("baseline", "baseline_dwell", "rl")
 CONTROLLER_LABELS = {
     "baseline": "baseline (IDM only, literal)",
@@ -26,7 +29,8 @@ CONTROLLER_LABELS = {
     "baseline_ecbf": "baseline_ecbf (dwell + ECBF)",
     "baseline_tuned_ecbf": "baseline_tuned_ecbf (dwell tuned on validation + ECBF)",
     "rl_ecbf": "rl_ecbf (MPO + ECBF)",
-    "sb3_ecbf": "sb3_ecbf (stable-baselines3 SAC + ECBF, the peer)",
+    "sb3_ecbf": "sb3_ecbf (stable-baselines3 SAC from scratch + ECBF, the peer)",
+    "sb3_residual_ecbf": "sb3_residual_ecbf (stable-baselines3 SAC on the residual action + ECBF)",
     "rl": "rl (MPO, no filter)",
 }
 
@@ -100,7 +104,7 @@ class RunData:
     ablation: dict[str, Any] | None = None  # ablation.json: the training recipe's ablation (`ecoassist results`)
     bound: list[dict[str, Any]] = field(default_factory=list)  # bound/*.json: `ecoassist bound` results
     train: list[TrainSeed] = field(default_factory=list)
-    peer_train: list[TrainSeed] = field(default_factory=list)  # train/sb3_sac_seed*/: the SB3 peer (sb3_ecbf)
+    peer_train: list[tuple[str, TrainSeed]] = field(default_factory=list)  # the SB3 peers': (controller, seed)
     episodes: list[Episode] = field(default_factory=list)
     torn_lines: int = 0
     problems: list[str] = field(default_factory=list)  # what could not be read, for the report
@@ -347,14 +351,14 @@ def load_run(run_dir: Path) -> RunData:
         cols = read(f"{rel}/episodes.csv", read_csv_columns)
         summary = read(f"{rel}/summary.json", json_dict)
         run.train.append(TrainSeed(seed=_seed_of(d) or 0, episodes=cols, summary=summary))
-    peer_dirs = sorted((p for p in train_dir.glob("sb3_sac_seed*") if p.is_dir()
-                        and _seed_of(p, "sb3_sac_seed") is not None),
-                       key=lambda p: _seed_of(p, "sb3_sac_seed") or 0) if train_dir.is_dir() else []
-    for d in peer_dirs:  # optional: a run without the peer lacks nothing
-        rel = f"train/{d.name}"
-        cols = read(f"{rel}/episodes.csv", read_csv_columns)
-        summary = read(f"{rel}/summary.json", json_dict)
-        run.peer_train.append(TrainSeed(seed=_seed_of(d, "sb3_sac_seed") or 0, episodes=cols, summary=summary))
+    for stem, peer in PEER_STEMS.items():  # optional: a run without the peers lacks nothing
+        peer_dirs = sorted((p for p in train_dir.glob(f"{stem}*") if p.is_dir() and _seed_of(p, stem) is not None),
+                           key=lambda p: _seed_of(p, stem) or 0) if train_dir.is_dir() else []
+        for d in peer_dirs:
+            rel = f"train/{d.name}"
+            cols = read(f"{rel}/episodes.csv", read_csv_columns)
+            summary = read(f"{rel}/summary.json", json_dict)
+            run.peer_train.append((peer, TrainSeed(seed=_seed_of(d, stem) or 0, episodes=cols, summary=summary)))
 
     parsed = read("eval/episodes.jsonl", read_episodes)
     if parsed is not None:

@@ -129,3 +129,21 @@ def test_the_peer_is_driven_with_its_own_seeds():
     sampled = expand(grid.model_copy(update={"randomized": RandomizedCampaign(scenarios=4)}))
     assert [e.seed for e in sampled if e.controller == "sb3_ecbf"] == [5, 6, 5, 6]
     assert [e.seed for e in sampled if e.controller == "rl_ecbf"] == [0, 1, 2, 0]
+
+
+def test_the_residual_peer_has_its_own_files_and_mode(tmp_path, truck_fmu):
+    from ecoassist.pipelines.assembly import load_sb3_policy, plant_setup
+    from ecoassist.pipelines.config import load_experiment
+    from ecoassist.pipelines.evaluate import policy_path
+
+    cfg_path = tiny_config(tmp_path, mode="plain")  # the config's mode; --sb3-action decides
+    run = tmp_path / "run"
+    assert main(["train", "--agent", "sb3-sac", "--sb3-action", "residual", "--config", str(cfg_path), "--out",
+                 str(run), "--steps", "80"]) == 0
+    path = policy_path(run, 0, "sb3_residual_ecbf")
+    assert path.name == "sb3_sac_residual_seed0.pt" and not policy_path(run, 0, "sb3_ecbf").exists()
+    cfg = load_experiment(cfg_path)
+    _, mode = load_sb3_policy(path, cfg, plant_setup(cfg).spec)
+    assert mode == "residual"
+    summary = json.loads((run / "train" / "sb3_sac_residual_seed0" / "summary.json").read_text())
+    assert summary["action"] == "residual" and summary["total_steps"] == 80
