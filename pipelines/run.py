@@ -65,7 +65,7 @@ def install_shipped_policies(cfg: ExperimentConfig, run_dir: Path) -> list[int]:
         seeds.append(seed)
     for peer in (c for c in cfg.campaign.controllers if c in PEERS):  # the SB3 peers', where shipped
         for seed in controller_seeds(cfg.campaign, peer):
-            pol = src / policy_path(Path(), seed, peer)
+            pol = src / policy_path(Path(), seed, peer).name  # shipped beside the MPO's, not in policies/
             if pol.exists():
                 copy_atomic(pol, policy_path(run_dir, seed, peer))
                 log_src = src / "train" / f"{PEERS[peer]}{seed}"

@@ -94,9 +94,11 @@ campaign:
     - {name: distracted, initial_gap_m: 350}
   # baseline_tuned_ecbf: the anti-chatter baseline with its dwell chosen on the validation episodes
   # (`ecoassist tune-baseline`, runs/<name>/baseline_tuning.json), behind the same filter as baseline_ecbf;
-  # sb3_ecbf: the peer, stable-baselines3 SAC on the same task and budget (`train --agent sb3-sac`,
-  # policies/sb3_sac_seed<k>.pt), behind the same filter
-  controllers: [baseline, baseline_dwell, baseline_ecbf, baseline_tuned_ecbf, rl_ecbf, sb3_ecbf, rl]
+  # sb3_ecbf, sb3_residual_ecbf: the peer, stable-baselines3 SAC on the same task and budget, from scratch
+  # on the paper's action and on the residual one (`train --agent sb3-sac [--sb3-action residual]`,
+  # policies/sb3_sac[_residual]_seed<k>.pt), behind the same filter
+  controllers: [baseline, baseline_dwell, baseline_ecbf, baseline_tuned_ecbf, rl_ecbf, sb3_ecbf, sb3_residual_ecbf,
+                rl]
   seeds: [0, 1, 2, 3, 4]
   sb3_seeds: [0, 1, 2]       # the peer's shipped seeds (pipelines/policies/paper/TRAINING.md)
   baseline_dwell_s: null     # baseline_dwell / baseline_ecbf (continuity): max(2 s, 2 x shift time) = 2 s here
