@@ -368,8 +368,9 @@ REQUIREMENTS: tuple[Requirement, ...] = (
     Requirement("R8", "The FMU check passed.", _r8_fmu_check),
     Requirement("R9", "ECBF generated C back-to-back against CasADi and the hand derivation within tolerance.",
                 _r9_backtoback),
-    Requirement("R10", "0 collisions with the filter (baseline_ecbf, baseline_tuned_ecbf, rl_ecbf) for lead braking "
-                "up to the stated limit (the stopping row's), emergency stops included.", _r10_guarantee),
+    Requirement("R10", "0 collisions with the filter (baseline_ecbf, baseline_tuned_ecbf, rl_ecbf, the SB3 peers) "
+                "for lead braking up to the stated limit (the stopping row's), emergency stops included.",
+                _r10_guarantee),
 
 
     Requirement("R11", "rl_ecbf within X % of the optimal-control bound at its own tracking (informational; "
