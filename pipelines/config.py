@@ -208,7 +208,8 @@ class RandomizedCampaign(_Strict):
         return self
 
 
-BUILT_IN_CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl")
+BUILT_IN_CONTROLLERS = ("baseline", "baseline_dwell", "baseline_ecbf", "baseline_tuned_ecbf", "rl_ecbf", "rl",
+                        "sb3_ecbf", "sb3_residual_ecbf")
 FMU_CONTROLLER = "fmu:"  # fmu:<path>: an exported assistant FMU (`ecoassist export-controller`), filtering itself
 
 
@@ -236,9 +237,13 @@ class CampaignSection(_Strict):
     controllers: list[ControllerName] = Field(
         default_factory=lambda: ["baseline", "baseline_dwell", "baseline_ecbf", "rl_ecbf", "rl"], min_length=1,
         description="baseline_tuned_ecbf: the dwell chosen on the validation episodes (`ecoassist tune-baseline`), "
-        "behind the ECBF; fmu:<path>: an exported assistant FMU, with its own ECBF",
+        "behind the ECBF; sb3_ecbf, sb3_residual_ecbf: the stable-baselines3 SAC peer (`train --agent sb3-sac`, on "
+        "the paper's action or the residual one) behind the ECBF; fmu:<path>: an exported assistant FMU, with its "
+        "own ECBF",
     )
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
+    sb3_seeds: list[int] | None = Field(None, min_length=1, description="seeds of sb3_ecbf and sb3_residual_ecbf "
+                                        "(policies/sb3_sac[_residual]_seed<k>.pt); default: the campaign's seeds")
     baseline_dwell_s: float | None = Field(
         None, ge=0, le=20, description="minimum dwell of the anti-chatter baseline (baseline_dwell, baseline_ecbf); "
         "default max(2 s, 2 x shift time). baseline_tuned_ecbf's dwell is chosen on the validation episodes instead"
