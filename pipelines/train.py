@@ -58,7 +58,7 @@ class TrainingLog(gym.Wrapper):
         super().__init__(env)
         self.path = path
         self.phase = "mpo"
-        header, rows = _logged_rows(path, keep_rows)
+        header, rows = logged_rows(path, keep_rows)
         write_text_atomic(path, header + "".join(rows))
         self.episodes = keep_rows
         self.collisions = _collisions(path, header + "".join(rows))
@@ -122,7 +122,7 @@ class TrainingLog(gym.Wrapper):
         super().close()
 
 
-def _logged_rows(path: Path, keep_rows: int) -> tuple[str, list[str]]:
+def logged_rows(path: Path, keep_rows: int) -> tuple[str, list[str]]:
     """The log's header and its first `keep_rows` rows (whole lines); refused if it has fewer."""
     header = ",".join(EPISODE_COLUMNS) + "\r\n"
     if keep_rows == 0:
@@ -147,12 +147,12 @@ def _collisions(path: Path, text: str) -> int:
                               "afresh without --resume") from None
 
 
-def _plain(x: Any) -> Any:
+def plain_record(x: Any) -> Any:
     """Numbers as Python floats/ints, so a record goes into a weights_only checkpoint and into JSON."""
     if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
+        return {k: plain_record(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
+        return [plain_record(v) for v in x]
     if isinstance(x, bool | np.bool_):
         return bool(x)
     if isinstance(x, numbers.Integral):
@@ -201,7 +201,7 @@ class Validator:
                             PolicyController(agent, make_adapter(self.cfg, spec, sc.radar_range_m)), sc).metrics
                 for sc in self.scenarios]
         mean = lambda k: float(sum(m[k] for m in runs) / len(runs))  # noqa: E731
-        rec = _plain({"env_steps": agent.env_steps, "reward_mean": mean("reward_mean"), "mpg": mean("mpg"),
+        rec = plain_record({"env_steps": agent.env_steps, "reward_mean": mean("reward_mean"), "mpg": mean("mpg"),
                       "a_rms": mean("a_rms"), "collisions": int(sum(m["collisions"] for m in runs)),
                       "episodes": [{k: m[k] for k in ("reward_mean", "mpg", "a_rms", "collisions")} for m in runs]})
         self.history.append(rec)
@@ -344,7 +344,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                 validator.load_state_dict(training["validator"])
         rewrite_policy = validator is not None and training is not None and not validator.policy_is_kept(agent, ckpt)
         if training is not None:
-            _logged_rows(log_path, training["log"]["episodes"])  # the log holds the checkpoint's episodes
+            logged_rows(log_path, training["log"]["episodes"])  # the log holds the checkpoint's episodes
 
         # -- the run directory, from here on
         tuned = with_tuned_baseline(cfg, setup, run_dir)  # the dwell sweep, if the run has none yet
@@ -397,7 +397,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
                 from ecoassist.pipelines.warm_start import warm_start
 
                 clone, critic = warm_start_steps(ws.clone_steps, ws.critic_steps, cfg.training.total_steps, total)
-                warm = _plain(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), clone,
+                warm = plain_record(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), clone,
                                          critic, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
                 print(f"warm start: {clone} baseline steps ({warm['demos']} kept as demonstrations"
                       + (f", cloned, loss {warm['bc_loss']:.3f}" if "bc_loss" in warm else "")

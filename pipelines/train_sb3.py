@@ -34,7 +34,7 @@ from ecoassist.io import remove_stale_temps, write_atomic, write_json_atomic, wr
 from ecoassist.pipelines.assembly import make_env, make_filter, plant_fingerprint, plant_setup, with_tuned_baseline
 from ecoassist.pipelines.config import ExperimentConfig, dump_config
 from ecoassist.pipelines.provenance import manifest, sha256_file
-from ecoassist.pipelines.train import TrainingLog, Validator, _logged_rows, _plain, resumable_config
+from ecoassist.pipelines.train import TrainingLog, Validator, logged_rows, plain_record, resumable_config
 
 SB3_AGENT = "sb3-sac"
 RUN_FORMAT = "ecoassist.sb3-sac-run/1"
@@ -223,12 +223,12 @@ def train_sac(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, tot
         cfg = resumable_config(cfg, run_dir)
         if p["checkpoint"].exists():
             state = read_run_checkpoint(p["checkpoint"])
-            if state["settings"] != _plain(asdict(SAC_SETTINGS)):
+            if state["settings"] != plain_record(asdict(SAC_SETTINGS)):
                 raise CheckpointError(f"{p['checkpoint']}: made with other SAC settings: train afresh without --resume")
             if state["plant"] != plant_fingerprint(plant_setup(cfg).spec):
                 raise CheckpointError(f"{p['checkpoint']}: trained on another plant: train afresh without --resume")
             training = state["training"]
-            _logged_rows(p["log"], training["log"]["episodes"])
+            logged_rows(p["log"], training["log"]["episodes"])
         else:
             print(f"no checkpoint for seed {seed} yet ({p['checkpoint']}): training it from the start")
     setup = plant_setup(cfg)
@@ -261,7 +261,8 @@ def train_sac(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, tot
         t0 = time.perf_counter()
 
         def save_checkpoint() -> None:
-            ckpt = {"format": RUN_FORMAT, "learner": learner_state(model), "settings": _plain(asdict(SAC_SETTINGS)),
+            ckpt = {"format": RUN_FORMAT, "learner": learner_state(model),
+                    "settings": plain_record(asdict(SAC_SETTINGS)),
                     "plant": plant_fingerprint(setup.spec),
                     "training": {"log": log.training_state(),
                                  "validator": validator.state_dict() if validator is not None else None,
@@ -304,7 +305,8 @@ def train_sac(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, tot
     summary = {
         "agent": SB3_AGENT, "action": action, "seed": seed, "total_steps": int(model.num_timesteps),
         "learner_steps": int(model._n_updates), "agent_period": cfg.training.agent_period, "wall_time_s": wall,
-        "settings": _plain(asdict(SAC_SETTINGS)), "validation": validator.history if validator is not None else None,
+        "settings": plain_record(asdict(SAC_SETTINGS)),
+        "validation": validator.history if validator is not None else None,
         "episodes": log.episodes, "collisions": log.collisions, "resumed": resumes, "policy": str(p["policy"]),
         "policy_sha256": sha256_file(p["policy"]),
     }
