@@ -64,6 +64,10 @@ class EngineParams(_Strict):
     grid_speed_step_rpm: Positive = 100.0
     grid_torque_step_nm: Positive = 20.0
     torque_lag_s: float = Field(0.0, ge=0, le=5, description="first-order engine-torque lag (0: none)")
+    # true: the service brakes blend away what the lagging engine still delivers above the request, so a
+    # falling request is met at once (the lag only slows rising torque); false: the brakes act on the
+    # request only and the engine's torque falls with the lag too (the ECBF's relative-degree-3 case)
+    brake_blending: bool = Field(True, description="brakes blend away the lagging engine's excess torque")
 
 
 class TransmissionParams(_Strict):

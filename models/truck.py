@@ -200,7 +200,8 @@ class TruckModel:
         open (the AMT would not launch there), so no engine torque reaches the wheels until a launch
         gear is engaged or the speed locks the clutch; the brakes still act. With a torque lag the engine
         delivers `lagged_torque` (bounded by the same curves) and `engine_torque_command` is what
-        the lag state follows.
+        the lag state follows; `engine.brake_blending` says whether the brakes blend its lagging excess
+        away (a falling request met at once) or act on the request only (the torque falls with the lag).
         """
         idle = self.maps.idle_speed_radps
         eta = p["driveline_efficiency"]
@@ -216,7 +217,14 @@ class TruckModel:
         t_engine = t_command if lagged_torque is None else drive * ca.fmin(ca.fmax(lagged_torque, t_low), t_max)
         t_from_engine = ca.if_else(t_engine >= 0, t_engine * ratio * eta, t_engine * ratio / eta)
         brake_limit = brake_limit_nm(p["vehicle_mass"], p["brake_max_deceleration"], p["wheel_radius"])
-        t_brake = ca.fmax(ca.fmin(torque_request - t_from_engine, 0.0), -brake_limit)
+        # blending: the brakes take what the (lagging) engine delivers into account, so a falling request
+        # is met at once; without it they answer the request less what the engine is commanded to give,
+        # and the engine's lagging excess reaches the wheels (the torque falls with the lag too)
+        if lagged_torque is not None and not self.params.engine.brake_blending:
+            t_from_engine_cmd = ca.if_else(t_command >= 0, t_command * ratio * eta, t_command * ratio / eta)
+            t_brake = ca.fmax(ca.fmin(torque_request - t_from_engine_cmd, 0.0), -brake_limit)
+        else:
+            t_brake = ca.fmax(ca.fmin(torque_request - t_from_engine, 0.0), -brake_limit)
         fuel_cut = ca.logic_and(locked, t_engine <= t_drag)
         fuel = ca.if_else(fuel_cut, 0.0, self.fuel_map(omega, t_engine))
         return {

@@ -167,12 +167,13 @@ def qp_function(rows: Sequence[Ecbf], scale: ca.SX, name: str = "ecbf_qp") -> ca
 
 def modelled_lag_s(spec_or_params) -> tuple[float, float]:
     """(the lag the rows model, the engine's lag) of a VehicleSpec or TruckParameters: the safety-relevant
-    release lag (ActuatorLag.safety_relevant; our FMUs blend released torque away with the brakes: none) and
+    release lag (ActuatorLag.safety_relevant; with brake blending, our FMUs' default, none) and
     the longer of its time constants plus its dead time (the stopping row's extra delay; the dead time is
     modelled there only)."""
     lag = getattr(spec_or_params, "torque_lag", None)
-    if lag is None:  # TruckParameters: the engine's lag, released torque blended by the brakes
-        return 0.0, float(spec_or_params.engine.torque_lag_s)
+    if lag is None:  # TruckParameters: the engine's lag; released torque blended by the brakes unless off
+        engine = spec_or_params.engine
+        return (0.0 if engine.brake_blending else float(engine.torque_lag_s)), float(engine.torque_lag_s)
     return (float(lag.safety_relevant.release_time_constant_s),
             float(max(lag.time_constant_s, lag.release_time_constant_s) + lag.dead_time_s))
 

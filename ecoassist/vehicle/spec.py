@@ -183,7 +183,10 @@ class VehicleSpec:
             ),
             launch_gear_max=model.launch_gear_max,
             # the engine's torque follows with its lag; released torque is blended away by the brakes at once
-            torque_lag=ActuatorLag(time_constant_s=params.engine.torque_lag_s),
+            # unless the parameter set turns blending off (then it falls with the same lag)
+            torque_lag=ActuatorLag(time_constant_s=params.engine.torque_lag_s,
+                                   release_time_constant_s=0.0 if params.engine.brake_blending
+                                   else params.engine.torque_lag_s),
         )
 
     # -- longitudinal ---------------------------------------------------------------------------

@@ -23,6 +23,9 @@ engine:                    # VECTO generic 175 kW, 6.871 L diesel
   grid_speed_step_rpm: 100
   grid_torque_step_nm: 20
   torque_lag_s: 0.45       # first-order lag, in VECTO's PT1 range 0.2-0.65 s (oem_demo: 0.3 s)
+  brake_blending: false    # a different actuator from oem_demo's: the brakes answer the request only, so
+                           # the engine's torque falls with the lag too (a release lag for identification
+                           # to find and the ECBF to model: its relative-degree-3 rows)
 transmission:              # Eaton Fuller RT-11710B 10-speed direct (NREL ADVISOR), DS-404 axle
   gear_ratios: [14.78, 11.00, 8.17, 6.00, 4.46, 3.31, 2.46, 1.83, 1.34, 1.00]
   final_drive_ratio: 4.11
