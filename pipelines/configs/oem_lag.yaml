@@ -1,12 +1,13 @@
 # Issue 16: baseline_ecbf on the oem_demo FMU (0.3 s engine-torque lag) with its identified spec, on
-# distracted drivers and lead emergency stops within the filter's 8 m/s2. `sh docs/oem_lag_figures.sh`
-# identifies the spec into runs/oem_lag/ and runs this campaign with the former and the new margin.
+# distracted drivers and lead emergency stops within the filter's 8 m/s2. The template of
+# `python -m ecoassist.pipelines.lag_figures --variant V`, which identifies V's spec into runs/lag_V/ and
+# fits this campaign to V (FMU, map, spec, mass range, cycles) for each of its three rows.
 extends: safety.yaml
 name: oem_lag
 plant:
   fmu: fmu/build/oem_demo.fmu
   map: models/signal_maps/oem_demo.yaml
-  vehicle: runs/oem_lag/oem_demo_spec.yaml
+  vehicle: runs/lag_oem_demo/oem_demo_spec.yaml   # written by lag_figures --variant oem_demo
 campaign:
   cycles: [artemis_urban, nycc, wltc3b, us06]
   controllers: [baseline_ecbf]
