@@ -128,6 +128,10 @@ def lag_figures(variant: str, out_dir: Path, scenarios: int | None = None, worke
         if scenarios is not None:
             campaign = campaign.model_copy(update={"randomized": campaign.randomized.model_copy(
                 update={"scenarios": scenarios})})
+        if not rows:
+            lo, hi = campaign.randomized.mass_kg
+            head += (f"\ncampaign: cycles {', '.join(Path(c).stem for c in campaign.cycles)}; "
+                     f"mass {lo:g}-{hi:g} kg; lead stops up to {campaign.randomized.events.brake_decel_mps2[1]:g} m/s2")
         run_dir = out_dir / name
         evaluate(cfg, run_dir, campaign, workers=workers, progress=False)
         status = campaign_status(run_dir, campaign)
@@ -146,6 +150,18 @@ def render(head: str, rows: list[RowFigures]) -> str:
                      f"{'relative degree 3' if r.lagged else 'relative degree 2'}): {r.episodes_ok}/{r.episodes} "
                      f"episodes ({r.braked} with lead emergency braking): a_rms {r.a_rms:.3f} m/s2, MPG {r.mpg:.2f}, "
                      f"collisions {r.collisions}, infeasible steps {r.infeasible_steps}, min gap {r.min_gap_m:.2f} m")
+    by = {r.name: r for r in rows}
+    if {"margin_only", "after"} <= by.keys():
+        free, aware = by["margin_only"], by["after"]
+        if free.collisions and not aware.collisions:
+            verdict = f"the lag-free filter collides {free.collisions} time(s), the lag-aware one never"
+        elif not free.collisions and not aware.collisions:
+            verdict = "neither the lag-free nor the lag-aware filter collides"
+        else:
+            verdict = f"collisions: lag-free {free.collisions}, lag-aware {aware.collisions}"
+        lines.append(f"with the new margin, {verdict}; infeasible steps {free.infeasible_steps} -> "
+                     f"{aware.infeasible_steps}, a_rms {free.a_rms:.3f} -> {aware.a_rms:.3f} m/s2, "
+                     f"MPG {free.mpg:.2f} -> {aware.mpg:.2f}, min gap {free.min_gap_m:.2f} -> {aware.min_gap_m:.2f} m")
     return "\n".join(lines) + "\n"
 
 
