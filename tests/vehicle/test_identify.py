@@ -1,7 +1,7 @@
 """Identification of a black-box FMU through its signal map recovers the true parameters: the oem_demo
 variant (other names, units, 6 gears, torque lag, no FMU state, no declared axle ratio or air density)
-the box_demo variant (other names and units again, 10 gears, a 0.45 s lag, declared axle ratio and
-air density) and the built-in truck (which declares them), every figure within the tolerances of
+the box_demo variant (other names and units again, 10 gears, a 0.45 s lag both ways: no brake blending,
+declared axle ratio and air density) and the built-in truck (which declares them), every figure within the tolerances of
 ecoassist/vehicle/comparison.py."""
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
 from ecoassist.models.engine import RPM_TO_RADPS
 from ecoassist.models.signal_maps import BOX_DEMO_MAP, OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant
+from ecoassist.safety.design import PAPER_ECBF
+from ecoassist.safety.qp import FilterEquations
 from ecoassist.vehicle.comparison import compare, table
 from ecoassist.vehicle.files import load_vehicle_spec, save_vehicle_spec
 from ecoassist.vehicle.identify import TOTALS_ONLY, identify
@@ -73,7 +75,14 @@ def test_the_second_variant_is_recovered_through_its_own_names_and_units(box_fmu
     assert next(x for x in rows if x.figure == "motoring curve (of its value)").error <= 0.03, table(rows)
     assert {x.figure for x in rows} >= {"final drive ratio", "gearbox ratio, gear 10", "governor speed"}
     assert r.spec.mass_kg == 6500.0 and r.spec.final_drive_ratio == 4.11 and r.spec.air_density_kgpm3 == 1.2
-    assert 0 <= r.margin_mps2 < 0.5 * r.margin_former_mps2  # its lag is a rising one too (see oem_demo's test)
+    # no brake blending (engine.brake_blending: false): the torque falls with the 0.45 s lag too, so the
+    # release lag is identified (the comparison's "torque lag, falling" row holds it to 10 % as well) and
+    # the ECBF of the identified spec is the relative-degree-3 one
+    assert r.spec.torque_lag.release_time_constant_s == pytest.approx(0.45, rel=0.10), r.spec.torque_lag
+    assert true.torque_lag.release_time_constant_s == 0.45
+    eq = FilterEquations.of(r.spec, PAPER_ECBF)
+    assert eq.lagged and eq.gap_row.relative_degree == 3
+    assert 0 <= r.margin_mps2 < 0.5 * r.margin_former_mps2  # the margin of the lagged model's residual
 
 
 def test_the_built_in_truck_is_recovered_with_its_declared_axle_and_air_density(truck_result, paper_params):
