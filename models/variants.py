@@ -2,7 +2,8 @@
 `oem_demo` and `box_demo` variants stand in for OEM vehicle FMUs in the swap-in tests and examples:
 nothing of our canonical naming shows through, so they can only be used through a signal map. They
 differ from each other in every number (parameter sets), naming convention and unit, and in what
-they declare (box_demo declares its air density and axle ratio, oem_demo neither)."""
+they declare (box_demo declares its air density and axle ratio, oem_demo neither), and in their
+actuator (oem_demo's brakes blend the lagging engine's excess away, box_demo's do not)."""
 
 from __future__ import annotations
 
@@ -55,7 +56,8 @@ VARIANTS: dict[str, Variant] = {
         params="box_demo",
         model_identifier="BoxDemoTruck",
         model_name="Box truck demo (10-speed direct, torque lag)",
-        description="Second OEM stand-in: dotted names, US units, 10 gears, 0.45 s engine-torque lag",
+        description="Second OEM stand-in: dotted names, US units, 10 gears, 0.45 s engine-torque lag "
+                    "both ways (no brake blending)",
         can_get_and_set_state=False,
         renames={
             "wheel_torque_request": ("Ctrl.WheelTorqueDemand", "N.m", 1.0, 0.0),
