@@ -230,8 +230,9 @@ def _dynamic_checks(fmu_path: Path, smap: SignalMap | None, work: Path,
     trace.check(CHECKS[0])
     plant = FmuPlant(fmu_path, smap, step_size=0.1, workdir=work, call_trace=trace)
     try:
-        mass = DEFAULT_MASS_KG if plant.info.has_mass_parameter else None
-        inputs = manoeuvre_inputs(0.1, plant.info.n_gears)
+        # at the FMU's own mass where it declares one (it may refuse ours: a light truck's range)
+        mass = plant.info.parameters.get("vehicle_mass", DEFAULT_MASS_KG) if plant.info.has_mass_parameter else None
+        inputs = manoeuvre_inputs(0.1, plant.info.n_gears, mass or DEFAULT_MASS_KG)
 
         trace.check("reset equivalence")
         first = _trajectory(plant, inputs, mass)
@@ -291,7 +292,7 @@ def _convergence(fmu_path, smap, mass, coarse: np.ndarray, plant: FmuPlant, work
     except EcoAssistError as exc:
         return CheckResult("step-size convergence", False, f"0.05 s step not accepted: {exc}")
     try:
-        fine_inputs = [u for u in manoeuvre_inputs(0.1, plant.info.n_gears) for _ in range(2)]
+        fine_inputs = [u for u in manoeuvre_inputs(0.1, plant.info.n_gears, mass or DEFAULT_MASS_KG) for _ in range(2)]
         fine = _trajectory(fine_plant, fine_inputs, mass)[1::2]
     except EcoAssistError as exc:
         return CheckResult("step-size convergence", False, f"0.05 s step failed: {exc}")
