@@ -264,27 +264,39 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 # -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
 
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
-               "ecoassist/world/reward.py", "pipelines/bound.py")  # the last: the solves' sequence
+               "ecoassist/bound/receding.py", "ecoassist/world/reward.py", "pipelines/bound.py",
+               "pipelines/bound_receding.py")  # the last: the solves' sequence
 
 
-def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None):
-    """The NLP of the bound's episode: the lead on the plant step, the truck, the world's reward scales
-    and the filter's ECBF rows."""
-    from ecoassist.bound.ocp import Ocp, OcpCase, OcpReward, Truck, ecbf_rows
+def tier_b_case(p: BoundProblem):
+    """The bound's episode on the stage grid (the lead on the plant step, the start)."""
+    from ecoassist.bound.ocp import OcpCase
+
+    sc = p.scenario
+    lead = lead_trajectory(sc)
+    if np.max(p.reference["trace"]["gap"]) > 0.8 * sc.radar_range_m:
+        raise ConfigError("Tier B takes the lead in radar range throughout; the reference loses it")
+    return OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
+                      sc.mass_kg, sc.grade_rad)
+
+
+def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: int | None = None):
+    """The NLP of the bound's episode (or of its first `stages` stages: a receding window's shape): the
+    truck, the world's reward scales and the filter's ECBF rows."""
+    from ecoassist.bound.ocp import Build, Ocp, OcpReward, Truck, ecbf_rows
+    from ecoassist.bound.receding import window_case
     from ecoassist.models.truck import TruckModel
     from ecoassist.world.reward import RewardScales
 
     sc, spec = p.scenario, p.setup.spec
-    lead = lead_trajectory(sc)
-    if np.max(p.reference["trace"]["gap"]) > 0.8 * sc.radar_range_m:
-        raise ConfigError("Tier B takes the lead in radar range throughout; the reference loses it")
-    case = OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
-                      sc.mass_kg, sc.grade_rad)
+    case = tier_b_case(p)
+    if stages is not None:
+        case = window_case(case, 0, stages, None, 0)
     truck = Truck(TruckModel.from_parameters(p.setup.params), spec.brake_limit_nm(sc.mass_kg),
                   int(round(spec.shift_time_s / p.settings.stage_s)))
     r = p.reference["reward"]
     reward = OcpReward(RewardScales(p.cfg.reward, r["fuel_norm_gps"], r["torque_norm_nm"]), tuple(r["a_req"]))
-    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt)
+    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt, build or Build())
 
 
 def reference_schedule(p: BoundProblem, n_stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -380,21 +392,35 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
 
 
 def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, end_s: float | None,
-               cache_dir: Path, progress: bool = True) -> dict:
-    """Tier B on one episode (optionally its first end_s seconds), cached by the Tier A key of the
-    episode and the code of Tier B (<cache_dir>/<key>/tier_b.json)."""
+               cache_dir: Path, progress: bool = True, window: tuple[float, float] | None = None) -> dict:
+    """Tier B on one episode (optionally its first end_s seconds), in one NLP or (window = (W, C) seconds)
+    by receding windows, cached by the Tier A key of the episode and the code of Tier B
+    (<cache_dir>/<key>/tier_b[_w<W>_c<C>].json; the receding chain's windows beside it)."""
+    from ecoassist.bound.receding import Windows
+
     say = print if progress else (lambda *_: None)
     p = build_problem(cfg, cycle, driver, mass_kg, DpSettings(), end_s=end_s)
     key = _sha(json.dumps({"episode": p.key, "code": _sha(b"".join((REPO / f).read_bytes() for f in TIER_B_CODE))},
                           sort_keys=True).encode())[:16]
-    path = cache_dir / key / "tier_b.json"
+    windows = None
+    if window is not None:
+        stage = p.settings.stage_s
+        windows = Windows(int(round(window[0] / stage)), int(round(window[1] / stage)))
+    tag = "" if windows is None else f"_w{windows.stages}_c{windows.commit}"
+    path = cache_dir / key / f"tier_b{tag}.json"
     if path.exists():
         say(f"  Tier B from the cache ({path})")
         return json.loads(path.read_text())
     ref = p.reference["metrics"]
+    if windows is None:
+        body = solve_tier_b(p, say)
+    else:
+        from ecoassist.pipelines.bound_receding import solve_tier_b_cycle
+
+        body = solve_tier_b_cycle(p, windows, cache_dir / key / tag.lstrip("_"), cache_dir / "nlp_lib", say)
     result = {"key": key, "cycle": cycle, "driver": driver, "mass_kg": mass_kg, "end_s": end_s,
               "reference": {"controller": REFERENCE, **{k: ref[k] for k in ("reward_mean", "mpg", "a_rms", "z_min")}},
-              **solve_tier_b(p, say)}
+              **body}
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(result, indent=1))
     return result

@@ -16,6 +16,7 @@ from ecoassist.models.parameters import DEFAULT_MASS_KG
 # bound is lower than the default grid's (a coarser DP finds less), so it is stated as coarse.
 COARSE = {"n_speed": 13, "n_gap": 9, "offsets_mps2": (-0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6)}
 COARSE_LAMBDAS = (0.3, 1.0, 3.0, 10.0)
+TIER_B_WINDOW = (30.0, 20.0)  # seconds: the receding window and its committed part on the whole cycle
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -32,6 +33,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tier", choices=("A", "B"), default="A", help="A: the MPG vs a_rms front by DP (default); B: the "
                    "paper's reward by multiple shooting, rounded and re-simulated on the FMU")
     p.add_argument("--end-s", type=float, help="only the cycle's first END_S seconds (e.g. a Tier B window)")
+    p.add_argument("--window", type=float, nargs=2, metavar=("W", "C"),
+                   help="with --tier B: receding windows of W seconds committing the first C (default for the "
+                   f"whole cycle: {TIER_B_WINDOW[0]:g} {TIER_B_WINDOW[1]:g}; with --end-s: one NLP unless given)")
     p.add_argument("--readme", help="with --tier B: write the summary between the README's "
                    "'<!-- bound-tier-b:begin -->' and '<!-- bound-tier-b:end -->' markers in this file")
     p.add_argument("--cache", default="runs/bound_cache", help="cache directory (default runs/bound_cache)")
@@ -81,7 +85,8 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
     default_dir = (Path(args.run) if args.run else Path("runs")) / "bound"
     tier_a = default_dir / f"{_stem(args)}.json"
     out = Path(args.output) if args.output else tier_b_path(tier_a)
-    result = run_tier_b(cfg, args.cycle, args.driver, args.mass, args.end_s, Path(args.cache))
+    window = tuple(args.window) if args.window else (None if args.end_s else TIER_B_WINDOW)
+    result = run_tier_b(cfg, args.cycle, args.driver, args.mass, args.end_s, Path(args.cache), window=window)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, json.dumps(result, indent=1))
     print(summary_b(result))
@@ -90,7 +95,8 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
         from ecoassist.pipelines.results import replace_between
 
         readme = Path(args.readme)
-        command = "ecoassist bound --tier B" + (f" --end-s {args.end_s:g}" if args.end_s else "")
+        command = "ecoassist bound --tier B" + (f" --end-s {args.end_s:g}" if args.end_s else "") + (
+            f" --window {args.window[0]:g} {args.window[1]:g}" if args.window else "")
         body = f"`{command} --readme {readme.name}` wrote:\n\n```text\n{summary_b(result)}\n```\n"
         write_text_atomic(readme, replace_between(readme.read_text(), "bound-tier-b", body, readme))
         print(f"wrote the summary into {readme}")

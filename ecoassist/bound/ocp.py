@@ -110,6 +110,10 @@ class OcpCase:
     gear0: int
     mass_kg: float
     grade_rad: float
+    # the stage before the case (a receding window's last committed stage; the episode's start: none)
+    w_prev: np.ndarray | None = None  # its gear weights (None: gear0's one-hot)
+    torque_prev: float = 0.0
+    shift_prev: float = 0.0  # the shift share that started in it (a shift lasts two stages)
 
     @property
     def n_stages(self) -> int:
@@ -357,6 +361,9 @@ class OcpSolution:
     iterations: int
     wall_s: float
     stage_reward: np.ndarray = field(default_factory=lambda: np.empty(0))
+    stage_fuel_g: np.ndarray = field(default_factory=lambda: np.empty(0))
+    stage_distance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
+    stage_err2: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     @property
     def reward_mean(self) -> float:
@@ -407,35 +414,93 @@ SPEED_SCALE_MPS, GAP_SCALE_M = 10.0, 20.0  # the nodes as NLP variables in these
 SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 WARM_START = {"ipopt.mu_init": 1e-5, "ipopt.bound_push": 1e-8, "ipopt.bound_frac": 1e-8,
               "ipopt.slack_bound_push": 1e-8, "ipopt.slack_bound_frac": 1e-8}
+IPOPT_TIMES = ("t_wall_nlp_f", "t_wall_nlp_g", "t_wall_nlp_grad_f", "t_wall_nlp_jac_g", "t_wall_nlp_hess_l")
+
+
+@dataclass(frozen=True)
+class Build:
+    """How the NLP's functions are built (measured on a 15 s window, `pipelines/bound_profile.py`):
+    `expand` the whole NLP into one SX graph (the first version) or keep the stage function `map`ped
+    over the stages (an MX graph of one SX stage: its derivatives are built once, not per stage);
+    `jit` compiles the NLP's functions to C with gcc (`jit_flags`) before solving."""
+
+    expand: bool = False
+    jit: bool = True
+    jit_flags: tuple[str, ...] = ("-O1",)
+    library_dir: str | None = None  # where the compiled NLPs are kept, by a hash of their C code (None: not kept)
+
+
+def compiled_nlp(nlp: dict, build: Build, ipopt: dict) -> str:
+    """The NLP's functions (f, g, their derivatives, the Lagrangian's Hessian) as C (CasADi's code generator),
+    compiled by gcc into a shared library that `nlpsol` loads; kept under `build.library_dir` by a hash of the
+    code, so the same NLP shape compiles once."""
+    import hashlib
+    import os
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    hessian = {k: v for k, v in ipopt.items() if k == "ipopt.hessian_approximation"}  # limited-memory: none
+    gen = ca.nlpsol("tier_b_gen", "ipopt", nlp, {"print_time": False, **hessian})
+    with tempfile.TemporaryDirectory() as tmp:
+        here = os.getcwd()
+        os.chdir(tmp)  # the code generator writes into the working directory
+        try:
+            gen.generate_dependencies("tier_b_nlp.c")
+        finally:
+            os.chdir(here)
+        source = Path(tmp) / "tier_b_nlp.c"
+        digest = hashlib.sha256(source.read_bytes() + " ".join(build.jit_flags).encode()).hexdigest()[:16]
+        directory = Path(build.library_dir) if build.library_dir else Path(tmp)
+        lib = directory / f"tier_b_nlp_{digest}.so"
+        if not lib.exists():
+            directory.mkdir(parents=True, exist_ok=True)
+            part = lib.with_suffix(f".{os.getpid()}.part")
+            subprocess.run(["gcc", *build.jit_flags, "-shared", "-fPIC", str(source), "-o", str(part), "-lm"],
+                           check=True, capture_output=True)
+            os.replace(part, lib)  # atomic: a killed compile leaves no half library
+        if build.library_dir:
+            return str(lib)
+        keep = Path(tempfile.mkdtemp(prefix="tier_b_nlp_")) / lib.name  # the caller's solvers load it later
+        os.replace(lib, keep)
+        return str(keep)
 
 
 class Ocp:
-    """The NLP over one case: built once, solved relaxed or with the gears fixed. The variables are the
-    nodes (scaled to O(1)), the torques in units of the braking limit and the gear weights; the reward's ε
-    is a parameter (the continuation)."""
+    """The NLP over one window shape (K stages of n plant steps, one mass and grade): built (and compiled)
+    once, solved relaxed or with the gears fixed for any case of that shape (`with_case`: the lead and the
+    start are parameters, so a receding horizon reuses one compiled solver). The variables are the nodes
+    (scaled to O(1)), the torques in units of the braking limit and the gear weights; the parameters the
+    reward's ε (the continuation), the stage before the window (its torque, gear weights and shift share)
+    and the lead per plant step."""
 
     def __init__(self, truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpReward, rows: ca.Function,
-                 ipopt: dict | None = None) -> None:
-        self.truck, self.case = truck, case
-        K, G = case.n_stages, truck.n_gears
+                 ipopt: dict | None = None, build: Build = Build()) -> None:
+        import time
+
+        t0 = time.perf_counter()
+        self.truck, self.case, self.build = truck, case, build
+        K, G, n = case.n_stages, truck.n_gears, case.steps_per_stage
         self.stage = stage_model(truck, case, driver, rew, rows)
         Vs, Zs = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
         tau, W, eps = ca.MX.sym("tau", 1, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
+        tp0, sp0, wp0 = ca.MX.sym("T_prev0"), ca.MX.sym("s_prev0"), ca.MX.sym("w_prev0", G)
+        ADV, VL, AL = (ca.MX.sym(s, n, K) for s in ("adv", "vl", "al"))
         V, Z = Vs * SPEED_SCALE_MPS, Zs * GAP_SCALE_M
         self.torque_scale = truck.brake_limit_nm  # the torque is a variable in units of the braking limit
         T = tau * self.torque_scale
-        w0 = ca.DM(one_hot(np.array([case.gear0]), G).T)
-        W_prev = ca.horzcat(w0, W[:, :-1])
+        W_prev = ca.horzcat(wp0, W[:, :-1])
         w_sym, wp_sym = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
         S = ca.Function("shift", [w_sym, wp_sym], [shift_share(w_sym, wp_sym)]).map(K)(W, W_prev)
-        S_prev = ca.horzcat(ca.DM.zeros(1, 1), S[:, :-1])
-        T_prev = ca.horzcat(ca.DM.zeros(1, 1), T[:, :-1])
+        S_prev = ca.horzcat(sp0, S[:, :-1])
+        T_prev = ca.horzcat(tp0, T[:, :-1])
         E = 1 - S - S_prev
-        out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, case.lead_advance_m.T,
-                                         case.lead_speed_mps.T, case.lead_accel_mps2.T, ca.repmat(eps, 1, K))
+        out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, ADV, VL, AL,
+                                         ca.repmat(eps, 1, K))
         v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq = out
-        self.n_steps = K * case.steps_per_stage
+        self.n_steps = K * n
         x = ca.veccat(Vs, Zs, tau, W)
+        p = ca.veccat(eps, tp0, sp0, wp0, ADV, VL, AL)
         self._layout = (K, G)
         # groups: continuity (scaled), the stage rows ≤ 0, Σ_g w = 1, no shift during a shift
         g = [(V[:, 1:] - v_end) / SPEED_SCALE_MPS, (Z[:, 1:] - z_end) / GAP_SCALE_M, ca.vec(ineq), ca.sum1(W) - 1,
@@ -445,22 +510,47 @@ class Ocp:
         self.lbg = np.r_[np.zeros(2 * K), -np.inf * np.ones(n_ineq), np.zeros(K), -np.inf * np.ones(K)]
         self.ubg = np.r_[np.zeros(2 * K), np.zeros(n_ineq), np.zeros(K), np.ones(K)]
         f = -ca.sum2(rew_k) / self.n_steps  # per plant step: O(1)
-        self._g = ca.Function("g", [x, eps], [ca.veccat(*g)])
-        # expanded once to scalar operations, shared by both solvers
-        fg = ca.Function("fg", [x, eps], [f, ca.veccat(*g)]).expand()
-        xs, ps = ca.SX.sym("x", x.numel()), ca.SX.sym("eps")
-        fs, gs = fg(xs, ps)
-        nlp = {"x": xs, "p": ps, "f": fs, "g": gs}
+        self._g = ca.Function("g", [x, p], [ca.veccat(*g)])
+        if build.expand:  # the first version: one SX graph of the whole NLP
+            fg = ca.Function("fg", [x, p], [f, ca.veccat(*g)]).expand()
+            xs, ps = ca.SX.sym("x", x.numel()), ca.SX.sym("p", p.numel())
+            fs, gs = fg(xs, ps)
+            nlp = {"x": xs, "p": ps, "f": fs, "g": gs}
+        else:
+            nlp = {"x": x, "p": p, "f": f, "g": ca.veccat(*g)}
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 1000,
                 "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
                 "ipopt.mu_strategy": "adaptive", "ipopt.linear_solver": "mumps"}
         opts.update(ipopt or {})
-        self.solver = ca.nlpsol("tier_b", "ipopt", nlp, opts)
+        source = compiled_nlp(nlp, build, opts) if build.jit else nlp  # both solvers load the one library
+        self.solver = ca.nlpsol("tier_b", "ipopt", source, opts)
         # from a point already near the optimum (a feasible schedule, a previous solve): start the barrier
         # small and leave the point where it is, so IPOPT does not first push it into the interior and
         # away into another local optimum
-        self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", nlp, {**opts, **WARM_START})
-        self._outputs = ca.Function("outputs", [x, eps], [rew_k, fuel_k, dist_k, err_k, S])
+        self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", source, {**opts, **WARM_START})
+        self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S])
+        self.build_s = time.perf_counter() - t0
+        self.times: dict[str, float] = {}  # IPOPT's function-evaluation times summed over the solves
+
+    def with_case(self, case: OcpCase) -> Ocp:
+        """The same NLP (and compiled solvers) on another case: of the same shape to solve it (a receding
+        window), of any number of stages to roll a schedule out on it (`rollout`, `follow`)."""
+        import copy
+
+        if case.steps_per_stage != self.case.steps_per_stage:
+            raise ValueError(f"a case of {case.steps_per_stage} steps per stage for an NLP of "
+                             f"{self.case.steps_per_stage}")
+        other = copy.copy(self)
+        other.case = case
+        return other
+
+    def _params(self, eps: float) -> np.ndarray:
+        c, (K, G) = self.case, self._layout
+        if c.n_stages != K:
+            raise ValueError(f"a case of {c.n_stages} stages for an NLP of {K}")
+        wp = one_hot(np.array([c.gear0]), G)[0] if c.w_prev is None else np.asarray(c.w_prev, float)
+        return np.concatenate([[eps, c.torque_prev, c.shift_prev], wp, c.lead_advance_m.ravel(),
+                               c.lead_speed_mps.ravel(), c.lead_accel_mps2.ravel()])
 
     def _bounds(self, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         K, G = self._layout
@@ -489,16 +579,18 @@ class Ocp:
         # in its basin, and the tight-ε optimum it ends in is a worse bound
         steps = [(self.warm_solver, EPS_ABS)] if warm else [(self.solver, e) for e in EPS_CONTINUATION]
         for solver, e in steps:
-            res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=e)
+            res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=self._params(e))
             st = solver.stats()
             iters += int(st.get("iter_count", 0))
+            for name in IPOPT_TIMES:
+                self.times[name] = self.times.get(name, 0.0) + float(st.get(name, 0.0))
             x = np.asarray(res["x"]).ravel()
         return self._solution(x, st.get("return_status", "?"), iters, time.perf_counter() - t0)
 
     def violation_by_group(self, sol: OcpSolution) -> dict[str, float]:
         """The largest violation of each constraint group (continuity in scaled units, the stage rows in
         theirs): where an unsolved NLP is infeasible."""
-        g = np.asarray(self._g(self._pack(as_guess(sol)), EPS_ABS)).ravel()
+        g = np.asarray(self._g(self._pack(as_guess(sol)), self._params(EPS_ABS))).ravel()
         viol = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
         ends = np.cumsum(list(self.groups.values()))
         return {name: float(np.max(viol[end - size:end], initial=0.0))
@@ -518,31 +610,42 @@ class Ocp:
 
     def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
         V, Z, T, W = self._split(x)
-        rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in self._outputs(x, EPS_ABS))
+        rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in self._outputs(x, self._params(EPS_ABS)))
         return OcpSolution(V, Z, T, W, S, float(rew_k.sum()), float(fuel_k.sum()), float(dist_k.sum()),
-                           float(err_k.sum()), self.n_steps, status, iters, wall, rew_k)
+                           float(err_k.sum()), self.n_steps, status, iters, wall, rew_k, fuel_k, dist_k, err_k)
 
     def _stage(self, k: int, v: float, z: float, torque: float, torque_prev: float, gears: np.ndarray):
         """Stage k of an integer schedule from (v, z): the stage function's outputs."""
         c, G = self.case, self.truck.n_gears
         w = one_hot(np.r_[c.gear0, gears], G)
         shift = np.diff(np.r_[c.gear0, gears]) != 0
-        e = 1.0 - shift[k] - (shift[k - 1] if k else 0.0)
+        e = 1.0 - shift[k] - (shift[k - 1] if k else c.shift_prev)
         return self.stage.function(v, z, torque, torque_prev, w[k + 1], w[k], e, c.lead_advance_m[k],
                                    c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS)
 
     def rollout(self, torque: np.ndarray, gears: np.ndarray) -> tuple[OcpSolution, float]:
-        """A schedule (stage torques, integer gears) simulated on the NLP's own model from the start:
-        its solution and its largest constraint violation (≤ 0 within tolerance: feasible)."""
-        K, G = self._layout
-        c = self.case
+        """A schedule (stage torques, integer gears; any number of stages of the case) simulated on the NLP's
+        own model from the case's start: its solution and its largest constraint violation (≤ 0 within
+        tolerance: feasible; a shift started during a shift counts 1)."""
+        c, G = self.case, self.truck.n_gears
+        torque, gears = np.asarray(torque, float), np.asarray(gears, int)
+        K = len(torque)
         v, z = [c.v0], [c.z0]
+        per = np.zeros((K, 4))
+        worst = -np.inf
         for k in range(K):
-            out = self._stage(k, v[-1], z[-1], torque[k], torque[k - 1] if k else 0.0, gears)
+            out = self._stage(k, v[-1], z[-1], torque[k], torque[k - 1] if k else c.torque_prev, gears)
             v.append(float(out[0]))
             z.append(float(out[1]))
-        sol = self.evaluate(Guess(np.array(v), np.array(z), np.asarray(torque, float), one_hot(gears, G)))
-        worst = max(self.constraint_violation(sol), -min(z), float(np.max(-self.truck.brake_limit_nm - sol.torque)))
+            per[k] = [float(out[i]) for i in (2, 3, 4, 5)]
+            worst = max(worst, float(np.max(np.asarray(out[6]))))
+        shift = (np.diff(np.r_[c.gear0, gears]) != 0).astype(float)
+        worst = max(worst, float(np.max(shift + np.r_[c.shift_prev, shift[:-1]], initial=0.0)) - 1.0, -min(z),
+                    float(np.max(-self.truck.brake_limit_nm - torque)))
+        n_steps = K * c.steps_per_stage
+        sol = OcpSolution(np.array(v), np.array(z), torque, one_hot(gears, G), shift, float(per[:, 0].sum()),
+                          float(per[:, 1].sum()), float(per[:, 2].sum()), float(per[:, 3].sum()), n_steps,
+                          "evaluated", 0, 0.0, per[:, 0], per[:, 1], per[:, 2], per[:, 3])
         return sol, worst
 
     def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray) -> np.ndarray:
@@ -554,7 +657,7 @@ class Ocp:
         lo_t = -self.truck.brake_limit_nm
         v, z, out = c.v0, c.z0, []
         for k in range(len(torque)):
-            prev = out[-1] if out else 0.0
+            prev = out[-1] if out else c.torque_prev
 
             def run(t: float, k=k, prev=prev, v=v, z=z):
                 return self._stage(k, v, z, t, prev, gears)

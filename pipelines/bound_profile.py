@@ -1,0 +1,76 @@
+"""Where Tier B's time goes on one window, and what each lever buys: the same relaxed and fixed-gear
+solves with the NLP built in different ways (`Build`) and solved with different strategies, side by
+side in one run on the same window.
+
+    python -m ecoassist.pipelines.bound_profile --end-s 15 [--variants expand map map-jit ...]
+
+Prints one line per variant: build (and compile) time, the relaxed solve's wall time, IPOPT iterations,
+the time in IPOPT's function evaluations (f, g, ∇f, Jacobian, Hessian) and the rest (IPOPT's own linear
+algebra), and the reward reached.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from ecoassist.bound.ocp import EPS_ABS, IPOPT_TIMES, Build, as_guess
+
+# name -> (how the NLP is built, IPOPT options, the ε steps of the relaxed solve from the reference)
+VARIANTS: dict[str, tuple[Build, dict, tuple[float, ...] | None]] = {
+    "expand": (Build(expand=True, jit=False), {}, None),  # the first version
+    "map": (Build(expand=False, jit=False), {}, None),
+    "map-jit": (Build(expand=False, jit=True), {}, None),
+    "map-jit-O2": (Build(expand=False, jit=True, jit_flags=("-O2",)), {}, None),
+    "expand-jit": (Build(expand=True, jit=True), {}, None),
+    "map-jit-1eps": (Build(expand=False, jit=True), {}, (EPS_ABS,)),
+    "map-jit-2eps": (Build(expand=False, jit=True), {}, (0.1, EPS_ABS)),
+    "map-jit-lbfgs": (Build(expand=False, jit=True), {"ipopt.hessian_approximation": "limited-memory"}, None),
+}
+
+
+def profile(end_s: float, names: list[str]) -> None:
+    from ecoassist.bound import ocp as ocp_module
+    from ecoassist.bound.dp import DpSettings
+    from ecoassist.pipelines.bound import build_problem, reference_on_model, tier_b_ocp
+    from ecoassist.pipelines.cli import DEFAULT_CONFIG
+    from ecoassist.pipelines.config import load_experiment
+
+    cfg = load_experiment(DEFAULT_CONFIG)
+    p = build_problem(cfg, "artemis_urban", "conscientious", 7500.0, DpSettings(), end_s=end_s)
+    print(f"window: the first {end_s:g} s of artemis_urban (load average {os.getloadavg()[0]:.1f})")
+    print(f"{'variant':<16} {'build':>7} {'relaxed':>8} {'iter':>5} {'f+g':>6} {'grad':>6} {'jac':>6} {'hess':>6} "
+          f"{'ipopt':>6} {'reward':>8} {'status':<18} {'fixed':>7} {'iter':>5}")
+    for name in names:
+        build, ipopt, steps = VARIANTS[name]
+        saved = ocp_module.EPS_CONTINUATION
+        if steps is not None:
+            ocp_module.EPS_CONTINUATION = steps
+        try:
+            ocp = tier_b_ocp(p, ipopt, build)
+            ref, gears = reference_on_model(p, ocp)
+            t0 = time.perf_counter()
+            sol = ocp.solve(as_guess(ref))
+            wall = time.perf_counter() - t0
+            tm = dict(ocp.times)
+            fixed = ocp.solve(as_guess(ref), gears, warm=True)
+        finally:
+            ocp_module.EPS_CONTINUATION = saved
+        t = [tm.get(k, 0.0) for k in IPOPT_TIMES]
+        print(f"{name:<16} {ocp.build_s:>6.1f}s {wall:>7.1f}s {sol.iterations:>5d} {t[0] + t[1]:>5.1f}s {t[2]:>5.1f}s "
+              f"{t[3]:>5.1f}s {t[4]:>5.1f}s {wall - sum(t):>5.1f}s {sol.reward_mean:>8.4f} {sol.status:<18} "
+              f"{fixed.wall_s:>6.1f}s {fixed.iterations:>5d}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--end-s", type=float, default=15.0)
+    ap.add_argument("--variants", nargs="+", default=["expand", "map", "map-jit"], choices=sorted(VARIANTS))
+    args = ap.parse_args(argv)
+    profile(args.end_s, args.variants)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
