@@ -17,16 +17,18 @@ import time
 
 from ecoassist.bound.ocp import EPS_ABS, IPOPT_TIMES, Build, as_guess
 
+LIB = "runs/bound_cache/nlp_lib"  # the compiled NLPs, shared with `ecoassist bound --tier B`
 # name -> (how the NLP is built, IPOPT options, the ε steps of the relaxed solve from the reference)
 VARIANTS: dict[str, tuple[Build, dict, tuple[float, ...] | None]] = {
     "expand": (Build(expand=True, jit=False), {}, None),  # the first version
     "map": (Build(expand=False, jit=False), {}, None),
-    "map-jit": (Build(expand=False, jit=True), {}, None),
-    "map-jit-O2": (Build(expand=False, jit=True, jit_flags=("-O2",)), {}, None),
-    "expand-jit": (Build(expand=True, jit=True), {}, None),
-    "map-jit-1eps": (Build(expand=False, jit=True), {}, (EPS_ABS,)),
-    "map-jit-2eps": (Build(expand=False, jit=True), {}, (0.1, EPS_ABS)),
-    "map-jit-lbfgs": (Build(expand=False, jit=True), {"ipopt.hessian_approximation": "limited-memory"}, None),
+    "map-jit": (Build(expand=False, jit=True, library_dir=LIB), {}, None),
+    "map-jit-O2": (Build(expand=False, jit=True, jit_flags=("-O2",), library_dir=LIB), {}, None),
+    "expand-jit": (Build(expand=True, jit=True, library_dir=LIB), {}, None),
+    "map-jit-1eps": (Build(expand=False, jit=True, library_dir=LIB), {}, (EPS_ABS,)),
+    "map-jit-2eps": (Build(expand=False, jit=True, library_dir=LIB), {}, (0.1, EPS_ABS)),
+    "map-jit-lbfgs": (Build(expand=False, jit=True, library_dir=LIB),
+                      {"ipopt.hessian_approximation": "limited-memory"}, None),
 }
 
 

@@ -73,7 +73,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     spec = p.setup.spec
     rho = spec.fuel_density_kgpl
     full = tier_b_case(p)
-    ocp = tier_b_ocp(p, build=Build(library_dir=str(library_dir)), stages=windows.stages)
+    ocp = tier_b_ocp(p, build=Build(jit=True, library_dir=str(library_dir)), stages=windows.stages)
     K, G = full.n_stages, ocp.truck.n_gears
     n_win = len(windows.starts(K))
     say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "

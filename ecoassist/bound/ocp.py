@@ -425,7 +425,7 @@ class Build:
     `jit` compiles the NLP's functions to C with gcc (`jit_flags`) before solving."""
 
     expand: bool = False
-    jit: bool = True
+    jit: bool = False
     jit_flags: tuple[str, ...] = ("-O1",)
     library_dir: str | None = None  # where the compiled NLPs are kept, by a hash of their C code (None: not kept)
 

@@ -1,0 +1,94 @@
+"""Receding windows of Tier B (ecoassist/bound/receding.py) on a tiny synthetic cycle: the windows cover
+the cycle, each starts from the previous one's committed end state (speed, gap, torque, gear weights,
+shift), the stitched schedule is the one the model drives from the cycle's start, and a chain stopped
+after its first window resumes from the cache to the same result."""
+
+import numpy as np
+import pytest
+
+from ecoassist.bound.ocp import SOLVED, Ocp, OcpCase, OcpReward, Truck, ecbf_rows
+from ecoassist.bound.receding import Reference, Windows, receding
+from ecoassist.models.truck import TruckModel
+from ecoassist.pipelines.assembly import make_filter, vehicle_of
+from ecoassist.pipelines.cli import DEFAULT_CONFIG
+from ecoassist.pipelines.config import load_experiment
+from ecoassist.world.driver import driver_preset
+from ecoassist.world.reward import RewardScales
+
+N_STAGES, WINDOW = 5, Windows(3, 2)
+
+
+def test_windows_cover_the_cycle():
+    assert Windows(60, 40).starts(1986)[-1] == 1986 - 60
+    s = Windows(3, 2).starts(8)
+    assert s == [0, 2, 4, 5]
+    assert all(b - a <= 2 for a, b in zip(s, s[1:], strict=False))
+    assert Windows(3, 3).starts(3) == [0]
+    with pytest.raises(ValueError, match="shorter"):
+        Windows(4, 2).starts(3)
+
+
+@pytest.fixture(scope="module")
+def chain_setup():
+    """A lead speeding up from 6 to 9 m/s over 2.5 s, the truck from 6 m/s at 25 m in gear 5; the NLP of
+    a 3-stage window (not compiled: a tiny NLP)."""
+    cfg = load_experiment(DEFAULT_CONFIG)
+    spec, params = vehicle_of(cfg)
+    mass, n = 7500.0, 5
+    t = np.arange(N_STAGES * n + 1) * 0.1
+    v_lead = 6.0 + 1.2 * t
+    pos = 25.0 + np.r_[0.0, np.cumsum(0.5 * (v_lead[1:] + v_lead[:-1]) * 0.1)]
+    full = OcpCase.of(pos, v_lead, 0.1, n, 25.0, mass, v0=6.0, gear0=5)
+    truck = Truck(TruckModel.from_parameters(params), spec.brake_limit_nm(mass), 2)
+    reward = OcpReward(RewardScales.for_vehicle(cfg.reward, spec), (1.0, 0.5, 0.9))
+    rows = ecbf_rows(make_filter(cfg.ecbf, spec, 0.1).equations)
+    win = OcpCase.of(pos[: WINDOW.stages * n + 1], v_lead[: WINDOW.stages * n + 1], 0.1, n, 25.0, mass, v0=6.0,
+                     gear0=5)
+    ocp = Ocp(truck, win, driver_preset("conscientious"), reward, rows)
+    speed = np.r_[6.0, 6.0 + 0.6 * np.arange(1, N_STAGES + 1)]
+    ref = Reference(speed, np.array([5, 5, 5, 6, 6]), np.full(N_STAGES, 800.0))
+    return ocp, full, ref
+
+
+def _solve(ocp, guess, gears, i):
+    return ocp.solve(guess, gears, warm=False)
+
+
+def test_the_stitched_schedule_is_what_the_model_drives(chain_setup):
+    """With gears fixed (one shift, 5 → 6 in stage 1: its traction interruption runs into the second
+    window), the stitched nodes are the model's rollout of the stitched torques from the cycle's start, and
+    its reward is the rollout's: each window started from the last one's committed speed, gap, torque and
+    shift."""
+    ocp, full, ref = chain_setup
+    gears = np.array([5, 6, 6, 6, 6])
+    store: dict = {}
+    chain = receding(ocp, full, WINDOW, ref, gears, _solve, store.get, store.__setitem__, say=lambda *_: None)
+    assert [w["start_stage"] for w in chain.windows] == [0, 2]
+    assert all(w["status"] in SOLVED for w in chain.windows), chain.windows
+    sol = chain.solution
+    assert len(sol.torque) == N_STAGES and len(sol.speed) == N_STAGES + 1
+    rolled, worst = ocp.with_case(full).rollout(sol.torque, gears)
+    assert worst <= 1e-6
+    np.testing.assert_allclose(rolled.speed, sol.speed, atol=1e-6)
+    np.testing.assert_allclose(rolled.gap, sol.gap, atol=1e-6)
+    assert rolled.reward == pytest.approx(sol.reward, abs=1e-6)
+    # resumable: a chain stopped after its first window solves only the second, to the same schedule
+    calls = []
+    partial = {0: store[0]}
+    again = receding(ocp, full, WINDOW, ref, gears, lambda *a: calls.append(a[3]) or _solve(*a), partial.get,
+                     partial.__setitem__, say=lambda *_: None)
+    assert calls == [1]
+    np.testing.assert_allclose(again.solution.torque, sol.torque, atol=1e-6)
+
+
+def test_the_relaxed_chain_bounds_its_rounded_chain(chain_setup):
+    """Per window the relaxed optimum is at least the fixed-gear optimum of the same window from the same
+    start; on the first window (same start for both chains) that is checked directly."""
+    ocp, full, ref = chain_setup
+    store: dict = {}
+    relaxed = receding(ocp, full, WINDOW, ref, None, _solve, store.get, store.__setitem__, say=lambda *_: None)
+    gears = np.argmax(relaxed.solution.weights, axis=1) + 1
+    fixed_store: dict = {}
+    receding(ocp, full, WINDOW, ref, gears, _solve, fixed_store.get, fixed_store.__setitem__, say=lambda *_: None)
+    assert store[0].status in SOLVED and fixed_store[0].status in SOLVED
+    assert store[0].reward >= fixed_store[0].reward - 1e-6
