@@ -16,7 +16,8 @@ from ecoassist.models.parameters import DEFAULT_MASS_KG
 # bound is lower than the default grid's (a coarser DP finds less), so it is stated as coarse.
 COARSE = {"n_speed": 13, "n_gap": 9, "offsets_mps2": (-0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6)}
 COARSE_LAMBDAS = (0.3, 1.0, 3.0, 10.0)
-TIER_B_WINDOW = (30.0, 20.0)  # seconds: the receding window and its committed part on the whole cycle
+TIER_B_WINDOW = (15.0, 10.0)  # seconds: the receding window and its committed part on the whole cycle (the
+# window of the measured profile: its compiled NLP is shared)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -87,6 +88,11 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
     out = Path(args.output) if args.output else tier_b_path(tier_a)
     window = tuple(args.window) if args.window else (None if args.end_s else TIER_B_WINDOW)
     result = run_tier_b(cfg, args.cycle, args.driver, args.mass, args.end_s, Path(args.cache), window=window)
+    if args.run and not args.end_s:  # the run's controllers against the whole episode's figure
+        from ecoassist.bound.front import place_tier_b
+        from ecoassist.pipelines.evaluate import load_records
+
+        result["controllers"] = place_tier_b(result, load_records(Path(args.run)))
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, json.dumps(result, indent=1))
     print(summary_b(result))
@@ -117,24 +123,49 @@ def summary_b(r: dict) -> str:
     def line(name: str, d: dict) -> str:
         return row.format(name, d["reward_mean"], d["mpg"], d["a_rms"], d["z_min"])
 
-    runs = ", ".join(f"{k}: {v['status']} ({v['iterations']} it.)" for k, v in r["relaxed_runs"].items())
-    return "\n".join([
+    from ecoassist.bound.ocp import SOLVED
+
+    rec = r.get("receding")
+    if rec:
+        wins = rec["relaxed_windows"]
+        n_bad = sum(w["status"] not in SOLVED for w in wins + rec["fixed_windows"])
+        how = (f"receding windows of {rec['window_stages'] * rec['stage_s']:g} s committing "
+               f"{rec['commit_stages'] * rec['stage_s']:g} s, {len(wins)} windows per chain")
+        runs = (f"relaxed chain: {rec['relaxed_status']} ({sum(w['iterations'] for w in wins)} it.), chain with the "
+                f"gears fixed: {rec['fixed_status']} ({sum(w['iterations'] for w in rec['fixed_windows'])} it.)"
+                + (f"; {n_bad} windows not converged" if n_bad else ""))
+        bound_name = "receding-window relaxed optimum (model; NOT strict)"
+    else:
+        how = f"{r['n_stages']} stages"
+        runs = ", ".join(f"{k}: {v['status']} ({v['iterations']} it.)" for k, v in r["relaxed_runs"].items())
+        bound_name = "relaxed optimum (the bound, NLP model)"
+    fixed_ref = r.get("fixed_reference_gears")
+    lines = [
         f"Tier B (the paper's reward, mean per plant step) on the {window}{r['cycle']}, {r['driver']}, "
-        f"{r['mass_kg']:g} kg (key {r['key']}, {r['n_stages']} stages, solved in {r['wall_s']:.0f} s on a CPU with "
+        f"{r['mass_kg']:g} kg (key {r['key']}, {how}, solved in {r['wall_s']:.0f} s on a CPU with "
         f"load average {r.get('load_average', math.nan):.1f})",
         f"  {'':<48} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
-        *([line("relaxed optimum (the bound, NLP model)", b)] if b else []),
+        *([line(bound_name, b)] if b else []),
         line(f"rounded schedule ({r['rounding']}, model)", m),
         line("rounded schedule on the FMU behind the filter", f),
-        line("reference's gears, torques re-optimised (model)", r["fixed_reference_gears"]),
+        *([line("reference's gears, torques re-optimised (model)", fixed_ref)] if fixed_ref else []),
         line(f"reference {ref['controller']} driven on the model", r["reference_model"]),
         line(f"reference {ref['controller']} on the FMU", ref),
-        f"  relaxed solves: {runs}",
+        f"  {'relaxed solves' if not rec else 'solves'}: {runs}",
         (f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
          f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),
         f"  the schedule on the FMU: collisions {f['collisions']}, filter interventions {f['interventions']}",
-    ])
+    ]
+    placed = r.get("controllers") or []
+    if placed and b:
+        lines.append(f"  the run's controllers on the FMU against the {'receding-window ' if rec else ''}relaxed "
+                     f"optimum {b['reward_mean']:.4f}: shortfall below it, way to it from the literal baseline")
+        for c in sorted(placed, key=lambda c: (c["kind"], c["seed"])):
+            flag = "  ABOVE IT" if c["above_bound"] else ""
+            lines.append(f"  {c['controller']:<24} reward {c['reward_mean']:.4f}  below {c['below_bound_pct']:5.1f} %"
+                         f"  way {c['way_pct']:6.1f} %{flag}")
+    return "\n".join(lines)
 
 
 def bound_cli(args: argparse.Namespace, cfg) -> int:

@@ -55,3 +55,26 @@ def place(result: dict, records: Iterable[dict]) -> list[dict]:
                      "outside_front": not math.isfinite(b), "way_pct": way_pct(m["mpg"], literal, b),
                      "way_from_ref_pct": way_pct(m["mpg"], ref, b)})
     return rows
+
+
+def place_tier_b(result: dict, records: Iterable[dict]) -> list[dict]:
+    """The records of Tier B's episode against its relaxed optimum, in the paper's reward (mean per plant
+    step): the shortfall below it and the way to it from the literal baseline (IDM only),
+    100 (R − R_0) / (R_bound − R_0). A Tier A result's filter applies (same cycle, driver, mass, no grade)."""
+    cycle = Path(result["cycle"]).stem
+    mine = [rec for rec in records
+            if rec.get("status") == "ok" and rec.get("metrics") and Path(rec["cycle"]).stem == cycle
+            and rec["driver"] == result["driver"] and abs(rec["mass_kg"] - result["mass_kg"]) <= 1e-6
+            and rec["grade_rad"] == 0.0]
+    bound = result["relaxed"]["reward_mean"] if result.get("relaxed") else math.nan
+    zero = next((r["metrics"]["reward_mean"] for r in mine if r["controller"] == "baseline"), math.nan)
+    rows = []
+    for rec in mine:
+        r = rec["metrics"]["reward_mean"]
+        name = rec["controller"] + (f" (seed {rec['seed']})" if rec["controller"].startswith("rl") else "")
+        rows.append({"controller": name, "kind": rec["controller"], "seed": rec.get("seed", 0), "reward_mean": r,
+                     "mpg": rec["metrics"]["mpg"], "a_rms": rec["metrics"]["a_rms"],
+                     "below_bound_pct": 100.0 * (1.0 - r / bound) if math.isfinite(bound) else math.nan,
+                     "above_bound": bool(r > bound) if math.isfinite(bound) else False,
+                     "way_pct": way_pct(r, zero, bound)})
+    return rows
