@@ -16,7 +16,7 @@ from ecoassist.models.parameters import DEFAULT_MASS_KG
 # bound is lower than the default grid's (a coarser DP finds less), so it is stated as coarse.
 COARSE = {"n_speed": 13, "n_gap": 9, "offsets_mps2": (-0.6, -0.3, -0.1, 0.0, 0.1, 0.3, 0.6)}
 COARSE_LAMBDAS = (0.3, 1.0, 3.0, 10.0)
-TIER_B_WINDOW = (15.0, 10.0)  # seconds: the receding window and its committed part on the whole cycle (the
+TIER_B_WINDOW = (15.0, 12.0)  # seconds: the receding window and its committed part on the whole cycle (the
 # window of the measured profile: its compiled NLP is shared)
 
 

@@ -50,12 +50,12 @@ class WindowCache:
 
 
 def solve_window(say):
-    """One window: the relaxed chain's first through the ε continuation (from the reference followed through
-    the model: a better optimum than a warm start from it, measured); every other warm (a small barrier that
-    keeps the guess, the previous window's optimum and the reference followed for the new stages), and cold
-    through the continuation if that fails."""
+    """One window. Relaxed: through the ε continuation from the guess (the previous window's optimum, then
+    the reference followed through the model); a warm start from it ends in worse local optima (measured
+    on the second window of ARTEMIS Urban: 0.717 against 0.792 mean reward). Gears fixed: warm (a small
+    barrier that keeps the guess), cold through the continuation if that fails."""
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
-        if i == 0 and gears is None:
+        if gears is None:
             return ocp.solve(guess, None, warm=False)
         sol = ocp.solve(guess, gears, warm=True)
         if sol.status not in SOLVED:
