@@ -92,3 +92,22 @@ def test_the_relaxed_chain_bounds_its_rounded_chain(chain_setup):
     receding(ocp, full, WINDOW, ref, gears, _solve, fixed_store.get, fixed_store.__setitem__, say=lambda *_: None)
     assert store[0].status in SOLVED and fixed_store[0].status in SOLVED
     assert store[0].reward >= fixed_store[0].reward - 1e-6
+
+
+def test_controllers_on_the_tier_b_figure():
+    """The way to the relaxed optimum in reward from the literal baseline: 0 at the baseline, 100 at the
+    optimum; a controller above it is flagged (the figure would then not be a ceiling)."""
+    from ecoassist.bound.front import place_tier_b
+
+    result = {"cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "relaxed": {"reward_mean": 0.9}}
+
+    def rec(name, r, seed=0, cycle="artemis_urban"):
+        return {"status": "ok", "cycle": cycle, "driver": "conscientious", "mass_kg": 7500.0, "grade_rad": 0.0,
+                "controller": name, "seed": seed, "metrics": {"reward_mean": r, "mpg": 10.0, "a_rms": 0.4}}
+
+    rows = {c["controller"]: c for c in place_tier_b(result, [rec("baseline", 0.5), rec("rl_ecbf", 0.8, 1),
+                                                              rec("baseline_ecbf", 0.95), rec("rl", 0.1, 0, "nycc")])}
+    assert set(rows) == {"baseline", "rl_ecbf (seed 1)", "baseline_ecbf"}
+    assert rows["baseline"]["way_pct"] == pytest.approx(0.0)
+    assert rows["rl_ecbf (seed 1)"]["way_pct"] == pytest.approx(75.0)
+    assert rows["baseline_ecbf"]["above_bound"] and not rows["rl_ecbf (seed 1)"]["above_bound"]
