@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ecoassist.bound.ocp import SOLVED, Build, Guess, Ocp, OcpSolution
+from ecoassist.bound.ocp import EPS_ABS, SOLVED, Build, Guess, Ocp, OcpSolution
 from ecoassist.bound.receding import Reference, Windows, receding
 from ecoassist.io import write_text_atomic
 
@@ -49,14 +49,20 @@ class WindowCache:
         write_text_atomic(self.dir / f"{i:04d}.json", json.dumps(dump(sol)))
 
 
+# the relaxed windows' solve: cold at the final ε only. The full continuation (ocp.EPS_CONTINUATION) finds
+# better optima (the first 15 s: 0.8229 against 0.7958 mean reward) but takes 2.3x the iterations, about
+# 40 s a window on the loaded 2-core CPU: 55 min for ARTEMIS Urban's relaxed chain alone
+RELAXED_STEPS = (EPS_ABS,)
+
+
 def solve_window(say):
-    """One window. Relaxed: through the ε continuation from the guess (the previous window's optimum, then
-    the reference followed through the model); a warm start from it ends in worse local optima (measured
-    on the second window of ARTEMIS Urban: 0.717 against 0.792 mean reward). Gears fixed: warm (a small
-    barrier that keeps the guess), cold through the continuation if that fails."""
+    """One window. Relaxed: cold from the guess (the previous window's optimum, then the reference followed
+    through the model), at RELAXED_STEPS; a warm start from it ends in worse local optima (measured on the
+    second window of ARTEMIS Urban: 0.717 against 0.792 mean reward). Gears fixed: warm (a small barrier
+    that keeps the guess), cold through the continuation if that fails."""
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
         if gears is None:
-            return ocp.solve(guess, None, warm=False)
+            return ocp.solve(guess, None, warm=False, steps=RELAXED_STEPS)
         sol = ocp.solve(guess, gears, warm=True)
         if sol.status not in SOLVED:
             cold = ocp.solve(guess, gears, warm=False)

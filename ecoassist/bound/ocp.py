@@ -564,10 +564,12 @@ class Ocp:
         hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
         return np.concatenate(lo), np.concatenate(hi)
 
-    def solve(self, guess: Guess, gears: np.ndarray | None = None, warm: bool = False) -> OcpSolution:
+    def solve(self, guess: Guess, gears: np.ndarray | None = None, warm: bool = False,
+              steps: tuple[float, ...] | None = None) -> OcpSolution:
         """Relaxed (gears None) or with these integer gears. From a rough guess: through the continuation on
         the reward's ε, each solve from the last one's point (the status is the last solve's, the iterations
-        the sum); warm (the guess near an optimum): one solve at the final ε that keeps the point."""
+        the sum; `steps`: another continuation); warm (the guess near an optimum): one solve at the final ε
+        that keeps the point."""
         import time
 
         K, G = self._layout
@@ -577,8 +579,8 @@ class Ocp:
         iters, t0 = 0, time.perf_counter()
         # the continuation's later solves start cold too: a barrier kept small from a loose-ε optimum stays
         # in its basin, and the tight-ε optimum it ends in is a worse bound
-        steps = [(self.warm_solver, EPS_ABS)] if warm else [(self.solver, e) for e in EPS_CONTINUATION]
-        for solver, e in steps:
+        plan = [(self.warm_solver, EPS_ABS)] if warm else [(self.solver, e) for e in steps or EPS_CONTINUATION]
+        for solver, e in plan:
             res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=self._params(e))
             st = solver.stats()
             iters += int(st.get("iter_count", 0))
