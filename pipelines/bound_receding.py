@@ -59,14 +59,13 @@ def solve_window(say):
     """One window. Relaxed: cold from the guess (the previous window's optimum, then the reference followed
     through the model), at RELAXED_STEPS; a warm start from it ends in worse local optima (measured on the
     second window of ARTEMIS Urban: 0.717 against 0.792 mean reward). Gears fixed: warm (a small barrier
-    that keeps the guess), cold through the continuation if that fails."""
+    that keeps the guess). Either, if IPOPT does not converge: cold through the full continuation."""
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
-        if gears is None:
-            return ocp.solve(guess, None, warm=False, steps=RELAXED_STEPS)
-        sol = ocp.solve(guess, gears, warm=True)
-        if sol.status not in SOLVED:
+        first = (dict(warm=False, steps=RELAXED_STEPS) if gears is None else dict(warm=True))
+        sol = ocp.solve(guess, gears, **first)
+        if sol.status not in SOLVED:  # then the full continuation
             cold = ocp.solve(guess, gears, warm=False)
-            say(f"    window {i + 1}: warm start {sol.status}; cold: {cold.status}")
+            say(f"    window {i + 1}: {sol.status}; through the continuation: {cold.status}")
             cold.wall_s += sol.wall_s
             cold.iterations += sol.iterations
             sol = cold
