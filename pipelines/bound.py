@@ -296,7 +296,9 @@ def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: i
                   int(round(spec.shift_time_s / p.settings.stage_s)))
     r = p.reference["reward"]
     reward = OcpReward(RewardScales(p.cfg.reward, r["fuel_norm_gps"], r["torque_norm_nm"]), tuple(r["a_req"]))
-    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt, build or Build())
+    # one window in one NLP: the first version's build (one SX graph, not compiled: no compile per shape)
+    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt,
+               build or Build(expand=True))
 
 
 def reference_schedule(p: BoundProblem, n_stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
