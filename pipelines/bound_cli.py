@@ -162,11 +162,12 @@ def summary_b(r: dict) -> str:
     placed = r.get("controllers") or []
     if placed and b:
         lines.append(f"  the run's controllers on the FMU against the {'receding-window ' if rec else ''}relaxed "
-                     f"optimum {b['reward_mean']:.4f}: shortfall below it, way to it from the literal baseline")
+                     f"optimum {b['reward_mean']:.4f} (model): shortfall below it; way to it from the literal "
+                     f"baseline; way to the rounded schedule on the FMU ({f['reward_mean']:.4f})")
         for c in sorted(placed, key=lambda c: (c["kind"], c["seed"])):
             flag = "  ABOVE IT" if c["above_bound"] else ""
             lines.append(f"  {c['controller']:<24} reward {c['reward_mean']:.4f}  below {c['below_bound_pct']:5.1f} %"
-                         f"  way {c['way_pct']:6.1f} %{flag}")
+                         f"  way {c['way_pct']:6.1f} %  way to the schedule {c['way_to_schedule_pct']:6.1f} %{flag}")
     return "\n".join(lines)
 
 
