@@ -15,7 +15,7 @@ import hashlib
 import json
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -276,8 +276,9 @@ def tier_b_case(p: BoundProblem):
     lead = lead_trajectory(sc)
     if np.max(p.reference["trace"]["gap"]) > 0.8 * sc.radar_range_m:
         raise ConfigError("Tier B takes the lead in radar range throughout; the reference loses it")
-    return OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
+    case = OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
                       sc.mass_kg, sc.grade_rad)
+    return replace(case, gap_max_m=sc.radar_range_m)
 
 
 def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: int | None = None):

@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    f"whole cycle: {TIER_B_WINDOW[0]:g} {TIER_B_WINDOW[1]:g}; with --end-s: one NLP unless given)")
     p.add_argument("--readme", help="with --tier B: write the summary between the README's "
                    "'<!-- bound-tier-b:begin -->' and '<!-- bound-tier-b:end -->' markers in this file (the whole "
-                   "cycle by receding windows: the 'bound-tier-b-cycle' markers)")
+                   "receding windows: the 'bound-tier-b-cycle' markers)")
     p.add_argument("--cache", default="runs/bound_cache", help="cache directory (default runs/bound_cache)")
     p.add_argument("-o", "--output", help="result JSON (default <run>/bound/<cycle>_<driver>_m<mass>.json, or "
                    "runs/bound/... without --run); a PNG of the front is written beside it")
@@ -105,7 +105,7 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
         command = "ecoassist bound --tier B" + (f" --end-s {args.end_s:g}" if args.end_s else "") + (
             f" --window {args.window[0]:g} {args.window[1]:g}" if args.window else "")
         body = f"`{command} --readme {readme.name}` wrote:\n\n```text\n{summary_b(result)}\n```\n"
-        marker = "bound-tier-b-cycle" if result.get("receding") and not args.end_s else "bound-tier-b"
+        marker = "bound-tier-b-cycle" if result.get("receding") else "bound-tier-b"
         write_text_atomic(readme, replace_between(readme.read_text(), marker, body, readme))
         print(f"wrote the summary into {readme}")
     if tier_a.exists() and not args.output:

@@ -114,6 +114,9 @@ class OcpCase:
     w_prev: np.ndarray | None = None  # its gear weights (None: gear0's one-hot)
     torque_prev: float = 0.0
     shift_prev: float = 0.0  # the shift share that started in it (a shift lasts two stages)
+    # the largest gap of the nodes: the radar's range, where the NLP's driver model (the IDM with the lead)
+    # holds; beyond it the world's driver sees no lead (and the IDM's logistic ramp's derivatives overflow)
+    gap_max_m: float = math.inf
 
     @property
     def n_stages(self) -> int:
@@ -558,8 +561,8 @@ class Ocp:
         inf = np.inf
         lo = [np.r_[c.v0 / SPEED_SCALE_MPS, np.zeros(K)], np.r_[c.z0 / GAP_SCALE_M, np.zeros(K)],
               -t.brake_limit_nm / self.torque_scale * np.ones(K)]
-        hi = [np.r_[c.v0 / SPEED_SCALE_MPS, inf * np.ones(K)], np.r_[c.z0 / GAP_SCALE_M, inf * np.ones(K)],
-              inf * np.ones(K)]
+        hi = [np.r_[c.v0 / SPEED_SCALE_MPS, inf * np.ones(K)],
+              np.r_[c.z0 / GAP_SCALE_M, c.gap_max_m / GAP_SCALE_M * np.ones(K)], inf * np.ones(K)]
         lo.append(np.zeros(G * K) if fixed is None else fixed.ravel())
         hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
         return np.concatenate(lo), np.concatenate(hi)
