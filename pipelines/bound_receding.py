@@ -53,9 +53,6 @@ class WindowCache:
 # better optima (the first 15 s: 0.8229 against 0.7958 mean reward) but takes 2.3x the iterations, about
 # 40 s a window on the loaded 2-core CPU: 55 min for ARTEMIS Urban's relaxed chain alone
 RELAXED_STEPS = (EPS_ABS,)
-# the relaxed windows' new stages guessed by the driver's demand from the window's state (the reference's
-# speeds from a state behind it keep the truck behind: the whole-cycle chain drifted back)
-DEMAND_GUESS = True
 
 
 def solve_window(say):
@@ -91,7 +88,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "
         f"{windows.commit} ({n_win} windows); NLP built and compiled in {ocp.build_s:.0f} s")
     speed, ref_gears, ref_torque = reference_schedule(p, K)
-    ref = Reference(speed, ref_gears, ref_torque, p.scenario.driver if DEMAND_GUESS else None)
+    ref = Reference(speed, ref_gears, ref_torque)
     solve = solve_window(say)
     relaxed_cache = WindowCache(directory / "relaxed")
     say("  the relaxed chain (gears by partial outer convexification):")

@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ecoassist.bound.ocp import Guess, Ocp, OcpCase, OcpSolution, as_guess, one_hot
-from ecoassist.world.driver import DriverParams, idm_acceleration
 
 
 @dataclass(frozen=True)
@@ -47,40 +46,11 @@ class Windows:
 
 @dataclass(frozen=True)
 class Reference:
-    """The reference schedule on the whole cycle's stage grid (the tail of each window's guess). With a
-    driver, the relaxed chain's new stages follow the driver's demand from the window's state instead of
-    the reference's speeds (which, from a state behind the reference, keep it behind)."""
+    """The reference schedule on the whole cycle's stage grid (the tail of each window's guess)."""
 
     speed: np.ndarray  # (K + 1,) node speeds
     gears: np.ndarray  # (K,)
     torque: np.ndarray  # (K,)
-    driver: DriverParams | None = None
-
-
-def demand_speeds(driver: DriverParams, case: OcpCase, v0: float, z0: float) -> np.ndarray:
-    """Node speeds of the driver's demand (the IDM, lead visible) integrated per plant step from (v0, z0)."""
-    v, z, out = v0, z0, [v0]
-    for k in range(case.n_stages):
-        for j in range(case.steps_per_stage):
-            a = idm_acceleration(driver, v, float(case.lead_speed_mps[k, j]) - v, z, True)
-            v_next = max(v + case.step_s * a, 0.0)
-            z += float(case.lead_advance_m[k, j]) - 0.5 * case.step_s * (v + v_next)
-            v = v_next
-        out.append(v)
-    return np.array(out)
-
-
-def gears_for(ocp: Ocp, speed: np.ndarray, launch_max: int) -> np.ndarray:
-    """Per stage the gear whose engine speed at the stage's start is nearest 130 rad/s (about 1250 rpm)
-    within idle and governor, a launch gear below 2 m/s: a plausible gear for a guess."""
-    model = ocp.truck.model
-    r = model.params.vehicle.wheel_radius_m
-    omega = np.outer(speed[:-1], ocp.truck.ratios) / r
-    ok = (omega <= model.maps.governor_speed_radps) & (omega >= model.maps.idle_speed_radps)
-    score = np.where(ok, np.abs(omega - 130.0), np.inf)
-    g = np.argmin(score, axis=1) + 1
-    g[~np.isfinite(score.min(axis=1))] = 1
-    return np.where(speed[:-1] < 2.0, np.minimum(g, launch_max), g)
 
 
 def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int) -> OcpCase:
@@ -107,15 +77,11 @@ def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref:
         gear0=int(np.argmax(before.weights[-1])) + 1, w_prev=before.weights[-1], torque_prev=float(before.torque[-1]),
         shift_prev=float(before.shift[-1]))
     tail = slice(start + keep, start + K)
+    tail_gears = (ref.gears if gears is None else gears)[tail]
     tail_case = replace(head_case, lead_advance_m=ocp.case.lead_advance_m[keep:],
                         lead_speed_mps=ocp.case.lead_speed_mps[keep:], lead_accel_mps2=ocp.case.lead_accel_mps2[keep:])
     follower = ocp.with_case(tail_case)
-    target = ref.speed[start + keep:start + K + 1]
-    tail_gears = (ref.gears if gears is None else gears)[tail]
-    if ref.driver is not None and gears is None:
-        target = demand_speeds(ref.driver, tail_case, tail_case.v0, tail_case.z0)
-        tail_gears = gears_for(ocp, target, ocp.truck.model.launch_gear_max)
-    torque = follower.follow(target, tail_gears, ref.torque[tail])
+    torque = follower.follow(ref.speed[start + keep:start + K + 1], tail_gears, ref.torque[tail])
     sol, _ = follower.rollout(torque, tail_gears)
     if before is None:
         return as_guess(sol)
