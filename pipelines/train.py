@@ -202,8 +202,9 @@ class Validator:
                 for sc in self.scenarios]
         mean = lambda k: float(sum(m[k] for m in runs) / len(runs))  # noqa: E731
         rec = plain_record({"env_steps": agent.env_steps, "reward_mean": mean("reward_mean"), "mpg": mean("mpg"),
-                      "a_rms": mean("a_rms"), "collisions": int(sum(m["collisions"] for m in runs)),
-                      "episodes": [{k: m[k] for k in ("reward_mean", "mpg", "a_rms", "collisions")} for m in runs]})
+                            "a_rms": mean("a_rms"), "collisions": int(sum(m["collisions"] for m in runs)),
+                            "episodes": [{k: m[k] for k in ("reward_mean", "mpg", "a_rms", "collisions")}
+                                         for m in runs]})
         self.history.append(rec)
         if rec["reward_mean"] > self.best and not rec["collisions"]:
             self.best = rec["reward_mean"]
@@ -217,12 +218,10 @@ class Validator:
         """After a resume: whether the policy file is the one the checkpoint kept. A run killed between
         the two writes (checkpoint first) has the agent at the kept step, so the caller writes it again
         (False); any other policy is refused."""
-        from ecoassist.agents.mpo.checkpoint import read_checkpoint
-
         kept = self.kept
         if kept is None:
             return True
-        found = (read_checkpoint(self.path).get("extra") or {}).get("validation") if self.path.exists() else None
+        found = self.recorded_validation() if self.path.exists() else None
         if found == kept:
             return True
         if agent.env_steps != kept["env_steps"]:
@@ -230,6 +229,12 @@ class Validator:
                                   f"{kept['reward_mean']:.4f}) that {ckpt} records: restore it, or train afresh "
                                   "without --resume")
         return False
+
+    def recorded_validation(self) -> dict | None:
+        """The validation record the kept policy file carries."""
+        from ecoassist.agents.mpo.checkpoint import read_checkpoint
+
+        return (read_checkpoint(self.path).get("extra") or {}).get("validation")
 
     def keep(self, agent) -> None:
         """Write the kept policy (again) from the agent at its step."""
@@ -398,7 +403,7 @@ def train(cfg: ExperimentConfig, run_dir: Path, seed: int | None = None, total_s
 
                 clone, critic = warm_start_steps(ws.clone_steps, ws.critic_steps, cfg.training.total_steps, total)
                 warm = plain_record(warm_start(agent, env, setup.spec, residual_dwell(cfg, setup.spec), clone,
-                                         critic, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
+                                               critic, seed, progress, ws.clone_epochs, ws.fit_std, ws.keep_demos))
                 print(f"warm start: {clone} baseline steps ({warm['demos']} kept as demonstrations"
                       + (f", cloned, loss {warm['bc_loss']:.3f}" if "bc_loss" in warm else "")
                       + f"), {critic} critic-only steps"

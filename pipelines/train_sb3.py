@@ -125,20 +125,10 @@ class _Snapshot:
 class SacValidator(Validator):
     """The MPO's Validator (same episodes, score and rule), reading back the SAC actor file."""
 
-    def policy_is_kept(self, agent, ckpt: Path) -> bool:
+    def recorded_validation(self) -> dict | None:
         from ecoassist.agents.sb3_actor import read_sac_actor
 
-        kept = self.kept
-        if kept is None:
-            return True
-        found = read_sac_actor(self.path)[1].get("validation") if self.path.exists() else None
-        if found == kept:
-            return True
-        if agent.env_steps != kept["env_steps"]:
-            raise CheckpointError(f"{self.path}: not the policy kept at step {kept['env_steps']} (validation reward "
-                                  f"{kept['reward_mean']:.4f}) that {ckpt} records: restore it, or train afresh "
-                                  "without --resume")
-        return False
+        return read_sac_actor(self.path)[1].get("validation")
 
 
 # -- the learner's state as plain tensors -----------------------------------------------------------
