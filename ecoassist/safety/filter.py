@@ -114,11 +114,13 @@ class EcbfFilter:
     # -- the loop -----------------------------------------------------------------------------------
 
     def project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
+        """The projection with the delivered-torque observer stepped (a lagged model; __init__ binds
+        `_project` here for a lag-free one)."""
+        if state.step == 0:  # the world restarted: the actuator at rest
+            self._delivered = 0.0
         out = self._project(state, torque_nm, torque_min, torque_max)
-        if self._lag is not None:  # the torque applied now is what the actuator follows over the step
-            if state.step == 0:
-                self._delivered = 0.0
-            self._delivered = self._lag.follow(self._delivered, out.torque_nm, self._step_s)
+        # the torque applied now is what the actuator follows over the step
+        self._delivered = self._lag.follow(self._delivered, out.torque_nm, self._step_s)
         return out
 
     def _project(self, state: WorldState, torque_nm: float, torque_min: float, torque_max: float) -> FilterOutcome:
@@ -133,7 +135,7 @@ class EcbfFilter:
             a_l = state.lead_accel_est
         x = (state.gap, state.speed, v_l, a_l, state.mass, state.grade, torque_nm, torque_min, torque_max)
         if self._lag is not None:
-            x = (*x, 0.0 if state.step == 0 else self._delivered)
+            x = (*x, self._delivered)
         if not math.isfinite(sum(x)):
             _refuse_non_finite(state, x, INPUT_NAMES[: len(x)])
         t, h, bound, infeasible, slack = self._eval(x)
