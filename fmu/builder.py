@@ -482,3 +482,9 @@ def variant_options(name: str) -> tuple[TruckParameters, FmuOptions]:
         renames=v.renames,
         declare_mass_range=v.declares_mass_range,
     )
+
+
+def variant_fmu(name: str) -> BuildResult:
+    """A variant's FMU at fmu/build/<name>.fmu, built unless it is there already."""
+    params, options = variant_options(name)
+    return ensure_fmu(params, BUILD_DIR / f"{name}.fmu", options)

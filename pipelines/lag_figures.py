@@ -98,15 +98,15 @@ def summarize(name: str, run_dir: Path, margin: float, lagged: bool) -> RowFigur
 
 def lag_figures(variant: str, out_dir: Path, scenarios: int | None = None, workers: int | None = None
                 ) -> tuple[str, list[RowFigures]]:
-    from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+    from ecoassist.fmu.builder import variant_fmu, variant_options
     from ecoassist.models.signal_maps import SIGNAL_MAPS
     from ecoassist.pipelines.config import load_experiment
     from ecoassist.pipelines.evaluate import campaign_status, evaluate
     from ecoassist.pipelines.identify import identify_fmu
     from ecoassist.vehicle.files import load_vehicle_spec
 
-    params, options = variant_options(variant)
-    fmu = ensure_fmu(params, BUILD_DIR / f"{variant}.fmu", options).path
+    params, _ = variant_options(variant)
+    fmu = variant_fmu(variant).path
     signal_map = SIGNAL_MAPS / f"{variant}.yaml"
     out_dir.mkdir(parents=True, exist_ok=True)
     spec_path = out_dir / f"{variant}_spec.yaml"

@@ -16,7 +16,7 @@ from ecoassist.deploy.design import AssistantDesign
 from ecoassist.deploy.equivalence import MPG_REL_TOL, open_loop, run_pair
 from ecoassist.deploy.interface import value_references, variables
 from ecoassist.deploy.package import export_fmu
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import variant_fmu
 from ecoassist.models.parameters import load_parameters
 from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.pipelines.cli import main
@@ -109,8 +109,7 @@ def test_shipped_policy_fmu_in_the_loop_matches_python_on_artemis_urban(shipped_
 
 @pytest.fixture(scope="module")
 def oem():
-    params, options = variant_options("oem_demo")
-    fmu = ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    fmu = variant_fmu("oem_demo").path
     spec = VehicleSpec.from_parameters(load_parameters("oem_demo"))
     assert spec.n_gears == 6
     plant = FmuPlant(fmu, OEM_DEMO_MAP, step_size=0.1)

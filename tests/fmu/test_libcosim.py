@@ -68,10 +68,9 @@ def test_libcosim_runs_the_plant_with_start_values_to_fmpys_result(truck_fmu, tm
 
 def test_libcosim_runs_the_oem_variant_to_fmpys_result(tmp_path):
     """The OEM stand-in (other names and units, 6 gears, no FMU state): nothing here is tied to our truck."""
-    from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+    from ecoassist.fmu.builder import variant_fmu
 
-    params, options = variant_options("oem_demo")
-    oem = ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    oem = variant_fmu("oem_demo").path
     system = CoSimSystem(
         fmus={"oem": oem}, step_size=0.1, n_steps=N,
         outputs=["oem.VehSpd", "oem.Odometer", "oem.FuelUsed", "oem.GearAct", "oem.ShiftActv"],

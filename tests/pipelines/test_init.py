@@ -10,7 +10,7 @@ import re
 
 import pytest
 
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import variant_fmu
 from ecoassist.models.signal_maps import BOX_DEMO_MAP, OEM_DEMO_MAP
 from ecoassist.pipelines.cli import main
 from ecoassist.pipelines.config import load_experiment
@@ -19,8 +19,7 @@ from tests.pipelines.tiny_training import AGENT
 
 @pytest.fixture(scope="module")
 def oem_fmu():
-    params, options = variant_options("oem_demo")
-    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    return variant_fmu("oem_demo").path
 
 
 def test_init_writes_a_config_for_the_fmu_and_run_gives_a_report(oem_fmu, tmp_path, capsys):
@@ -88,8 +87,7 @@ campaign:
 def test_init_takes_the_masses_the_fmu_declares(tmp_path):
     """box_demo declares 5000..7200 kg around 6500 kg, and tops at 92 km/h: cycles faster than that are left
     out and said so."""
-    params, options = variant_options("box_demo")
-    fmu = ensure_fmu(params, BUILD_DIR / "box_demo.fmu", options).path
+    fmu = variant_fmu("box_demo").path
     out = tmp_path / "box.yaml"
     assert main(["init", "--fmu", str(fmu), "--map", str(BOX_DEMO_MAP), "-o", str(out)]) == 0
     cfg = load_experiment(out)

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import variant_fmu
 from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.pipelines.cli import main
 
@@ -17,8 +17,7 @@ TINY_AGENT = "{hidden_sizes: [32, 32], batch_size: 32, num_samples: 4, learning_
 
 @pytest.fixture(scope="module")
 def oem_fmu():
-    params, options = variant_options("oem_demo")
-    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    return variant_fmu("oem_demo").path
 
 
 def test_oem_fmu_end_to_end_through_a_map(oem_fmu, tmp_path, capsys):

@@ -64,11 +64,10 @@ def test_check_fmu_passes_on_the_truck(truck_fmu):
 def test_check_fmu_drives_a_foreign_fmu_at_its_own_mass():
     """box_demo refuses the default 7.5 t (its declared range is 5-7.2 t): the checks run at its start value,
     the 0.05 s run with the same inputs as the 0.1 s one."""
-    from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+    from ecoassist.fmu.builder import variant_fmu
     from ecoassist.models.signal_maps import BOX_DEMO_MAP
 
-    params, options = variant_options("box_demo")
-    report = check_fmu(ensure_fmu(params, BUILD_DIR / "box_demo.fmu", options).path, BOX_DEMO_MAP)
+    report = check_fmu(variant_fmu("box_demo").path, BOX_DEMO_MAP)
     assert report.passed, report.summary()
 
 

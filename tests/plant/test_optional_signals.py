@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import ConfigError, SignalMapError
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import variant_fmu, variant_options
 from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant
 from ecoassist.plant.check import check_fmu
@@ -22,8 +22,7 @@ README = Path(__file__).resolve().parents[2] / "README.md"
 
 @pytest.fixture(scope="module")
 def oem_fmu() -> Path:
-    params, options = variant_options("oem_demo")
-    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    return variant_fmu("oem_demo").path
 
 
 @pytest.fixture

@@ -8,7 +8,7 @@ from typing import get_type_hints
 
 import pytest
 
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import variant_fmu
 from ecoassist.models.signal_maps import OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant, PlantOutputs
 from ecoassist.plant.signals import SIGNALS
@@ -50,8 +50,7 @@ def _fmu_values(plant: FmuPlant) -> dict[str, float | int | bool]:
 
 @pytest.fixture(scope="module")
 def oem_fmu():
-    params, options = variant_options("oem_demo")
-    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    return variant_fmu("oem_demo").path
 
 
 @pytest.mark.parametrize("which", ["truck", "oem"])

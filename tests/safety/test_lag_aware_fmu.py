@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import variant_fmu, variant_options
 from ecoassist.models.parameters import load_parameters
 from ecoassist.models.signal_maps import BOX_DEMO_MAP
 from ecoassist.pipelines.assembly import make_filter
@@ -32,8 +32,8 @@ MASS_KG = 7200.0  # box_demo's heaviest: the longest stop
 
 @pytest.fixture(scope="module")
 def box():
-    params, options = variant_options("box_demo")
-    return ensure_fmu(params, BUILD_DIR / "box_demo.fmu", options).path, VehicleSpec.from_parameters(params), params
+    params, _ = variant_options("box_demo")
+    return variant_fmu("box_demo").path, VehicleSpec.from_parameters(params), params
 
 
 def test_only_box_demo_turns_blending_off(box):

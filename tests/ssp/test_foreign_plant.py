@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import SignalMapError
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import BUILD_DIR, variant_fmu
 from ecoassist.models.parameters import load_parameters
 from ecoassist.plant import FmuPlant
 from ecoassist.ssp.controller_slot import ControllerSlot
@@ -29,8 +29,7 @@ EPISODE = scenario("distracted", cycle="artemis_urban", initial_gap_m=80.0, mass
 
 @pytest.fixture(scope="module")
 def oem_fmu():
-    params, options = variant_options("oem_demo")
-    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path
+    return variant_fmu("oem_demo").path
 
 
 def test_the_oem_plant_through_its_map_runs_as_in_the_world(tmp_path, oem_fmu):

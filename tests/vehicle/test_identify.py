@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ecoassist.errors import SignalMapError
-from ecoassist.fmu.builder import BUILD_DIR, ensure_fmu, variant_options
+from ecoassist.fmu.builder import ensure_fmu, variant_fmu, variant_options
 from ecoassist.models.engine import RPM_TO_RADPS
 from ecoassist.models.signal_maps import BOX_DEMO_MAP, OEM_DEMO_MAP
 from ecoassist.plant import FmuPlant
@@ -24,8 +24,8 @@ from ecoassist.vehicle.spec import VehicleSpec
 
 @pytest.fixture(scope="module")
 def oem_fmu():
-    params, options = variant_options("oem_demo")
-    return ensure_fmu(params, BUILD_DIR / "oem_demo.fmu", options).path, VehicleSpec.from_parameters(params)
+    params, _ = variant_options("oem_demo")
+    return variant_fmu("oem_demo").path, VehicleSpec.from_parameters(params)
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +37,8 @@ def result(oem_fmu):
 
 @pytest.fixture(scope="module")
 def box_fmu():
-    params, options = variant_options("box_demo")
-    return ensure_fmu(params, BUILD_DIR / "box_demo.fmu", options).path, VehicleSpec.from_parameters(params)
+    params, _ = variant_options("box_demo")
+    return variant_fmu("box_demo").path, VehicleSpec.from_parameters(params)
 
 
 @pytest.fixture(scope="module")
