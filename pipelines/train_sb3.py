@@ -178,17 +178,9 @@ def load_learner_state(model: Any, state: dict[str, Any]) -> None:
 
 
 def read_run_checkpoint(path: Path) -> dict[str, Any]:
-    from ecoassist.agents.mpo.checkpoint import read_weights_only
+    from ecoassist.agents.mpo.checkpoint import read_format
 
-    state = read_weights_only(path)
-    found = state.get("format") if isinstance(state, dict) else type(state).__name__
-    if found != RUN_FORMAT:
-        raise CheckpointError(f"{path}: not an EcoAssist SB3 SAC checkpoint (format {found!r}, "
-                              f"expected {RUN_FORMAT!r})")
-    missing = [k for k in ("learner", "settings", "training", "plant") if k not in state]
-    if missing:
-        raise CheckpointError(f"{path}: incomplete checkpoint (no {', '.join(missing)})")
-    return state
+    return read_format(path, RUN_FORMAT, "SB3 SAC checkpoint", ("learner", "settings", "training", "plant"))
 
 
 # -- the run --------------------------------------------------------------------------------------

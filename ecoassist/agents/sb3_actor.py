@@ -19,7 +19,7 @@ import torch
 from gymnasium import spaces
 from torch import nn
 
-from ecoassist.agents.mpo.checkpoint import read_weights_only
+from ecoassist.agents.mpo.checkpoint import read_format
 from ecoassist.agents.mpo.spaces import space_from_dict, space_to_dict
 from ecoassist.errors import CheckpointError
 from ecoassist.io import write_atomic
@@ -103,10 +103,7 @@ def read_sac_actor(path: str | Path) -> tuple[SacActor, dict[str, Any]]:
     """The actor of a file written by `SacActor.save`, and its `extra`; anything else (a pickle, an MPO
     checkpoint, a damaged file, weights that do not fit the recorded shape) is one CheckpointError."""
     path = Path(path)
-    state = read_weights_only(path)
-    found = state.get("format") if isinstance(state, dict) else type(state).__name__
-    if found != SAC_ACTOR_FORMAT:
-        raise CheckpointError(f"{path}: not an EcoAssist SAC actor (format {found!r}, expected {SAC_ACTOR_FORMAT!r})")
+    state = read_format(path, SAC_ACTOR_FORMAT, "SAC actor")
     try:
         obs, act = space_from_dict(state["observation_space"]), space_from_dict(state["action_space"])
         if not isinstance(obs, spaces.Box) or not isinstance(act, spaces.Box):

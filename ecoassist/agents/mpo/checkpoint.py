@@ -33,13 +33,17 @@ class SpaceMismatch(CheckpointError):
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
     """The state dict of an MPO checkpoint file, refused unless it is one (see the module docstring)."""
-    path = Path(path)
+    return read_format(Path(path), CHECKPOINT_FORMAT, "MPO checkpoint", REQUIRED)
+
+
+def read_format(path: Path, fmt: str, what: str, required: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A file of one of our formats (`fmt`, named `what` in messages) read through `read_weights_only`,
+    refused unless it is one and has the `required` keys."""
     state = read_weights_only(path)
     found = state.get("format") if isinstance(state, dict) else type(state).__name__
-    if found != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path}: not an EcoAssist MPO checkpoint (format {found!r}, "
-                              f"expected {CHECKPOINT_FORMAT!r})")
-    missing = [k for k in REQUIRED if k not in state]
+    if found != fmt:
+        raise CheckpointError(f"{path}: not an EcoAssist {what} (format {found!r}, expected {fmt!r})")
+    missing = [k for k in required if k not in state]
     if missing:
         raise CheckpointError(f"{path}: incomplete checkpoint (no {', '.join(missing)})")
     return state
