@@ -20,6 +20,7 @@ from ecoassist.world.trace import EpisodeId
 # of their files (policies/<stem><k>.pt, train/<stem><k>/), on the paper's action and on the residual one
 PEERS = {"sb3_ecbf": "sb3_sac_seed", "sb3_residual_ecbf": "sb3_sac_residual_seed"}
 PEER_ACTION = {"sb3_ecbf": "plain", "sb3_residual_ecbf": "residual"}
+PEER_OF_ACTION = {a: c for c, a in PEER_ACTION.items()}
 RL_CONTROLLERS = ("rl_ecbf", "rl", *PEERS)
 
 

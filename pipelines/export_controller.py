@@ -9,6 +9,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from ecoassist.errors import ConfigError
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 from ecoassist.pipelines.config import ExperimentConfig, load_experiment
 
 
@@ -108,7 +109,8 @@ def write_readme(readme: Path, info: dict, command: str) -> None:
 
 
 def compare_episode(policy: Path, fmu: Path, cfg: ExperimentConfig, cycle: str = "artemis_urban",
-                    driver: str = "conscientious", mass_kg: float = 7500.0, initial_gap_m: float = 20.0) -> dict:
+                    driver: str = "conscientious", mass_kg: float = DEFAULT_MASS_KG,
+                    initial_gap_m: float = 20.0) -> dict:
     """The exported FMU against the Python rl_ecbf of the same policy on one episode, closed loop and
     open loop (ecoassist/deploy/equivalence.py)."""
     import platform

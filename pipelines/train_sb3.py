@@ -72,10 +72,12 @@ SAC_SETTINGS = SacSettings()
 
 
 def paths(run_dir: Path, seed: int, action: SB3Action = "plain") -> dict[str, Path]:
-    from ecoassist.pipelines.campaign import PEER_ACTION, PEERS
+    from ecoassist.pipelines.campaign import PEER_OF_ACTION
+    from ecoassist.pipelines.evaluate import policy_path
 
-    name = f"{next(PEERS[c] for c, a in PEER_ACTION.items() if a == action)}{seed}"
-    return {"policy": run_dir / "policies" / f"{name}.pt", "checkpoint": run_dir / "checkpoints" / f"{name}.pt",
+    policy = policy_path(run_dir, seed, PEER_OF_ACTION[action])  # where evaluation looks for it
+    name = policy.stem
+    return {"policy": policy, "checkpoint": run_dir / "checkpoints" / f"{name}.pt",
             "log": run_dir / "train" / name / "episodes.csv", "summary": run_dir / "train" / name / "summary.json"}
 
 

@@ -16,6 +16,7 @@ from fmpy.validation import validate_fmu
 
 from ecoassist.deploy.runner import AssistantFmu, AssistantInputs, AssistantOutputs
 from ecoassist.errors import FmuError
+from ecoassist.models.parameters import DEFAULT_MASS_KG
 
 DRIVE_STEPS = 600  # 60 s at the plant step
 
@@ -27,7 +28,7 @@ class Check:
     detail: str
 
 
-def synthetic_drive(n_gears: int, n: int = DRIVE_STEPS, mass: float = 7500.0) -> list[AssistantInputs]:
+def synthetic_drive(n_gears: int, n: int = DRIVE_STEPS, mass: float = DEFAULT_MASS_KG) -> list[AssistantInputs]:
     """A truck accelerating through the gears behind a lead that cruises, then brakes hard (the ECBF
     intervenes), then leaves radar range. A crude kinematic sketch, not a plant: it only has to reach
     every branch of the assistant."""

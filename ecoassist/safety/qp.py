@@ -44,6 +44,7 @@ from ecoassist.safety.derivation import (
     worst_case_lead,
 )
 from ecoassist.safety.design import BrakingRow, EcbfDesign
+from ecoassist.vehicle.spec import ActuatorLag
 
 IN_NAMES: tuple[str, ...] = (
     "gap_m", "speed_mps", "lead_speed_mps", "lead_accel_mps2", "mass_kg", "grade_rad",
@@ -171,9 +172,8 @@ def modelled_lag_s(spec_or_params) -> tuple[float, float]:
     the longer of its time constants plus its dead time (the stopping row's extra delay; the dead time is
     modelled there only)."""
     lag = getattr(spec_or_params, "torque_lag", None)
-    if lag is None:  # TruckParameters: the engine's lag; released torque blended by the brakes unless off
-        engine = spec_or_params.engine
-        return (0.0 if engine.brake_blending else float(engine.torque_lag_s)), float(engine.torque_lag_s)
+    if lag is None:  # TruckParameters: its engine's, as VehicleSpec reads it
+        lag = ActuatorLag.of_engine(spec_or_params.engine)
     return (float(lag.safety_relevant.release_time_constant_s),
             float(max(lag.time_constant_s, lag.release_time_constant_s) + lag.dead_time_s))
 

@@ -83,6 +83,13 @@ class ActuatorLag:
     residual_rms: float = 0.0
     r2: float = 1.0
 
+    @classmethod
+    def of_engine(cls, engine) -> ActuatorLag:
+        """A parameter set's engine: its torque follows with its lag; released torque is blended away by the
+        brakes at once unless the parameter set turns blending off (then it falls with the same lag)."""
+        return cls(time_constant_s=engine.torque_lag_s,
+                   release_time_constant_s=0.0 if engine.brake_blending else engine.torque_lag_s)
+
     @property
     def lagged(self) -> bool:
         return self.time_constant_s > 0.0 or self.release_time_constant_s > 0.0
@@ -182,11 +189,7 @@ class VehicleSpec:
                 float(np.interp(full[i], maps.grid_torque_nm, maps.fuel_gps[i])) for i in range(len(full))
             ),
             launch_gear_max=model.launch_gear_max,
-            # the engine's torque follows with its lag; released torque is blended away by the brakes at once
-            # unless the parameter set turns blending off (then it falls with the same lag)
-            torque_lag=ActuatorLag(time_constant_s=params.engine.torque_lag_s,
-                                   release_time_constant_s=0.0 if params.engine.brake_blending
-                                   else params.engine.torque_lag_s),
+            torque_lag=ActuatorLag.of_engine(params.engine),
         )
 
     # -- longitudinal ---------------------------------------------------------------------------
