@@ -170,7 +170,7 @@ def compare_with_world(ssp: Path, assistant: Path, policy: Path, cfg, plant: Pat
         lc_row = f"SSP package, libcosim: not run ({exc})"
     pairs = (("speed", "Plant.vehicle_speed"), ("distance", "Plant.distance"), ("fuel_mass", "Plant.fuel_mass"),
              ("gear", "Plant.gear"), ("torque_applied", "Assistant.wheel_torque_request"))
-    n_ssp = len(res.time_s) - (1 if res.stopped_by else 0)  # sweeps in which the plant stepped
+    n_ssp = res.n_stepped
     last = n_ssp - 1
     m_ssp = mpg(res.columns["Plant.distance"][last], res.columns["Plant.fuel_mass"][last], spec.fuel_density_kgpl)
     lines = [f"episode: lead on {cfg.cycle}, {cfg.driver_name} driver, initial gap {cfg.initial_gap_m:g} m, "
@@ -202,8 +202,7 @@ def run_ssp_cli(args: argparse.Namespace) -> int:
     replace = {ASSISTANT: ControllerSlot(BaselineController(spec, anti_chatter_dwell_s(spec)), spec)} \
         if args.baseline else None
     res = run_ssp(Path(args.ssp), stop_s=args.stop_s, stop_on=STOP_ON, replace=replace)
-    n = len(res.time_s)
-    last = n - 2 if res.stopped_by else n - 1  # a collision's sweep stops before the plant steps
+    last = res.n_stepped - 1
     names = {"distance": ("distance", 1.0, 0.0), "fuel_mass": ("fuel_mass", 1.0, 0.0)}
     if args.map:
         from ecoassist.plant.signal_map import SignalMap
@@ -215,7 +214,8 @@ def run_ssp_cli(args: argparse.Namespace) -> int:
     (dv, df, do), (fv, ff, fo) = names["distance"], names["fuel_mass"]
     dist = df * res.columns[f"Plant.{dv}"][last] + do  # the canonical units: m
     fuel = ff * res.columns[f"Plant.{fv}"][last] + fo  # and g
-    print(f"ran {args.ssp} ({' -> '.join(res.order)}, {n} sweeps): distance {dist:.1f} m, fuel {fuel:.1f} g, "
+    print(f"ran {args.ssp} ({' -> '.join(res.order)}, {len(res.time_s)} sweeps): distance {dist:.1f} m, "
+          f"fuel {fuel:.1f} g, "
           f"{mpg(dist, fuel, spec.fuel_density_kgpl):.3f} MPG, "
           f"{'collision at ' + format(res.time_s[-1], '.1f') + ' s' if res.stopped_by else 'no collision'}")
     if args.csv:

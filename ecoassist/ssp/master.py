@@ -132,6 +132,11 @@ class MasterResult:
     stopped_by: str | None = None  # the stop condition that ended the run early, if any
     order: tuple[str, ...] = field(default=())
 
+    @property
+    def n_stepped(self) -> int:
+        """Sweeps in which the plant stepped: a stop condition's sweep ends before it steps."""
+        return len(self.time_s) - (1 if self.stopped_by else 0)
+
 
 Route = tuple[str, str, str, tuple[float, float, float, float] | None]
 
