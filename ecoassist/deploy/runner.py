@@ -10,16 +10,20 @@ from pathlib import Path
 
 from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2Real, fmi2ValueReference
 
+from ecoassist.deploy.interface import variables
 from ecoassist.errors import FmuError
 from ecoassist.plant.archive import open_fmu
 from ecoassist.plant.slave import callbacks, slave_of
 
-REAL_IN = ("radar_gap", "lead_speed", "lead_accel", "ego_speed", "ego_accel", "a_des", "mass", "grade")
-INT_IN = ("gear",)
-BOOL_IN = ("lead_visible", "shifting")
-REAL_OUT = ("wheel_torque_request", "wheel_torque_proposed", "h")
-INT_OUT = ("gear_request",)
-BOOL_OUT = ("intervened", "infeasible")
+
+def _names(var_type: str, causality: str) -> tuple[str, ...]:
+    """The interface's variables of one type and causality, in the table's order (names do not depend on
+    the table's arguments)."""
+    return tuple(v.name for v in variables(1, 0.0, 0.0, 1) if v.type == var_type and v.causality == causality)
+
+
+REAL_IN, INT_IN, BOOL_IN = _names("Real", "input"), _names("Integer", "input"), _names("Boolean", "input")
+REAL_OUT, INT_OUT, BOOL_OUT = _names("Real", "output"), _names("Integer", "output"), _names("Boolean", "output")
 
 
 @dataclass(frozen=True)
@@ -84,8 +88,11 @@ class AssistantFmu:
         self._vr = {k: vrs(n) for k, n in (("ri", REAL_IN), ("ii", INT_IN), ("bi", BOOL_IN), ("ro", REAL_OUT),
                                            ("io", INT_OUT), ("bo", BOOL_OUT))}
         self._period_vr = vrs(("agent_period",))
-        self._ri, self._ii, self._bi = _buffer(fmi2Real, 8), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
-        self._ro, self._io, self._bo = _buffer(fmi2Real, 3), _buffer(fmi2Integer, 1), _buffer(fmi2Boolean, 2)
+        ctypes_of = {"ri": fmi2Real, "ii": fmi2Integer, "bi": fmi2Boolean, "ro": fmi2Real, "io": fmi2Integer,
+                     "bo": fmi2Boolean}
+        buffers = {k: _buffer(ctypes_of[k], len(v)) for k, v in self._vr.items()}
+        self._ri, self._ii, self._bi = buffers["ri"], buffers["ii"], buffers["bi"]
+        self._ro, self._io, self._bo = buffers["ro"], buffers["io"], buffers["bo"]
         dll = self._fmu.dll
 
         def raw(name: str):
@@ -99,7 +106,8 @@ class AssistantFmu:
         self._get_real, self._get_int, self._get_bool = raw("fmi2GetReal"), raw("fmi2GetInteger"), raw("fmi2GetBoolean")
         self._do_step = raw("fmi2DoStep")
         self._cptr = ctypes.c_void_p(c)
-        self._n = {k: ctypes.c_size_t(k) for k in (1, 2, 3, 8)}
+        self._n = {k: ctypes.c_size_t(len(v)) for k, v in self._vr.items()}
+        self._one = ctypes.c_size_t(1)
         self._step = ctypes.c_double(self.step_s)
         self._t = 0.0
         self._k = 0
@@ -116,7 +124,7 @@ class AssistantFmu:
         if self._initialized:
             f.reset()
         period = (fmi2Integer * 1)(self.agent_period)
-        if self._set_int(self._cptr, self._period_vr, self._n[1], period) != 0:
+        if self._set_int(self._cptr, self._period_vr, self._one, period) != 0:
             raise self._fail(f"agent_period = {self.agent_period} refused")
         f.setupExperiment(startTime=0.0)
         f.enterInitializationMode()
@@ -131,14 +139,14 @@ class AssistantFmu:
         self._bi[0], self._bi[1] = lead_visible, shifting
         c, vr, n = self._cptr, self._vr, self._n
         t = self._k * self.step_s
-        if (self._set_real(c, vr["ri"], n[8], self._ri) | self._set_int(c, vr["ii"], n[1], self._ii)
-                | self._set_bool(c, vr["bi"], n[2], self._bi)):
+        if (self._set_real(c, vr["ri"], n["ri"], self._ri) | self._set_int(c, vr["ii"], n["ii"], self._ii)
+                | self._set_bool(c, vr["bi"], n["bi"], self._bi)):
             raise self._fail(f"setting the inputs at t = {t:.3f} s failed")
         if self._do_step(c, ctypes.c_double(t), self._step, 1) != 0:
             raise self._fail(f"fmi2DoStep at t = {t:.3f} s failed")
         self._k += 1
-        if (self._get_real(c, vr["ro"], n[3], self._ro) | self._get_int(c, vr["io"], n[1], self._io)
-                | self._get_bool(c, vr["bo"], n[2], self._bo)):
+        if (self._get_real(c, vr["ro"], n["ro"], self._ro) | self._get_int(c, vr["io"], n["io"], self._io)
+                | self._get_bool(c, vr["bo"], n["bo"], self._bo)):
             raise self._fail(f"reading the outputs at t = {t:.3f} s failed")
 
     def outputs(self) -> AssistantOutputs:

@@ -193,3 +193,13 @@ def test_a_third_party_master_runs_it(shipped_fmu):
 
     r = fmpy.simulate_fmu(str(shipped_fmu), stop_time=2.0, output=["wheel_torque_request", "gear_request"])
     assert len(r) == 21 and r["wheel_torque_request"][-1] > 0.0 and set(r["gear_request"]) == {1}
+
+
+def test_the_runners_records_follow_the_interface_order():
+    """AssistantFmu sets and reads by position: its records' fields must be the table's names in order."""
+    from dataclasses import fields
+
+    from ecoassist.deploy import runner
+
+    assert [f.name for f in fields(runner.AssistantInputs)] == [*runner.REAL_IN, *runner.INT_IN, *runner.BOOL_IN]
+    assert [f.name for f in fields(runner.AssistantOutputs)] == [*runner.REAL_OUT, *runner.INT_OUT, *runner.BOOL_OUT]
