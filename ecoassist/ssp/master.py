@@ -30,9 +30,10 @@ from pathlib import Path
 from typing import Protocol
 
 import numpy as np
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
+from fmpy import extract
 
+from ecoassist.plant.archive import open_fmu
+from ecoassist.plant.slave import slave_of
 from ecoassist.ssp.ssd import Connector, SspError, SystemStructure, read_ssp
 
 Value = float | int | bool
@@ -59,21 +60,25 @@ class FmuSlot:
 
     def __init__(self, name: str, fmu_path: Path, connectors: tuple[Connector, ...]) -> None:
         self.name = name
-        md = read_model_description(str(fmu_path), validate=False)
+        self._opened = open_fmu(fmu_path)
+        md = self._opened.model_description
+        # the FMU's proposed communication step, if any
+        proposed = md.defaultExperiment.stepSize if md.defaultExperiment is not None else None
+        self.step_s = float(proposed) if proposed else None
         if md.coSimulation is None:
+            self._opened.close()
             raise SspError(f"{fmu_path}: {name} is not a co-simulation FMU")
         self._vars = {v.name: v for v in md.modelVariables}
         missing = [c.name for c in connectors if c.name not in self._vars]
         if missing:
+            self._opened.close()
             raise SspError(f"{fmu_path}: {name} has no variables {', '.join(missing)} that the SSD names")
         outputs = md.outputs
         self.feedthrough = any(u.dependencies is None or len(u.dependencies) > 0 for u in outputs)
         self._out = {t: [u.variable.name for u in outputs if u.variable.type == t]
                      for t in ("Real", "Integer", "Boolean")}
         self._out_vr = {t: [self._vars[n].valueReference for n in names] for t, names in self._out.items()}
-        self._unzip = extract(str(fmu_path))
-        self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                              instanceName=name)
+        self._fmu = slave_of(self._opened, name)
         self._fmu.instantiate()
 
     def _set_one(self, name: str, value: Value) -> None:
@@ -117,7 +122,7 @@ class FmuSlot:
             self._fmu.terminate()
         finally:
             self._fmu.freeInstance()
-            shutil.rmtree(self._unzip, ignore_errors=True)
+            self._opened.close()
 
 
 @dataclass
@@ -252,7 +257,7 @@ def run_ssp(path: Path, step_s: float | None = None, stop_s: float | None = None
     system, zf = read_ssp(path)
     replace = dict(replace or {})
     slots: dict[str, Slot] = {}
-    tmp = Path(extract(str(path)))  # the package's files, for the FMUs (fmpy extracts them once more each)
+    tmp = Path(extract(str(path)))  # the package's files; each FMU is extracted again by open_fmu
     try:
         steps = []
         for comp in system.components:
@@ -262,10 +267,9 @@ def run_ssp(path: Path, step_s: float | None = None, stop_s: float | None = None
             fmu = tmp / comp.source
             if not fmu.is_file() or not zipfile.is_zipfile(fmu):
                 raise SspError(f"{path}: component {comp.name}'s source {comp.source} is not an FMU in the package")
-            md = read_model_description(str(fmu), validate=False)
-            if md.defaultExperiment is not None and md.defaultExperiment.stepSize:
-                steps.append(float(md.defaultExperiment.stepSize))
-            slots[comp.name] = FmuSlot(comp.name, fmu, comp.connectors)
+            slot = slots[comp.name] = FmuSlot(comp.name, fmu, comp.connectors)
+            if slot.step_s:
+                steps.append(slot.step_s)
         if replace:
             raise SspError(f"{path}: no components {', '.join(replace)} to replace")
         h = step_s if step_s is not None else max(steps, default=None)
