@@ -350,6 +350,17 @@ def fmi_include_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
+def gcc_command(sources: tuple[str, ...], out_so: str, cflags: tuple[str, ...] = CFLAGS, gcc: str = "gcc",
+                include: str | None = None) -> list[str]:
+    """The compile command of an FMU's binary (also what a report shows of it)."""
+    return [
+        # hidden visibility: only the fmi2 API is exported, so the model code is called directly (no PLT)
+        gcc, "-shared", "-fPIC", *cflags, "-fvisibility=hidden",
+        *(("-I", include) if include is not None else ()),
+        *sources, "-o", out_so, "-lm",
+    ]  # fmt: skip
+
+
 def compile_binary(
     sources_dir: Path, out_so: Path, sources: tuple[str, ...] = RUNTIME_SOURCES + GENERATED_SOURCES,
     cflags: tuple[str, ...] = CFLAGS,
@@ -358,13 +369,7 @@ def compile_binary(
     if gcc is None:
         raise BuildError("no C compiler found (gcc or cc on PATH)")
     out_so.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [
-        # hidden visibility: only the fmi2 API is exported, so the model code is called directly (no PLT)
-        gcc, "-shared", "-fPIC", *cflags, "-fvisibility=hidden",
-        "-I", str(sources_dir),
-        *(str(sources_dir / s) for s in sources),
-        "-o", str(out_so), "-lm",
-    ]  # fmt: skip
+    cmd = gcc_command(tuple(str(sources_dir / s) for s in sources), str(out_so), cflags, gcc, str(sources_dir))
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise BuildError(f"gcc failed ({proc.returncode}):\n{proc.stderr.strip()}")

@@ -19,6 +19,7 @@ from ecoassist.fmu.builder import (
     RUNTIME_DIR,
     BuildError,
     fmi2_model_description,
+    gcc_command,
     guid_of,
     package_fmu,
     variable_slots_c,
@@ -115,6 +116,5 @@ def export_fmu(design: AssistantDesign, out: Path, description: str = "") -> Exp
                     generate=generate, c_sources=SOURCE_FILES, model_description=md, cflags=CFLAGS)
     except BuildError as exc:
         raise ExportError(f"{out}: the generated assistant does not build: {exc}") from None
-    shown = " ".join(["gcc", "-shared", "-fPIC", *CFLAGS, "-fvisibility=hidden", *SOURCE_FILES,
-                      "-o", f"{MODEL_IDENTIFIER}.so", "-lm"])
+    shown = " ".join(gcc_command(SOURCE_FILES, f"{MODEL_IDENTIFIER}.so", CFLAGS))
     return ExportResult(out, guid, hashlib.sha256(out.read_bytes()).hexdigest(), shown)
