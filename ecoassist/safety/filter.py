@@ -30,7 +30,7 @@ from ecoassist.safety.codegen.build import compiled_library
 from ecoassist.safety.codegen.loader import CLibrary
 from ecoassist.safety.codegen.package import reference_states
 from ecoassist.safety.codegen.templates import sources
-from ecoassist.safety.derivation import SafetyError, check_gains
+from ecoassist.safety.derivation import SafetyError
 from ecoassist.safety.design import PAPER_ECBF, EcbfDesign
 from ecoassist.safety.qp import N_IN, FilterEquations, evaluate
 from ecoassist.world.car_following import FilterOutcome, WorldState
@@ -193,14 +193,14 @@ class EcbfFilter:
     @property
     def _chain_poles(self) -> tuple[float, ...]:
         """The paper's poles (of the design's gains, fastest first), then the actuator's, if any."""
-        paper = check_gains(self.design.gains, len(self.design.gains))
+        paper = self.equations.paper_poles
         return (*paper, 1.0 / self.equations.torque_lag_s) if self.equations.lagged else paper
 
     @property
     def fastest_pole(self) -> float:
         """p_1 of the guaranteed set's ḣ + p_1 h ≥ 0: the fastest of the paper's poles (with a lag too: see
         in_guaranteed_set)."""
-        return self._chain_poles[0] if self.equations.lagged else self.gap_row.poles[0]
+        return self.equations.paper_poles[0]
 
     def __reduce__(self):
         # ctypes handles do not pickle: a worker process rebuilds the filter (the library is cached)

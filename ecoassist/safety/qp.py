@@ -36,6 +36,7 @@ from ecoassist.safety.derivation import (
     SafetyError,
     braking_barrier,
     car_following_system,
+    check_gains,
     derive_ecbf,
     gap_barrier,
     stopping_barrier,
@@ -207,6 +208,12 @@ class FilterEquations:
     @property
     def lagged(self) -> bool:
         return self.torque_lag_s > 0.0
+
+    @cached_property
+    def paper_poles(self) -> tuple[float, ...]:
+        """The poles the design's gains place (fastest first): the whole chain without a lag, its paper
+        part with one (the actuator's pole comes last)."""
+        return check_gains(self.design.gains, len(self.design.gains))
 
     @property
     def stopping_delay_s(self) -> float:

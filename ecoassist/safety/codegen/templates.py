@@ -10,7 +10,6 @@ import numpy as np
 
 from ecoassist import __version__
 from ecoassist.safety.codegen.build import HARNESS_COMMAND, EcbfSources
-from ecoassist.safety.derivation import check_gains
 from ecoassist.safety.qp import N_OUT, OUT_NAMES, FilterEquations
 
 # The harness accepts the C when every output is within this of the Python reference, relative to
@@ -84,7 +83,7 @@ def _start_condition(eq: FilterEquations, times: str) -> str:
     holding at the delivered torque."""
     if not eq.lagged:
         return f"(v_l - v_h) + {eq.gap_row.poles[0]:.6g}{times} h >= 0"
-    p1, p2 = check_gains(eq.design.gains, len(eq.design.gains))
+    p1, p2 = eq.paper_poles
     return (f"(v_l - v_h) + {p1:.6g}{times} h >= 0 and h'' + {p1 + p2:.6g}{times} h' + {p1 * p2:.6g}{times} h >= 0"
             f" (h'' = a_l - a_h at the delivered torque T_d)")
 
