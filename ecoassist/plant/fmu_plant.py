@@ -72,7 +72,9 @@ class _OutputReader:
                 self._sources.append((signal.absent, -1, 1.0, 0.0))  # "derived", "false" or "none"
         self.available: tuple[str, ...] = tuple(n for n, src in zip(OUTPUTS, self._sources, strict=True)
                                                 if src[0] != "none")
-        self._derives = any(src[0] == "derived" for src in self._sources)
+        # the derived signals' slots in the record, found once (the loop below runs every step)
+        self._derived_at = tuple((i, name) for i, (name, src) in enumerate(zip(OUTPUTS, self._sources, strict=True))
+                                 if src[0] == "derived")
         self._speed, self._fuel_rate = OUTPUTS.index("vehicle_speed"), OUTPUTS.index("fuel_rate")
         # every output mapped without conversion, and the table lists them type by type: the buffers,
         # one after the other, are the record
@@ -99,11 +101,10 @@ class _OutputReader:
                 values.append(bool(boolean[k]))
             else:
                 values.append(False if kind == "false" else None)  # derived ones are filled in below
-        if self._derives:
+        if self._derived_at:
             derived = self._derived(values[self._speed], values[self._fuel_rate], last)
-            for i, (name, (kind, *_)) in enumerate(zip(OUTPUTS, self._sources, strict=True)):
-                if kind == "derived":
-                    values[i] = derived[name]
+            for i, name in self._derived_at:
+                values[i] = derived[name]
         return _new_record(PlantOutputs, values)
 
     def _derived(self, v: float, f: float, last: PlantOutputs | None) -> dict[str, float]:
