@@ -303,14 +303,20 @@ def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: i
 
 
 def reference_schedule(p: BoundProblem, n_stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The reference episode on the stage grid: (node speeds, stage gears, stage-mean torques). Trace row i
-    is the state after plant step i + 1, so node k is row k·n − 1; a stage's gear is the one engaged over
-    most of its steps."""
+    """The reference episode on the stage grid: (speeds per plant step (K·n + 1), stage gears, torques per
+    plant step (K, n)). Trace row i is the state after plant step i + 1; a stage's gear is the one engaged
+    over most of its steps, held where the FMU would refuse the change at the stage's start (the reference
+    shifted inside a stage, where its speed allowed it) and while a shift is in progress."""
+    from ecoassist.bound.rounding import held_where_refused
+
     tr, n = p.reference["trace"], p.lead.steps_per_stage
     rows = np.arange(n_stages * n).reshape(n_stages, n)
-    speed = np.r_[tr["speed"][0] - tr["accel"][0] * p.scenario.step_s, tr["speed"][rows[:, -1]]]
-    gears = np.array([np.bincount(g).argmax() for g in tr["gear"][rows].astype(int)])
-    return speed, gears, tr["torque_applied"][rows].mean(axis=1)
+    speed = np.r_[tr["speed"][0] - tr["accel"][0] * p.scenario.step_s, tr["speed"][: n_stages * n]]
+    majority = np.array([np.bincount(g).argmax() for g in tr["gear"][rows].astype(int)])
+    spec = p.setup.spec
+    gears = held_where_refused(majority, speed[::n], 1, spec.gear_allowed,
+                               int(round(spec.shift_time_s / p.settings.stage_s)))
+    return speed, gears, tr["torque_applied"][rows]
 
 
 def reference_on_model(p: BoundProblem, ocp):

@@ -21,7 +21,7 @@ from ecoassist.bound.receding import Reference, Windows, receding
 from ecoassist.io import write_text_atomic
 
 ARRAYS = ("speed", "gap", "torque", "weights", "shift", "stage_reward", "stage_fuel_g", "stage_distance_m",
-          "stage_err2")
+          "stage_err2", "stage_terms")
 SCALARS = ("reward", "fuel_g", "distance_m", "err2", "n_steps", "status", "iterations", "wall_s")
 
 
@@ -82,11 +82,13 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     spec = p.setup.spec
     rho = spec.fuel_density_kgpl
     full = tier_b_case(p)
-    ocp = tier_b_ocp(p, build=Build(jit=True, library_dir=str(library_dir)), stages=windows.stages)
+    # one SX graph, not compiled: with a torque per plant step and the per-gear traction limits the mapped
+    # NLP's C is ~70 MB, and gcc took over 18 GB of memory at -O1 (14 GB at -O0) before it was stopped
+    ocp = tier_b_ocp(p, build=Build(expand=True), stages=windows.stages)
     K, G = full.n_stages, ocp.truck.n_gears
     n_win = len(windows.starts(K))
     say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "
-        f"{windows.commit} ({n_win} windows); NLP built and compiled in {ocp.build_s:.0f} s")
+        f"{windows.commit} ({n_win} windows); NLP built in {ocp.build_s:.0f} s")
     speed, ref_gears, ref_torque = reference_schedule(p, K)
     ref = Reference(speed, ref_gears, ref_torque)
     solve = solve_window(say)

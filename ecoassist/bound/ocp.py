@@ -2,14 +2,18 @@
 with the driver's IDM in the loop, full preview of the lead and the gears relaxed by partial outer
 convexification.
 
-Grid: the agent's stages (0.5 s), each held torque T_k and gear weights w_k (w_k,g ≥ 0, Σ_g w_k,g = 1),
-and the shooting nodes (v_k, z_k) at the stage boundaries; inside a stage the plant steps (0.1 s) are
-integrated explicitly (v' = a, z' = v_l − v, the lead's true travel per step: full preview) and each one
-earns the world's reward (ecoassist/world/reward.py `reward_terms`, the same weights and normalizers):
-its acceleration error against the IDM demand of the truck's own state at the step's start, its
-fuel rate at the step's end, the torque and gear change at the stage's first step (0 at the others), and
-the power reserve. Convexified are the gear-dependent parts only: the reward's fuel and power-reserve
-terms, the fuel and the traction limit are the w-weighted sums of their values in each gear; the
+Grid: the agent's stages (0.5 s), each with gear weights w_k (w_k,g ≥ 0, Σ_g w_k,g = 1) and one wheel
+torque per plant step T_k,j (0.1 s: every controller of the run sets its torque at that rate, the RL
+agents through the filter and the residual's baseline, so a torque held over the stage would leave them
+outside the bound's class), and the shooting nodes (v_k, z_k) at the stage boundaries; inside a stage
+the plant steps are integrated explicitly (v' = a, z' = v_l − v, the lead's true travel per step: full
+preview) and each one earns the world's reward (ecoassist/world/reward.py `reward_terms`, the same
+weights and normalizers): its acceleration error against the IDM demand of the truck's own state at the
+step's start, its fuel rate and power reserve at the step's end, its torque change, and the gear change
+at the stage's first step (0 at the others). Convexified are the gear-dependent parts only: the
+reward's fuel and power-reserve terms and the fuel are the w-weighted sums of their values in each gear
+(their speed-dependent parts evaluated once per stage and gear, at the stage's mean reading time); the
+traction limit holds in every gear with weight (w_g (T − e cap_g) ≤ 0, a vanishing constraint); the
 dynamics depend on the wheel torque only.
 
 Shifts: s_k = ½ Σ_g |w_k,g − w_k−1,g| (smoothed; 1 at an integer change, 0 without) is the shift starting
@@ -23,8 +27,8 @@ The ECBF rows (the filter's design, ecoassist/safety/qp.py `FilterEquations.rows
 plant step with the lead's true acceleration; the filter itself uses its radar estimate.
 
 Smoothing (stated, the model's kinks): |x| → √(x² + ε²) − ε (exact at 0); max → ½(a + b + √((a−b)² + ε²))
-(never below max: an upper approximation, looser for limits); the engine maps as cubic B-splines of
-the same grid data (the FMU interpolates bilinearly); the IDM's approach term switched on below
+(never below max: an upper approximation, looser for limits); the engine maps as polynomial fits of
+the same grid data (`SmoothMaps`; the FMU interpolates bilinearly); the IDM's approach term switched on below
 approach_gap by a logistic ramp of 1 m; the launch-gear rule's clutch-open region as a ramp of
 LAUNCH_RAMP_RADPS below the lock speed (traction allowed there: looser). Not modelled: the engine
 brake's extra torque beyond the service brakes (a restriction of hard braking only), the fuel cut's
@@ -50,7 +54,9 @@ import numpy as np
 from ecoassist.models.truck import TruckModel, resistance_force
 from ecoassist.safety.qp import FilterEquations
 from ecoassist.world.driver import MAX_DEMANDED_DECEL_MPS2, DriverParams
-from ecoassist.world.reward import RewardScales
+from ecoassist.world.reward import RewardScales, RewardTerms
+
+TERM_NAMES = RewardTerms._fields
 
 EPS_ABS = 1e-2  # ε of the smooth |x| in the reward (in each term's normalised units) at the final solve
 # the continuation on that ε: IPOPT solves loose (nearly quadratic) |x| first, each solve warm-starting the next;
@@ -142,10 +148,14 @@ FUEL_DEGREE = 3  # total degree of the fuel map's polynomial fit
 FULL_LOAD_DEGREE = 5
 
 
+def _fuel_powers(degree: int = FUEL_DEGREE) -> list[tuple[int, int]]:
+    return [(i, j) for i in range(degree + 1) for j in range(degree + 1 - i)]
+
+
 def _fuel_basis(omega, torque, degree: int = FUEL_DEGREE) -> list:
     """Monomials of the scaled engine speed and torque (scaling keeps the fit well conditioned)."""
     ws, ts = (omega - 170.0) / 100.0, torque / 500.0
-    return [ws**i * ts**j for i in range(degree + 1) for j in range(degree + 1 - i)]
+    return [ws**i * ts**j for i, j in _fuel_powers(degree)]
 
 
 @dataclass(frozen=True)
@@ -180,6 +190,15 @@ class SmoothMaps:
 
     def fuel_rate(self, omega, torque):
         return sum(float(c) * b for c, b in zip(self.fuel, _fuel_basis(omega, torque), strict=True))
+
+    def fuel_in_torque(self, omega):
+        """The fuel map at engine speed omega as a cubic in the engine torque: its coefficients, highest power
+        first (for `casadi.polyval`)."""
+        ws = (omega - 170.0) / 100.0
+        coef = [0] * (FUEL_DEGREE + 1)
+        for c, (i, j) in zip(self.fuel, _fuel_powers(), strict=True):
+            coef[j] = coef[j] + float(c) * ws**i / 500.0**j
+        return ca.vertcat(*reversed(coef))
 
     def full_load_torque(self, omega):
         x = (omega - 170.0) / 100.0
@@ -229,11 +248,12 @@ class StageModel:
 
     function: ca.Function
     n_ineq: int
+    step: ca.Function  # one plant step: (v, z, T, w, e, adv, vl, al) -> (v_next, z_next, largest row ≤ 0)
 
 
 def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpReward, rows: ca.Function) -> StageModel:
-    """(v, z, T, T_prev, w, w_prev, e, lead advance, speed, accel, ε of the reward's |x|) -> (v_end, z_end,
-    reward, fuel, distance, squared tracking error, inequalities ≤ 0).
+    """(v, z, T (n,), T_prev, w, w_prev, e, lead advance, speed, accel, ε of the reward's |x|) -> (v_end, z_end,
+    reward, fuel, distance, squared tracking error, inequalities ≤ 0); and the plant step alone (`step`).
     `rows`: (x = [z, v, v_l], d = a_l, w = [m, θ]) -> (a, c)."""
     c = truck.constants()
     maps, smooth = truck.model.maps, truck.maps
@@ -244,10 +264,7 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
     launch_max = truck.model.launch_gear_max
     cfg = rew.scales.cfg
     k1, k2, k3 = rew.a_req
-
-    v, z, T, Tp, e, eps = (ca.SX.sym(s) for s in ("v", "z", "T", "T_prev", "e", "eps"))
-    w, wp = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
-    adv, vl, al = ca.SX.sym("adv", n), ca.SX.sym("vl", n), ca.SX.sym("al", n)
+    fuel_norm, torque_norm = rew.scales.fuel_norm_gps, rew.scales.torque_norm_nm
 
     def accel(vv, tt):
         fr = resistance_force(vv, m, grade, c["A"], c["cd"], c["rho"], c["f"], c["g"])
@@ -266,31 +283,25 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
         sync = vv / c["r"] * float(ratios[g])
         return sync, smax(sync, idle, 2.0)
 
-    # the engine torque of a wheel torque: T/(i η) in traction, T η/i in braking (smooth blend of 5 N·m)
-    t_pos, t_neg = smax(T, 0.0, 5.0), smin(T, 0.0, 5.0)
-
-    def engine(vv, g: int):
-        """(engine speed, full-load torque, engine torque, fuel rate engaged, fuel rate shifting) in gear g."""
-        ratio = float(ratios[g])
+    def engine_at(vv, g: int):
+        """Gear g's engine at speed vv: (engine speed, full-load torque, motoring torque, the fuel map as a
+        cubic in the engine torque (its coefficients), the fuel rate while shifting)."""
         _, omega = engine_speed(vv, g)
-        t_max = smooth.full_load_torque(omega)
-        t_e = (t_pos / c["eta"] + t_neg * c["eta"]) / ratio
-        t_fuel = smax(t_e, smooth.motoring_torque(omega), 5.0)  # below the motoring curve: fuel cut
-        f_eng = smax(smooth.fuel_rate(omega, t_fuel), 0.0, 0.02)
-        f_shift = smax(smooth.fuel_rate(omega, 0.0), 0.0, 0.02)
-        return omega, t_max, t_e, f_eng, f_shift
+        return (omega, smooth.full_load_torque(omega), smooth.motoring_torque(omega), smooth.fuel_in_torque(omega),
+                smax(smooth.fuel_rate(omega, 0.0), 0.0, 0.02))
 
-    def traction_cap(vv):
-        """Σ_g w_g · (largest wheel torque in gear g at speed vv)."""
-        cap = 0
-        for g in range(G):
-            ratio = float(ratios[g])
-            sync, omega = engine_speed(vv, g)
-            t_full = smooth.full_load_torque(omega) * ratio * c["eta"]
-            if g + 1 > launch_max:  # the clutch is open below its lock speed: a ramp of LAUNCH_RAMP below it
-                t_full = t_full * smin(smax((sync - idle) / LAUNCH_RAMP_RADPS + 1.0, 0.0, 0.05), 1.0, 0.05)
-            cap += w[g] * t_full
-        return cap
+    def engine_torque(tt, g: int):
+        """T/(i η) in traction, T η/i in braking (smooth blend of 5 N·m)."""
+        return (smax(tt, 0.0, 5.0) / c["eta"] + smin(tt, 0.0, 5.0) * c["eta"]) / float(ratios[g])
+
+    def traction_cap(vv, g: int):
+        """The largest wheel torque in gear g at speed vv."""
+        ratio = float(ratios[g])
+        sync, omega = engine_speed(vv, g)
+        t_full = smooth.full_load_torque(omega) * ratio * c["eta"]
+        if g + 1 > launch_max:  # the clutch is open below its lock speed: a ramp of LAUNCH_RAMP below it
+            t_full = t_full * smin(smax((sync - idle) / LAUNCH_RAMP_RADPS + 1.0, 0.0, 0.05), 1.0, 0.05)
+        return t_full
 
     def p_req(vv):
         return m * vv * smax(k1 / (1.0 + k2 * k3 ** (-vv)), 0.0, 0.01)
@@ -298,52 +309,71 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
     def power_reserve(p_res, preq):
         return cfg.w_pr * decay(smax((preq - p_res) / (preq + 1.0), 0.0, 0.01))
 
-    reward = dist = err2 = 0
+    def plant_step(vv, zz, tt, w, e, adv, vl, al):
+        """One plant step: (v_next, z_next, a, the rows and the traction limits ≤ 0). The engaged share e
+        passes the wheel torque, the shifting share the brakes' part of it only; the rows a·T ≥ c in m/s²;
+        the traction limit at the step's start speed in units of the braking limit, per gear and vanishing
+        with its weight (w_g (T − e cap_g) ≤ 0): a limit of the mixture instead would let a fractional gear
+        deliver another gear's torque at its own fuel (measured: gear 10 half-weighted at 0.5 m/s)."""
+        t_wheel = e * tt + (1 - e) * smin(tt, 0.0, 5.0)
+        a_rows, c_rows = rows(ca.vertcat(zz, vv, vl), al, ca.vertcat(m, grade))
+        caps = [w[g] * (tt - e * traction_cap(vv, g)) / truck.brake_limit_nm for g in range(G)]
+        ineq = ca.vertcat(c_rows - a_rows * t_wheel, *caps)
+        v_next = smax(vv + h * accel(vv, t_wheel), 0.0, 0.01)  # no rolling backwards (the FMU's clamp)
+        return v_next, zz + adv - 0.5 * h * (vv + v_next), (v_next - vv) / h, ineq
+
+    v, z, Tp, e, eps = (ca.SX.sym(s) for s in ("v", "z", "T_prev", "e", "eps"))
+    T = ca.SX.sym("T", n)
+    w, wp = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
+    adv, vl, al = ca.SX.sym("adv", n), ca.SX.sym("vl", n), ca.SX.sym("al", n)
+    r_a = r_t = r_f = r_pr = dist = err2 = fuel_g = 0
     ineq = []
-    vv, zz = v, z
-    speeds = [v]
-    fuel_norm, torque_norm = rew.scales.fuel_norm_gps, rew.scales.torque_norm_nm
+    vv, zz, t_before = v, z, Tp
     gear_no = ca.DM(np.arange(1, G + 1))
-    # delivered wheel torque: the engaged share passes T, the shifting share the brakes' part of it only
-    t_wheel = e * T + (1 - e) * t_neg
+    speeds = [v]
     for j in range(n):
         a_des = demand(vv, zz, vl[j])
-        a_rows, c_rows = rows(ca.vertcat(zz, vv, vl[j]), al[j], ca.vertcat(m, grade))
-        ineq.append(c_rows - a_rows * t_wheel)  # the ECBF rows a·T ≥ c, in m/s²
-        v_next = smax(vv + h * accel(vv, t_wheel), 0.0, 0.01)  # no rolling backwards (the FMU's clamp)
-        a = (v_next - vv) / h
-        zz = zz + adv[j] - 0.5 * h * (vv + v_next)
-        reward += cfg.w_a * decay(sabs((a - a_des) / cfg.accel_norm_mps2, eps))
+        v_next, zz, a, step_ineq = plant_step(vv, zz, T[j], w, e, adv[j], vl[j], al[j])
+        ineq.append(step_ineq)
+        r_a += cfg.w_a * decay(sabs((a - a_des) / cfg.accel_norm_mps2, eps))
+        r_t += cfg.w_T * decay(sabs((T[j] - t_before) / torque_norm, eps))
         dist += 0.5 * h * (vv + v_next)
         err2 += (a - a_des) ** 2
-        vv = v_next
+        vv, t_before = v_next, T[j]
         speeds.append(vv)
-    for speed in (v, vv):  # the traction limit at the stage's start and end
-        ineq.append((T - e * traction_cap(speed)) / truck.brake_limit_nm)
-    # the gear-dependent terms once per stage, at the speed of its mean reward time (the fuel rate and the
-    # power reserve are read after each plant step: at 1..n steps, on average after (n + 1) / 2)
+    # the fuel rate and the power reserve at each step's torque, read (as the world reads them) at the step's
+    # end; their speed-dependent parts once per stage in each gear, at the speed of its mean reading time
+    # (after (n + 1) / 2 steps): the engine speed, the full-load and motoring torque, the fuel map's cubic in
+    # the engine torque (a 0.5 s stage changes the speed little; the torque may change at every step)
     v_mid = speeds[(n + 1) // 2]
-    r_f = r_pr = f_rate = 0
     preq = p_req(v_mid)
     for g in range(G):
-        omega, t_max, t_e, f_eng, f_shift = engine(v_mid, g)
-        f_rate += w[g] * (e * f_eng + (1 - e) * f_shift)
-        r_f += w[g] * cfg.w_f * (e * decay(f_eng / fuel_norm) + (1 - e) * decay(f_shift / fuel_norm))
-        r_pr += w[g] * (e * power_reserve(smax(t_max - t_e, 0.0, 5.0) * omega, preq)
-                        + (1 - e) * power_reserve(t_max * omega, preq))
-    r_t = cfg.w_T * decay(sabs((T - Tp) / torque_norm, eps))  # the torque and gear change: the first step
-    r_g = cfg.w_g * decay(sabs(ca.dot(gear_no, w - wp) / cfg.gear_norm, eps))
-    reward += n * (r_f + r_pr) + r_t + r_g + (n - 1) * (cfg.w_T + cfg.w_g)
-    fuel_g = n * h * f_rate
+        omega, t_max, t_mot, fuel_poly, f_shift = engine_at(v_mid, g)
+        # while shifting: no engine torque, the engine's fuel at its speed, the whole full-load reserve
+        f_shift_r = (1 - e) * cfg.w_f * decay(f_shift / fuel_norm)
+        pr_shift = (1 - e) * power_reserve(t_max * omega, preq)
+        for j in range(n):
+            t_e = engine_torque(T[j], g)
+            t_fuel = smax(t_e, t_mot, 5.0)  # below the motoring curve: fuel cut
+            f_eng = smax(ca.polyval(fuel_poly, t_fuel), 0.0, 0.02)
+            fuel_g += h * w[g] * (e * f_eng + (1 - e) * f_shift)
+            r_f += w[g] * (e * cfg.w_f * decay(f_eng / fuel_norm) + f_shift_r)
+            r_pr += w[g] * (e * power_reserve(smax(t_max - t_e, 0.0, 5.0) * omega, preq) + pr_shift)
+    # the gear change at the stage's first step (0 at the others)
+    r_g = cfg.w_g * decay(sabs(ca.dot(gear_no, w - wp) / cfg.gear_norm, eps)) + (n - 1) * cfg.w_g
+    terms = ca.vertcat(r_a, r_f, r_t, r_g, r_pr)  # eq. 1's terms summed over the stage, as RewardTerms orders them
     for g in range(G):  # no gear weight beyond its governor speed (at the stage's start and end)
         for speed in (v, vv):
             ineq.append(w[g] * (speed / c["r"] * float(ratios[g]) - gov) / gov)
     g_vec = ca.vertcat(*ineq)
     fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al, eps],
-                     [vv, zz, reward, fuel_g, dist, err2, g_vec],
+                     [vv, zz, ca.sum1(terms), fuel_g, dist, err2, g_vec, terms],
                      ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al", "eps"],
-                     ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq"])
-    return StageModel(fn, g_vec.numel())
+                     ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq", "terms"])
+    sv, sz, st, se, sa, sl, sal = (ca.SX.sym(s) for s in ("v", "z", "T", "e", "adv", "vl", "al"))
+    v1, z1, _, si = plant_step(sv, sz, st, w, se, sa, sl, sal)
+    step = ca.Function("plant_step", [sv, sz, st, w, se, sa, sl, sal], [v1, z1, ca.mmax(si)])
+    return StageModel(fn, g_vec.numel(), step)
 
 
 @dataclass
@@ -352,7 +382,7 @@ class OcpSolution:
 
     speed: np.ndarray
     gap: np.ndarray
-    torque: np.ndarray
+    torque: np.ndarray  # (K, n): one wheel torque per plant step
     weights: np.ndarray  # (K, G)
     shift: np.ndarray  # (K,)
     reward: float  # Σ over the plant steps
@@ -367,6 +397,12 @@ class OcpSolution:
     stage_fuel_g: np.ndarray = field(default_factory=lambda: np.empty(0))
     stage_distance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     stage_err2: np.ndarray = field(default_factory=lambda: np.empty(0))
+    stage_terms: np.ndarray = field(default_factory=lambda: np.empty((0, 5)))  # (K, 5): eq. 1's terms per stage
+
+    @property
+    def terms_mean(self) -> dict[str, float]:
+        """Eq. 1's terms, each its mean per plant step (they sum to `reward_mean`)."""
+        return dict(zip(TERM_NAMES, (np.sum(self.stage_terms, axis=0) / self.n_steps).tolist(), strict=True))
 
     @property
     def reward_mean(self) -> float:
@@ -395,8 +431,8 @@ class OcpSolution:
                 "a_rms": self.a_rms, "fuel_g": self.fuel_g, "distance_m": self.distance_m,
                 "z_min": float(np.min(self.gap)), "shifts": int(np.count_nonzero(np.diff(np.r_[self.gears[:1],
                                                                                               self.gears]))),
-                "integrality_gap": self.integrality_gap, "status": self.status, "iterations": self.iterations,
-                "solve_wall_s": self.wall_s}
+                "terms": self.terms_mean, "integrality_gap": self.integrality_gap, "status": self.status,
+                "iterations": self.iterations, "solve_wall_s": self.wall_s}
 
 
 @dataclass(frozen=True)
@@ -405,7 +441,7 @@ class Guess:
 
     speed: np.ndarray  # (K+1,)
     gap: np.ndarray  # (K+1,)
-    torque: np.ndarray  # (K,)
+    torque: np.ndarray  # (K, n)
     weights: np.ndarray  # (K, G)
 
 
@@ -486,7 +522,7 @@ class Ocp:
         K, G, n = case.n_stages, truck.n_gears, case.steps_per_stage
         self.stage = stage_model(truck, case, driver, rew, rows)
         Vs, Zs = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
-        tau, W, eps = ca.MX.sym("tau", 1, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
+        tau, W, eps = ca.MX.sym("tau", n, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
         tp0, sp0, wp0 = ca.MX.sym("T_prev0"), ca.MX.sym("s_prev0"), ca.MX.sym("w_prev0", G)
         ADV, VL, AL = (ca.MX.sym(s, n, K) for s in ("adv", "vl", "al"))
         V, Z = Vs * SPEED_SCALE_MPS, Zs * GAP_SCALE_M
@@ -496,11 +532,11 @@ class Ocp:
         w_sym, wp_sym = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
         S = ca.Function("shift", [w_sym, wp_sym], [shift_share(w_sym, wp_sym)]).map(K)(W, W_prev)
         S_prev = ca.horzcat(sp0, S[:, :-1])
-        T_prev = ca.horzcat(tp0, T[:, :-1])
+        T_prev = ca.horzcat(tp0, T[n - 1, :-1])  # the plant step before each stage's first
         E = 1 - S - S_prev
         out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, ADV, VL, AL,
                                          ca.repmat(eps, 1, K))
-        v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq = out
+        v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq, terms_k = out
         self.n_steps = K * n
         x = ca.veccat(Vs, Zs, tau, W)
         p = ca.veccat(eps, tp0, sp0, wp0, ADV, VL, AL)
@@ -531,7 +567,7 @@ class Ocp:
         # small and leave the point where it is, so IPOPT does not first push it into the interior and
         # away into another local optimum
         self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", source, {**opts, **WARM_START})
-        self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S])
+        self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S, terms_k])
         self.build_s = time.perf_counter() - t0
         self.times: dict[str, float] = {}  # IPOPT's function-evaluation times summed over the solves
 
@@ -557,14 +593,19 @@ class Ocp:
 
     def _bounds(self, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         K, G = self._layout
-        c, t = self.case, self.truck
+        c, t, n = self.case, self.truck, self.case.steps_per_stage
         inf = np.inf
         lo = [np.r_[c.v0 / SPEED_SCALE_MPS, np.zeros(K)], np.r_[c.z0 / GAP_SCALE_M, np.zeros(K)],
-              -t.brake_limit_nm / self.torque_scale * np.ones(K)]
+              -t.brake_limit_nm / self.torque_scale * np.ones(K * n)]
         hi = [np.r_[c.v0 / SPEED_SCALE_MPS, inf * np.ones(K)],
-              np.r_[c.z0 / GAP_SCALE_M, c.gap_max_m / GAP_SCALE_M * np.ones(K)], inf * np.ones(K)]
+              np.r_[c.z0 / GAP_SCALE_M, c.gap_max_m / GAP_SCALE_M * np.ones(K)], inf * np.ones(K * n)]
         lo.append(np.zeros(G * K) if fixed is None else fixed.ravel())
         hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
+        if fixed is not None:  # the plant's lugging rule: an upshift only where the new gear keeps idle speed
+            gears = np.r_[c.gear0, np.argmax(fixed, axis=1) + 1]
+            up = np.flatnonzero(gears[2:] > gears[1:-1]) + 1  # stage k ≥ 1 upshifts: its start node k
+            idle = t.model.maps.idle_speed_radps * t.model.params.vehicle.wheel_radius_m
+            lo[0][up] = idle / t.ratios[gears[up + 1] - 1] / SPEED_SCALE_MPS
         return np.concatenate(lo), np.concatenate(hi)
 
     def solve(self, guess: Guess, gears: np.ndarray | None = None, warm: bool = False,
@@ -605,88 +646,94 @@ class Ocp:
         return max(self.violation_by_group(sol).values())
 
     def _pack(self, g: Guess) -> np.ndarray:
-        return np.concatenate([g.speed / SPEED_SCALE_MPS, g.gap / GAP_SCALE_M, g.torque / self.torque_scale,
+        return np.concatenate([g.speed / SPEED_SCALE_MPS, g.gap / GAP_SCALE_M, np.ravel(g.torque) / self.torque_scale,
                                g.weights.ravel()])
 
     def _split(self, x: np.ndarray):
         K, G = self._layout
-        V, Z, tau, W = np.split(x, np.cumsum([K + 1, K + 1, K]))
-        return V * SPEED_SCALE_MPS, Z * GAP_SCALE_M, tau * self.torque_scale, W.reshape(K, G)
+        n = self.case.steps_per_stage
+        V, Z, tau, W = np.split(x, np.cumsum([K + 1, K + 1, K * n]))
+        return V * SPEED_SCALE_MPS, Z * GAP_SCALE_M, tau.reshape(K, n) * self.torque_scale, W.reshape(K, G)
 
     def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
         V, Z, T, W = self._split(x)
-        rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in self._outputs(x, self._params(EPS_ABS)))
+        *outs, terms = self._outputs(x, self._params(EPS_ABS))
+        rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in outs)
         return OcpSolution(V, Z, T, W, S, float(rew_k.sum()), float(fuel_k.sum()), float(dist_k.sum()),
-                           float(err_k.sum()), self.n_steps, status, iters, wall, rew_k, fuel_k, dist_k, err_k)
+                           float(err_k.sum()), self.n_steps, status, iters, wall, rew_k, fuel_k, dist_k, err_k,
+                           np.asarray(terms).T)
 
-    def _stage(self, k: int, v: float, z: float, torque: float, torque_prev: float, gears: np.ndarray):
-        """Stage k of an integer schedule from (v, z): the stage function's outputs."""
-        c, G = self.case, self.truck.n_gears
-        w = one_hot(np.r_[c.gear0, gears], G)
-        shift = np.diff(np.r_[c.gear0, gears]) != 0
-        e = 1.0 - shift[k] - (shift[k - 1] if k else c.shift_prev)
-        return self.stage.function(v, z, torque, torque_prev, w[k + 1], w[k], e, c.lead_advance_m[k],
-                                   c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS)
+    def _engaged(self, gears: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The one-hot weights (K + 1, G; the case's gear first) and each stage's engaged share of an integer
+        schedule."""
+        c = self.case
+        shift = (np.diff(np.r_[c.gear0, gears]) != 0).astype(float)
+        return one_hot(np.r_[c.gear0, gears], self.truck.n_gears), 1.0 - shift - np.r_[c.shift_prev, shift[:-1]]
 
     def rollout(self, torque: np.ndarray, gears: np.ndarray) -> tuple[OcpSolution, float]:
-        """A schedule (stage torques, integer gears; any number of stages of the case) simulated on the NLP's
-        own model from the case's start: its solution and its largest constraint violation (≤ 0 within
-        tolerance: feasible; a shift started during a shift counts 1)."""
+        """A schedule (torques per plant step (K, n), integer gears; any number of stages of the case) simulated
+        on the NLP's own model from the case's start: its solution and its largest constraint violation (≤ 0
+        within tolerance: feasible; a shift started during a shift counts 1)."""
         c, G = self.case, self.truck.n_gears
         torque, gears = np.asarray(torque, float), np.asarray(gears, int)
         K = len(torque)
+        w, e = self._engaged(gears)
         v, z = [c.v0], [c.z0]
-        per = np.zeros((K, 4))
+        per, terms = np.zeros((K, 4)), np.zeros((K, 5))
         worst = -np.inf
         for k in range(K):
-            out = self._stage(k, v[-1], z[-1], torque[k], torque[k - 1] if k else c.torque_prev, gears)
+            prev = torque[k - 1, -1] if k else c.torque_prev
+            out = self.stage.function(v[-1], z[-1], torque[k], prev, w[k + 1], w[k], e[k], c.lead_advance_m[k],
+                                      c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS)
             v.append(float(out[0]))
             z.append(float(out[1]))
             per[k] = [float(out[i]) for i in (2, 3, 4, 5)]
+            terms[k] = np.asarray(out[7]).ravel()
             worst = max(worst, float(np.max(np.asarray(out[6]))))
         shift = (np.diff(np.r_[c.gear0, gears]) != 0).astype(float)
         worst = max(worst, float(np.max(shift + np.r_[c.shift_prev, shift[:-1]], initial=0.0)) - 1.0, -min(z),
                     float(np.max(-self.truck.brake_limit_nm - torque)))
-        n_steps = K * c.steps_per_stage
         sol = OcpSolution(np.array(v), np.array(z), torque, one_hot(gears, G), shift, float(per[:, 0].sum()),
-                          float(per[:, 1].sum()), float(per[:, 2].sum()), float(per[:, 3].sum()), n_steps,
-                          "evaluated", 0, 0.0, per[:, 0], per[:, 1], per[:, 2], per[:, 3])
+                          float(per[:, 1].sum()), float(per[:, 2].sum()), float(per[:, 3].sum()), torque.size,
+                          "evaluated", 0, 0.0, per[:, 0], per[:, 1], per[:, 2], per[:, 3], terms)
         return sol, worst
 
     def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        """Stage torques that drive the NLP's model along a node speed profile (e.g. the reference's) in
-        these gears, each the one reaching the next node's speed (secant steps from `torque`) or the largest
-        below it that keeps the stage's rows (bisection), but never below the braking limit: a consistent
-        start for the NLP (its continuity holds), feasible wherever the profile's own controls allow."""
-        c = self.case
+        """Torques per plant step (K, n) that drive the NLP's model along a speed profile per plant step
+        (K·n + 1 speeds, e.g. the reference's) in these gears, each the one reaching the next step's speed
+        (secant steps from `torque`, (K, n)) or the largest below it that keeps the step's rows and traction
+        limit (bisection), never below the braking limit: a consistent start for the NLP (its continuity
+        holds), feasible wherever the profile's own controls allow."""
+        c, step = self.case, self.stage.step
+        K, n = np.shape(torque)
         lo_t = -self.truck.brake_limit_nm
-        v, z, out = c.v0, c.z0, []
-        for k in range(len(torque)):
-            prev = out[-1] if out else c.torque_prev
+        w, e = self._engaged(gears)
+        v, z = c.v0, c.z0
+        out = np.empty((K, n))
+        for k in range(K):
+            for j in range(n):
+                args = (w[k + 1], e[k], c.lead_advance_m[k, j], c.lead_speed_mps[k, j], c.lead_accel_mps2[k, j])
 
-            def run(t: float, k=k, prev=prev, v=v, z=z):
-                return self._stage(k, v, z, t, prev, gears)
+                def run(t: float, v=v, z=z, args=args):
+                    return step(v, z, t, *args)
 
-            t = float(torque[k])
-            for _ in range(3):
-                a, b = float(run(t)[0]), float(run(t + 50.0)[0])
-                if abs(b - a) < 1e-9:
-                    break
-                t = max(t + 50.0 * (speed[k + 1] - a) / (b - a), lo_t)
-
-            def ok(tt: float) -> bool:
-                return float(np.max(np.asarray(run(tt)[6]))) <= 0.0
-
-            if not ok(t) and ok(lo_t):
-                lo, hi = lo_t, t
-                for _ in range(30):
-                    mid = 0.5 * (lo + hi)
-                    lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-                t = lo
-            o = run(t)
-            v, z = float(o[0]), float(o[1])
-            out.append(t)
-        return np.array(out)
+                t = float(torque[k, j])
+                target = float(speed[k * n + j + 1])
+                for _ in range(3):
+                    a, b = float(run(t)[0]), float(run(t + 50.0)[0])
+                    if abs(b - a) < 1e-9:
+                        break
+                    t = max(t + 50.0 * (target - a) / (b - a), lo_t)
+                if float(run(t)[2]) > 0.0 and float(run(lo_t)[2]) <= 0.0:
+                    lo, hi = lo_t, t
+                    for _ in range(30):
+                        mid = 0.5 * (lo + hi)
+                        lo, hi = (mid, hi) if float(run(mid)[2]) <= 0.0 else (lo, mid)
+                    t = lo
+                o = run(t)
+                v, z = float(o[0]), float(o[1])
+                out[k, j] = t
+        return out
 
     def evaluate(self, guess: Guess) -> OcpSolution:
         """The objective and metrics of a trajectory as given (its nodes need not be consistent)."""

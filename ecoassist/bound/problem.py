@@ -107,8 +107,8 @@ class PolicyController:
 
 
 class ScheduleController:
-    """A Tier B schedule driven on the plant (the re-simulation): in stage k the gear `gears[k]` and the
-    stage's torque `torque[k]`, plus a speed feedback towards the planned node speeds (linear between
+    """A Tier B schedule driven on the plant (the re-simulation): in stage k the gear `gears[k]`, at its plant
+    step j the torque `torque[k, j]`, plus a speed feedback towards the planned node speeds (linear between
     them) that keeps the FMU on the plan despite the model's small differences. The world's ECBF filter
     acts on it like on any controller."""
 
@@ -124,6 +124,6 @@ class ScheduleController:
         k, j = divmod(s.step, self.n)
         k = min(k, len(self.torque) - 1)
         v_plan = self.speed[k] + (self.speed[k + 1] - self.speed[k]) * j / self.n
-        torque = self.torque[k] + self.gain * s.mass * self.spec.wheel_radius_m * (v_plan - s.speed)
+        torque = self.torque[k, j] + self.gain * s.mass * self.spec.wheel_radius_m * (v_plan - s.speed)
         limit = self.spec.max_traction_nm(s.speed, s.gear)
         return Command(min(max(torque, -self.spec.brake_limit_nm(s.mass)), limit), int(self.gears[k]))

@@ -48,9 +48,9 @@ class Windows:
 class Reference:
     """The reference schedule on the whole cycle's stage grid (the tail of each window's guess)."""
 
-    speed: np.ndarray  # (K + 1,) node speeds
+    speed: np.ndarray  # (K·n + 1,) speeds per plant step
     gears: np.ndarray  # (K,)
-    torque: np.ndarray  # (K,)
+    torque: np.ndarray  # (K, n) torques per plant step
 
 
 def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int) -> OcpCase:
@@ -63,7 +63,7 @@ def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | No
         return case
     return replace(case, v0=float(before.speed[at]), z0=float(before.gap[at]),
                    gear0=int(np.argmax(before.weights[at - 1])) + 1, w_prev=before.weights[at - 1].copy(),
-                   torque_prev=float(before.torque[at - 1]), shift_prev=float(before.shift[at - 1]))
+                   torque_prev=float(before.torque[at - 1, -1]), shift_prev=float(before.shift[at - 1]))
 
 
 def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref: Reference,
@@ -74,19 +74,21 @@ def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref:
     keep = 0 if before is None else len(before.torque) - at
     head_case = ocp.case if before is None else replace(
         ocp.case, v0=float(before.speed[-1]), z0=float(before.gap[-1]),
-        gear0=int(np.argmax(before.weights[-1])) + 1, w_prev=before.weights[-1], torque_prev=float(before.torque[-1]),
+        gear0=int(np.argmax(before.weights[-1])) + 1, w_prev=before.weights[-1],
+        torque_prev=float(before.torque[-1, -1]),
         shift_prev=float(before.shift[-1]))
     tail = slice(start + keep, start + K)
     tail_gears = (ref.gears if gears is None else gears)[tail]
     tail_case = replace(head_case, lead_advance_m=ocp.case.lead_advance_m[keep:],
                         lead_speed_mps=ocp.case.lead_speed_mps[keep:], lead_accel_mps2=ocp.case.lead_accel_mps2[keep:])
     follower = ocp.with_case(tail_case)
-    torque = follower.follow(ref.speed[start + keep:start + K + 1], tail_gears, ref.torque[tail])
+    n = ocp.case.steps_per_stage
+    torque = follower.follow(ref.speed[(start + keep) * n:(start + K) * n + 1], tail_gears, ref.torque[tail])
     sol, _ = follower.rollout(torque, tail_gears)
     if before is None:
         return as_guess(sol)
     return Guess(np.r_[before.speed[at:], sol.speed[1:]], np.r_[before.gap[at:], sol.gap[1:]],
-                 np.r_[before.torque[at:], sol.torque], np.vstack([before.weights[at:], one_hot(tail_gears, G)]))
+                 np.vstack([before.torque[at:], sol.torque]), np.vstack([before.weights[at:], one_hot(tail_gears, G)]))
 
 
 @dataclass
@@ -106,14 +108,16 @@ def stitch(parts: list[tuple[OcpSolution, int]], status: str, wall_s: float) -> 
             arrays.append(get(last)[c:c + 1])
         return np.concatenate(arrays)
 
-    sol = OcpSolution(cat(lambda s: s.speed, True), cat(lambda s: s.gap, True), cat(lambda s: s.torque),
+    sol = OcpSolution(cat(lambda s: s.speed, True), cat(lambda s: s.gap, True),
+                      np.vstack([s.torque[:c] for s, c in parts]),
                       np.vstack([s.weights[:c] for s, c in parts]), cat(lambda s: s.shift),
                       float(cat(lambda s: s.stage_reward).sum()), float(cat(lambda s: s.stage_fuel_g).sum()),
                       float(cat(lambda s: s.stage_distance_m).sum()), float(cat(lambda s: s.stage_err2).sum()),
-                      sum(c for _, c in parts) * (parts[0][0].n_steps // len(parts[0][0].torque)), status,
+                      sum(c for _, c in parts) * parts[0][0].torque.shape[1], status,
                       sum(s.iterations for s, _ in parts), wall_s)
     sol.stage_reward, sol.stage_fuel_g = cat(lambda s: s.stage_reward), cat(lambda s: s.stage_fuel_g)
     sol.stage_distance_m, sol.stage_err2 = cat(lambda s: s.stage_distance_m), cat(lambda s: s.stage_err2)
+    sol.stage_terms = np.vstack([s.stage_terms[:c] for s, c in parts])
     return sol
 
 

@@ -34,3 +34,17 @@ def sum_up_rounding(weights: np.ndarray, speed: np.ndarray, gear0: int, allowed:
         gears[k] = gear
         deficit[gear - 1] -= 1.0
     return gears
+
+
+def held_where_refused(gears: np.ndarray, speed: np.ndarray, gear0: int, allowed: ShiftRule,
+                       shift_stages: int) -> np.ndarray:
+    """A stage gear sequence (K,) the plant follows: each change made at the first stage where the rule
+    accepts it at the stage's start speed and no shift is in progress, the gear held until then."""
+    out = np.empty(len(gears), dtype=int)
+    gear, busy = gear0, 0
+    for k, want in enumerate(np.asarray(gears, int)):
+        if want != gear and busy == 0 and allowed(float(speed[k]), gear, int(want)):
+            gear, busy = int(want), shift_stages
+        busy = max(busy - 1, 0)
+        out[k] = gear
+    return out

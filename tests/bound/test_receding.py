@@ -45,8 +45,8 @@ def chain_setup():
     win = OcpCase.of(pos[: WINDOW.stages * n + 1], v_lead[: WINDOW.stages * n + 1], 0.1, n, 25.0, mass, v0=6.0,
                      gear0=5)
     ocp = Ocp(truck, win, driver_preset("conscientious"), reward, rows)
-    speed = np.r_[6.0, 6.0 + 0.6 * np.arange(1, N_STAGES + 1)]
-    ref = Reference(speed, np.array([5, 5, 5, 6, 6]), np.full(N_STAGES, 800.0))
+    speed = 6.0 + 0.12 * np.arange(N_STAGES * n + 1)  # per plant step
+    ref = Reference(speed, np.array([5, 5, 5, 6, 6]), np.full((N_STAGES, n), 800.0))
     return ocp, full, ref
 
 

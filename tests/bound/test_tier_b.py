@@ -22,12 +22,13 @@ GEARS = (3, 4)  # the tiny case's gears (others fixed at weight 0)
 
 @pytest.fixture(scope="module")
 def tiny():
-    """Two stages (1 s) behind a lead at a steady 8 m/s, from 6 m/s at 25 m in gear 3: every gear
-    sequence over GEARS and a 1 % grid of the stage torques, against the NLP."""
+    """Two stages of one plant step each behind a lead at a steady 8 m/s, from 6 m/s at 25 m in gear 3: every
+    gear sequence over GEARS and a grid of the torques (one per plant step), against the NLP. One step per
+    stage keeps the brute force's grid small; the windows below check stages of five steps."""
     cfg = load_experiment(DEFAULT_CONFIG)
     spec, params = vehicle_of(cfg)
     model = TruckModel.from_parameters(params)
-    mass, n = 7500.0, 5
+    mass, n = 7500.0, 1
     t = np.arange(2 * n + 1) * 0.1
     case = OcpCase.of(25.0 + 8.0 * t, np.full(len(t), 8.0), 0.1, n, 25.0, mass, v0=6.0, gear0=3)
     truck = Truck(model, spec.brake_limit_nm(mass), 2)
@@ -44,16 +45,16 @@ def _brute_force(ocp: Ocp, spec: VehicleSpec):
     best = (-np.inf, None, None)
     for gears in itertools.product(GEARS, repeat=2):
         for torque in itertools.product(grid, repeat=2):
-            sol, worst = ocp.rollout(np.array(torque), np.array(gears))
+            sol, worst = ocp.rollout(np.array(torque).reshape(2, 1), np.array(gears))
             if worst <= 1e-9 and sol.reward > best[0]:
-                best = (sol.reward, np.array(gears), np.array(torque))
+                best = (sol.reward, np.array(gears), np.array(torque).reshape(2, 1))
     return best
 
 
 def test_nlp_matches_brute_force_on_a_tiny_case(tiny):
     """The relaxed optimum bounds the brute-force optimum; with the brute force's gears fixed, the NLP
     finds the brute force's reward or better, by at most what the torque grid misses (stated: 1e-3 of
-    the 10-step reward sum)."""
+    the reward summed over the steps)."""
     ocp, spec = tiny
     reward, gears, torque = _brute_force(ocp, spec)
     assert np.isfinite(reward)
@@ -99,3 +100,13 @@ def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
     assert "Tier B" in capsys.readouterr().out
     assert main(args) == 0
     assert "from the cache" in capsys.readouterr().out
+
+
+def test_a_gear_sequence_held_where_the_plant_refuses():
+    from ecoassist.bound.rounding import held_where_refused
+
+    speed = np.array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0])
+    # 1 -> 2 refused below 2 m/s: made at stage 2; a shift lasts two stages: 2 -> 3 waits for stage 4
+    assert held_where_refused(np.array([2, 2, 2, 3, 3]), speed, 1, lambda v, a, b: v >= 2.0, 2).tolist() \
+        == [1, 1, 2, 2, 3]
+    assert held_where_refused(np.array([1, 2, 1]), speed, 1, lambda v, a, b: True, 1).tolist() == [1, 2, 1]
