@@ -89,11 +89,14 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
     out = Path(args.output) if args.output else tier_b_path(tier_a)
     window = tuple(args.window) if args.window else (None if args.end_s else TIER_B_WINDOW)
     result = run_tier_b(cfg, args.cycle, args.driver, args.mass, args.end_s, Path(args.cache), window=window)
-    if args.run and not args.end_s:  # the run's controllers against the whole episode's figure
+    if args.run:  # the run's controllers against the figure (on a part of the episode: driven on that part)
         from ecoassist.bound.front import place_tier_b
         from ecoassist.pipelines.evaluate import load_records
 
-        result["controllers"] = place_tier_b(result, load_records(Path(args.run)))
+        records = load_records(Path(args.run))
+        if args.end_s:
+            records = on_the_part(cfg, Path(args.run), result, records, args.end_s)
+        result["controllers"] = place_tier_b(result, records)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, json.dumps(result, indent=1))
     print(summary_b(result))
@@ -115,6 +118,20 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
         front_figure(a).savefig(tier_a.with_suffix(".png"), dpi=120)
         print(f"added to {tier_a} and its figure")
     return 0 if result["rounded_fmu"]["collisions"] == 0 else 1
+
+
+def on_the_part(cfg, run_dir: Path, result: dict, records: list[dict], end_s: float) -> list[dict]:
+    """The run's controllers that drove the bound's episode, driven again on its first end_s seconds (in
+    this process; nothing is written into the run): what a figure on a part of the cycle is compared with."""
+    from ecoassist.bound.front import episode_records
+    from ecoassist.pipelines.campaign import EpisodeSpec
+    from ecoassist.pipelines.evaluate import drive_here
+
+    episodes = [EpisodeSpec(r["cycle"], r["mass_kg"], r["grade_rad"], r["driver"], r["initial_gap_m"],
+                            r["controller"], r["seed"], scenario=json.dumps({"end_s": end_s}))
+                for r in episode_records(result, records) if r.get("index") is None and not r.get("scenario")]
+    print(f"  the run's controllers on the first {end_s:g} s: {len(episodes)} episodes")
+    return drive_here(cfg, run_dir, episodes)
 
 
 def summary_b(r: dict) -> str:
@@ -158,6 +175,9 @@ def summary_b(r: dict) -> str:
          f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),
         f"  the schedule on the FMU: collisions {f['collisions']}, filter interventions {f['interventions']}",
+        *(["  eq. 1's terms (accel, fuel, torque, gear, reserve), mean per plant step: the bound "
+           + " ".join(f"{t:.3f}" for t in b["terms"].values()) + "; the rounded schedule (model) "
+           + " ".join(f"{t:.3f}" for t in m["terms"].values())] if b and "terms" in b and "terms" in m else []),
     ]
     placed = r.get("controllers") or []
     if placed and b:

@@ -169,6 +169,38 @@ def run_one(ep: EpisodeSpec) -> dict:
     return rec
 
 
+def drive_here(cfg: ExperimentConfig, run_dir: Path, episodes: Sequence[EpisodeSpec]) -> list[dict]:
+    """These episodes driven in this process with the run's controllers, outside its campaign: nothing is
+    written into the run (no record, no trace). Their records (as the campaign's, with metrics)."""
+    from ecoassist.pipelines.assembly import plant_setup, with_tuned_baseline
+    from ecoassist.world.car_following import CarFollowingWorld
+    from ecoassist.world.episode import run_episode
+
+    run_dir = Path(run_dir)
+    setup = plant_setup(cfg)
+    if any(e.controller in RL_CONTROLLERS for e in episodes):
+        cfg = with_tuned_baseline(cfg, setup, run_dir)  # the policies' adapter, as in training
+    tuned = None
+    if any(e.controller == TUNED for e in episodes):
+        from ecoassist.pipelines.tune_baseline import tune_baseline
+
+        tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
+    _init_worker(cfg.model_dump_json(), str(run_dir), cfg.campaign.model_dump_json(), tuned)
+    try:
+        out = []
+        for ep in episodes:
+            ctl, filtered = _controller(ep)
+            own = getattr(ctl, "reported_filter", None)
+            world = CarFollowingWorld(_WORKER["plant"], setup.spec, cfg.reward,
+                                      own() if own else _WORKER["filter"] if filtered else None)
+            result = run_episode(world, ctl, scenario_of(ep, cfg.plant.step_s))
+            out.append({"key": ep.key, **ep.record(), "status": "ok", "metrics": result.metrics})
+        return out
+    finally:
+        _close_plant()
+        _WORKER.clear()
+
+
 # -- pool -----------------------------------------------------------------------------------------------
 
 def _close_plant() -> None:

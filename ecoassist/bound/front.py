@@ -57,16 +57,21 @@ def place(result: dict, records: Iterable[dict]) -> list[dict]:
     return rows
 
 
+def episode_records(result: dict, records: Iterable[dict]) -> list[dict]:
+    """The records of a Tier B result's episode: same cycle, driver and mass, no grade, driven to the end."""
+    cycle = Path(result["cycle"]).stem
+    return [rec for rec in records
+            if rec.get("status") == "ok" and rec.get("metrics") and Path(rec["cycle"]).stem == cycle
+            and rec["driver"] == result["driver"] and abs(rec["mass_kg"] - result["mass_kg"]) <= 1e-6
+            and rec["grade_rad"] == 0.0]
+
+
 def place_tier_b(result: dict, records: Iterable[dict]) -> list[dict]:
     """The records of Tier B's episode against its relaxed optimum, in the paper's reward (mean per plant
     step): the shortfall below it and the way to it from the literal baseline (IDM only),
     100 (R − R_0) / (R_bound − R_0); and the way to the rounded schedule on the FMU (measured like the
     controllers). A Tier A result's filter applies (same cycle, driver, mass, no grade)."""
-    cycle = Path(result["cycle"]).stem
-    mine = [rec for rec in records
-            if rec.get("status") == "ok" and rec.get("metrics") and Path(rec["cycle"]).stem == cycle
-            and rec["driver"] == result["driver"] and abs(rec["mass_kg"] - result["mass_kg"]) <= 1e-6
-            and rec["grade_rad"] == 0.0]
+    mine = episode_records(result, records)
     bound = result["relaxed"]["reward_mean"] if result.get("relaxed") else math.nan
     # the rounded schedule measured on the FMU like the controllers (the relaxed optimum is on the NLP's model)
     achieved = (result.get("rounded_fmu") or {}).get("reward_mean", math.nan)
