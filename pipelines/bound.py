@@ -328,7 +328,8 @@ def reference_on_model(p: BoundProblem, ocp):
 
 
 def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray) -> dict:
-    """A rounded schedule on the FMU behind the filter, measured like every controller."""
+    """A rounded schedule (stage gears, torques and planned speeds per plant step) on the FMU behind the
+    filter, measured like every controller."""
     from ecoassist.bound.problem import ScheduleController
     from ecoassist.world.car_following import CarFollowingWorld
     from ecoassist.world.episode import run_episode
@@ -380,7 +381,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     relaxed_solved = [s for s in (relaxed, again) if s.status in SOLVED]
     best = max(relaxed_solved, key=lambda s: s.reward) if relaxed_solved else None
     t1 = time.perf_counter()
-    fmu = resimulate_schedule(p, gears, rounded.torque, rounded.speed)
+    fmu = resimulate_schedule(p, gears, rounded.torque, rounded.step_speed)
     say(f"  the schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
         f"{fmu['mpg']:.3f} MPG ({time.perf_counter() - t1:.0f} s)")
     return {
@@ -395,6 +396,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
         "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean) if best else None,
         "constraint_violation_rounded": ocp.constraint_violation(rounded),
         "gears": gears.tolist(), "torque": rounded.torque.tolist(), "speed": rounded.speed.tolist(),
+        "step_speed": rounded.step_speed.tolist(),
         "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
         "n_stages": K, "wall_s": time.perf_counter() - t0, "load_average": os.getloadavg()[0],
     }

@@ -21,7 +21,7 @@ from ecoassist.bound.receding import Reference, Windows, receding
 from ecoassist.io import write_text_atomic
 
 ARRAYS = ("speed", "gap", "torque", "weights", "shift", "stage_reward", "stage_fuel_g", "stage_distance_m",
-          "stage_err2", "stage_terms")
+          "stage_err2", "stage_terms", "step_speed")
 SCALARS = ("reward", "fuel_g", "distance_m", "err2", "n_steps", "status", "iterations", "wall_s")
 
 
@@ -105,7 +105,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     rounded, worst = whole.rollout(fixed.solution.torque, sur)  # the stitched schedule from the cycle's start
     ref_model, _ = whole.rollout(whole.follow(speed, ref_gears, ref_torque), ref_gears)
     t1 = time.perf_counter()
-    fmu = resimulate_schedule(p, sur, rounded.torque, rounded.speed)
+    fmu = resimulate_schedule(p, sur, rounded.torque, rounded.step_speed)
     say(f"  the schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, {fmu['mpg']:.3f} MPG "
         f"({time.perf_counter() - t1:.0f} s)")
     best, sched = relaxed.solution, rounded
@@ -129,6 +129,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
         "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean),
         "constraint_violation_rounded": worst,
         "gears": np.asarray(sur).tolist(), "torque": sched.torque.tolist(), "speed": sched.speed.tolist(),
+        "step_speed": sched.step_speed.tolist(),
         "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
         "n_stages": K, "wall_s": time.perf_counter() - t0, "load_average": os.getloadavg()[0],
     }

@@ -367,9 +367,9 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
             ineq.append(w[g] * (speed / c["r"] * float(ratios[g]) - gov) / gov)
     g_vec = ca.vertcat(*ineq)
     fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al, eps],
-                     [vv, zz, ca.sum1(terms), fuel_g, dist, err2, g_vec, terms],
+                     [vv, zz, ca.sum1(terms), fuel_g, dist, err2, g_vec, terms, ca.vertcat(*speeds[1:])],
                      ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al", "eps"],
-                     ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq", "terms"])
+                     ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq", "terms", "speeds"])
     sv, sz, st, se, sa, sl, sal = (ca.SX.sym(s) for s in ("v", "z", "T", "e", "adv", "vl", "al"))
     v1, z1, _, si = plant_step(sv, sz, st, w, se, sa, sl, sal)
     step = ca.Function("plant_step", [sv, sz, st, w, se, sa, sl, sal], [v1, z1, ca.mmax(si)])
@@ -398,6 +398,7 @@ class OcpSolution:
     stage_distance_m: np.ndarray = field(default_factory=lambda: np.empty(0))
     stage_err2: np.ndarray = field(default_factory=lambda: np.empty(0))
     stage_terms: np.ndarray = field(default_factory=lambda: np.empty((0, 5)))  # (K, 5): eq. 1's terms per stage
+    step_speed: np.ndarray = field(default_factory=lambda: np.empty(0))  # (K·n + 1,): the speed at every plant step
 
     @property
     def terms_mean(self) -> dict[str, float]:
@@ -536,7 +537,7 @@ class Ocp:
         E = 1 - S - S_prev
         out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, ADV, VL, AL,
                                          ca.repmat(eps, 1, K))
-        v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq, terms_k = out
+        v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq, terms_k, speeds_k = out
         self.n_steps = K * n
         x = ca.veccat(Vs, Zs, tau, W)
         p = ca.veccat(eps, tp0, sp0, wp0, ADV, VL, AL)
@@ -567,7 +568,7 @@ class Ocp:
         # small and leave the point where it is, so IPOPT does not first push it into the interior and
         # away into another local optimum
         self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", source, {**opts, **WARM_START})
-        self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S, terms_k])
+        self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S, terms_k, speeds_k])
         self.build_s = time.perf_counter() - t0
         self.times: dict[str, float] = {}  # IPOPT's function-evaluation times summed over the solves
 
@@ -657,11 +658,11 @@ class Ocp:
 
     def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
         V, Z, T, W = self._split(x)
-        *outs, terms = self._outputs(x, self._params(EPS_ABS))
+        *outs, terms, speeds = self._outputs(x, self._params(EPS_ABS))
         rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in outs)
         return OcpSolution(V, Z, T, W, S, float(rew_k.sum()), float(fuel_k.sum()), float(dist_k.sum()),
                            float(err_k.sum()), self.n_steps, status, iters, wall, rew_k, fuel_k, dist_k, err_k,
-                           np.asarray(terms).T)
+                           np.asarray(terms).T, np.r_[V[0], np.asarray(speeds).T.ravel()])
 
     def _engaged(self, gears: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The one-hot weights (K + 1, G; the case's gear first) and each stage's engaged share of an integer
@@ -679,7 +680,7 @@ class Ocp:
         K = len(torque)
         w, e = self._engaged(gears)
         v, z = [c.v0], [c.z0]
-        per, terms = np.zeros((K, 4)), np.zeros((K, 5))
+        per, terms, speeds = np.zeros((K, 4)), np.zeros((K, 5)), [c.v0]
         worst = -np.inf
         for k in range(K):
             prev = torque[k - 1, -1] if k else c.torque_prev
@@ -689,13 +690,14 @@ class Ocp:
             z.append(float(out[1]))
             per[k] = [float(out[i]) for i in (2, 3, 4, 5)]
             terms[k] = np.asarray(out[7]).ravel()
+            speeds.extend(np.asarray(out[8]).ravel())
             worst = max(worst, float(np.max(np.asarray(out[6]))))
         shift = (np.diff(np.r_[c.gear0, gears]) != 0).astype(float)
         worst = max(worst, float(np.max(shift + np.r_[c.shift_prev, shift[:-1]], initial=0.0)) - 1.0, -min(z),
                     float(np.max(-self.truck.brake_limit_nm - torque)))
         sol = OcpSolution(np.array(v), np.array(z), torque, one_hot(gears, G), shift, float(per[:, 0].sum()),
                           float(per[:, 1].sum()), float(per[:, 2].sum()), float(per[:, 3].sum()), torque.size,
-                          "evaluated", 0, 0.0, per[:, 0], per[:, 1], per[:, 2], per[:, 3], terms)
+                          "evaluated", 0, 0.0, per[:, 0], per[:, 1], per[:, 2], per[:, 3], terms, np.array(speeds))
         return sol, worst
 
     def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray) -> np.ndarray:

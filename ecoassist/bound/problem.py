@@ -108,9 +108,10 @@ class PolicyController:
 
 class ScheduleController:
     """A Tier B schedule driven on the plant (the re-simulation): in stage k the gear `gears[k]`, at its plant
-    step j the torque `torque[k, j]`, plus a speed feedback towards the planned node speeds (linear between
-    them) that keeps the FMU on the plan despite the model's small differences. The world's ECBF filter
-    acts on it like on any controller."""
+    step j the torque `torque[k, j]`, plus a speed feedback towards the plan's speed at that step (`speed`,
+    K·n + 1) that keeps the FMU on the plan despite the model's small differences (a feedback towards the
+    node speeds, linear between them, fought the plan inside the stages: 0.72 against 0.75 open loop on the
+    first 15 s). The world's ECBF filter acts on it like on any controller."""
 
     def __init__(self, spec: VehicleSpec, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray,
                  steps_per_stage: int, gain_per_s: float = 1.0, name: str = "bound_schedule") -> None:
@@ -123,7 +124,7 @@ class ScheduleController:
     def act(self, s: WorldState) -> Command:
         k, j = divmod(s.step, self.n)
         k = min(k, len(self.torque) - 1)
-        v_plan = self.speed[k] + (self.speed[k + 1] - self.speed[k]) * j / self.n
+        v_plan = self.speed[min(s.step, len(self.speed) - 1)]
         torque = self.torque[k, j] + self.gain * s.mass * self.spec.wheel_radius_m * (v_plan - s.speed)
         limit = self.spec.max_traction_nm(s.speed, s.gear)
         return Command(min(max(torque, -self.spec.brake_limit_nm(s.mass)), limit), int(self.gears[k]))

@@ -118,6 +118,8 @@ def stitch(parts: list[tuple[OcpSolution, int]], status: str, wall_s: float) -> 
     sol.stage_reward, sol.stage_fuel_g = cat(lambda s: s.stage_reward), cat(lambda s: s.stage_fuel_g)
     sol.stage_distance_m, sol.stage_err2 = cat(lambda s: s.stage_distance_m), cat(lambda s: s.stage_err2)
     sol.stage_terms = np.vstack([s.stage_terms[:c] for s, c in parts])
+    n = parts[0][0].torque.shape[1]
+    sol.step_speed = np.concatenate([parts[0][0].step_speed[:1], *(s.step_speed[1:c * n + 1] for s, c in parts)])
     return sol
 
 

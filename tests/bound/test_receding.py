@@ -111,3 +111,16 @@ def test_controllers_on_the_tier_b_figure():
     assert rows["baseline"]["way_pct"] == pytest.approx(0.0)
     assert rows["rl_ecbf (seed 1)"]["way_pct"] == pytest.approx(75.0)
     assert rows["baseline_ecbf"]["above_bound"] and not rows["rl_ecbf (seed 1)"]["above_bound"]
+
+
+def test_the_plan_s_speed_at_every_plant_step(chain_setup):
+    """A solution's speed per plant step is its model's: the nodes among them, each step's from the last."""
+    ocp, full, ref = chain_setup
+    store: dict = {}
+    sol = receding(ocp, full, WINDOW, ref, np.array([5, 6, 6, 6, 6]), _solve, store.get, store.__setitem__,
+                   say=lambda *_: None).solution
+    n = full.steps_per_stage
+    assert sol.step_speed.shape == (N_STAGES * n + 1,)
+    np.testing.assert_allclose(sol.step_speed[::n], sol.speed, atol=1e-9)
+    rolled, _ = ocp.with_case(full).rollout(sol.torque, np.array([5, 6, 6, 6, 6]))
+    np.testing.assert_allclose(rolled.step_speed, sol.step_speed, atol=1e-6)
