@@ -402,6 +402,14 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     }
 
 
+def reference_terms(p: BoundProblem) -> dict[str, float]:
+    """Eq. 1's terms of the reference on the FMU, each its mean per plant step (as `OcpSolution.terms_mean`)."""
+    from ecoassist.world.reward import RewardTerms
+
+    tr = p.reference["trace"]
+    return {name: float(np.mean(tr[f"r_{name}"])) for name in RewardTerms._fields}
+
+
 def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, end_s: float | None,
                cache_dir: Path, progress: bool = True, window: tuple[float, float] | None = None) -> dict:
     """Tier B on one episode (optionally its first end_s seconds), in one NLP or (window = (W, C) seconds)
@@ -430,7 +438,8 @@ def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, e
 
         body = solve_tier_b_cycle(p, windows, cache_dir / key / tag.lstrip("_"), cache_dir / "nlp_lib", say)
     result = {"key": key, "cycle": cycle, "driver": driver, "mass_kg": mass_kg, "end_s": end_s,
-              "reference": {"controller": REFERENCE, **{k: ref[k] for k in ("reward_mean", "mpg", "a_rms", "z_min")}},
+              "reference": {"controller": REFERENCE, **{k: ref[k] for k in ("reward_mean", "mpg", "a_rms", "z_min")},
+                            "terms": reference_terms(p)},
               **body}
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(result, indent=1))

@@ -134,6 +134,18 @@ def on_the_part(cfg, run_dir: Path, result: dict, records: list[dict], end_s: fl
     return drive_here(cfg, run_dir, episodes)
 
 
+def terms_lines(r: dict) -> list[str]:
+    """Eq. 1's terms of the bound, the schedule and the reference (on the model and on the FMU)."""
+    rows = [("the bound (model)", r["relaxed"]), ("the rounded schedule (model)", r["rounded_model"]),
+            (f"reference {r['reference']['controller']} (model)", r["reference_model"]),
+            (f"reference {r['reference']['controller']} (FMU)", r["reference"])]
+    out = [f"  eq. 1's terms, mean per plant step:   {'accel':>7} {'fuel':>7} {'torque':>7} {'gear':>7} {'reserve':>7}"]
+    for name, d in rows:
+        if d.get("terms"):
+            out.append(f"    {name:<34}" + "".join(f" {t:7.4f}" for t in d["terms"].values()))
+    return out
+
+
 def summary_b(r: dict) -> str:
     b, m, f, ref = r["relaxed"], r["rounded_model"], r["rounded_fmu"], r["reference"]
     window = f"first {r['end_s']:g} s of " if r.get("end_s") else ""
@@ -175,9 +187,7 @@ def summary_b(r: dict) -> str:
          f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),
         f"  the schedule on the FMU: collisions {f['collisions']}, filter interventions {f['interventions']}",
-        *(["  eq. 1's terms (accel, fuel, torque, gear, reserve), mean per plant step: the bound "
-           + " ".join(f"{t:.3f}" for t in b["terms"].values()) + "; the rounded schedule (model) "
-           + " ".join(f"{t:.3f}" for t in m["terms"].values())] if b and "terms" in b and "terms" in m else []),
+        *(terms_lines(r) if b and "terms" in b else []),
     ]
     placed = r.get("controllers") or []
     if placed and b:
