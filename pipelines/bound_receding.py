@@ -64,13 +64,27 @@ def solve_window(say):
         first = (dict(warm=False, steps=RELAXED_STEPS) if gears is None else dict(warm=True))
         sol = ocp.solve(guess, gears, **first)
         if sol.status not in SOLVED:  # then the full continuation
-            cold = ocp.solve(guess, gears, warm=False)
-            say(f"    window {i + 1}: {sol.status}; through the continuation: {cold.status}")
-            cold.wall_s += sol.wall_s
-            cold.iterations += sol.iterations
-            sol = cold
+            sol = _better(sol, ocp.solve(guess, gears, warm=False), f"    window {i + 1}: {sol.status}; through "
+                          "the continuation", say)
+        # never below the guess where it is feasible (the previous window's optimum and the reference followed
+        # through the model): a cold solve can end in a far worse local optimum (the first 120 s of ARTEMIS
+        # Urban, window 5: 0.54 against the reference's 0.96 on the FMU, and the chain never recovered)
+        start = ocp.evaluate(guess)
+        if start.reward > sol.reward and ocp.constraint_violation(start) <= 1e-6:
+            sol = _better(sol, ocp.solve(guess, gears, warm=True), f"    window {i + 1}: {sol.reward_mean:.4f} "
+                          f"below its feasible guess ({start.reward_mean:.4f}); warm from the guess", say)
         return sol
     return solve
+
+
+def _better(first: OcpSolution, second: OcpSolution, what: str, say) -> OcpSolution:
+    """The better of two solves of one window that IPOPT reports converged (the second if neither or only it
+    did), carrying both solves' time and iterations."""
+    say(f"{what}: {second.status}, {second.reward_mean:.4f}")
+    keep = second if second.status in SOLVED and (first.status not in SOLVED or second.reward > first.reward) \
+        else first if first.status in SOLVED else second
+    keep.wall_s, keep.iterations = first.wall_s + second.wall_s, first.iterations + second.iterations
+    return keep
 
 
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:

@@ -124,3 +124,35 @@ def test_the_plan_s_speed_at_every_plant_step(chain_setup):
     np.testing.assert_allclose(sol.step_speed[::n], sol.speed, atol=1e-9)
     rolled, _ = ocp.with_case(full).rollout(sol.torque, np.array([5, 6, 6, 6, 6]))
     np.testing.assert_allclose(rolled.step_speed, sol.step_speed, atol=1e-6)
+
+
+def test_a_window_is_never_kept_below_its_feasible_guess():
+    """A cold solve that ends below the window's feasible guess is solved again warm from the guess, and the
+    better converged solve is kept (with both solves' time); one that ends above it is kept as it is."""
+    from types import SimpleNamespace
+
+    from ecoassist.pipelines.bound_receding import solve_window
+
+    def sol(reward, status="Solve_Succeeded"):
+        return SimpleNamespace(reward=reward, reward_mean=reward / 10, status=status, wall_s=1.0, iterations=5)
+
+    class Fake:
+        def __init__(self, results, guess_reward):
+            self.results, self.guess_reward, self.calls = list(results), guess_reward, []
+
+        def solve(self, guess, gears, warm=False, steps=None):
+            self.calls.append(warm)
+            return self.results.pop(0)
+
+        def evaluate(self, guess):
+            return sol(self.guess_reward, "evaluated")
+
+        def constraint_violation(self, s):
+            return 0.0
+
+    solve = solve_window(lambda *_: None)
+    low = Fake([sol(3.0), sol(8.0)], guess_reward=7.0)
+    kept = solve(low, None, None, 0)
+    assert low.calls == [False, True] and kept.reward == 8.0 and kept.wall_s == 2.0
+    high = Fake([sol(9.0)], guess_reward=7.0)
+    assert solve(high, None, None, 0).reward == 9.0 and high.calls == [False]
