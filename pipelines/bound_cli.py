@@ -96,7 +96,9 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
         records = load_records(Path(args.run))
         if args.end_s:
             records = on_the_part(cfg, Path(args.run), result, records, args.end_s)
-        result["controllers"] = place_tier_b(result, records)
+        from ecoassist.reporting.data import UNFILTERED
+
+        result["controllers"] = place_tier_b(result, records, UNFILTERED)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, json.dumps(result, indent=1))
     print(summary_b(result))
@@ -106,7 +108,8 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
 
         readme = Path(args.readme)
         command = "ecoassist bound --tier B" + (f" --end-s {args.end_s:g}" if args.end_s else "") + (
-            f" --window {args.window[0]:g} {args.window[1]:g}" if args.window else "")
+            f" --window {args.window[0]:g} {args.window[1]:g}" if args.window else "") + (
+            f" --run {args.run}" if args.run else "")
         body = f"`{command} --readme {readme.name}` wrote:\n\n```text\n{summary_b(result)}\n```\n"
         marker = "bound-tier-b-cycle" if result.get("receding") else "bound-tier-b"
         write_text_atomic(readme, replace_between(readme.read_text(), marker, body, readme))
@@ -195,8 +198,9 @@ def summary_b(r: dict) -> str:
                      f"optimum {b['reward_mean']:.4f} (model): shortfall below it; way to it from the literal "
                      f"baseline; way to the rounded schedule on the FMU ({f['reward_mean']:.4f})")
         for c in sorted(placed, key=lambda c: (c["kind"], c["seed"])):
-            flag = "  ABOVE IT" if c["above_bound"] else ""
-            lines.append(f"  {c['controller']:<24} reward {c['reward_mean']:.4f}  below {c['below_bound_pct']:5.1f} %"
+            flag = ("  above it: unfiltered, outside the bound's class (no ECBF rows)" if c.get("outside_class")
+                    else "  ABOVE IT") if c["above_bound"] else ""
+            lines.append(f"  {c['controller']:<28} reward {c['reward_mean']:.4f}  below {c['below_bound_pct']:5.1f} %"
                          f"  way {c['way_pct']:6.1f} %  way to the schedule {c['way_to_schedule_pct']:6.1f} %{flag}")
     return "\n".join(lines)
 

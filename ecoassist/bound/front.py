@@ -4,7 +4,7 @@ that `ecoassist bound` writes and of evaluation records)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
 from pathlib import Path
 
 import numpy as np
@@ -66,11 +66,13 @@ def episode_records(result: dict, records: Iterable[dict]) -> list[dict]:
             and rec["grade_rad"] == 0.0]
 
 
-def place_tier_b(result: dict, records: Iterable[dict]) -> list[dict]:
+def place_tier_b(result: dict, records: Iterable[dict], unfiltered: Collection[str] = ()) -> list[dict]:
     """The records of Tier B's episode against its relaxed optimum, in the paper's reward (mean per plant
     step): the shortfall below it and the way to it from the literal baseline (IDM only),
     100 (R − R_0) / (R_bound − R_0); and the way to the rounded schedule on the FMU (measured like the
-    controllers). A Tier A result's filter applies (same cycle, driver, mass, no grade)."""
+    controllers). A Tier A result's filter applies (same cycle, driver, mass, no grade). The `unfiltered`
+    controllers drive without the ECBF filter, outside the bound's class (it keeps the filter's rows): above
+    the bound they are marked so (`outside_class`), not flagged as beating it."""
     mine = episode_records(result, records)
     bound = result["relaxed"]["reward_mean"] if result.get("relaxed") else math.nan
     # the rounded schedule measured on the FMU like the controllers (the relaxed optimum is on the NLP's model)
@@ -79,10 +81,11 @@ def place_tier_b(result: dict, records: Iterable[dict]) -> list[dict]:
     rows = []
     for rec in mine:
         r = rec["metrics"]["reward_mean"]
-        name = rec["controller"] + (f" (seed {rec['seed']})" if rec["controller"].startswith("rl") else "")
+        name = rec["controller"] + (f" (seed {rec['seed']})" if rec["controller"].startswith(("rl", "sb3")) else "")
         rows.append({"controller": name, "kind": rec["controller"], "seed": rec.get("seed", 0), "reward_mean": r,
                      "mpg": rec["metrics"]["mpg"], "a_rms": rec["metrics"]["a_rms"],
                      "below_bound_pct": 100.0 * (1.0 - r / bound) if math.isfinite(bound) else math.nan,
                      "above_bound": bool(r > bound) if math.isfinite(bound) else False,
+                     "outside_class": rec["controller"] in unfiltered,
                      "way_pct": way_pct(r, zero, bound), "way_to_schedule_pct": way_pct(r, zero, achieved)})
     return rows

@@ -111,6 +111,9 @@ def test_controllers_on_the_tier_b_figure():
     assert rows["baseline"]["way_pct"] == pytest.approx(0.0)
     assert rows["rl_ecbf (seed 1)"]["way_pct"] == pytest.approx(75.0)
     assert rows["baseline_ecbf"]["above_bound"] and not rows["rl_ecbf (seed 1)"]["above_bound"]
+    # a controller without the filter is outside the bound's class (it keeps the ECBF rows): marked, not a failure
+    rl = place_tier_b(result, [rec("rl", 0.95)], unfiltered=("rl",))[0]
+    assert rl["above_bound"] and rl["outside_class"] and not rows["baseline_ecbf"]["outside_class"]
 
 
 def test_the_plan_s_speed_at_every_plant_step(chain_setup):
