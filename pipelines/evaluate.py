@@ -140,23 +140,28 @@ def _controller(ep: EpisodeSpec):
 
 
 
-def run_one(ep: EpisodeSpec) -> dict:
-    """The episode's record; what the episode raises is recorded in it, but a trace that cannot be
-    written (a full disk) stops the campaign: that is the run directory's fault, not the episode's."""
+def _drive(ep: EpisodeSpec):
+    """The episode driven on this worker's plant, behind the filter where its controller has one."""
     from ecoassist.world.car_following import CarFollowingWorld
     from ecoassist.world.episode import run_episode
 
+    cfg = _WORKER["cfg"]
+    ctl, filtered = _controller(ep)
+    own = getattr(ctl, "reported_filter", None)  # an assistant FMU reports its own ECBF's outcome
+    world = CarFollowingWorld(_WORKER["plant"], _WORKER["setup"].spec, cfg.reward,
+                              own() if own else _WORKER["filter"] if filtered else None)
+    return run_episode(world, ctl, scenario_of(ep, cfg.plant.step_s))
+
+
+def run_one(ep: EpisodeSpec) -> dict:
+    """The episode's record; what the episode raises is recorded in it, but a trace that cannot be
+    written (a full disk) stops the campaign: that is the run directory's fault, not the episode's."""
     t0 = time.perf_counter()
     rec = {"key": ep.key, **ep.record(), "status": "ok", "error": None, "metrics": None, "trace": None}
     result = None
     try:
-        cfg = _WORKER["cfg"]
-        ctl, filtered = _controller(ep)
         rec["dwell_s"] = _baseline_dwell(ep.controller)
-        own = getattr(ctl, "reported_filter", None)  # an assistant FMU reports its own ECBF's outcome
-        world = CarFollowingWorld(_WORKER["plant"], _WORKER["setup"].spec, cfg.reward,
-                                  own() if own else _WORKER["filter"] if filtered else None)
-        result = run_episode(world, ctl, scenario_of(ep, cfg.plant.step_s))
+        result = _drive(ep)
     except Exception as exc:  # recorded, not lost: the campaign goes on
         rec.update(status="error", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
     if result is not None:
@@ -173,8 +178,6 @@ def drive_here(cfg: ExperimentConfig, run_dir: Path, episodes: Sequence[EpisodeS
     """These episodes driven in this process with the run's controllers, outside its campaign: nothing is
     written into the run (no record, no trace). Their records (as the campaign's, with metrics)."""
     from ecoassist.pipelines.assembly import plant_setup, with_tuned_baseline
-    from ecoassist.world.car_following import CarFollowingWorld
-    from ecoassist.world.episode import run_episode
 
     run_dir = Path(run_dir)
     setup = plant_setup(cfg)
@@ -187,15 +190,7 @@ def drive_here(cfg: ExperimentConfig, run_dir: Path, episodes: Sequence[EpisodeS
         tuned = tune_baseline(cfg, setup, run_dir)["chosen_dwell_s"]
     _init_worker(cfg.model_dump_json(), str(run_dir), cfg.campaign.model_dump_json(), tuned)
     try:
-        out = []
-        for ep in episodes:
-            ctl, filtered = _controller(ep)
-            own = getattr(ctl, "reported_filter", None)
-            world = CarFollowingWorld(_WORKER["plant"], setup.spec, cfg.reward,
-                                      own() if own else _WORKER["filter"] if filtered else None)
-            result = run_episode(world, ctl, scenario_of(ep, cfg.plant.step_s))
-            out.append({"key": ep.key, **ep.record(), "status": "ok", "metrics": result.metrics})
-        return out
+        return [{"key": ep.key, **ep.record(), "status": "ok", "metrics": _drive(ep).metrics} for ep in episodes]
     finally:
         _close_plant()
         _WORKER.clear()
