@@ -81,10 +81,10 @@ def test_sum_up_rounding_keeps_the_plant_s_rules():
 
 def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
     """The command on the first 10 s of ARTEMIS Urban (the launch, two shifts). Every check can fail: the
-    relaxed NLP must converge (IPOPT's status) and bound the rounded schedule's reward on the model; the NLP with the reference's
-    gears fixed, started from the reference driven through the model (a feasible point of it), must reach
-    at least that point's reward; the schedule on the FMU behind the filter is collision-free and its
-    reward within 0.02 of the model's; a second call comes from the cache."""
+    relaxed NLP must converge (IPOPT's status) and bound the rounded schedule's reward on the model; the
+    NLP with the reference's gears fixed, started from the reference driven through the model (a feasible
+    point of it), must reach at least that point's reward; the schedule on the FMU behind the filter is
+    collision-free and its reward within 0.02 of the model's; a second call comes from the cache."""
     out = tmp_path / "b.json"
     args = ["bound", "--tier", "B", "--end-s", "10", "--cache", str(tmp_path / "cache"), "-o", str(out)]
     assert main(args) == 0
