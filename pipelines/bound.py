@@ -263,9 +263,9 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 
 # -- Tier B: the full objective (ecoassist/bound/ocp.py) ------------------------------------------------
 
-TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/rounding.py", "ecoassist/bound/problem.py",
-               "ecoassist/bound/receding.py", "ecoassist/world/reward.py", "pipelines/bound.py",
-               "pipelines/bound_receding.py")  # the last: the solves' sequence
+TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/stage_hessian.py", "ecoassist/bound/rounding.py",
+               "ecoassist/bound/problem.py", "ecoassist/bound/receding.py", "ecoassist/world/reward.py",
+               "pipelines/bound.py", "pipelines/bound_receding.py")  # the last: the solves' sequence
 
 
 def tier_b_case(p: BoundProblem):
@@ -281,9 +281,11 @@ def tier_b_case(p: BoundProblem):
     return replace(case, gap_max_m=sc.radar_range_m)
 
 
-def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: int | None = None):
+def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: int | None = None,
+               library_dir: Path | None = None):
     """The NLP of the bound's episode (or of its first `stages` stages: a receding window's shape): the
-    truck, the world's reward scales and the filter's ECBF rows."""
+    truck, the world's reward scales and the filter's ECBF rows. Built as one SX graph with the Lagrangian's
+    Hessian assembled from the stage's, compiled (kept under `library_dir`), unless `build` says otherwise."""
     from ecoassist.bound.ocp import Build, Ocp, OcpReward, Truck, ecbf_rows
     from ecoassist.bound.receding import window_case
     from ecoassist.models.truck import TruckModel
@@ -297,9 +299,9 @@ def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: i
                   int(round(spec.shift_time_s / p.settings.stage_s)))
     r = p.reference["reward"]
     reward = OcpReward(RewardScales(p.cfg.reward, r["fuel_norm_gps"], r["torque_norm_nm"]), tuple(r["a_req"]))
-    # one window in one NLP: the first version's build (one SX graph, not compiled: no compile per shape)
-    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt,
-               build or Build(expand=True))
+    build = build or Build(expand=True, stage_hessian=True, library_dir=None if library_dir is None
+                           else str(library_dir))
+    return Ocp(truck, case, sc.driver, reward, ecbf_rows(p.safety_filter.equations), ipopt, build)
 
 
 def reference_schedule(p: BoundProblem, n_stages: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -343,7 +345,7 @@ def resimulate_schedule(p: BoundProblem, gears: np.ndarray, torque: np.ndarray, 
         plant.close()
 
 
-def solve_tier_b(p: BoundProblem, say=print) -> dict:
+def solve_tier_b(p: BoundProblem, say=print, library_dir: Path | None = None) -> dict:
     """The reference driven through the model (a feasible point); the NLP with the reference's gears fixed
     from it; the relaxed NLP from it (through the ε continuation); sum-up rounding and the NLP with the
     rounded gears fixed; the better fixed-gear solve is the schedule, and the relaxed NLP again from it.
@@ -354,7 +356,7 @@ def solve_tier_b(p: BoundProblem, say=print) -> dict:
     t0 = time.perf_counter()
     spec = p.setup.spec
     rho = spec.fuel_density_kgpl
-    ocp = tier_b_ocp(p)
+    ocp = tier_b_ocp(p, library_dir=library_dir)
     K, G = ocp.case.n_stages, ocp.truck.n_gears
     say(f"  Tier B NLP: {K} stages x {G} gears, built in {time.perf_counter() - t0:.0f} s")
 
@@ -432,7 +434,7 @@ def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, e
         return json.loads(path.read_text())
     ref = p.reference["metrics"]
     if windows is None:
-        body = solve_tier_b(p, say)
+        body = solve_tier_b(p, say, cache_dir / "nlp_lib")
     else:
         from ecoassist.pipelines.bound_receding import solve_tier_b_cycle
 

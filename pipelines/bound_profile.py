@@ -22,6 +22,7 @@ LIB = "runs/bound_cache/nlp_lib"  # the compiled NLPs, shared with `ecoassist bo
 # name -> (how the NLP is built, IPOPT options, the ε steps of the relaxed solve from the reference)
 VARIANTS: dict[str, tuple[Build, dict, tuple[float, ...] | None]] = {
     "expand": (Build(expand=True, jit=False), {}, None),  # the first version
+    "stage-hessian": (Build(expand=True, stage_hessian=True, library_dir=LIB), {}, None),  # the default
     "map": (Build(expand=False, jit=False), {}, None),
     "map-jit": (Build(expand=False, jit=True, library_dir=LIB), {}, None),
     "map-jit-O2": (Build(expand=False, jit=True, jit_flags=("-O2",), library_dir=LIB), {}, None),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ecoassist.bound.ocp import EPS_ABS, SOLVED, Build, Guess, Ocp, OcpSolution
+from ecoassist.bound.ocp import EPS_ABS, SOLVED, Guess, Ocp, OcpSolution
 from ecoassist.bound.receding import Reference, Windows, receding
 from ecoassist.io import write_text_atomic
 
@@ -49,23 +49,19 @@ class WindowCache:
         write_text_atomic(self.dir / f"{i:04d}.json", json.dumps(dump(sol)))
 
 
-# the relaxed windows' solve: cold at the final ε only. The full continuation (ocp.EPS_CONTINUATION) finds
-# better optima (the first 15 s: 0.8229 against 0.7958 mean reward) but takes 2.3x the iterations, about
-# 40 s a window on the loaded 2-core CPU: 55 min for ARTEMIS Urban's relaxed chain alone
-RELAXED_STEPS = (EPS_ABS,)
-
-
 def solve_window(say):
     """One window. Relaxed: cold from the guess (the previous window's optimum, then the reference followed
-    through the model), at RELAXED_STEPS; a warm start from it ends in worse local optima (measured on the
-    second window of ARTEMIS Urban: 0.717 against 0.792 mean reward). Gears fixed: warm (a small barrier
-    that keeps the guess). Either, if IPOPT does not converge: cold through the full continuation."""
+    through the model) through the ε continuation, which finds better optima than a solve at the final ε
+    alone (the first 15 s of ARTEMIS Urban: 0.8232 against 0.7821 mean reward, in 62 s against 37 s), and
+    where IPOPT does not converge, at the final ε alone. Gears fixed: warm (a small barrier that keeps the
+    guess), else cold through the continuation. A warm start of a relaxed window from the previous solution
+    ends in worse local optima (measured on the second window of ARTEMIS Urban: 0.717 against 0.792)."""
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
-        first = (dict(warm=False, steps=RELAXED_STEPS) if gears is None else dict(warm=True))
-        sol = ocp.solve(guess, gears, **first)
-        if sol.status not in SOLVED:  # then the full continuation
-            sol = _better(sol, ocp.solve(guess, gears, warm=False), f"    window {i + 1}: {sol.status}; through "
-                          "the continuation", say)
+        sol = ocp.solve(guess, gears, warm=gears is not None)
+        if sol.status not in SOLVED:  # a second start
+            again = (dict(warm=False, steps=(EPS_ABS,)) if gears is None else dict(warm=False))
+            sol = _better(sol, ocp.solve(guess, gears, **again), f"    window {i + 1}: {sol.status}; "
+                          f"{'at the final ε alone' if gears is None else 'through the continuation'}", say)
         # never below the guess where it is feasible (the previous window's optimum and the reference followed
         # through the model): a cold solve can end in a far worse local optimum (the first 120 s of ARTEMIS
         # Urban, window 5: 0.54 against the reference's 0.96 on the FMU, and the chain never recovered)
@@ -96,9 +92,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     spec = p.setup.spec
     rho = spec.fuel_density_kgpl
     full = tier_b_case(p)
-    # one SX graph, not compiled: with a torque per plant step and the per-gear traction limits the mapped
-    # NLP's C is ~70 MB, and gcc took over 18 GB of memory at -O1 (14 GB at -O0) before it was stopped
-    ocp = tier_b_ocp(p, build=Build(expand=True), stages=windows.stages)
+    ocp = tier_b_ocp(p, stages=windows.stages, library_dir=library_dir)
     K, G = full.n_stages, ocp.truck.n_gears
     n_win = len(windows.starts(K))
     say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "

@@ -467,6 +467,8 @@ class Build:
     expand: bool = False
     jit: bool = False
     jit_flags: tuple[str, ...] = ("-O1",)
+    # the Lagrangian's Hessian assembled from one stage's, compiled (stage_hessian.py), not CasADi's own
+    stage_hessian: bool = False
     library_dir: str | None = None  # where the compiled NLPs are kept, by a hash of their C code (None: not kept)
 
 
@@ -474,13 +476,13 @@ def compiled_nlp(nlp: dict, build: Build, ipopt: dict) -> str:
     """The NLP's functions (f, g, their derivatives, the Lagrangian's Hessian) as C (CasADi's code generator),
     compiled by gcc into a shared library that `nlpsol` loads; kept under `build.library_dir` by a hash of the
     code, so the same NLP shape compiles once."""
-    import hashlib
     import os
-    import subprocess
     import tempfile
     from pathlib import Path
 
-    hessian = {k: v for k, v in ipopt.items() if k == "ipopt.hessian_approximation"}  # limited-memory: none
+    from ecoassist.bound.stage_hessian import gcc_library
+
+    hessian = {k: v for k, v in ipopt.items() if k in ("ipopt.hessian_approximation", "hess_lag")}
     gen = ca.nlpsol("tier_b_gen", "ipopt", nlp, {"print_time": False, **hessian})
     with tempfile.TemporaryDirectory() as tmp:
         here = os.getcwd()
@@ -489,21 +491,7 @@ def compiled_nlp(nlp: dict, build: Build, ipopt: dict) -> str:
             gen.generate_dependencies("tier_b_nlp.c")
         finally:
             os.chdir(here)
-        source = Path(tmp) / "tier_b_nlp.c"
-        digest = hashlib.sha256(source.read_bytes() + " ".join(build.jit_flags).encode()).hexdigest()[:16]
-        directory = Path(build.library_dir) if build.library_dir else Path(tmp)
-        lib = directory / f"tier_b_nlp_{digest}.so"
-        if not lib.exists():
-            directory.mkdir(parents=True, exist_ok=True)
-            part = lib.with_suffix(f".{os.getpid()}.part")
-            subprocess.run(["gcc", *build.jit_flags, "-shared", "-fPIC", str(source), "-o", str(part), "-lm"],
-                           check=True, capture_output=True)
-            os.replace(part, lib)  # atomic: a killed compile leaves no half library
-        if build.library_dir:
-            return str(lib)
-        keep = Path(tempfile.mkdtemp(prefix="tier_b_nlp_")) / lib.name  # the caller's solvers load it later
-        os.replace(lib, keep)
-        return str(keep)
+        return gcc_library(Path(tmp) / "tier_b_nlp.c", build.jit_flags, build.library_dir, "tier_b_nlp")
 
 
 class Ocp:
@@ -524,6 +512,7 @@ class Ocp:
         self.stage = stage_model(truck, case, driver, rew, rows)
         Vs, Zs = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
         tau, W, eps = ca.MX.sym("tau", n, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
+        E = ca.MX.sym("E", 1, K)  # the engaged share: a variable, so a stage's rows read it, not 3 stages' weights
         tp0, sp0, wp0 = ca.MX.sym("T_prev0"), ca.MX.sym("s_prev0"), ca.MX.sym("w_prev0", G)
         ADV, VL, AL = (ca.MX.sym(s, n, K) for s in ("adv", "vl", "al"))
         V, Z = Vs * SPEED_SCALE_MPS, Zs * GAP_SCALE_M
@@ -534,21 +523,22 @@ class Ocp:
         S = ca.Function("shift", [w_sym, wp_sym], [shift_share(w_sym, wp_sym)]).map(K)(W, W_prev)
         S_prev = ca.horzcat(sp0, S[:, :-1])
         T_prev = ca.horzcat(tp0, T[n - 1, :-1])  # the plant step before each stage's first
-        E = 1 - S - S_prev
+        self._engaged_share = ca.Function("engaged_share", [W, wp0, sp0], [1 - S - S_prev])
         out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, ADV, VL, AL,
                                          ca.repmat(eps, 1, K))
         v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq, terms_k, speeds_k = out
         self.n_steps = K * n
-        x = ca.veccat(Vs, Zs, tau, W)
+        x = ca.veccat(Vs, Zs, tau, W, E)
         p = ca.veccat(eps, tp0, sp0, wp0, ADV, VL, AL)
         self._layout = (K, G)
-        # groups: continuity (scaled), the stage rows ≤ 0, Σ_g w = 1, no shift during a shift
+        # groups: continuity (scaled), the stage rows ≤ 0, Σ_g w = 1, the engaged share, no shift during a shift
         g = [(V[:, 1:] - v_end) / SPEED_SCALE_MPS, (Z[:, 1:] - z_end) / GAP_SCALE_M, ca.vec(ineq), ca.sum1(W) - 1,
-             S + S_prev]
-        self.groups = {"continuity": 2 * K, "stage rows": self.stage.n_ineq * K, "weights sum": K, "one shift": K}
+             E - (1 - S - S_prev), S + S_prev]
+        self.groups = {"continuity": 2 * K, "stage rows": self.stage.n_ineq * K, "weights sum": K,
+                       "engaged share": K, "one shift": K}
         n_ineq = self.stage.n_ineq * K
-        self.lbg = np.r_[np.zeros(2 * K), -np.inf * np.ones(n_ineq), np.zeros(K), -np.inf * np.ones(K)]
-        self.ubg = np.r_[np.zeros(2 * K), np.zeros(n_ineq), np.zeros(K), np.ones(K)]
+        self.lbg = np.r_[np.zeros(2 * K), -np.inf * np.ones(n_ineq), np.zeros(2 * K), -np.inf * np.ones(K)]
+        self.ubg = np.r_[np.zeros(2 * K), np.zeros(n_ineq), np.zeros(2 * K), np.ones(K)]
         f = -ca.sum2(rew_k) / self.n_steps  # per plant step: O(1)
         self._g = ca.Function("g", [x, p], [ca.veccat(*g)])
         if build.expand:  # the first version: one SX graph of the whole NLP
@@ -562,6 +552,9 @@ class Ocp:
                 "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.acceptable_iter": 10,
                 "ipopt.mu_strategy": "adaptive", "ipopt.linear_solver": "mumps"}
         opts.update(ipopt or {})
+        if build.stage_hessian:
+            y = ca.vertcat(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E)  # the stage inputs the variables give
+            opts["hess_lag"] = self._lagrangian_hessian(x, p, y, (ADV, VL, AL, ca.repmat(eps, 1, K)), S + S_prev)
         source = compiled_nlp(nlp, build, opts) if build.jit else nlp  # both solvers load the one library
         self.solver = ca.nlpsol("tier_b", "ipopt", source, opts)
         # from a point already near the optimum (a feasible schedule, a previous solve): start the barrier
@@ -571,6 +564,50 @@ class Ocp:
         self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S, terms_k, speeds_k])
         self.build_s = time.perf_counter() - t0
         self.times: dict[str, float] = {}  # IPOPT's function-evaluation times summed over the solves
+
+    def _lagrangian_hessian(self, x: ca.MX, p: ca.MX, y: ca.MX, stage_params: tuple, shifts: ca.MX) -> ca.Function:
+        """The Hessian of the Lagrangian (its upper triangle, as IPOPT takes it) assembled from one stage's,
+        compiled (`stage_hessian.py`), plus the shift rows' part (the engaged share's and no-shift-during-a-
+        shift's: Σ_k c_k (s_k + s_k−1), in the weights only)."""
+        from ecoassist.bound import stage_hessian as sh
+
+        K = self._layout[0]
+        n_rows = self.stage.n_ineq * K
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 5 * K + n_rows)
+        # the groups' multipliers: continuity (v, z), the stage rows, Σ w = 1, the engaged share, one shift
+        lam_cont, lam_rows, _, lam_e, lam_shift = ca.vertsplit(lam_g, [0, 2 * K, 2 * K + n_rows, 3 * K + n_rows,
+                                                                        4 * K + n_rows, 5 * K + n_rows])
+        # the stage's Lagrangian: −reward / N (the objective), −v_end / scale (continuity), its rows
+        hess = sh.compiled(sh.stage_hessian(self.stage.function, 7), self.build.jit_flags, self.build.library_dir)
+        blocks = hess.map(K)(y, *stage_params, ca.repmat(-lam_f / self.n_steps, 1, K),
+                             -lam_cont[:K].T / SPEED_SCALE_MPS, -lam_cont[K:].T / GAP_SCALE_M,
+                             ca.reshape(lam_rows, self.stage.n_ineq, K))
+        index, scale = self._stage_inputs()
+        sp, m = sh.scatter(index, scale, x.numel())
+        h_stages = ca.MX(sp, ca.mtimes(m, ca.vec(blocks)))
+        c = ca.MX.sym("c", 1, K)
+        xs, ps, cs = ca.SX.sym("x", x.numel()), ca.SX.sym("p", p.numel()), ca.SX.sym("c", 1, K)
+        lag_shift = ca.Function("shift_lagrangian", [x, p, c], [ca.dot(c, shifts)]).expand()(xs, ps, cs)
+        h_shift = ca.Function("shift_hessian", [xs, ps, cs], [ca.triu(ca.hessian(lag_shift, xs)[0])])
+        h = h_stages + h_shift(x, p, (lam_e + lam_shift).T)
+        return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [h], ["x", "p", "lam_f", "lam_g"],
+                           ["triu_hess_gamma_x_x"])
+
+    def _stage_inputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per stage, the variable each of its inputs (v, z, T (n), T_prev, w, w_prev, e) reads (−1: a
+        parameter, the stage before the window) and its scale."""
+        K, G = self._layout
+        n = self.case.steps_per_stage
+        o_t, o_w = 2 * (K + 1), 2 * (K + 1) + n * K
+        o_e = o_w + G * K
+        index, scale = [], []
+        for k in range(K):
+            prev_t = o_t + n * (k - 1) + n - 1 if k else -1
+            prev_w = list(range(o_w + G * (k - 1), o_w + G * k)) if k else [-1] * G
+            index.append([k, K + 1 + k, *range(o_t + n * k, o_t + n * (k + 1)), prev_t,
+                          *range(o_w + G * k, o_w + G * (k + 1)), *prev_w, o_e + k])
+            scale.append([SPEED_SCALE_MPS, GAP_SCALE_M, *[self.torque_scale] * (n + 1), *[1.0] * (2 * G + 1)])
+        return np.array(index), np.array(scale)
 
     def with_case(self, case: OcpCase) -> Ocp:
         """The same NLP (and compiled solvers) on another case: of the same shape to solve it (a receding
@@ -585,12 +622,16 @@ class Ocp:
         return other
 
     def _params(self, eps: float) -> np.ndarray:
-        c, (K, G) = self.case, self._layout
+        c, K = self.case, self._layout[0]
         if c.n_stages != K:
             raise ValueError(f"a case of {c.n_stages} stages for an NLP of {K}")
-        wp = one_hot(np.array([c.gear0]), G)[0] if c.w_prev is None else np.asarray(c.w_prev, float)
-        return np.concatenate([[eps, c.torque_prev, c.shift_prev], wp, c.lead_advance_m.ravel(),
+        return np.concatenate([[eps, c.torque_prev, c.shift_prev], self._w_prev(), c.lead_advance_m.ravel(),
                                c.lead_speed_mps.ravel(), c.lead_accel_mps2.ravel()])
+
+    def _w_prev(self) -> np.ndarray:
+        """The gear weights of the stage before the case (its gear's, unless given)."""
+        c = self.case
+        return one_hot(np.array([c.gear0]), self.truck.n_gears)[0] if c.w_prev is None else np.asarray(c.w_prev, float)
 
     def _bounds(self, fixed: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         K, G = self._layout
@@ -607,6 +648,8 @@ class Ocp:
             up = np.flatnonzero(gears[2:] > gears[1:-1]) + 1  # stage k ≥ 1 upshifts: its start node k
             idle = t.model.maps.idle_speed_radps * t.model.params.vehicle.wheel_radius_m
             lo[0][up] = idle / t.ratios[gears[up + 1] - 1] / SPEED_SCALE_MPS
+        lo.append(-inf * np.ones(K))  # the engaged share: held by its equality
+        hi.append(inf * np.ones(K))
         return np.concatenate(lo), np.concatenate(hi)
 
     def solve(self, guess: Guess, gears: np.ndarray | None = None, warm: bool = False,
@@ -647,13 +690,15 @@ class Ocp:
         return max(self.violation_by_group(sol).values())
 
     def _pack(self, g: Guess) -> np.ndarray:
+        c = self.case
+        e = np.asarray(self._engaged_share(np.asarray(g.weights, float).T, self._w_prev(), c.shift_prev)).ravel()
         return np.concatenate([g.speed / SPEED_SCALE_MPS, g.gap / GAP_SCALE_M, np.ravel(g.torque) / self.torque_scale,
-                               g.weights.ravel()])
+                               g.weights.ravel(), e])
 
     def _split(self, x: np.ndarray):
         K, G = self._layout
         n = self.case.steps_per_stage
-        V, Z, tau, W = np.split(x, np.cumsum([K + 1, K + 1, K * n]))
+        V, Z, tau, W, _ = np.split(x, np.cumsum([K + 1, K + 1, K * n, G * K]))
         return V * SPEED_SCALE_MPS, Z * GAP_SCALE_M, tau.reshape(K, n) * self.torque_scale, W.reshape(K, G)
 
     def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
