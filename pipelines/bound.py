@@ -415,13 +415,15 @@ def reference_terms(p: BoundProblem) -> dict[str, float]:
 def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, end_s: float | None,
                cache_dir: Path, progress: bool = True, window: tuple[float, float] | None = None) -> dict:
     """Tier B on one episode (optionally its first end_s seconds), in one NLP or (window = (W, C) seconds)
-    by receding windows, cached by the Tier A key of the episode and the code of Tier B
+    by receding windows, cached by the Tier A key of the episode, the reward's weights and the code of Tier B
     (<cache_dir>/<key>/tier_b[_w<W>_c<C>].json; the receding chain's windows beside it)."""
     from ecoassist.bound.receding import Windows
 
     say = print if progress else (lambda *_: None)
     p = build_problem(cfg, cycle, driver, mass_kg, DpSettings(), end_s=end_s)
-    key = _sha(json.dumps({"episode": p.key, "code": _sha(b"".join((REPO / f).read_bytes() for f in TIER_B_CODE))},
+    # the reward's weights too: Tier B maximises eq. 1 (the episode's key, Tier A's, does not depend on them)
+    key = _sha(json.dumps({"episode": p.key, "reward": cfg.reward.model_dump(mode="json"),
+                           "code": _sha(b"".join((REPO / f).read_bytes() for f in TIER_B_CODE))},
                           sort_keys=True).encode())[:16]
     windows = None
     if window is not None:
