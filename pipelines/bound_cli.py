@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--window", type=float, nargs=2, metavar=("W", "C"),
                    help="with --tier B: receding windows of W seconds committing the first C (default for the "
                    f"whole cycle: {TIER_B_WINDOW[0]:g} {TIER_B_WINDOW[1]:g}; with --end-s: one NLP unless given)")
+    p.add_argument("--tracking-weights", type=float, nargs="+", metavar="F",
+                   help="with --tier B: also its MPG vs a_rms front, the NLP solved again with eq. 1's tracking "
+                   "weight w_a scaled by each F (1: the paper's), into the summary and a PNG beside the JSON")
     p.add_argument("--readme", help="with --tier B: write the summary between the README's "
                    "'<!-- bound-tier-b:begin -->' and '<!-- bound-tier-b:end -->' markers in this file (the whole "
                    "receding windows: the 'bound-tier-b-cycle' markers)")
@@ -89,6 +92,8 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
     out = Path(args.output) if args.output else tier_b_path(tier_a)
     window = tuple(args.window) if args.window else (None if args.end_s else TIER_B_WINDOW)
     result = run_tier_b(cfg, args.cycle, args.driver, args.mass, args.end_s, Path(args.cache), window=window)
+    if args.tracking_weights:
+        result["front"] = tier_b_front(cfg, args, window, result)
     if args.run:  # the run's controllers against the figure (on a part of the episode: driven on that part)
         from ecoassist.bound.front import place_tier_b
         from ecoassist.pipelines.evaluate import load_records
@@ -103,13 +108,20 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
     write_text_atomic(out, json.dumps(result, indent=1))
     print(summary_b(result))
     print(f"wrote {out}")
+    if result.get("front"):
+        from ecoassist.reporting.bound_panel import tier_b_front_figure
+
+        tier_b_front_figure(result).savefig(out.with_suffix(".png"), dpi=120)
+        print(f"wrote {out.with_suffix('.png')}")
     if args.readme:
         from ecoassist.pipelines.results import replace_between
 
         readme = Path(args.readme)
         command = "ecoassist bound --tier B" + (f" --end-s {args.end_s:g}" if args.end_s else "") + (
             f" --window {args.window[0]:g} {args.window[1]:g}" if args.window else "") + (
-            f" --run {args.run}" if args.run else "")
+            f" --run {args.run}" if args.run else "") + (
+            f" --tracking-weights {' '.join(f'{f:g}' for f in args.tracking_weights)}" if args.tracking_weights
+            else "") + (f" -o {args.output}" if args.output else "")
         body = f"`{command} --readme {readme.name}` wrote:\n\n```text\n{summary_b(result)}\n```\n"
         marker = "bound-tier-b-cycle" if result.get("receding") else "bound-tier-b"
         write_text_atomic(readme, replace_between(readme.read_text(), marker, body, readme))
@@ -121,6 +133,40 @@ def tier_b_cli(args: argparse.Namespace, cfg) -> int:
         front_figure(a).savefig(tier_a.with_suffix(".png"), dpi=120)
         print(f"added to {tier_a} and its figure")
     return 0 if result["rounded_fmu"]["collisions"] == 0 else 1
+
+
+def tier_b_front(cfg, args: argparse.Namespace, window, result: dict) -> list[dict]:
+    """Tier B's MPG vs a_rms front: the NLP again (each cached like the paper's) with eq. 1's tracking weight
+    w_a scaled by each factor, the other weights as they are; per factor the relaxed optimum on the model and
+    the rounded schedule on the FMU."""
+    from ecoassist.pipelines.bound import run_tier_b
+
+    points = []
+    for factor in sorted(set(args.tracking_weights)):
+        w_a = cfg.reward.w_a * factor
+        r = result if factor == 1.0 else run_tier_b(
+            cfg.model_copy(update={"reward": cfg.reward.model_copy(update={"w_a": w_a})}), args.cycle, args.driver,
+            args.mass, args.end_s, Path(args.cache), window=window)
+        keep = ("reward_mean", "mpg", "a_rms", "z_min")
+        points.append({"factor": factor, "w_a": w_a, "key": r["key"],
+                       "relaxed": {k: r["relaxed"][k] for k in keep} if r.get("relaxed") else None,
+                       "schedule_fmu": {k: r["rounded_fmu"][k] for k in (*keep, "collisions")}})
+    return points
+
+
+def front_lines(r: dict) -> list[str]:
+    """The Tier B front as a table (its rewards are each factor's own eq. 1, not comparable across rows)."""
+    paper = r["front"][0]["w_a"] / r["front"][0]["factor"]
+    out = [f"  the front: eq. 1's tracking weight w_a x F (the paper's {paper:g}), the other weights as they are; "
+           "MPG and a_rms of each optimum",
+           f"    {'F':>5} {'w_a':>6}   {'relaxed (model)':>16}   {'schedule (FMU)':>16}  collisions",
+           f"    {'':>5} {'':>6}   {'MPG':>8} {'a_rms':>7}   {'MPG':>8} {'a_rms':>7}"]
+    for q in r["front"]:
+        b, f = q["relaxed"], q["schedule_fmu"]
+        relaxed = f"{b['mpg']:>8.3f} {b['a_rms']:>7.3f}" if b else f"{'no bound':>16}"
+        out.append(f"    {q['factor']:>5g} {q['w_a']:>6.3g}   {relaxed}   {f['mpg']:>8.3f} {f['a_rms']:>7.3f}  "
+                   f"{f['collisions']:>10d}")
+    return out
 
 
 def on_the_part(cfg, run_dir: Path, result: dict, records: list[dict], end_s: float) -> list[dict]:
@@ -191,6 +237,7 @@ def summary_b(r: dict) -> str:
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),
         f"  the schedule on the FMU: collisions {f['collisions']}, filter interventions {f['interventions']}",
         *(terms_lines(r) if b and "terms" in b else []),
+        *(front_lines(r) if r.get("front") else []),
     ]
     placed = r.get("controllers") or []
     if placed and b:

@@ -18,10 +18,10 @@ dynamics depend on the wheel torque only.
 
 Shifts: s_k = ½ Σ_g |w_k,g − w_k−1,g| (smoothed; 1 at an integer change, 0 without) is the shift starting
 in stage k, s_k + s_k−1 ≤ 1 (no shift during a shift); the traction is interrupted for two stages
-(the 1 s shift time), the engaged share e_k = 1 − s_k − s_k−1 weighting the engaged and the shifting
-(no engine torque, idle fuel) branch. Shift feasibility in the relaxation: no gear weight above its
-governor speed; the lugging rule and the shift's start on a stage boundary are left to the rounding
-(`rounding.py`), so the relaxation is looser than any integer schedule, as a bound must be.
+(the 1 s shift time), the engaged share e_k = 1 − s_k − s_k−1 (a variable with that equality) weighting
+the engaged and the shifting (no engine torque, idle fuel) branch. Shift feasibility in the relaxation:
+no gear weight above its governor speed; the lugging rule and the shift's start on a stage boundary are left
+to the rounding (`rounding.py`), so the relaxation is looser than any integer schedule, as a bound must be.
 
 The ECBF rows (the filter's design, ecoassist/safety/qp.py `FilterEquations.rows`, a·T ≥ c) hold at every
 plant step with the lead's true acceleration; the filter itself uses its radar estimate.
@@ -498,7 +498,9 @@ class Ocp:
     """The NLP over one window shape (K stages of n plant steps, one mass and grade): built (and compiled)
     once, solved relaxed or with the gears fixed for any case of that shape (`with_case`: the lead and the
     start are parameters, so a receding horizon reuses one compiled solver). The variables are the nodes
-    (scaled to O(1)), the torques in units of the braking limit and the gear weights; the parameters the
+    (scaled to O(1)), the torques in units of the braking limit, the gear weights and the engaged shares (a
+    variable held by its equality: each stage's rows then read one variable, not three stages' weights, and
+    CasADi's Hessian of them took a fifth of the time); the parameters the
     reward's ε (the continuation), the stage before the window (its torque, gear weights and shift share)
     and the lead per plant step."""
 

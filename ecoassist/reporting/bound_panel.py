@@ -61,3 +61,38 @@ def front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Fig
         ax.set_title(f"Optimal-control bound{coarse}: {result['cycle']}, {result['driver']}, {result['mass_kg']:g} kg")
         ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
     return fig
+
+
+def tier_b_front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Figure:
+    """Tier B's front (eq. 1 maximised at scaled tracking weights): the relaxed optima on the NLP's model,
+    their rounded schedules on the FMU, the reference and the run's controllers on the same episode."""
+    front = sorted(result["front"], key=lambda q: q["factor"])
+    ref = result["reference"]
+    part = f"first {result['end_s']:g} s of " if result.get("end_s") else ""
+    with mpl.rc_context(RC):
+        fig = Figure(figsize=figsize)
+        ax = fig.subplots(gridspec_kw={"left": 0.08, "right": 0.68, "top": 0.9, "bottom": 0.12})
+        relaxed = [q for q in front if q["relaxed"]]
+        ax.plot([q["relaxed"]["a_rms"] for q in relaxed], [q["relaxed"]["mpg"] for q in relaxed], "-P",
+                color="#7c3aed", ms=5, label="Tier B relaxed optima (NLP model)")
+        for q in relaxed:
+            ax.annotate(f"{q['factor']:g}", (q["relaxed"]["a_rms"], q["relaxed"]["mpg"]), fontsize=6,
+                        xytext=(3, 3), textcoords="offset points")
+        ax.plot([q["schedule_fmu"]["a_rms"] for q in front], [q["schedule_fmu"]["mpg"] for q in front], "X",
+                color="#7c3aed", mfc="none", ms=5, ls="none", label="their rounded schedules on the FMU")
+        ax.plot([ref["a_rms"]], [ref["mpg"]], "D", color=BASE_COLOR, ms=5, label=f"{ref['controller']} (reference)")
+        for c in result.get("controllers", []):
+            if c["kind"] == ref["controller"]:
+                continue
+            color = SEED_COLORS[int(c.get("seed", 0)) % len(SEED_COLORS)] if c["kind"].startswith(("rl", "sb3")) \
+                else "#4b5563"
+            marker = "x" if c.get("outside_class") else "o" if c["kind"].startswith(("rl", "sb3")) else "s"
+            ax.plot([c["a_rms"]], [c["mpg"]], marker, color=color, ms=4, ls="none",
+                    label=c["controller"] + (" (unfiltered)" if c.get("outside_class") else ""))
+        ax.set_xlabel("a_rms (m/s²)")
+        ax.set_ylabel("MPG")
+        ax.set_title(f"Tier B front (labels: eq. 1's tracking weight x F): {part}{result['cycle']}, "
+                     f"{result['driver']}, {result['mass_kg']:g} kg")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False, ncol=1 if
+                  len(result.get("controllers", [])) < 14 else 2, fontsize=6)
+    return fig
