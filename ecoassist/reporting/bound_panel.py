@@ -64,35 +64,40 @@ def front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Fig
 
 
 def tier_b_front_figure(result: dict, figsize: tuple[float, float] = (8.0, 4.8)) -> Figure:
-    """Tier B's front (eq. 1 maximised at scaled tracking weights): the relaxed optima on the NLP's model,
-    their rounded schedules on the FMU, the reference and the run's controllers on the same episode."""
+    """Tier B's points (eq. 1 maximised at scaled tracking weights, labelled by the factor): the relaxed optima
+    on the NLP's model, their rounded schedules on the FMU, the reference and the run's controllers on the
+    same episode (one legend entry per controller kind, the seeds in their colours). Not joined by a line:
+    eq. 1's optima need not be ordered in a_rms (its tracking term saturates, a_rms does not)."""
     front = sorted(result["front"], key=lambda q: q["factor"])
     ref = result["reference"]
     part = f"first {result['end_s']:g} s of " if result.get("end_s") else ""
     with mpl.rc_context(RC):
         fig = Figure(figsize=figsize)
-        ax = fig.subplots(gridspec_kw={"left": 0.08, "right": 0.68, "top": 0.9, "bottom": 0.12})
+        ax = fig.subplots(gridspec_kw={"left": 0.08, "right": 0.7, "top": 0.88, "bottom": 0.12})
         relaxed = [q for q in front if q["relaxed"]]
-        ax.plot([q["relaxed"]["a_rms"] for q in relaxed], [q["relaxed"]["mpg"] for q in relaxed], "-P",
-                color="#7c3aed", ms=5, label="Tier B relaxed optima (NLP model)")
+        ax.plot([q["relaxed"]["a_rms"] for q in relaxed], [q["relaxed"]["mpg"] for q in relaxed], "P",
+                color="#7c3aed", ms=6, ls="none", label="Tier B relaxed optima (NLP model)")
         for q in relaxed:
-            ax.annotate(f"{q['factor']:g}", (q["relaxed"]["a_rms"], q["relaxed"]["mpg"]), fontsize=6,
-                        xytext=(3, 3), textcoords="offset points")
+            ax.annotate(f"F={q['factor']:g}", (q["relaxed"]["a_rms"], q["relaxed"]["mpg"]), fontsize=6,
+                        xytext=(4, 3), textcoords="offset points", color="#7c3aed")
         ax.plot([q["schedule_fmu"]["a_rms"] for q in front], [q["schedule_fmu"]["mpg"] for q in front], "X",
                 color="#7c3aed", mfc="none", ms=5, ls="none", label="their rounded schedules on the FMU")
         ax.plot([ref["a_rms"]], [ref["mpg"]], "D", color=BASE_COLOR, ms=5, label=f"{ref['controller']} (reference)")
-        for c in result.get("controllers", []):
-            if c["kind"] == ref["controller"]:
+        seen: set[str] = set()
+        for c in sorted(result.get("controllers", []), key=lambda c: (c["kind"], c.get("seed", 0))):
+            kind = c["kind"]
+            if kind == ref["controller"]:
                 continue
-            color = SEED_COLORS[int(c.get("seed", 0)) % len(SEED_COLORS)] if c["kind"].startswith(("rl", "sb3")) \
-                else "#4b5563"
-            marker = "x" if c.get("outside_class") else "o" if c["kind"].startswith(("rl", "sb3")) else "s"
+            seeded = kind.startswith(("rl", "sb3"))
+            color = SEED_COLORS[int(c.get("seed", 0)) % len(SEED_COLORS)] if seeded else "#4b5563"
+            marker = "x" if c.get("outside_class") else "o" if seeded else "s"
+            label = kind + (" (unfiltered)" if c.get("outside_class") else "") + (", seeds" if seeded else "")
             ax.plot([c["a_rms"]], [c["mpg"]], marker, color=color, ms=4, ls="none",
-                    label=c["controller"] + (" (unfiltered)" if c.get("outside_class") else ""))
+                    label="_nolegend_" if kind in seen else label)
+            seen.add(kind)
         ax.set_xlabel("a_rms (m/s²)")
         ax.set_ylabel("MPG")
-        ax.set_title(f"Tier B front (labels: eq. 1's tracking weight x F): {part}{result['cycle']}, "
-                     f"{result['driver']}, {result['mass_kg']:g} kg")
-        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False, ncol=1 if
-                  len(result.get("controllers", [])) < 14 else 2, fontsize=6)
+        ax.set_title(f"Tier B at eq. 1's tracking weight x F\n{part}{result['cycle']}, {result['driver']}, "
+                     f"{result['mass_kg']:g} kg")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
     return fig
