@@ -52,24 +52,28 @@ class WindowCache:
 def solve_window(say):
     """One window. Relaxed: cold from the guess (the previous window's optimum, then the reference followed
     through the model) through the ε continuation, which finds better optima than a solve at the final ε
-    alone (the first 15 s of ARTEMIS Urban: 0.8232 against 0.7821 mean reward, in 62 s against 37 s), and
-    where IPOPT does not converge, at the final ε alone. Gears fixed: warm (a small barrier that keeps the
-    guess), else cold through the continuation. A warm start of a relaxed window from the previous solution
-    ends in worse local optima (measured on the second window of ARTEMIS Urban: 0.717 against 0.792)."""
+    alone (the first 15 s of ARTEMIS Urban: 0.8232 against 0.7821 mean reward, in 62 s against 37 s). Gears
+    fixed: warm (a small barrier that keeps the guess). Where IPOPT does not converge, or ends below a
+    feasible guess, one second start: warm from the guess where it is feasible (a relaxed window), else cold
+    (at the final ε alone; gears fixed: through the continuation); the better converged of the two is kept.
+    A cold solve can end far below its guess (the first 120 s of ARTEMIS Urban, window 5: 0.54 against the
+    reference's 0.96 on the FMU, and the chain never recovered); a warm start of every relaxed window from the
+    previous solution ends in worse local optima (the second window: 0.717 against 0.792)."""
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
         sol = ocp.solve(guess, gears, warm=gears is not None)
-        if sol.status not in SOLVED:  # a second start
-            again = (dict(warm=False, steps=(EPS_ABS,)) if gears is None else dict(warm=False))
-            sol = _better(sol, ocp.solve(guess, gears, **again), f"    window {i + 1}: {sol.status}; "
-                          f"{'at the final ε alone' if gears is None else 'through the continuation'}", say)
-        # never below the guess where it is feasible (the previous window's optimum and the reference followed
-        # through the model): a cold solve can end in a far worse local optimum (the first 120 s of ARTEMIS
-        # Urban, window 5: 0.54 against the reference's 0.96 on the FMU, and the chain never recovered)
         start = ocp.evaluate(guess)
-        if start.reward > sol.reward and ocp.constraint_violation(start) <= 1e-6:
-            sol = _better(sol, ocp.solve(guess, gears, warm=True), f"    window {i + 1}: {sol.reward_mean:.4f} "
-                          f"below its feasible guess ({start.reward_mean:.4f}); warm from the guess", say)
-        return sol
+        feasible = ocp.constraint_violation(start) <= 1e-6
+        below = feasible and start.reward > sol.reward
+        if sol.status in SOLVED and not below:
+            return sol
+        why = f"{sol.status}, {sol.reward_mean:.4f}" + (f", below its guess ({start.reward_mean:.4f})" if below
+                                                           else "")
+        if gears is None and feasible:
+            return _better(sol, ocp.solve(guess, gears, warm=True), f"    window {i + 1}: {why}; warm from the guess",
+                           say)
+        again = dict(warm=False, steps=(EPS_ABS,)) if gears is None else dict(warm=False)
+        return _better(sol, ocp.solve(guess, gears, **again), f"    window {i + 1}: {why}; "
+                       f"{'at the final ε alone' if gears is None else 'through the continuation'}", say)
     return solve
 
 

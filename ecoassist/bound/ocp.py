@@ -62,6 +62,7 @@ EPS_ABS = 1e-2  # ε of the smooth |x| in the reward (in each term's normalised 
 # the continuation on that ε: IPOPT solves loose (nearly quadratic) |x| first, each solve warm-starting the next;
 # a larger ε only raises the smoothed reward (|x| is approximated from below), so every stage is a valid bound
 EPS_CONTINUATION = (0.3, 0.1, 0.03, EPS_ABS)
+ROUGH_ITER = 300  # IPOPT's iterations at each of the continuation's steps before the last (the last: 1000)
 EPS_SHIFT = 0.05  # ε of the smooth |Δw| that makes the shift share of a stage
 LAUNCH_RAMP_RADPS = 10.0
 LN10 = math.log(10.0)
@@ -563,6 +564,9 @@ class Ocp:
         # small and leave the point where it is, so IPOPT does not first push it into the interior and
         # away into another local optimum
         self.warm_solver = ca.nlpsol("tier_b_warm", "ipopt", source, {**opts, **WARM_START})
+        # the continuation's loose-ε steps only lead the way to the last one: a few hundred iterations each, so a
+        # window where IPOPT cycles at every ε (ARTEMIS Urban at 96-111 s: 4 x 1000 iterations, 11 min) costs less
+        self.rough_solver = ca.nlpsol("tier_b_rough", "ipopt", source, {**opts, "ipopt.max_iter": ROUGH_ITER})
         self._outputs = ca.Function("outputs", [x, p], [rew_k, fuel_k, dist_k, err_k, S, terms_k, speeds_k])
         self.build_s = time.perf_counter() - t0
         self.times: dict[str, float] = {}  # IPOPT's function-evaluation times summed over the solves
@@ -669,7 +673,9 @@ class Ocp:
         iters, t0 = 0, time.perf_counter()
         # the continuation's later solves start cold too: a barrier kept small from a loose-ε optimum stays
         # in its basin, and the tight-ε optimum it ends in is a worse bound
-        plan = [(self.warm_solver, EPS_ABS)] if warm else [(self.solver, e) for e in steps or EPS_CONTINUATION]
+        eps = steps or EPS_CONTINUATION
+        plan = [(self.warm_solver, EPS_ABS)] if warm else \
+            [(self.rough_solver, e) for e in eps[:-1]] + [(self.solver, eps[-1])]
         for solver, e in plan:
             res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=self._params(e))
             st = solver.stats()
