@@ -150,8 +150,15 @@ def tier_b_front(cfg, args: argparse.Namespace, window, result: dict) -> list[di
         keep = ("reward_mean", "mpg", "a_rms", "z_min")
         points.append({"factor": factor, "w_a": w_a, "key": r["key"],
                        "relaxed": {k: r["relaxed"][k] for k in keep} if r.get("relaxed") else None,
+                       "schedule_model": {k: r["rounded_model"][k] for k in keep},
                        "schedule_fmu": {k: r["rounded_fmu"][k] for k in (*keep, "collisions")}})
     return points
+
+
+def below_schedule(relaxed: dict | None, schedule_model: dict | None) -> bool:
+    """A relaxed optimum below an integer schedule of the same NLP: IPOPT's local optimum, not a bound (the
+    schedule is feasible for the relaxation)."""
+    return bool(relaxed and schedule_model and schedule_model["reward_mean"] > relaxed["reward_mean"] + 1e-9)
 
 
 def front_lines(r: dict) -> list[str]:
@@ -165,7 +172,8 @@ def front_lines(r: dict) -> list[str]:
         b, f = q["relaxed"], q["schedule_fmu"]
         relaxed = f"{b['mpg']:>8.3f} {b['a_rms']:>7.3f}" if b else f"{'no bound':>16}"
         out.append(f"    {q['factor']:>5g} {q['w_a']:>6.3g}   {relaxed}   {f['mpg']:>8.3f} {f['a_rms']:>7.3f}  "
-                   f"{f['collisions']:>10d}")
+                   f"{f['collisions']:>10d}" + ("  relaxed optimum below its own schedule on the model: a local "
+                                                "optimum, no bound" if below_schedule(b, q["schedule_model"]) else ""))
     return out
 
 
@@ -235,6 +243,8 @@ def summary_b(r: dict) -> str:
         (f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
          f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),
+        *(["  WARNING: the rounded schedule scores above the relaxed optimum on the NLP's own model: the relaxed "
+           "solves ended in a worse local optimum, so this is no bound"] if below_schedule(b, m) else []),
         f"  the schedule on the FMU: collisions {f['collisions']}, filter interventions {f['interventions']}",
         *(terms_lines(r) if b and "terms" in b else []),
         *(front_lines(r) if r.get("front") else []),

@@ -16,7 +16,10 @@ def _result(cfg, key: str) -> dict:
     """A Tier B result whose optimum tracks better as the tracking weight grows (MPG falls)."""
     w = cfg.reward.w_a
     point = {"reward_mean": 0.8, "mpg": 9.0 - w, "a_rms": 0.6 / (1.0 + w), "z_min": 2.0}
-    return {"key": key, "relaxed": point, "rounded_fmu": {**point, "mpg": point["mpg"] - 0.3, "collisions": 0},
+    # at the largest weight the schedule scores above the relaxed optimum: flagged, not a bound
+    schedule = {**point, "reward_mean": 0.9 if w > 1.0 else 0.7}
+    return {"key": key, "relaxed": point, "rounded_model": schedule,
+            "rounded_fmu": {**point, "mpg": point["mpg"] - 0.3, "collisions": 0},
             "cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "end_s": 15.0,
             "reference": {"controller": "baseline_ecbf", "reward_mean": 0.7, "mpg": 7.6, "a_rms": 0.46}}
 
@@ -45,6 +48,8 @@ def test_each_factor_scales_the_tracking_weight_only(monkeypatch, tmp_path):
     text = "\n".join(bound_cli.front_lines(paper))
     for q in front:
         assert f"{q['relaxed']['mpg']:.3f}" in text and f"{q['schedule_fmu']['mpg']:.3f}" in text
+    flagged = [line for line in text.splitlines() if "no bound" in line]
+    assert len(flagged) == 1 and flagged[0].split()[0] == "2"  # the factor whose relaxed solve fell short
     png = tmp_path / "front.png"
     tier_b_front_figure(paper).savefig(png, dpi=60)
     assert png.read_bytes()[:4] == b"\x89PNG"
