@@ -278,7 +278,19 @@ def tier_b_case(p: BoundProblem):
         raise ConfigError("Tier B takes the lead in radar range throughout; the reference loses it")
     case = OcpCase.of(lead.position_m, lead.speed_mps, sc.step_s, p.lead.steps_per_stage, sc.initial_gap_m,
                       sc.mass_kg, sc.grade_rad)
-    return replace(case, gap_max_m=sc.radar_range_m)
+    return replace(case, gap_max_m=sc.radar_range_m, tube=reference_tube(p, case.n_stages))
+
+
+def reference_tube(p: BoundProblem, n_stages: int) -> np.ndarray:
+    """(K + 1, 4): per node the lowest and highest speed and gap of Tier A's tube around the reference (speed
+    ± the DP's half-width, ln(gap + c) ± its half-width), so both tiers search the same neighbourhood."""
+    s, tr, n = p.settings, p.reference["trace"], p.lead.steps_per_stage
+    rows = np.arange(1, n_stages + 1) * n - 1  # trace row i: the state after plant step i + 1
+    v = np.r_[tr["speed"][0] - tr["accel"][0] * p.scenario.step_s, tr["speed"][rows]]
+    z = np.r_[p.scenario.initial_gap_m, tr["gap"][rows]] + s.gap_offset_m
+    return np.stack([v - s.speed_halfwidth_mps, v + s.speed_halfwidth_mps,
+                     z * np.exp(-s.gap_log_halfwidth) - s.gap_offset_m, z * np.exp(s.gap_log_halfwidth)
+                     - s.gap_offset_m], axis=1)
 
 
 def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: int | None = None,

@@ -124,6 +124,9 @@ class OcpCase:
     # the largest gap of the nodes: the radar's range, where the NLP's driver model (the IDM with the lead)
     # holds; beyond it the world's driver sees no lead (and the IDM's logistic ramp's derivatives overflow)
     gap_max_m: float = math.inf
+    # per node (K + 1, 4): the lowest and highest speed and gap, a tube around the reference as Tier A's (a
+    # receding chain without one derails: eq. 1 over a short window prefers stopping once far behind)
+    tube: np.ndarray | None = None
 
     @property
     def n_stages(self) -> int:
@@ -649,11 +652,16 @@ class Ocp:
               np.r_[c.z0 / GAP_SCALE_M, c.gap_max_m / GAP_SCALE_M * np.ones(K)], inf * np.ones(K * n)]
         lo.append(np.zeros(G * K) if fixed is None else fixed.ravel())
         hi.append(np.ones(G * K) if fixed is None else fixed.ravel())
+        if c.tube is not None:  # the nodes after the first (fixed at the start) inside the tube
+            lo[0][1:] = np.maximum(c.tube[1:, 0], 0.0) / SPEED_SCALE_MPS
+            hi[0][1:] = c.tube[1:, 1] / SPEED_SCALE_MPS
+            lo[1][1:] = np.maximum(c.tube[1:, 2], 0.0) / GAP_SCALE_M
+            hi[1][1:] = np.minimum(c.tube[1:, 3], c.gap_max_m) / GAP_SCALE_M
         if fixed is not None:  # the plant's lugging rule: an upshift only where the new gear keeps idle speed
             gears = np.r_[c.gear0, np.argmax(fixed, axis=1) + 1]
             up = np.flatnonzero(gears[2:] > gears[1:-1]) + 1  # stage k ≥ 1 upshifts: its start node k
             idle = t.model.maps.idle_speed_radps * t.model.params.vehicle.wheel_radius_m
-            lo[0][up] = idle / t.ratios[gears[up + 1] - 1] / SPEED_SCALE_MPS
+            lo[0][up] = np.maximum(lo[0][up], idle / t.ratios[gears[up + 1] - 1] / SPEED_SCALE_MPS)
         lo.append(-inf * np.ones(K))  # the engaged share: held by its equality
         hi.append(inf * np.ones(K))
         return np.concatenate(lo), np.concatenate(hi)

@@ -1,7 +1,10 @@
 """Tier B over a whole cycle by receding windows: the NLP (ocp.py) solved on windows of W stages, each
 committing its first C stages and starting the next one from the committed end state (the stage
 before it: its torque, gear weights and shift share), warm-started from the previous window's
-solution and, for its last stages, the reference driven through the model (`Ocp.follow`).
+solution and, for its last stages, the reference driven through the model (`Ocp.follow`). Each window
+keeps its slice of the case's tube around the reference (`OcpCase.tube`, Tier A's neighbourhood): without
+one the chain derailed on ARTEMIS Urban (after a window IPOPT did not solve, eq. 1 over the next 15 s
+windows preferred stopping, until the gap reached the radar's range and no window was feasible).
 
 What the stitched trajectory is (stated): NOT a strict bound on the whole cycle. A window cannot see
 beyond its horizon, so its committed part is optimal for the window, not for the cycle; and each window
@@ -58,7 +61,8 @@ def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | No
     window's solution `before` (None: the cycle's start)."""
     sl = slice(start, start + stages)
     case = replace(full, lead_advance_m=full.lead_advance_m[sl], lead_speed_mps=full.lead_speed_mps[sl],
-                   lead_accel_mps2=full.lead_accel_mps2[sl])
+                   lead_accel_mps2=full.lead_accel_mps2[sl],
+                   tube=None if full.tube is None else full.tube[start:start + stages + 1])
     if before is None:
         return case
     return replace(case, v0=float(before.speed[at]), z0=float(before.gap[at]),
@@ -80,7 +84,8 @@ def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref:
     tail = slice(start + keep, start + K)
     tail_gears = (ref.gears if gears is None else gears)[tail]
     tail_case = replace(head_case, lead_advance_m=ocp.case.lead_advance_m[keep:],
-                        lead_speed_mps=ocp.case.lead_speed_mps[keep:], lead_accel_mps2=ocp.case.lead_accel_mps2[keep:])
+                        lead_speed_mps=ocp.case.lead_speed_mps[keep:], lead_accel_mps2=ocp.case.lead_accel_mps2[keep:],
+                        tube=None if ocp.case.tube is None else ocp.case.tube[keep:])
     follower = ocp.with_case(tail_case)
     n = ocp.case.steps_per_stage
     torque = follower.follow(ref.speed[(start + keep) * n:(start + K) * n + 1], tail_gears, ref.torque[tail])

@@ -159,3 +159,26 @@ def test_a_window_is_never_kept_below_its_feasible_guess():
     assert low.calls == [False, True] and kept.reward == 8.0 and kept.wall_s == 2.0
     high = Fake([sol(9.0)], guess_reward=7.0)
     assert solve(high, None, None, 0).reward == 9.0 and high.calls == [False]
+
+
+def test_each_window_keeps_its_part_of_the_tube(chain_setup):
+    """A tube around the reference (per node: speed and gap limits) goes with each window's slice of the
+    cycle, and the NLP holds the window's nodes after the first (its fixed start) inside it."""
+    from dataclasses import replace
+
+    from ecoassist.bound.ocp import GAP_SCALE_M, SPEED_SCALE_MPS
+    from ecoassist.bound.receding import window_case
+
+    ocp, full, _ = chain_setup
+    nodes = np.arange(N_STAGES + 1, dtype=float)
+    tube = np.stack([5.0 + nodes, 8.0 + nodes, 10.0 + nodes, 40.0 + nodes], axis=1)
+    full = replace(full, tube=tube)
+    case = window_case(full, 2, WINDOW.stages, None, 0)
+    np.testing.assert_array_equal(case.tube, tube[2:2 + WINDOW.stages + 1])
+    lo, hi = ocp.with_case(case)._bounds(None)
+    K = WINDOW.stages
+    np.testing.assert_allclose(lo[1:K + 1] * SPEED_SCALE_MPS, case.tube[1:, 0])
+    np.testing.assert_allclose(hi[1:K + 1] * SPEED_SCALE_MPS, case.tube[1:, 1])
+    np.testing.assert_allclose(lo[K + 2:2 * K + 2] * GAP_SCALE_M, case.tube[1:, 2])
+    np.testing.assert_allclose(hi[K + 2:2 * K + 2] * GAP_SCALE_M, case.tube[1:, 3])
+    assert lo[0] == hi[0] == case.v0 / SPEED_SCALE_MPS  # the start stays the window's own
