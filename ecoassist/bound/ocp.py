@@ -592,8 +592,8 @@ class Ocp:
                              -lam_cont[:K].T / SPEED_SCALE_MPS, -lam_cont[K:].T / GAP_SCALE_M,
                              ca.reshape(lam_rows, self.stage.n_ineq, K))
         index, scale = self._stage_inputs()
-        sp, m = sh.scatter(index, scale, x.numel())
-        h_stages = ca.MX(sp, ca.mtimes(m, ca.vec(blocks)))
+        sp, m = sh.scatter(hess.sparsity_out(0), index, scale, x.numel())
+        h_stages = ca.MX(sp, ca.mtimes(m, blocks.nz[:]))
         c = ca.MX.sym("c", 1, K)
         xs, ps, cs = ca.SX.sym("x", x.numel()), ca.SX.sym("p", p.numel()), ca.SX.sym("c", 1, K)
         lag_shift = ca.Function("shift_lagrangian", [x, p, c], [ca.dot(c, shifts)]).expand()(xs, ps, cs)

@@ -52,7 +52,8 @@ def compiled(fn: ca.Function, flags: tuple[str, ...], library_dir: str | None) -
 
 def stage_hessian(stage: ca.Function, n_local: int) -> ca.Function:
     """∇²_y ℓ for ℓ = c_f·reward + c_v·v_end + c_z·z_end + c_gᵀ·rows of one stage, y its first `n_local`
-    inputs stacked (the ones read off the variables), dense: (y, the other inputs, c_f, c_v, c_z, c_g) -> H."""
+    inputs stacked (the ones read off the variables), in its structural sparsity (denser blocks make IPOPT's
+    factorisations dearer): (y, the other inputs, c_f, c_v, c_z, c_g) -> H."""
     ins = [stage.sx_in(i) for i in range(stage.n_in())]
     out = dict(zip(stage.name_out(), stage.call(ins), strict=True))
     c_f, c_v, c_z = ca.SX.sym("c_f"), ca.SX.sym("c_v"), ca.SX.sym("c_z")
@@ -60,28 +61,28 @@ def stage_hessian(stage: ca.Function, n_local: int) -> ca.Function:
     ell = c_f * out["reward"] + c_v * out["v_end"] + c_z * out["z_end"] + ca.dot(c_g, out["ineq"])
     y = ca.vertcat(*ins[:n_local])
     hess, _ = ca.hessian(ell, y)
-    return ca.Function("tier_b_stage_hessian", [y, *ins[n_local:], c_f, c_v, c_z, c_g], [ca.densify(hess)])
+    return ca.Function("tier_b_stage_hessian", [y, *ins[n_local:], c_f, c_v, c_z, c_g], [hess])
 
 
-def scatter(index: np.ndarray, scale: np.ndarray, n_x: int) -> tuple[ca.Sparsity, ca.DM]:
-    """The upper triangle of Σ_k D_kᵀ H_k D_k as a constant map from the stacked dense blocks' entries
-    (column-major, block after block): `index` (K, n_y) the variable each block entry reads (−1: a
-    parameter), `scale` (K, n_y) its scale. Each off-diagonal pair is taken once, from the entry with the
-    smaller row, the Hessian blocks being symmetric."""
-    K, n_y = index.shape
+def scatter(block: ca.Sparsity, index: np.ndarray, scale: np.ndarray, n_x: int) -> tuple[ca.Sparsity, ca.DM]:
+    """The upper triangle of Σ_k D_kᵀ H_k D_k as a constant map from the blocks' nonzeros (each block of the
+    sparsity `block`, in CasADi's column-major order, block after block): `index` (K, n_y) the variable each
+    block input reads (−1: a parameter), `scale` (K, n_y) its scale. Each off-diagonal pair is taken once,
+    from the entry with the smaller variable index, the Hessian blocks being symmetric."""
+    K, _ = index.shape
+    pattern = list(zip(block.get_triplet()[0], block.get_triplet()[1], strict=True))  # (row, col) per nonzero
     rows, cols, src, val = [], [], [], []
     for k in range(K):
-        for b in range(n_y):
-            for a in range(n_y):
-                i, j = index[k, a], index[k, b]
-                if i < 0 or j < 0 or i > j:
-                    continue
-                rows.append(i)
-                cols.append(j)
-                src.append(k * n_y * n_y + b * n_y + a)
-                val.append(scale[k, a] * scale[k, b])
+        for q, (a, b) in enumerate(pattern):
+            i, j = index[k, a], index[k, b]
+            if i < 0 or j < 0 or i > j:
+                continue
+            rows.append(i)
+            cols.append(j)
+            src.append(k * len(pattern) + q)
+            val.append(scale[k, a] * scale[k, b])
     pairs = sorted(set(zip(rows, cols, strict=True)), key=lambda rc: (rc[1], rc[0]))  # column-major
     sp = ca.Sparsity.triplet(n_x, n_x, [r for r, _ in pairs], [c for _, c in pairs])
     nz = {rc: q for q, rc in enumerate(pairs)}  # (row, col) -> its nonzero (several stages may share one)
-    m = ca.DM.triplet([nz[rc] for rc in zip(rows, cols, strict=True)], src, val, sp.nnz(), K * n_y * n_y)
+    m = ca.DM.triplet([nz[rc] for rc in zip(rows, cols, strict=True)], src, val, sp.nnz(), K * len(pattern))
     return sp, m
