@@ -69,20 +69,27 @@ def solve_window(say):
         why = f"{sol.status}, {sol.reward_mean:.4f}" + (f", below its guess ({start.reward_mean:.4f})" if below
                                                            else "")
         if gears is None and feasible:
-            return _better(sol, ocp.solve(guess, gears, warm=True), f"    window {i + 1}: {why}; warm from the guess",
-                           say)
+            return _better(ocp, sol, ocp.solve(guess, gears, warm=True),
+                           f"    window {i + 1}: {why}; warm from the guess", say)
         again = dict(warm=False, steps=(EPS_ABS,)) if gears is None else dict(warm=False)
-        return _better(sol, ocp.solve(guess, gears, **again), f"    window {i + 1}: {why}; "
+        return _better(ocp, sol, ocp.solve(guess, gears, **again), f"    window {i + 1}: {why}; "
                        f"{'at the final ε alone' if gears is None else 'through the continuation'}", say)
     return solve
 
 
-def _better(first: OcpSolution, second: OcpSolution, what: str, say) -> OcpSolution:
-    """The better of two solves of one window that IPOPT reports converged (the second if neither or only it
-    did), carrying both solves' time and iterations."""
+def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -> OcpSolution:
+    """The better of two solves of one window: of those IPOPT reports converged, the higher reward; if
+    neither converged, the nearer feasible (the chain goes on from its end state; a higher reward of a point
+    that breaks the continuity means nothing), then the higher reward. Both solves' time and iterations."""
     say(f"{what}: {second.status}, {second.reward_mean:.4f}")
-    keep = second if second.status in SOLVED and (first.status not in SOLVED or second.reward > first.reward) \
-        else first if first.status in SOLVED else second
+    both = (first, second)
+    solved = [s for s in both if s.status in SOLVED]
+    if solved:
+        keep = max(solved, key=lambda s: s.reward)
+    else:
+        keep = min(both, key=lambda s: (round(ocp.constraint_violation(s), 4), -s.reward))
+        say(f"    neither converged: kept the {'first' if keep is first else 'second'} (largest violation "
+            f"{ocp.constraint_violation(keep):.1e})")
     keep.wall_s, keep.iterations = first.wall_s + second.wall_s, first.iterations + second.iterations
     return keep
 
