@@ -62,6 +62,11 @@ EPS_ABS = 1e-2  # ε of the smooth |x| in the reward (in each term's normalised 
 # the continuation on that ε: IPOPT solves loose (nearly quadratic) |x| first, each solve warm-starting the next;
 # a larger ε only raises the smoothed reward (|x| is approximated from below), so every stage is a valid bound
 EPS_CONTINUATION = (0.3, 0.1, 0.03, EPS_ABS)
+# the vanishing traction rows w_g (T − e cap_g) ≤ 0 relaxed to ≤ this (in units of the braking limit: ~2 N·m at
+# the wheel; Scholtes' relaxation): exactly vanishing, they break IPOPT's constraint qualifications where a
+# gear's weight goes to 0, and windows where the lead pulls away did not converge (ARTEMIS Urban at 24-39 s:
+# 2 900 iterations; relaxed by 1e-4, 654 iterations, 18 s)
+VANISHING_SLACK = 1e-4
 ROUGH_ITER = 300  # IPOPT's iterations at each of the continuation's steps before the last (the last: 1000)
 EPS_SHIFT = 0.05  # ε of the smooth |Δw| that makes the shift share of a stage
 LAUNCH_RAMP_RADPS = 10.0
@@ -317,11 +322,12 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
         """One plant step: (v_next, z_next, a, the rows and the traction limits ≤ 0). The engaged share e
         passes the wheel torque, the shifting share the brakes' part of it only; the rows a·T ≥ c in m/s²;
         the traction limit at the step's start speed in units of the braking limit, per gear and vanishing
-        with its weight (w_g (T − e cap_g) ≤ 0): a limit of the mixture instead would let a fractional gear
-        deliver another gear's torque at its own fuel (measured: gear 10 half-weighted at 0.5 m/s)."""
+        with its weight (w_g (T − e cap_g) ≤ VANISHING_SLACK): a limit of the mixture instead would let a
+        fractional gear deliver another gear's torque at its own fuel (measured: gear 10 half-weighted at
+        0.5 m/s)."""
         t_wheel = e * tt + (1 - e) * smin(tt, 0.0, 5.0)
         a_rows, c_rows = rows(ca.vertcat(zz, vv, vl), al, ca.vertcat(m, grade))
-        caps = [w[g] * (tt - e * traction_cap(vv, g)) / truck.brake_limit_nm for g in range(G)]
+        caps = [w[g] * (tt - e * traction_cap(vv, g)) / truck.brake_limit_nm - VANISHING_SLACK for g in range(G)]
         ineq = ca.vertcat(c_rows - a_rows * t_wheel, *caps)
         v_next = smax(vv + h * accel(vv, t_wheel), 0.0, 0.01)  # no rolling backwards (the FMU's clamp)
         return v_next, zz + adv - 0.5 * h * (vv + v_next), (v_next - vv) / h, ineq
