@@ -587,11 +587,10 @@ class Ocp:
         from ecoassist.bound import stage_hessian as sh
 
         K = self._layout[0]
-        n_rows = self.stage.n_ineq * K
-        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", 5 * K + n_rows)
-        # the groups' multipliers: continuity (v, z), the stage rows, Σ w = 1, the engaged share, one shift
-        lam_cont, lam_rows, _, lam_e, lam_shift = ca.vertsplit(lam_g, [0, 2 * K, 2 * K + n_rows, 3 * K + n_rows,
-                                                                        4 * K + n_rows, 5 * K + n_rows])
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", sum(self.groups.values()))
+        # the groups' multipliers, in the order of `groups`: continuity (v, z), the stage rows, Σ w = 1, the
+        # engaged share, one shift
+        lam_cont, lam_rows, _, lam_e, lam_shift = ca.vertsplit(lam_g, [0, *np.cumsum(list(self.groups.values()))])
         # the stage's Lagrangian: −reward / N (the objective), −v_end / scale (continuity), its rows
         hess = sh.compiled(sh.stage_hessian(self.stage.function, 7), self.build.jit_flags, self.build.library_dir)
         blocks = hess.map(K)(y, *stage_params, ca.repmat(-lam_f / self.n_steps, 1, K),
