@@ -284,12 +284,18 @@ def tier_b_case(p: BoundProblem):
 def reference_tube(p: BoundProblem, n_stages: int) -> np.ndarray:
     """(K + 1, 4): per node the lowest and highest speed and gap of Tier A's tube around the reference (speed
     ± the DP's half-width, ln(gap + c) ± its half-width), so both tiers search the same neighbourhood."""
-    s, tr, n = p.settings, p.reference["trace"], p.lead.steps_per_stage
-    v = reference_schedule(p, n_stages)[0][::n]  # the reference's speed at the nodes
-    z = np.r_[p.scenario.initial_gap_m, tr["gap"][np.arange(1, n_stages + 1) * n - 1]] + s.gap_offset_m
+    s = p.settings
+    v = reference_schedule(p, n_stages)[0][::p.lead.steps_per_stage]  # the reference's speed at the nodes
+    z = reference_gaps(p, n_stages) + s.gap_offset_m
     return np.stack([v - s.speed_halfwidth_mps, v + s.speed_halfwidth_mps,
                      z * np.exp(-s.gap_log_halfwidth) - s.gap_offset_m, z * np.exp(s.gap_log_halfwidth)
                      - s.gap_offset_m], axis=1)
+
+
+def reference_gaps(p: BoundProblem, n_stages: int) -> np.ndarray:
+    """(K + 1,): the reference's gap at the nodes (trace row i is the state after plant step i + 1)."""
+    tr, n = p.reference["trace"], p.lead.steps_per_stage
+    return np.r_[p.scenario.initial_gap_m, tr["gap"][np.arange(1, n_stages + 1) * n - 1]]
 
 
 def tier_b_ocp(p: BoundProblem, ipopt: dict | None = None, build=None, stages: int | None = None,

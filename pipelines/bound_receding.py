@@ -62,7 +62,7 @@ def solve_window(say):
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
         sol = ocp.solve(guess, gears, warm=gears is not None)
         start = ocp.evaluate(guess)
-        feasible = ocp.constraint_violation(start) <= 1e-6
+        feasible = max(ocp.constraint_violation(start), ocp.bound_violation(guess, gears)) <= 1e-6
         below = feasible and start.reward > sol.reward
         if sol.status in SOLVED and not below:
             return sol
@@ -97,7 +97,8 @@ def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
     """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
     from ecoassist.bound.rounding import sum_up_rounding
-    from ecoassist.pipelines.bound import reference_schedule, resimulate_schedule, tier_b_case, tier_b_ocp
+    from ecoassist.pipelines.bound import (reference_gaps, reference_schedule, resimulate_schedule, tier_b_case,
+                                           tier_b_ocp)
 
     t0 = time.perf_counter()
     spec = p.setup.spec
@@ -109,7 +110,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "
         f"{windows.commit} ({n_win} windows); NLP built in {ocp.build_s:.0f} s")
     speed, ref_gears, ref_torque = reference_schedule(p, K)
-    ref = Reference(speed, ref_gears, ref_torque)
+    ref = Reference(speed, ref_gears, ref_torque, reference_gaps(p, K))
     solve = solve_window(say)
     relaxed_cache = WindowCache(directory / "relaxed")
     say("  the relaxed chain (gears by partial outer convexification):")

@@ -710,6 +710,12 @@ class Ocp:
     def constraint_violation(self, sol: OcpSolution) -> float:
         return max(self.violation_by_group(sol).values())
 
+    def bound_violation(self, guess: Guess, gears: np.ndarray | None = None) -> float:
+        """How far a point lies outside the variables' bounds (the tube, the limits), in the NLP's units."""
+        lbx, ubx = self._bounds(None if gears is None else one_hot(gears, self.truck.n_gears))
+        x = self._pack(guess)
+        return float(np.max(np.maximum(np.maximum(lbx - x, x - ubx), 0.0), initial=0.0))
+
     def _pack(self, g: Guess) -> np.ndarray:
         c = self.case
         e = np.asarray(self._engaged_share(np.asarray(g.weights, float).T, self._w_prev(), c.shift_prev)).ravel()

@@ -4,7 +4,11 @@ before it: its torque, gear weights and shift share), warm-started from the prev
 solution and, for its last stages, the reference driven through the model (`Ocp.follow`). Each window
 keeps its slice of the case's tube around the reference (`OcpCase.tube`, Tier A's neighbourhood): without
 one the chain derailed on ARTEMIS Urban (after a window IPOPT did not solve, eq. 1 over the next 15 s
-windows preferred stopping, until the gap reached the radar's range and no window was feasible).
+windows preferred stopping, until the gap reached the radar's range and no window was feasible). Each
+window but the cycle's last also ends no further behind the lead than the reference there (`Reference.gap`,
+a terminal constraint): within the tube a 15 s window still preferred lagging at its lower speed edge, and
+the next window, where the lead slowed to a stop, then had to close the gap into the tube's narrow end and
+IPOPT did not converge there.
 
 What the stitched trajectory is (stated): NOT a strict bound on the whole cycle. A window cannot see
 beyond its horizon, so its committed part is optimal for the window, not for the cycle; and each window
@@ -54,15 +58,21 @@ class Reference:
     speed: np.ndarray  # (K·n + 1,) speeds per plant step
     gears: np.ndarray  # (K,)
     torque: np.ndarray  # (K, n) torques per plant step
+    gap: np.ndarray | None = None  # (K + 1,) gaps at the nodes: each window's end held no further behind
 
 
-def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int) -> OcpCase:
+def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int,
+                end_gap_max_m: float | None = None) -> OcpCase:
     """The window [start, start + stages) of the whole cycle, starting from node `at` of the previous
-    window's solution `before` (None: the cycle's start)."""
+    window's solution `before` (None: the cycle's start); its last node's gap at most `end_gap_max_m`."""
     sl = slice(start, start + stages)
+    tube = None if full.tube is None else full.tube[start:start + stages + 1].copy()
+    if end_gap_max_m is not None:
+        if tube is None:
+            tube = np.tile([0.0, np.inf, 0.0, np.inf], (stages + 1, 1))
+        tube[-1, 3] = min(tube[-1, 3], end_gap_max_m)
     case = replace(full, lead_advance_m=full.lead_advance_m[sl], lead_speed_mps=full.lead_speed_mps[sl],
-                   lead_accel_mps2=full.lead_accel_mps2[sl],
-                   tube=None if full.tube is None else full.tube[start:start + stages + 1])
+                   lead_accel_mps2=full.lead_accel_mps2[sl], tube=tube)
     if before is None:
         return case
     return replace(case, v0=float(before.speed[at]), z0=float(before.gap[at]),
@@ -144,7 +154,11 @@ def receding(ocp: Ocp, full: OcpCase, windows: Windows, ref: Reference, gears: n
         sol = load(i)
         cached = sol is not None
         if sol is None:
-            win = ocp.with_case(window_case(full, start, windows.stages, before, at))
+            end = start + windows.stages
+            # the terminal constraint (not at the cycle's end): the window ends no further behind the lead than
+            # the reference there, so the chain stays where the reference can go on from
+            cap = None if ref.gap is None or end == full.n_stages else float(ref.gap[end])
+            win = ocp.with_case(window_case(full, start, windows.stages, before, at, cap))
             g = None if gears is None else gears[start:start + windows.stages]
             sol = solve(win, window_guess(win, start, before, at, ref, gears), g, i)
             store(i, sol)

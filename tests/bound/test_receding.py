@@ -153,6 +153,9 @@ def test_a_window_is_never_kept_below_its_feasible_guess():
         def constraint_violation(self, s):
             return 0.0
 
+        def bound_violation(self, guess, gears):
+            return 0.0
+
     solve = solve_window(lambda *_: None)
     low = Fake([sol(3.0), sol(8.0)], guess_reward=7.0)
     kept = solve(low, None, None, 0)
@@ -182,3 +185,32 @@ def test_each_window_keeps_its_part_of_the_tube(chain_setup):
     np.testing.assert_allclose(lo[K + 2:2 * K + 2] * GAP_SCALE_M, case.tube[1:, 2])
     np.testing.assert_allclose(hi[K + 2:2 * K + 2] * GAP_SCALE_M, case.tube[1:, 3])
     assert lo[0] == hi[0] == case.v0 / SPEED_SCALE_MPS  # the start stays the window's own
+
+
+def test_each_window_but_the_last_ends_no_further_behind_than_the_reference(chain_setup):
+    """The terminal constraint: given the reference's node gaps, every window but the one that ends the cycle
+    has its last node's gap at most the reference's there, and its optimum keeps it."""
+    from dataclasses import replace
+
+    from ecoassist.bound.ocp import GAP_SCALE_M
+    from ecoassist.bound.receding import window_case
+
+    ocp, full, ref = chain_setup
+    free: dict = {}
+    receding(ocp, full, WINDOW, ref, None, _solve, free.get, free.__setitem__, say=lambda *_: None)
+    end_gap = free[0].gap[-1]  # where the first window ends when nothing holds it
+    gaps = np.full(N_STAGES + 1, end_gap - 0.5)  # the reference 0.5 m nearer there
+    caps, store = [], {}
+
+    def solve(win, guess, gears, i):
+        caps.append(win._bounds(None)[1][2 * WINDOW.stages + 1] * GAP_SCALE_M)  # the last node's gap
+        return _solve(win, guess, gears, i)
+
+    receding(ocp, full, WINDOW, replace(ref, gap=gaps), None, solve, store.get, store.__setitem__,
+             say=lambda *_: None)
+    assert caps[0] == pytest.approx(end_gap - 0.5) and caps[1] == pytest.approx(full.gap_max_m)
+    assert store[0].status in SOLVED and store[0].gap[-1] <= end_gap - 0.5 + 1e-6
+    # a tube's own last gap limit stays where it is the tighter one
+    tube = np.tile([0.0, 30.0, 0.0, end_gap - 1.0], (N_STAGES + 1, 1))
+    case = window_case(replace(full, tube=tube), 0, WINDOW.stages, None, 0, end_gap - 0.5)
+    assert case.tube[-1, 3] == end_gap - 1.0 and case.tube[-2, 3] == end_gap - 1.0
