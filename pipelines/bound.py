@@ -67,6 +67,23 @@ def _sha(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def code_digest(files: tuple[str, ...]) -> str:
+    """Hash of what the code does: each module's syntax tree without its docstrings (comments and layout are
+    not in it), so that a comment, a docstring or a reformatting keeps hours of cached solves."""
+    import ast
+
+    trees = []
+    for name in files:
+        tree = ast.parse((REPO / name).read_text(), name)
+        for node in ast.walk(tree):
+            body = getattr(node, "body", None)
+            if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                    and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+                node.body = body[1:] or [ast.Pass()]
+        trees.append(ast.dump(tree))
+    return _sha("\n".join(trees).encode())
+
+
 def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings, guid: str, design_digest: str,
                 dwell_s: float) -> str:
     """Hash of what fixes the bound: model (FMU GUID = model + runtime + parameters), parameters,
@@ -79,7 +96,7 @@ def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings,
         "cycle": _sha(np.ascontiguousarray(np.stack([cyc.time_s, cyc.speed_mps])).tobytes()),
         "scenario": sc.model_dump(mode="json"), "ecbf": design_digest, "dwell_s": dwell_s,
         "settings": settings.model_dump(mode="json"),
-        "code": _sha(b"".join((REPO / f).read_bytes() for f in CODE_FILES)),
+        "code": code_digest(CODE_FILES),
     }
     return _sha(json.dumps(parts, sort_keys=True).encode())[:16]
 
@@ -440,7 +457,7 @@ def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, e
     p = build_problem(cfg, cycle, driver, mass_kg, DpSettings(), end_s=end_s)
     # the reward's weights too: Tier B maximises eq. 1 (the episode's key, Tier A's, does not depend on them)
     key = _sha(json.dumps({"episode": p.key, "reward": cfg.reward.model_dump(mode="json"),
-                           "code": _sha(b"".join((REPO / f).read_bytes() for f in TIER_B_CODE))},
+                           "code": code_digest(TIER_B_CODE)},
                           sort_keys=True).encode())[:16]
     windows = None
     if window is not None:

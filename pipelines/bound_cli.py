@@ -9,6 +9,7 @@ import math
 from pathlib import Path
 
 from ecoassist.bound.dp import DpSettings
+from ecoassist.bound.front import tier_b_path
 from ecoassist.io import write_text_atomic
 from ecoassist.models.parameters import DEFAULT_MASS_KG
 
@@ -75,11 +76,6 @@ def bound_for_run(cfg, run_dir: Path, cycle: str = "artemis_urban", driver: str 
 def _stem(args: argparse.Namespace) -> str:
     end = f"_{args.end_s:g}s" if args.end_s else ""
     return f"{Path(args.cycle).stem}{end}_{args.driver}_m{args.mass:g}"
-
-
-def tier_b_path(tier_a_path: Path) -> Path:
-    """Where Tier B of the episode of a Tier A result lies (beside it)."""
-    return tier_a_path.with_name(tier_a_path.stem.removesuffix("_coarse") + "_tier_b.json")
 
 
 def tier_b_cli(args: argparse.Namespace, cfg) -> int:

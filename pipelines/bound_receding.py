@@ -97,8 +97,13 @@ def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
     """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
     from ecoassist.bound.rounding import sum_up_rounding
-    from ecoassist.pipelines.bound import (reference_gaps, reference_schedule, resimulate_schedule, tier_b_case,
-                                           tier_b_ocp)
+    from ecoassist.pipelines.bound import (
+        reference_gaps,
+        reference_schedule,
+        resimulate_schedule,
+        tier_b_case,
+        tier_b_ocp,
+    )
 
     t0 = time.perf_counter()
     spec = p.setup.spec

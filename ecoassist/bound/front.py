@@ -10,6 +10,11 @@ from pathlib import Path
 import numpy as np
 
 
+def tier_b_path(tier_a_path: Path) -> Path:
+    """Where Tier B of the episode of a Tier A result lies (beside it; the coarse grid's too)."""
+    return tier_a_path.with_name(tier_a_path.stem.removesuffix("_coarse") + "_tier_b.json")
+
+
 def bound_at(front: list[dict], a_rms: float) -> float:
     """The front's MPG at an a_rms: linear between its points (each a Lagrangian optimum, so the
     segments lie on the upper convex hull of what the DP reaches), the running maximum over smaller

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ecoassist.bound.front import tier_b_path
 from ecoassist.safety.design import PAPER_ECBF
 from ecoassist.world.trace import EpisodeId, Trace, cell_value, read_trace
 
@@ -346,8 +347,13 @@ def load_run(run_dir: Path) -> RunData:
         run.ablation = read("ablation.json", json_dict)
 
     for path in sorted((run_dir / "bound").glob("*.json")) if (run_dir / "bound").is_dir() else []:
+        if path.stem.endswith("_tier_b"):  # goes with its episode's Tier A result, below
+            continue
         res = read(f"bound/{path.name}", json_dict)
-        if res is not None and "front" in res and "reference" in res:
+        if res is not None and "at_target" in res and "front" in res and "reference" in res:
+            tier_b = tier_b_path(path)
+            if "tier_b" not in res and tier_b.exists():
+                res["tier_b"] = read(f"bound/{tier_b.name}", json_dict)
             run.bound.append(res)
 
     for path in sorted((run_dir / "exports").glob("*.json")) if (run_dir / "exports").is_dir() else []:

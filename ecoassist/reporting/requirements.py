@@ -339,11 +339,25 @@ def _r11_bound(run: RunData) -> Outcome:
             way = [c["way_pct"] for c in rl]
             txt += (f"; rl_ecbf ({len(rl)} seeds) within {min(below):.1f}–{max(below):.1f} % of the bound at its "
                     f"a_rms, {min(way):.1f}–{max(way):.1f} % of the way from the baseline (IDM only) to it")
+        txt += _tier_b_note(res.get("tier_b"))
         if beat:
             txt += f"; BEATEN by {', '.join(beat)}: the bound is wrong"
         statuses.append(FAIL if beat else (PASS if rl else MISSING))
         parts.append(txt)
     return _worst(statuses), "; ".join(parts)
+
+
+def _tier_b_note(tier_b: dict | None) -> str:
+    """Tier B of the same episode (the paper's reward): where rl_ecbf is on the way from the literal baseline to
+    its relaxed optimum (informational; a receding-window estimate over a whole cycle is no strict bound)."""
+    if not tier_b or not tier_b.get("relaxed"):
+        return ""
+    what = "receding-window relaxed optimum, not strict" if tier_b.get("receding") else "relaxed optimum"
+    txt = f"; Tier B (eq. 1, {what}): {tier_b['relaxed']['reward_mean']:.4f} per step"
+    way = [c["way_pct"] for c in tier_b.get("controllers") or [] if c["kind"] == "rl_ecbf"]
+    if way:
+        txt += f", rl_ecbf {min(way):.1f}–{max(way):.1f} % of the way from the baseline to it"
+    return txt
 
 
 REQUIREMENTS: tuple[Requirement, ...] = (

@@ -29,3 +29,17 @@ def test_bound_command_bad_driver_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "sleepy" in err[0]
     assert not (tmp_path / "x.json").exists()
+
+
+def test_the_cache_key_reads_what_the_code_does(tmp_path, monkeypatch):
+    """The code's part of the cache key ignores docstrings, comments and layout, and changes with the code."""
+    from ecoassist.pipelines import bound
+
+    monkeypatch.setattr(bound, "REPO", tmp_path)
+    src = 'def f(x):\n    """Twice x."""\n    return 2 * x  # doubled\n'
+    (tmp_path / "m.py").write_text(src)
+    before = bound.code_digest(("m.py",))
+    (tmp_path / "m.py").write_text('"""A module."""\n\ndef f(x):\n    """Two times x."""\n    return (2 *\n            x)\n')
+    assert bound.code_digest(("m.py",)) == before
+    (tmp_path / "m.py").write_text(src.replace("2 * x", "3 * x"))
+    assert bound.code_digest(("m.py",)) != before

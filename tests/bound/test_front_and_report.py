@@ -54,3 +54,27 @@ def test_placement_and_report_row(tmp_path):
     status, evidence = _r11_bound(beaten)
     assert status == FAIL and "BEATEN" in evidence
     assert _r11_bound(RunData(run_dir=tmp_path, episodes=eps))[0] == MISSING
+
+
+TIER_B = {"cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "reference": {"mpg": 10.0},
+          "relaxed": {"reward_mean": 0.9}, "receding": {"window_stages": 30}, "front": [{"factor": 1.0}],
+          "controllers": [{"kind": "rl_ecbf", "way_pct": 60.0}, {"kind": "rl_ecbf", "way_pct": 70.0},
+                          {"kind": "baseline", "way_pct": 0.0}]}
+
+
+def test_the_report_row_carries_tier_b_of_the_episode(tmp_path):
+    """R11 adds where rl_ecbf is on the way to Tier B's optimum; the report reads a run's Tier B result with its
+    episode's Tier A result (the coarse grid's too), never as a Tier A result of its own."""
+    import json
+
+    from ecoassist.reporting.data import load_run
+
+    eps = [_episode("baseline", 8.0, 0.60), _episode("rl_ecbf", 10.6, 0.30)]
+    _, evidence = _r11_bound(RunData(run_dir=tmp_path, episodes=eps, bound=[{**RESULT, "tier_b": TIER_B}]))
+    assert "Tier B (eq. 1, receding-window relaxed optimum, not strict): 0.9000" in evidence, evidence
+    assert "rl_ecbf 60.0–70.0 % of the way from the baseline to it" in evidence
+    (tmp_path / "bound").mkdir()
+    (tmp_path / "bound" / "artemis_urban_conscientious_m7500_coarse.json").write_text(json.dumps(RESULT))
+    (tmp_path / "bound" / "artemis_urban_conscientious_m7500_tier_b.json").write_text(json.dumps(TIER_B))
+    run = load_run(tmp_path)
+    assert len(run.bound) == 1 and run.bound[0]["tier_b"] == TIER_B
