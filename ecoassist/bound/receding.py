@@ -5,10 +5,10 @@ solution and, for its last stages, the reference driven through the model (`Ocp.
 keeps its slice of the case's tube around the reference (`OcpCase.tube`, Tier A's neighbourhood): without
 one the chain derailed on ARTEMIS Urban (after a window IPOPT did not solve, eq. 1 over the next 15 s
 windows preferred stopping, until the gap reached the radar's range and no window was feasible). Each
-window but the cycle's last also ends no further behind the lead than the reference there (`Reference.gap`,
-a terminal constraint): within the tube a 15 s window still preferred lagging at its lower speed edge, and
-the next window, where the lead slowed to a stop, then had to close the gap into the tube's narrow end and
-IPOPT did not converge there.
+window but the cycle's last also ends no further behind the lead than the reference there, or than it
+started (`Reference.gap`, `end_gap_at_most`: a terminal constraint): within the tube a 15 s window still
+preferred lagging at its lower speed edge, and the next window, where the lead slowed to a stop, then had to
+close the gap into the tube's narrow end, and IPOPT did not converge there.
 
 What the stitched trajectory is (stated): NOT a strict bound on the whole cycle. A window cannot see
 beyond its horizon, so its committed part is optimal for the window, not for the cycle; and each window
@@ -61,23 +61,26 @@ class Reference:
     gap: np.ndarray | None = None  # (K + 1,) gaps at the nodes: each window's end held no further behind
 
 
-def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int,
-                end_gap_max_m: float | None = None) -> OcpCase:
+def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int) -> OcpCase:
     """The window [start, start + stages) of the whole cycle, starting from node `at` of the previous
-    window's solution `before` (None: the cycle's start); its last node's gap at most `end_gap_max_m`."""
+    window's solution `before` (None: the cycle's start)."""
     sl = slice(start, start + stages)
-    tube = None if full.tube is None else full.tube[start:start + stages + 1].copy()
-    if end_gap_max_m is not None:
-        if tube is None:
-            tube = np.tile([0.0, np.inf, 0.0, np.inf], (stages + 1, 1))
-        tube[-1, 3] = min(tube[-1, 3], end_gap_max_m)
     case = replace(full, lead_advance_m=full.lead_advance_m[sl], lead_speed_mps=full.lead_speed_mps[sl],
-                   lead_accel_mps2=full.lead_accel_mps2[sl], tube=tube)
+                   lead_accel_mps2=full.lead_accel_mps2[sl],
+                   tube=None if full.tube is None else full.tube[start:start + stages + 1])
     if before is None:
         return case
     return replace(case, v0=float(before.speed[at]), z0=float(before.gap[at]),
                    gear0=int(np.argmax(before.weights[at - 1])) + 1, w_prev=before.weights[at - 1].copy(),
                    torque_prev=float(before.torque[at - 1, -1]), shift_prev=float(before.shift[at - 1]))
+
+
+def end_gap_at_most(case: OcpCase, gap_m: float) -> OcpCase:
+    """The case with its last node's gap at most `gap_m` (inside its tube, if it has one)."""
+    K = case.n_stages
+    tube = np.tile([0.0, np.inf, 0.0, np.inf], (K + 1, 1)) if case.tube is None else case.tube.copy()
+    tube[-1, 3] = min(tube[-1, 3], gap_m)
+    return replace(case, tube=tube)
 
 
 def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref: Reference,
@@ -92,7 +95,11 @@ def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref:
         torque_prev=float(before.torque[-1, -1]),
         shift_prev=float(before.shift[-1]))
     tail = slice(start + keep, start + K)
-    tail_gears = (ref.gears if gears is None else gears)[tail]
+    tail_gears = (ref.gears if gears is None else gears)[tail].copy()
+    if gears is None and before is not None:
+        # the tail's first stage turns the head's fractional weights into one gear, a partial shift; a shift of
+        # the reference's in the stage after it would break "one shift at a time": the head's gear held there
+        tail_gears[:2] = int(np.argmax(before.weights[-1])) + 1
     tail_case = replace(head_case, lead_advance_m=ocp.case.lead_advance_m[keep:],
                         lead_speed_mps=ocp.case.lead_speed_mps[keep:], lead_accel_mps2=ocp.case.lead_accel_mps2[keep:],
                         tube=None if ocp.case.tube is None else ocp.case.tube[keep:])
@@ -154,11 +161,13 @@ def receding(ocp: Ocp, full: OcpCase, windows: Windows, ref: Reference, gears: n
         sol = load(i)
         cached = sol is not None
         if sol is None:
+            case = window_case(full, start, windows.stages, before, at)
             end = start + windows.stages
-            # the terminal constraint (not at the cycle's end): the window ends no further behind the lead than
-            # the reference there, so the chain stays where the reference can go on from
-            cap = None if ref.gap is None or end == full.n_stages else float(ref.gap[end])
-            win = ocp.with_case(window_case(full, start, windows.stages, before, at, cap))
+            if ref.gap is not None and end < full.n_stages:
+                # the terminal constraint: the window ends no further behind the lead than the reference there,
+                # or than it started (behind a stopped lead the reference may stand nearer: no creeping forced)
+                case = end_gap_at_most(case, max(float(ref.gap[end]), case.z0))
+            win = ocp.with_case(case)
             g = None if gears is None else gears[start:start + windows.stages]
             sol = solve(win, window_guess(win, start, before, at, ref, gears), g, i)
             store(i, sol)

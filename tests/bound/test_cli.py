@@ -39,7 +39,8 @@ def test_the_cache_key_reads_what_the_code_does(tmp_path, monkeypatch):
     src = 'def f(x):\n    """Twice x."""\n    return 2 * x  # doubled\n'
     (tmp_path / "m.py").write_text(src)
     before = bound.code_digest(("m.py",))
-    (tmp_path / "m.py").write_text('"""A module."""\n\ndef f(x):\n    """Two times x."""\n    return (2 *\n            x)\n')
+    changed = '"""A module."""\n\ndef f(x):\n    """Two times x."""\n    return (2 *\n            x)\n'
+    (tmp_path / "m.py").write_text(changed)
     assert bound.code_digest(("m.py",)) == before
     (tmp_path / "m.py").write_text(src.replace("2 * x", "3 * x"))
     assert bound.code_digest(("m.py",)) != before

@@ -189,17 +189,20 @@ def test_each_window_keeps_its_part_of_the_tube(chain_setup):
 
 def test_each_window_but_the_last_ends_no_further_behind_than_the_reference(chain_setup):
     """The terminal constraint: given the reference's node gaps, every window but the one that ends the cycle
-    has its last node's gap at most the reference's there, and its optimum keeps it."""
+    has its last node's gap at most the reference's there (or its own start gap, where that is larger), and
+    its optimum keeps it."""
     from dataclasses import replace
 
     from ecoassist.bound.ocp import GAP_SCALE_M
-    from ecoassist.bound.receding import window_case
+    from ecoassist.bound.receding import end_gap_at_most, window_case
 
     ocp, full, ref = chain_setup
     free: dict = {}
     receding(ocp, full, WINDOW, ref, None, _solve, free.get, free.__setitem__, say=lambda *_: None)
-    end_gap = free[0].gap[-1]  # where the first window ends when nothing holds it
-    gaps = np.full(N_STAGES + 1, end_gap - 0.5)  # the reference 0.5 m nearer there
+    end_gap = free[0].gap[-1]  # where the first window ends when nothing holds it (the lead pulls away)
+    assert end_gap > full.z0 + 0.2
+    cap = 0.5 * (full.z0 + end_gap)  # the reference nearer there, further than the start
+    gaps = np.full(N_STAGES + 1, cap)
     caps, store = [], {}
 
     def solve(win, guess, gears, i):
@@ -208,9 +211,41 @@ def test_each_window_but_the_last_ends_no_further_behind_than_the_reference(chai
 
     receding(ocp, full, WINDOW, replace(ref, gap=gaps), None, solve, store.get, store.__setitem__,
              say=lambda *_: None)
-    assert caps[0] == pytest.approx(end_gap - 0.5) and caps[1] == pytest.approx(full.gap_max_m)
-    assert store[0].status in SOLVED and store[0].gap[-1] <= end_gap - 0.5 + 1e-6
+    assert caps[0] == pytest.approx(cap) and caps[1] == pytest.approx(full.gap_max_m)
+    assert store[0].status in SOLVED and store[0].gap[-1] <= cap + 1e-6
+    # never nearer than the window's start: behind a stopped lead the truck need not creep up to the reference
+    class Seen(Exception):
+        pass
+
+    def peek(win, guess, gears, i):
+        caps.append(win._bounds(None)[1][2 * WINDOW.stages + 1] * GAP_SCALE_M)
+        raise Seen
+
+    caps.clear()
+    with pytest.raises(Seen):
+        receding(ocp, full, WINDOW, replace(ref, gap=np.full(N_STAGES + 1, 1.0)), None, peek, {}.get,
+                 lambda *_: None, say=lambda *_: None)
+    assert caps == [pytest.approx(full.z0)]
     # a tube's own last gap limit stays where it is the tighter one
-    tube = np.tile([0.0, 30.0, 0.0, end_gap - 1.0], (N_STAGES + 1, 1))
-    case = window_case(replace(full, tube=tube), 0, WINDOW.stages, None, 0, end_gap - 0.5)
-    assert case.tube[-1, 3] == end_gap - 1.0 and case.tube[-2, 3] == end_gap - 1.0
+    tube = np.tile([0.0, 30.0, 0.0, cap - 0.1], (N_STAGES + 1, 1))
+    case = end_gap_at_most(window_case(replace(full, tube=tube), 0, WINDOW.stages, None, 0), cap)
+    assert case.tube[-1, 3] == cap - 0.1 and case.tube[-2, 3] == cap - 0.1
+
+
+def test_the_guess_holds_the_head_s_gear_where_its_tail_begins(chain_setup):
+    """A relaxed window's guess: the previous optimum's overlap, then the reference's gears, but the overlap's
+    gear held over the tail's first two stages, so that the guess keeps one shift at a time."""
+    from dataclasses import replace
+
+    from ecoassist.bound.receding import window_case, window_guess
+
+    ocp, full, ref = chain_setup
+    store: dict = {}
+    receding(ocp, full, WINDOW, ref, None, _solve, store.get, store.__setitem__, say=lambda *_: None)
+    before, start, at = store[0], 2, 2
+    other = replace(ref, gears=np.array([5, 5, 5, 8, 8]))  # a shift where the tail begins
+    win = ocp.with_case(window_case(full, start, WINDOW.stages, before, at))
+    guess = window_guess(win, start, before, at, other, None)
+    head = int(np.argmax(before.weights[-1])) + 1
+    assert head != 8 and list(np.argmax(guess.weights[1:], axis=1) + 1) == [head, head]
+    assert win.violation_by_group(win.evaluate(guess))["one shift"] <= 1e-9
