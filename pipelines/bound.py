@@ -283,6 +283,9 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/stage_hessian.py", "ecoassist/bound/rounding.py",
                "ecoassist/bound/problem.py", "ecoassist/bound/receding.py", "ecoassist/world/reward.py",
                "pipelines/bound.py", "pipelines/bound_receding.py")  # the last: the solves' sequence
+# what a receding window's solve reads: the rounding only picks the gears of the fixed chain, whose windows are
+# kept under a hash of those gears, so a change of the rounding keeps the relaxed chain's windows
+WINDOW_CODE = tuple(f for f in TIER_B_CODE if f != "ecoassist/bound/rounding.py")
 
 
 def tier_b_case(p: BoundProblem):
@@ -450,15 +453,18 @@ def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, e
                cache_dir: Path, progress: bool = True, window: tuple[float, float] | None = None) -> dict:
     """Tier B on one episode (optionally its first end_s seconds), in one NLP or (window = (W, C) seconds)
     by receding windows, cached by the Tier A key of the episode, the reward's weights and the code of Tier B
-    (<cache_dir>/<key>/tier_b[_w<W>_c<C>].json; the receding chain's windows beside it)."""
+    (<cache_dir>/<key>/tier_b[_w<W>_c<C>].json; the receding chain's windows under the key of the code a
+    window's solve reads, `WINDOW_CODE`)."""
     from ecoassist.bound.receding import Windows
 
     say = print if progress else (lambda *_: None)
     p = build_problem(cfg, cycle, driver, mass_kg, DpSettings(), end_s=end_s)
-    # the reward's weights too: Tier B maximises eq. 1 (the episode's key, Tier A's, does not depend on them)
-    key = _sha(json.dumps({"episode": p.key, "reward": cfg.reward.model_dump(mode="json"),
-                           "code": code_digest(TIER_B_CODE)},
-                          sort_keys=True).encode())[:16]
+
+    def key_of(code: tuple[str, ...]) -> str:  # the reward's weights too: Tier B maximises eq. 1
+        return _sha(json.dumps({"episode": p.key, "reward": cfg.reward.model_dump(mode="json"),
+                                "code": code_digest(code)}, sort_keys=True).encode())[:16]
+
+    key = key_of(TIER_B_CODE)
     windows = None
     if window is not None:
         stage = p.settings.stage_s
@@ -474,7 +480,8 @@ def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, e
     else:
         from ecoassist.pipelines.bound_receding import solve_tier_b_cycle
 
-        body = solve_tier_b_cycle(p, windows, cache_dir / key / tag.lstrip("_"), cache_dir / "nlp_lib", say)
+        body = solve_tier_b_cycle(p, windows, cache_dir / key_of(WINDOW_CODE) / tag.lstrip("_"),
+                                  cache_dir / "nlp_lib", say)
     result = {"key": key, "cycle": cycle, "driver": driver, "mass_kg": mass_kg, "end_s": end_s,
               "reference": {"controller": REFERENCE, **{k: ref[k] for k in ("reward_mean", "mpg", "a_rms", "z_min")},
                             "terms": reference_terms(p)},

@@ -5,7 +5,11 @@ exceeds what the schedule has given it so far, so that the schedule's running in
 relaxation's within a bound that shrinks with the grid. Here a change is kept only where the plant
 would make it: not while a shift is in progress (a shift lasts `shift_stages` stages, the 1 s traction
 interruption), and only where the FMU's rule accepts the request at the stage's speed (no over-speed,
-no lugging upshift: `allowed`); otherwise the gear is held and its deficit carried on.
+no lugging upshift: `allowed`). So the gear is the one of largest deficit among those the plant can be
+in at that stage (the gear it is in, and where no shift is in progress every change the rule accepts);
+the others' deficits carry on. (Holding the gear whenever the largest deficit's was refused held third
+gear on ARTEMIS Urban from 2 to 5 m/s, up to its governor speed, while the relaxation spread its weight
+over fifth and sixth, below their idle speed: no schedule in those gears could follow.)
 """
 
 from __future__ import annotations
@@ -27,8 +31,10 @@ def sum_up_rounding(weights: np.ndarray, speed: np.ndarray, gear0: int, allowed:
     gear, busy = gear0, 0
     for k in range(n_stages):
         deficit += weights[k]
-        best = int(np.argmax(deficit)) + 1
-        if best != gear and busy == 0 and allowed(float(speed[k]), gear, best):
+        v = float(speed[k])
+        can = [g for g in range(1, len(deficit) + 1) if g == gear or (busy == 0 and allowed(v, gear, g))]
+        best = max(can, key=lambda g: deficit[g - 1])
+        if best != gear:
             gear, busy = best, shift_stages
         busy = max(busy - 1, 0)
         gears[k] = gear

@@ -77,6 +77,10 @@ def test_sum_up_rounding_keeps_the_plant_s_rules():
         == [2, 2, 1]
     # a refused request holds the gear
     assert sum_up_rounding(w, np.zeros(6), 1, lambda v, a, b: False, 2).tolist() == [1] * 5
+    # the largest deficit among the gears the plant accepts: 3 is refused, so 2 (not the held 1)
+    w3 = np.array([[0.2, 0.3, 0.5]] * 3)
+    only_2 = lambda v, a, b: b != 3  # noqa: E731
+    assert sum_up_rounding(w3, np.zeros(4), 1, only_2, 2).tolist() == [2, 2, 1]
 
 
 def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
