@@ -282,10 +282,10 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/stage_hessian.py", "ecoassist/bound/rounding.py",
                "ecoassist/bound/problem.py", "ecoassist/bound/receding.py", "ecoassist/world/reward.py",
-               "pipelines/bound.py", "pipelines/bound_receding.py")  # the last: the solves' sequence
-# what a receding window's solve reads: the rounding only picks the gears of the fixed chain, whose windows are
-# kept under a hash of those gears, so a change of the rounding keeps the relaxed chain's windows
-WINDOW_CODE = tuple(f for f in TIER_B_CODE if f != "ecoassist/bound/rounding.py")
+               "pipelines/bound.py", "pipelines/bound_receding.py", "pipelines/bound_cycle.py")
+# what a receding window's solve reads: the rounding and the cycle's pipeline only pick the fixed chains' gears,
+# whose windows are kept under a hash of those gears, so a change there keeps the windows already solved
+WINDOW_CODE = tuple(f for f in TIER_B_CODE if f not in ("ecoassist/bound/rounding.py", "pipelines/bound_cycle.py"))
 
 
 def tier_b_case(p: BoundProblem):
@@ -478,7 +478,7 @@ def run_tier_b(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float, e
     if windows is None:
         body = solve_tier_b(p, say, cache_dir / "nlp_lib")
     else:
-        from ecoassist.pipelines.bound_receding import solve_tier_b_cycle
+        from ecoassist.pipelines.bound_cycle import solve_tier_b_cycle
 
         body = solve_tier_b_cycle(p, windows, cache_dir / key_of(WINDOW_CODE) / tag.lstrip("_"),
                                   cache_dir / "nlp_lib", say)

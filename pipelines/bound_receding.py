@@ -1,23 +1,17 @@
-"""`ecoassist bound --tier B --window W --commit C`: Tier B over the whole cycle by receding windows
-(ecoassist/bound/receding.py): the relaxed chain, sum-up rounding of its stitched gear weights, the
-chain again with those gears fixed (the schedule), the reference driven through the model, and the
-schedule on the FMU behind the filter. Every window's solution is cached on disk
-(<cache>/<key>/w<W>_c<C>/{relaxed,fixed_<gears hash>}/<i>.json, the key that of the episode and the code),
-so a run stopped mid-cycle resumes at the next window.
+"""How one receding window of Tier B is solved (`solve_window`: the starts and the choice between two
+solves) and kept (`WindowCache`: one file per window, <cache>/<key>/w<W>_c<C>/{relaxed,fixed_<gears hash>}/
+<i>.json, the key that of the episode and of the code a window's solve reads), so a run stopped mid-cycle
+resumes at the next window. The whole cycle's pipeline is `bound_cycle.py`.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import time
 from pathlib import Path
 
 import numpy as np
 
 from ecoassist.bound.ocp import EPS_ABS, SOLVED, Guess, Ocp, OcpSolution
-from ecoassist.bound.receding import Reference, Windows, receding
 from ecoassist.io import write_text_atomic
 
 ARRAYS = ("speed", "gap", "torque", "weights", "shift", "stage_reward", "stage_fuel_g", "stage_distance_m",
@@ -92,69 +86,3 @@ def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -
             f"{ocp.constraint_violation(keep):.1e})")
     keep.wall_s, keep.iterations = first.wall_s + second.wall_s, first.iterations + second.iterations
     return keep
-
-
-def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
-    """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
-    from ecoassist.bound.rounding import sum_up_rounding
-    from ecoassist.pipelines.bound import (
-        reference_gaps,
-        reference_schedule,
-        resimulate_schedule,
-        tier_b_case,
-        tier_b_ocp,
-    )
-
-    t0 = time.perf_counter()
-    spec = p.setup.spec
-    rho = spec.fuel_density_kgpl
-    full = tier_b_case(p)
-    ocp = tier_b_ocp(p, stages=windows.stages, library_dir=library_dir)
-    K, G = full.n_stages, ocp.truck.n_gears
-    n_win = len(windows.starts(K))
-    say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "
-        f"{windows.commit} ({n_win} windows); NLP built in {ocp.build_s:.0f} s")
-    speed, ref_gears, ref_torque = reference_schedule(p, K)
-    ref = Reference(speed, ref_gears, ref_torque, reference_gaps(p, K))
-    solve = solve_window(say)
-    relaxed_cache = WindowCache(directory / "relaxed")
-    say("  the relaxed chain (gears by partial outer convexification):")
-    relaxed = receding(ocp, full, windows, ref, None, solve, relaxed_cache.load, relaxed_cache.store, say)
-    sur = sum_up_rounding(relaxed.solution.weights, relaxed.solution.speed, full.gear0, spec.gear_allowed,
-                          ocp.truck.shift_stages)
-    gears_hash = hashlib.sha256(np.asarray(sur, np.int64).tobytes()).hexdigest()[:12]
-    fixed_cache = WindowCache(directory / f"fixed_{gears_hash}")
-    say("  the chain with the gears fixed (sum-up rounding of the relaxed chain):")
-    fixed = receding(ocp, full, windows, ref, sur, solve, fixed_cache.load, fixed_cache.store, say)
-    whole = ocp.with_case(full)
-    rounded, worst = whole.rollout(fixed.solution.torque, sur)  # the stitched schedule from the cycle's start
-    ref_model, _ = whole.rollout(whole.follow(speed, ref_gears, ref_torque), ref_gears)
-    t1 = time.perf_counter()
-    fmu = resimulate_schedule(p, sur, rounded.torque, rounded.step_speed)
-    say(f"  the schedule on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, {fmu['mpg']:.3f} MPG "
-        f"({time.perf_counter() - t1:.0f} s)")
-    best, sched = relaxed.solution, rounded
-    return {
-        "receding": {"window_stages": windows.stages, "commit_stages": windows.commit,
-                     "stage_s": p.settings.stage_s, "relaxed_windows": relaxed.windows,
-                     "fixed_windows": fixed.windows, "relaxed_status": best.status,
-                     "fixed_status": fixed.solution.status,
-                     "stitched_fixed_model_reward_mean": fixed.solution.reward_mean,
-                     "build_s": ocp.build_s},
-        "relaxed": best.as_dict(rho),
-        "relaxed_runs": {"receding windows, relaxed": best.as_dict(rho),
-                         "receding windows, gears fixed": fixed.solution.as_dict(rho)},
-        "relaxed_violation": None,
-        "reference_model": ref_model.as_dict(rho),
-        "fixed_reference_gears": None,
-        "rounded_model": sched.as_dict(rho), "rounding": "sum-up rounding",
-        "rounded_fmu": {k: fmu[k] for k in ("reward_mean", "mpg", "a_rms", "z_min", "collisions", "shifts",
-                                            "interventions", "fuel_g", "distance_km")},
-        "gap_model_pct": 100.0 * (1.0 - sched.reward / best.reward),
-        "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean),
-        "constraint_violation_rounded": worst,
-        "gears": np.asarray(sur).tolist(), "torque": sched.torque.tolist(), "speed": sched.speed.tolist(),
-        "step_speed": sched.step_speed.tolist(),
-        "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
-        "n_stages": K, "wall_s": time.perf_counter() - t0, "load_average": os.getloadavg()[0],
-    }
