@@ -199,6 +199,20 @@ def terms_lines(r: dict) -> list[str]:
     return out
 
 
+def fixed_chain_lines(rec: dict) -> list[str]:
+    """The receding chains with the gears fixed: the windows IPOPT solved, and the stitched schedule rolled out
+    through the model from the cycle's start (the better one is the schedule)."""
+    from ecoassist.bound.ocp import SOLVED
+
+    out = ["  the chains with the gears fixed, rolled out from the cycle's start (the better is the schedule):"]
+    for name, c in rec["fixed_chains"].items():
+        bad = sum(w["status"] not in SOLVED for w in c["windows"])
+        out.append(f"    {name:<20} {len(c['windows']) - bad} of {len(c['windows'])} windows solved, reward "
+                   f"{c['rolled_out']['reward_mean']:.4f}, {c['rolled_out']['mpg']:.3f} MPG, largest row violation "
+                   f"{c['largest_violation']:.1e}")
+    return out
+
+
 def summary_b(r: dict) -> str:
     b, m, f, ref = r["relaxed"], r["rounded_model"], r["rounded_fmu"], r["reference"]
     window = f"first {r['end_s']:g} s of " if r.get("end_s") else ""
@@ -236,6 +250,7 @@ def summary_b(r: dict) -> str:
         line(f"reference {ref['controller']} driven on the model", r["reference_model"]),
         line(f"reference {ref['controller']} on the FMU", ref),
         f"  {'relaxed solves' if not rec else 'solves'}: {runs}",
+        *(fixed_chain_lines(rec) if rec and rec.get("fixed_chains") else []),
         (f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
          f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),

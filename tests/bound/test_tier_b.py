@@ -106,6 +106,33 @@ def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
     assert "from the cache" in capsys.readouterr().out
 
 
+def test_tier_b_by_receding_windows_on_the_first_3_s(tmp_path, truck_fmu, capsys):
+    """The whole-cycle pipeline on a part (windows of 2 s committing 1 s): the relaxed chain, both chains with
+    the gears fixed (sum-up rounding, the reference's), the better rolled-out schedule kept and driven on the
+    FMU (collision-free, its reward within 0.02 of the model's); a second call solves no window again."""
+    out = tmp_path / "b.json"
+    args = ["bound", "--tier", "B", "--end-s", "3", "--window", "2", "1", "--cache", str(tmp_path / "cache"),
+            "-o", str(out)]
+    assert main(args) == 0
+    r = json.loads(out.read_text())
+    chains = r["receding"]["fixed_chains"]
+    assert set(chains) == {"sum-up rounding", "reference's gears"}
+    better = max(chains, key=lambda n: (chains[n]["largest_violation"] <= 1e-6,
+                                        chains[n]["rolled_out"]["reward_sum"]))
+    assert r["rounding"] == better
+    assert r["rounded_model"]["reward_sum"] == chains[better]["rolled_out"]["reward_sum"]
+    assert r["rounded_fmu"]["collisions"] == 0
+    assert abs(r["rounded_fmu"]["reward_mean"] - r["rounded_model"]["reward_mean"]) <= 0.02
+    assert "the chains with the gears fixed" in capsys.readouterr().out
+    out.unlink()
+    (tmp_path / "cache" / r["key"] / "tier_b_w4_c2.json").unlink()  # the result, not its windows
+    assert main(args) == 0
+    windows = [line for line in capsys.readouterr().out.splitlines() if " windows; " not in line
+               and line.lstrip().startswith("window ") and " of " in line]
+    assert len(windows) == 3 * len(r["receding"]["relaxed_windows"]) and all("(cache)" in w for w in windows)
+    assert json.loads(out.read_text())["rounded_model"] == r["rounded_model"]
+
+
 def test_a_gear_sequence_held_where_the_plant_refuses():
     from ecoassist.bound.rounding import held_where_refused
 
