@@ -283,8 +283,9 @@ def place_controllers(result: dict, run_dir: Path) -> list[dict]:
 TIER_B_CODE = ("ecoassist/bound/ocp.py", "ecoassist/bound/stage_hessian.py", "ecoassist/bound/rounding.py",
                "ecoassist/bound/problem.py", "ecoassist/bound/receding.py", "ecoassist/world/reward.py",
                "pipelines/bound.py", "pipelines/bound_receding.py", "pipelines/bound_cycle.py")
-# what a receding window's solve reads: the rounding and the cycle's pipeline only pick the fixed chains' gears,
-# whose windows are kept under a hash of those gears, so a change there keeps the windows already solved
+# what a receding window reads (bound_receding.chain_setup and its solve): the rounding and the cycle's pipeline
+# only pick the fixed chains' gears, whose windows are kept under a hash of those gears, so a change there keeps
+# the windows already solved
 WINDOW_CODE = tuple(f for f in TIER_B_CODE if f not in ("ecoassist/bound/rounding.py", "pipelines/bound_cycle.py"))
 
 

@@ -1,5 +1,5 @@
 """`ecoassist bound --tier B` on the whole cycle: receding windows (ecoassist/bound/receding.py, each window
-solved and cached by `bound_receding.py`). The relaxed chain, then two chains with the gears fixed: sum-up
+set up, solved and cached by `bound_receding.py`). The relaxed chain, then two chains with the gears fixed: sum-up
 rounding of the relaxed chain's stitched weights, and the reference's own gears (held where the FMU would
 refuse them on the stage grid), as `solve_tier_b` does on one NLP; of the two stitched schedules, rolled out
 through the model from the cycle's start, the better is the schedule, and it goes on the FMU behind the filter.
@@ -7,63 +7,46 @@ through the model from the cycle's start, the better is the schedule, and it goe
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ecoassist.bound.receding import Reference, Windows, receding
-from ecoassist.pipelines.bound_receding import WindowCache, solve_window
-
-
-def gears_hash(gears: np.ndarray) -> str:
-    """The name of a fixed chain's window cache: its gears' hash."""
-    return hashlib.sha256(np.asarray(gears, np.int64).tobytes()).hexdigest()[:12]
+from ecoassist.bound.receding import Windows
+from ecoassist.pipelines.bound_receding import chain_setup
 
 
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
     """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
     from ecoassist.bound.rounding import sum_up_rounding
-    from ecoassist.pipelines.bound import (
-        reference_gaps,
-        reference_schedule,
-        resimulate_schedule,
-        tier_b_case,
-        tier_b_ocp,
-    )
+    from ecoassist.pipelines.bound import resimulate_schedule
 
     t0 = time.perf_counter()
     spec = p.setup.spec
     rho = spec.fuel_density_kgpl
-    full = tier_b_case(p)
-    ocp = tier_b_ocp(p, stages=windows.stages, library_dir=library_dir)
+    setup = chain_setup(p, windows, library_dir, say)
+    ocp, full, ref = setup.ocp, setup.full, setup.ref
     K, G = full.n_stages, ocp.truck.n_gears
     n_win = len(windows.starts(K))
     say(f"  Tier B by receding windows: {K} stages x {G} gears, windows of {windows.stages} stages committing "
         f"{windows.commit} ({n_win} windows); NLP built in {ocp.build_s:.0f} s")
-    speed, ref_gears, ref_torque = reference_schedule(p, K)
-    ref = Reference(speed, ref_gears, ref_torque, reference_gaps(p, K))
-    solve = solve_window(say)
-    relaxed_cache = WindowCache(directory / "relaxed")
     say("  the relaxed chain (gears by partial outer convexification):")
-    relaxed = receding(ocp, full, windows, ref, None, solve, relaxed_cache.load, relaxed_cache.store, say)
+    relaxed = setup.run(None, directory, say)
     sur = sum_up_rounding(relaxed.solution.weights, relaxed.solution.speed, full.gear0, spec.gear_allowed,
                           ocp.truck.shift_stages)
     whole = ocp.with_case(full)
     chains = {}
-    for name, gears in (("sum-up rounding", sur), ("reference's gears", ref_gears)):
-        cache = WindowCache(directory / f"fixed_{gears_hash(gears)}")
+    for name, gears in (("sum-up rounding", sur), ("reference's gears", ref.gears)):
         say(f"  the chain with the gears fixed ({name}):")
-        chain = receding(ocp, full, windows, ref, gears, solve, cache.load, cache.store, say)
+        chain = setup.run(gears, directory, say)
         rolled, worst = whole.rollout(chain.solution.torque, gears)  # the stitched schedule from the cycle's start
         say(f"    rolled out from the cycle's start: reward {rolled.reward_mean:.4f}, largest violation {worst:.1e}")
         chains[name] = (chain, gears, rolled, worst)
     # the better stitched schedule: one that keeps every row from the start before one that does not
     rounding = max(chains, key=lambda n: (chains[n][3] <= 1e-6, chains[n][2].reward))
     fixed, gears, sched, worst = chains[rounding]
-    ref_model, _ = whole.rollout(whole.follow(speed, ref_gears, ref_torque), ref_gears)
+    ref_model, _ = whole.rollout(whole.follow(ref.speed, ref.gears, ref.torque), ref.gears)
     t1 = time.perf_counter()
     fmu = resimulate_schedule(p, gears, sched.torque, sched.step_speed)
     say(f"  the schedule ({rounding}) on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "

@@ -1,17 +1,22 @@
-"""How one receding window of Tier B is solved (`solve_window`: the starts and the choice between two
-solves) and kept (`WindowCache`: one file per window, <cache>/<key>/w<W>_c<C>/{relaxed,fixed_<gears hash>}/
-<i>.json, the key that of the episode and of the code a window's solve reads), so a run stopped mid-cycle
-resumes at the next window. The whole cycle's pipeline is `bound_cycle.py`.
+"""What a receding window of Tier B reads (`chain_setup`: the NLP, the cycle's case, the reference) and how
+it is solved (`solve_window`: the starts and the choice between two solves) and kept (`WindowCache`: one file
+per window, <cache>/<key>/w<W>_c<C>/{relaxed,fixed_<gears hash>}/<i>.json, the key that of the episode and of
+this code, `WINDOW_CODE`), so a run stopped mid-cycle resumes at the next window. The whole cycle's pipeline,
+which only picks the gears of the chains it runs, is `bound_cycle.py`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ecoassist.bound.ocp import EPS_ABS, SOLVED, Guess, Ocp, OcpSolution
+from ecoassist.bound.ocp import EPS_ABS, SOLVED, Guess, Ocp, OcpCase, OcpSolution
+from ecoassist.bound.receding import Chain, Reference, Windows, receding
 from ecoassist.io import write_text_atomic
 
 ARRAYS = ("speed", "gap", "torque", "weights", "shift", "stage_reward", "stage_fuel_g", "stage_distance_m",
@@ -86,3 +91,34 @@ def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -
             f"{ocp.constraint_violation(keep):.1e})")
     keep.wall_s, keep.iterations = first.wall_s + second.wall_s, first.iterations + second.iterations
     return keep
+
+
+@dataclass
+class ChainSetup:
+    """What every window of a chain reads: the NLP of a window's shape, the whole cycle's case, the reference
+    (its schedule, the guesses' tail, and its node gaps, the terminal constraint) and how a window is solved."""
+
+    ocp: Ocp
+    full: OcpCase
+    ref: Reference
+    windows: Windows
+    solve: Callable[[Ocp, Guess, np.ndarray | None, int], OcpSolution]
+
+    def run(self, gears: np.ndarray | None, directory: Path, say=print) -> Chain:
+        """The chain, relaxed (gears None) or with these gears fixed, its windows kept under `directory`
+        (relaxed/, or fixed_<a hash of the gears>/)."""
+        name = "relaxed" if gears is None else \
+            f"fixed_{hashlib.sha256(np.asarray(gears, np.int64).tobytes()).hexdigest()[:12]}"
+        cache = WindowCache(directory / name)
+        return receding(self.ocp, self.full, self.windows, self.ref, gears, self.solve, cache.load, cache.store,
+                        say)
+
+
+def chain_setup(p, windows: Windows, library_dir: Path, say=print) -> ChainSetup:
+    """The chains' setup for the bound's episode `p` (a BoundProblem)."""
+    from ecoassist.pipelines.bound import reference_gaps, reference_schedule, tier_b_case, tier_b_ocp
+
+    full = tier_b_case(p)
+    speed, gears, torque = reference_schedule(p, full.n_stages)
+    return ChainSetup(tier_b_ocp(p, stages=windows.stages, library_dir=library_dir), full,
+                      Reference(speed, gears, torque, reference_gaps(p, full.n_stages)), windows, solve_window(say))
