@@ -325,6 +325,16 @@ def load_run(run_dir: Path) -> RunData:
             raise ValueError("expected a JSON object")
         return obj
 
+    def tier_b_dict(path: Path) -> dict[str, Any]:
+        """A Tier B result: what the report reads of it (the figure and R11) present, or one clear error."""
+        obj = json_dict(path)
+        for key in ("relaxed", "rounded_fmu"):  # "relaxed" is null where no relaxed solve converged
+            if key not in obj or not isinstance(obj[key], dict | None) or (key == "rounded_fmu" and obj[key] is None):
+                raise ValueError(f"not a Tier B result: no {key!r} object")
+        if not all(isinstance(c, dict) and "kind" in c and "way_pct" in c for c in obj.get("controllers") or []):
+            raise ValueError("not a Tier B result: a controller without 'kind' and 'way_pct'")
+        return obj
+
     def yaml_dict(path: Path) -> dict[str, Any]:
         obj = yaml.safe_load(path.read_text())
         if not isinstance(obj, dict):
@@ -353,7 +363,7 @@ def load_run(run_dir: Path) -> RunData:
         if res is not None and "at_target" in res and "front" in res and "reference" in res:
             tier_b = tier_b_path(path)
             if "tier_b" not in res and tier_b.exists():
-                res["tier_b"] = read(f"bound/{tier_b.name}", json_dict)
+                res["tier_b"] = read(f"bound/{tier_b.name}", tier_b_dict)
             run.bound.append(res)
 
     for path in sorted((run_dir / "exports").glob("*.json")) if (run_dir / "exports").is_dir() else []:

@@ -57,7 +57,8 @@ def test_placement_and_report_row(tmp_path):
 
 
 TIER_B = {"cycle": "artemis_urban", "driver": "conscientious", "mass_kg": 7500.0, "reference": {"mpg": 10.0},
-          "relaxed": {"reward_mean": 0.9}, "receding": {"window_stages": 30}, "front": [{"factor": 1.0}],
+          "relaxed": {"reward_mean": 0.9}, "rounded_fmu": {"reward_mean": 0.8, "mpg": 10.0, "a_rms": 0.5},
+          "receding": {"window_stages": 30}, "front": [{"factor": 1.0}],
           "controllers": [{"kind": "rl_ecbf", "way_pct": 60.0}, {"kind": "rl_ecbf", "way_pct": 70.0},
                           {"kind": "baseline", "way_pct": 0.0}]}
 
@@ -78,3 +79,8 @@ def test_the_report_row_carries_tier_b_of_the_episode(tmp_path):
     (tmp_path / "bound" / "artemis_urban_conscientious_m7500_tier_b.json").write_text(json.dumps(TIER_B))
     run = load_run(tmp_path)
     assert len(run.bound) == 1 and run.bound[0]["tier_b"] == TIER_B
+    # a hostile Tier B file: one clear problem naming it, the Tier A result still read
+    (tmp_path / "bound" / "artemis_urban_conscientious_m7500_tier_b.json").write_text(json.dumps({"relaxed": 3}))
+    run = load_run(tmp_path)
+    assert len(run.bound) == 1 and run.bound[0]["tier_b"] is None
+    assert any("artemis_urban_conscientious_m7500_tier_b.json" in p and "relaxed" in p for p in run.problems)
