@@ -7,11 +7,8 @@ through the model from the cycle's start, the better is the schedule, and it goe
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
-
-import numpy as np
 
 from ecoassist.bound.receding import Windows
 from ecoassist.pipelines.bound_receding import chain_setup
@@ -20,7 +17,7 @@ from ecoassist.pipelines.bound_receding import chain_setup
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
     """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
     from ecoassist.bound.rounding import sum_up_rounding
-    from ecoassist.pipelines.bound import resimulate_schedule
+    from ecoassist.pipelines.bound import schedule_fields
 
     t0 = time.perf_counter()
     spec = p.setup.spec
@@ -46,11 +43,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     # the better stitched schedule: one that keeps every row from the start before one that does not
     rounding = max(chains, key=lambda n: (chains[n][3] <= 1e-6, chains[n][2].reward))
     fixed, gears, sched, worst = chains[rounding]
-    ref_model, _ = whole.rollout(whole.follow(ref.speed, ref.gears, ref.torque), ref.gears)
-    t1 = time.perf_counter()
-    fmu = resimulate_schedule(p, gears, sched.torque, sched.step_speed)
-    say(f"  the schedule ({rounding}) on the FMU behind the filter: reward {fmu['reward_mean']:.4f}, "
-        f"{fmu['mpg']:.3f} MPG ({time.perf_counter() - t1:.0f} s)")
+    ref_model, _ = whole.rollout(whole.follow(ref.speed, ref.gears, ref.torque, ref.gap), ref.gears)
     best = relaxed.solution
     return {
         "receding": {"window_stages": windows.stages, "commit_stages": windows.commit,
@@ -62,20 +55,9 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
                                       for n, (c, _, r, w) in chains.items()},
                      "stitched_fixed_model_reward_mean": fixed.solution.reward_mean,
                      "build_s": ocp.build_s},
-        "relaxed": best.as_dict(rho),
         "relaxed_runs": {"receding windows, relaxed": best.as_dict(rho),
                          "receding windows, gears fixed": fixed.solution.as_dict(rho)},
         "relaxed_violation": None,
-        "reference_model": ref_model.as_dict(rho),
-        "fixed_reference_gears": chains["reference's gears"][2].as_dict(rho),
-        "rounded_model": sched.as_dict(rho), "rounding": rounding,
-        "rounded_fmu": {k: fmu[k] for k in ("reward_mean", "mpg", "a_rms", "z_min", "collisions", "shifts",
-                                            "interventions", "fuel_g", "distance_km")},
-        "gap_model_pct": 100.0 * (1.0 - sched.reward / best.reward),
-        "gap_fmu_pct": 100.0 * (1.0 - fmu["reward_mean"] / best.reward_mean),
-        "constraint_violation_rounded": worst,
-        "gears": np.asarray(gears).tolist(), "torque": sched.torque.tolist(), "speed": sched.speed.tolist(),
-        "step_speed": sched.step_speed.tolist(),
-        "fuel_fit_rms_gps": ocp.truck.maps.fuel_rms_gps, "full_load_fit_rms_nm": ocp.truck.maps.full_load_rms_nm,
-        "n_stages": K, "wall_s": time.perf_counter() - t0, "load_average": os.getloadavg()[0],
+        **schedule_fields(p, whole, best, ref_model, chains["reference's gears"][2], sched, rounding, gears, worst,
+                          t0, say),
     }

@@ -37,7 +37,7 @@ VARIANTS: dict[str, tuple[Build, dict, tuple[float, ...] | None]] = {
 def profile(end_s: float, names: list[str], say=print) -> list[str]:
     from ecoassist.bound import ocp as ocp_module
     from ecoassist.bound.dp import DpSettings
-    from ecoassist.pipelines.bound import build_problem, reference_on_model, tier_b_ocp
+    from ecoassist.pipelines.bound_episode import build_problem, reference_on_model, tier_b_ocp
     from ecoassist.pipelines.cli import DEFAULT_CONFIG
     from ecoassist.pipelines.config import load_experiment
 

@@ -61,22 +61,23 @@ def solve_window(say):
     def solve(ocp: Ocp, guess: Guess, gears: np.ndarray | None, i: int) -> OcpSolution:
         sol = ocp.solve(guess, gears, warm=gears is not None)
         start = ocp.evaluate(guess)
-        feasible = max(ocp.constraint_violation(start), ocp.bound_violation(guess, gears)) <= 1e-6
+        feasible = max(ocp.constraint_violation(start, gears is not None), ocp.bound_violation(guess, gears)) <= 1e-6
         below = feasible and start.reward > sol.reward
         if sol.status in SOLVED and not below:
             return sol
         why = f"{sol.status}, {sol.reward_mean:.4f}" + (f", below its guess ({start.reward_mean:.4f})" if below
                                                            else "")
         if gears is None and feasible:
-            return _better(ocp, sol, ocp.solve(guess, gears, warm=True),
+            return _better(ocp, sol, ocp.solve(guess, gears, warm=True), gears,
                            f"    window {i + 1}: {why}; warm from the guess", say)
         again = dict(warm=False, steps=(EPS_ABS,)) if gears is None else dict(warm=False)
-        return _better(ocp, sol, ocp.solve(guess, gears, **again), f"    window {i + 1}: {why}; "
+        return _better(ocp, sol, ocp.solve(guess, gears, **again), gears, f"    window {i + 1}: {why}; "
                        f"{'at the final ε alone' if gears is None else 'through the continuation'}", say)
     return solve
 
 
-def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -> OcpSolution:
+def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, gears: np.ndarray | None, what: str,
+            say) -> OcpSolution:
     """The better of two solves of one window: of those IPOPT reports converged, the higher reward; if
     neither converged, the nearer feasible (the chain goes on from its end state; a higher reward of a point
     that breaks the continuity means nothing), then the higher reward. Both solves' time and iterations."""
@@ -86,9 +87,10 @@ def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -
     if solved:
         keep = max(solved, key=lambda s: s.reward)
     else:
-        keep = min(both, key=lambda s: (round(ocp.constraint_violation(s), 4), -s.reward))
+        violation = {id(s): ocp.constraint_violation(s, gears is not None) for s in both}
+        keep = min(both, key=lambda s: (round(violation[id(s)], 4), -s.reward))
         say(f"    neither converged: kept the {'first' if keep is first else 'second'} (largest violation "
-            f"{ocp.constraint_violation(keep):.1e})")
+            f"{violation[id(keep)]:.1e})")
     keep.wall_s, keep.iterations = first.wall_s + second.wall_s, first.iterations + second.iterations
     return keep
 
@@ -96,7 +98,8 @@ def _better(ocp: Ocp, first: OcpSolution, second: OcpSolution, what: str, say) -
 @dataclass
 class ChainSetup:
     """What every window of a chain reads: the NLP of a window's shape, the whole cycle's case, the reference
-    (its schedule, the guesses' tail, and its node gaps, the terminal constraint) and how a window is solved."""
+    (its schedule, the guesses' tail, and its gaps: the guesses follow them, each window's end is held by them)
+    and how a window is solved."""
 
     ocp: Ocp
     full: OcpCase
@@ -116,7 +119,7 @@ class ChainSetup:
 
 def chain_setup(p, windows: Windows, library_dir: Path, say=print) -> ChainSetup:
     """The chains' setup for the bound's episode `p` (a BoundProblem)."""
-    from ecoassist.pipelines.bound import reference_gaps, reference_schedule, tier_b_case, tier_b_ocp
+    from ecoassist.pipelines.bound_episode import reference_gaps, reference_schedule, tier_b_case, tier_b_ocp
 
     full = tier_b_case(p)
     speed, gears, torque = reference_schedule(p, full.n_stages)

@@ -70,6 +70,10 @@ VANISHING_SLACK = 1e-4
 ROUGH_ITER = 300  # IPOPT's iterations at each of the continuation's steps before the last (the last: 1000)
 EPS_SHIFT = 0.05  # ε of the smooth |Δw| that makes the shift share of a stage
 LAUNCH_RAMP_RADPS = 10.0
+# `Ocp.follow`'s gap feedback: the target speed's offset per metre of gap error (1/s: the error decays in
+# ~2 s) and its largest value
+FOLLOW_GAP_GAIN = 0.5
+FOLLOW_MAX_OFFSET_MPS = 1.0
 LN10 = math.log(10.0)
 
 
@@ -257,11 +261,12 @@ class StageModel:
 
     function: ca.Function
     n_ineq: int
-    step: ca.Function  # one plant step: (v, z, T, w, e, adv, vl, al) -> (v_next, z_next, largest row ≤ 0)
+    step: ca.Function  # one plant step: (v, z, T, w, e, adv, vl, al) -> (v_next, z_next, largest row ≤ 0), strict
 
 
 def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpReward, rows: ca.Function) -> StageModel:
-    """(v, z, T (n,), T_prev, w, w_prev, e, lead advance, speed, accel, ε of the reward's |x|) -> (v_end, z_end,
+    """(v, z, T (n,), T_prev, w, w_prev, e, lead advance, speed, accel, ε of the reward's |x|, strict: the
+    traction limit's side of the lock speed, `traction_cap`) -> (v_end, z_end,
     reward, fuel, distance, squared tracking error, inequalities ≤ 0); and the plant step alone (`step`).
     `rows`: (x = [z, v, v_l], d = a_l, w = [m, θ]) -> (a, c)."""
     c = truck.constants()
@@ -303,13 +308,15 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
         """T/(i η) in traction, T η/i in braking (smooth blend of 5 N·m)."""
         return (smax(tt, 0.0, 5.0) / c["eta"] + smin(tt, 0.0, 5.0) * c["eta"]) / float(ratios[g])
 
-    def traction_cap(vv, g: int):
-        """The largest wheel torque in gear g at speed vv."""
+    def traction_cap(vv, g: int, strict):
+        """The largest wheel torque in gear g at speed vv. Above the launch gears the clutch is open below its
+        lock speed: a ramp of LAUNCH_RAMP_RADPS below it (strict 0: looser than the plant, as the relaxation
+        must be) or above it (strict 1: tighter, so that an integer schedule passes its torque on the FMU)."""
         ratio = float(ratios[g])
         sync, omega = engine_speed(vv, g)
         t_full = smooth.full_load_torque(omega) * ratio * c["eta"]
-        if g + 1 > launch_max:  # the clutch is open below its lock speed: a ramp of LAUNCH_RAMP below it
-            t_full = t_full * smin(smax((sync - idle) / LAUNCH_RAMP_RADPS + 1.0, 0.0, 0.05), 1.0, 0.05)
+        if g + 1 > launch_max:
+            t_full = t_full * smin(smax((sync - idle) / LAUNCH_RAMP_RADPS + 1.0 - strict, 0.0, 0.05), 1.0, 0.05)
         return t_full
 
     def p_req(vv):
@@ -318,7 +325,7 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
     def power_reserve(p_res, preq):
         return cfg.w_pr * decay(smax((preq - p_res) / (preq + 1.0), 0.0, 0.01))
 
-    def plant_step(vv, zz, tt, w, e, adv, vl, al):
+    def plant_step(vv, zz, tt, w, e, adv, vl, al, strict):
         """One plant step: (v_next, z_next, a, the rows and the traction limits ≤ 0). The engaged share e
         passes the wheel torque, the shifting share the brakes' part of it only; the rows a·T ≥ c in m/s²;
         the traction limit at the step's start speed in units of the braking limit, per gear and vanishing
@@ -327,12 +334,13 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
         0.5 m/s)."""
         t_wheel = e * tt + (1 - e) * smin(tt, 0.0, 5.0)
         a_rows, c_rows = rows(ca.vertcat(zz, vv, vl), al, ca.vertcat(m, grade))
-        caps = [w[g] * (tt - e * traction_cap(vv, g)) / truck.brake_limit_nm - VANISHING_SLACK for g in range(G)]
+        caps = [w[g] * (tt - e * traction_cap(vv, g, strict)) / truck.brake_limit_nm - VANISHING_SLACK
+                for g in range(G)]
         ineq = ca.vertcat(c_rows - a_rows * t_wheel, *caps)
         v_next = smax(vv + h * accel(vv, t_wheel), 0.0, 0.01)  # no rolling backwards (the FMU's clamp)
         return v_next, zz + adv - 0.5 * h * (vv + v_next), (v_next - vv) / h, ineq
 
-    v, z, Tp, e, eps = (ca.SX.sym(s) for s in ("v", "z", "T_prev", "e", "eps"))
+    v, z, Tp, e, eps, strict = (ca.SX.sym(s) for s in ("v", "z", "T_prev", "e", "eps", "strict"))
     T = ca.SX.sym("T", n)
     w, wp = ca.SX.sym("w", G), ca.SX.sym("w_prev", G)
     adv, vl, al = ca.SX.sym("adv", n), ca.SX.sym("vl", n), ca.SX.sym("al", n)
@@ -343,7 +351,7 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
     speeds = [v]
     for j in range(n):
         a_des = demand(vv, zz, vl[j])
-        v_next, zz, a, step_ineq = plant_step(vv, zz, T[j], w, e, adv[j], vl[j], al[j])
+        v_next, zz, a, step_ineq = plant_step(vv, zz, T[j], w, e, adv[j], vl[j], al[j], strict)
         ineq.append(step_ineq)
         r_a += cfg.w_a * decay(sabs((a - a_des) / cfg.accel_norm_mps2, eps))
         r_t += cfg.w_T * decay(sabs((T[j] - t_before) / torque_norm, eps))
@@ -376,12 +384,12 @@ def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpRewar
         for speed in (v, vv):
             ineq.append(w[g] * (speed / c["r"] * float(ratios[g]) - gov) / gov)
     g_vec = ca.vertcat(*ineq)
-    fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al, eps],
+    fn = ca.Function("stage", [v, z, T, Tp, w, wp, e, adv, vl, al, eps, strict],
                      [vv, zz, ca.sum1(terms), fuel_g, dist, err2, g_vec, terms, ca.vertcat(*speeds[1:])],
-                     ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al", "eps"],
+                     ["v", "z", "T", "T_prev", "w", "w_prev", "e", "adv", "vl", "al", "eps", "strict"],
                      ["v_end", "z_end", "reward", "fuel_g", "distance_m", "err2", "ineq", "terms", "speeds"])
     sv, sz, st, se, sa, sl, sal = (ca.SX.sym(s) for s in ("v", "z", "T", "e", "adv", "vl", "al"))
-    v1, z1, _, si = plant_step(sv, sz, st, w, se, sa, sl, sal)
+    v1, z1, _, si = plant_step(sv, sz, st, w, se, sa, sl, sal, 1.0)  # integer schedules: the strict limit
     step = ca.Function("plant_step", [sv, sz, st, w, se, sa, sl, sal], [v1, z1, ca.mmax(si)])
     return StageModel(fn, g_vec.numel(), step)
 
@@ -523,7 +531,8 @@ class Ocp:
         K, G, n = case.n_stages, truck.n_gears, case.steps_per_stage
         self.stage = stage_model(truck, case, driver, rew, rows)
         Vs, Zs = ca.MX.sym("V", 1, K + 1), ca.MX.sym("Z", 1, K + 1)
-        tau, W, eps = ca.MX.sym("tau", n, K), ca.MX.sym("W", G, K), ca.MX.sym("eps")
+        tau, W = ca.MX.sym("tau", n, K), ca.MX.sym("W", G, K)
+        eps, strict = ca.MX.sym("eps"), ca.MX.sym("strict")  # strict: 1 with the gears fixed (traction_cap)
         E = ca.MX.sym("E", 1, K)  # the engaged share: a variable, so a stage's rows read it, not 3 stages' weights
         tp0, sp0, wp0 = ca.MX.sym("T_prev0"), ca.MX.sym("s_prev0"), ca.MX.sym("w_prev0", G)
         ADV, VL, AL = (ca.MX.sym(s, n, K) for s in ("adv", "vl", "al"))
@@ -537,11 +546,11 @@ class Ocp:
         T_prev = ca.horzcat(tp0, T[n - 1, :-1])  # the plant step before each stage's first
         self._engaged_share = ca.Function("engaged_share", [W, wp0, sp0], [1 - S - S_prev])
         out = self.stage.function.map(K)(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E, ADV, VL, AL,
-                                         ca.repmat(eps, 1, K))
+                                         ca.repmat(eps, 1, K), ca.repmat(strict, 1, K))
         v_end, z_end, rew_k, fuel_k, dist_k, err_k, ineq, terms_k, speeds_k = out
         self.n_steps = K * n
         x = ca.veccat(Vs, Zs, tau, W, E)
-        p = ca.veccat(eps, tp0, sp0, wp0, ADV, VL, AL)
+        p = ca.veccat(eps, strict, tp0, sp0, wp0, ADV, VL, AL)
         self._layout = (K, G)
         # groups: continuity (scaled), the stage rows ≤ 0, Σ_g w = 1, the engaged share, no shift during a shift
         g = [(V[:, 1:] - v_end) / SPEED_SCALE_MPS, (Z[:, 1:] - z_end) / GAP_SCALE_M, ca.vec(ineq), ca.sum1(W) - 1,
@@ -566,7 +575,8 @@ class Ocp:
         opts.update(ipopt or {})
         if build.stage_hessian:
             y = ca.vertcat(V[:, :-1], Z[:, :-1], T, T_prev, W, W_prev, E)  # the stage inputs the variables give
-            opts["hess_lag"] = self._lagrangian_hessian(x, p, y, (ADV, VL, AL, ca.repmat(eps, 1, K)), S + S_prev)
+            opts["hess_lag"] = self._lagrangian_hessian(x, p, y, (ADV, VL, AL, ca.repmat(eps, 1, K),
+                                                                   ca.repmat(strict, 1, K)), S + S_prev)
         source = compiled_nlp(nlp, build, opts) if build.jit else nlp  # both solvers load the one library
         self.solver = ca.nlpsol("tier_b", "ipopt", source, opts)
         # from a point already near the optimum (a feasible schedule, a previous solve): start the barrier
@@ -635,11 +645,12 @@ class Ocp:
         other.case = case
         return other
 
-    def _params(self, eps: float) -> np.ndarray:
+    def _params(self, eps: float, strict: bool) -> np.ndarray:
         c, K = self.case, self._layout[0]
         if c.n_stages != K:
             raise ValueError(f"a case of {c.n_stages} stages for an NLP of {K}")
-        return np.concatenate([[eps, c.torque_prev, c.shift_prev], self._w_prev(), c.lead_advance_m.ravel(),
+        return np.concatenate([[eps, float(strict), c.torque_prev, c.shift_prev], self._w_prev(),
+                               c.lead_advance_m.ravel(),
                                c.lead_speed_mps.ravel(), c.lead_accel_mps2.ravel()])
 
     def _w_prev(self) -> np.ndarray:
@@ -690,7 +701,7 @@ class Ocp:
         plan = [(self.warm_solver, EPS_ABS)] if warm else \
             [(self.rough_solver, e) for e in eps[:-1]] + [(self.solver, eps[-1])]
         for solver, e in plan:
-            res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=self._params(e))
+            res = solver(x0=x, lbx=lbx, ubx=ubx, lbg=self.lbg, ubg=self.ubg, p=self._params(e, gears is not None))
             st = solver.stats()
             iters += int(st.get("iter_count", 0))
             for name in IPOPT_TIMES:
@@ -698,17 +709,18 @@ class Ocp:
             x = np.asarray(res["x"]).ravel()
         return self._solution(x, st.get("return_status", "?"), iters, time.perf_counter() - t0)
 
-    def violation_by_group(self, sol: OcpSolution) -> dict[str, float]:
+    def violation_by_group(self, sol: OcpSolution, strict: bool) -> dict[str, float]:
         """The largest violation of each constraint group (continuity in scaled units, the stage rows in
-        theirs): where an unsolved NLP is infeasible."""
-        g = np.asarray(self._g(self._pack(as_guess(sol)), self._params(EPS_ABS))).ravel()
+        theirs) of the relaxed NLP, or (strict) of the one with the gears fixed: where an unsolved NLP is
+        infeasible."""
+        g = np.asarray(self._g(self._pack(as_guess(sol)), self._params(EPS_ABS, strict))).ravel()
         viol = np.maximum(np.maximum(self.lbg - g, g - self.ubg), 0.0)
         ends = np.cumsum(list(self.groups.values()))
         return {name: float(np.max(viol[end - size:end], initial=0.0))
                 for (name, size), end in zip(self.groups.items(), ends, strict=True)}
 
-    def constraint_violation(self, sol: OcpSolution) -> float:
-        return max(self.violation_by_group(sol).values())
+    def constraint_violation(self, sol: OcpSolution, strict: bool) -> float:
+        return max(self.violation_by_group(sol, strict).values())
 
     def bound_violation(self, guess: Guess, gears: np.ndarray | None = None) -> float:
         """How far a point lies outside the variables' bounds (the tube, the limits), in the NLP's units."""
@@ -730,7 +742,7 @@ class Ocp:
 
     def _solution(self, x: np.ndarray, status: str, iters: int, wall: float) -> OcpSolution:
         V, Z, T, W = self._split(x)
-        *outs, terms, speeds = self._outputs(x, self._params(EPS_ABS))
+        *outs, terms, speeds = self._outputs(x, self._params(EPS_ABS, False))  # strict: the rows only
         rew_k, fuel_k, dist_k, err_k, S = (np.asarray(o).ravel() for o in outs)
         return OcpSolution(V, Z, T, W, S, float(rew_k.sum()), float(fuel_k.sum()), float(dist_k.sum()),
                            float(err_k.sum()), self.n_steps, status, iters, wall, rew_k, fuel_k, dist_k, err_k,
@@ -746,7 +758,8 @@ class Ocp:
     def rollout(self, torque: np.ndarray, gears: np.ndarray) -> tuple[OcpSolution, float]:
         """A schedule (torques per plant step (K, n), integer gears; any number of stages of the case) simulated
         on the NLP's own model from the case's start: its solution and its largest constraint violation (≤ 0
-        within tolerance: feasible; a shift started during a shift counts 1)."""
+        within tolerance: feasible; a shift started during a shift counts 1), the traction limit the strict one
+        (`traction_cap`) an integer schedule keeps on the plant."""
         c, G = self.case, self.truck.n_gears
         torque, gears = np.asarray(torque, float), np.asarray(gears, int)
         K = len(torque)
@@ -757,7 +770,7 @@ class Ocp:
         for k in range(K):
             prev = torque[k - 1, -1] if k else c.torque_prev
             out = self.stage.function(v[-1], z[-1], torque[k], prev, w[k + 1], w[k], e[k], c.lead_advance_m[k],
-                                      c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS)
+                                      c.lead_speed_mps[k], c.lead_accel_mps2[k], EPS_ABS, 1.0)
             v.append(float(out[0]))
             z.append(float(out[1]))
             per[k] = [float(out[i]) for i in (2, 3, 4, 5)]
@@ -772,12 +785,17 @@ class Ocp:
                           "evaluated", 0, 0.0, per[:, 0], per[:, 1], per[:, 2], per[:, 3], terms, np.array(speeds))
         return sol, worst
 
-    def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        """Torques per plant step (K, n) that drive the NLP's model along a speed profile per plant step
-        (K·n + 1 speeds, e.g. the reference's) in these gears, each the one reaching the next step's speed
-        (secant steps from `torque`, (K, n)) or the largest below it that keeps the step's rows and traction
-        limit (bisection), never below the braking limit: a consistent start for the NLP (its continuity
-        holds), feasible wherever the profile's own controls allow."""
+    def follow(self, speed: np.ndarray, gears: np.ndarray, torque: np.ndarray,
+               gap: np.ndarray | None = None) -> np.ndarray:
+        """Torques per plant step (K, n) that drive the NLP's model along a profile per plant step (K·n + 1
+        speeds, e.g. the reference's) in these gears, each the one reaching the next step's target speed
+        (secant steps from `torque`, (K, n)) or the largest below it that keeps the step's rows and strict
+        traction limit (bisection), never below the braking limit: a consistent start for the NLP (its
+        continuity holds), feasible wherever the profile's own controls allow. With the profile's gaps (K·n + 1)
+        the target is the profile's speed plus FOLLOW_GAP_GAIN times the gap's error: the model then keeps the
+        profile's position too (without it, the speed lost where the model's traction or shift timing differs
+        from the plant's was never made up: 9.8 m behind the reference after 1 000 s of ARTEMIS Urban, and the
+        IDM's demand of that gap is not the reference's)."""
         c, step = self.case, self.stage.step
         K, n = np.shape(torque)
         lo_t = -self.truck.brake_limit_nm
@@ -786,13 +804,18 @@ class Ocp:
         out = np.empty((K, n))
         for k in range(K):
             for j in range(n):
+                i = k * n + j
                 args = (w[k + 1], e[k], c.lead_advance_m[k, j], c.lead_speed_mps[k, j], c.lead_accel_mps2[k, j])
 
                 def run(t: float, v=v, z=z, args=args):
                     return step(v, z, t, *args)
 
                 t = float(torque[k, j])
-                target = float(speed[k * n + j + 1])
+                target = float(speed[i + 1])
+                if gap is not None:
+                    target += float(np.clip(FOLLOW_GAP_GAIN * (z - gap[i]), -FOLLOW_MAX_OFFSET_MPS,
+                                            FOLLOW_MAX_OFFSET_MPS))
+                    target = max(target, 0.0)
                 for _ in range(3):
                     a, b = float(run(t)[0]), float(run(t + 50.0)[0])
                     if abs(b - a) < 1e-9:
@@ -812,6 +835,14 @@ class Ocp:
     def evaluate(self, guess: Guess) -> OcpSolution:
         """The objective and metrics of a trajectory as given (its nodes need not be consistent)."""
         return self._solution(self._pack(guess), "evaluated", 0, 0.0)
+
+
+def step_gaps(case: OcpCase, step_speed: np.ndarray) -> np.ndarray:
+    """The gaps per plant step (K·n + 1) of a trajectory of speeds per plant step on the case, integrated as
+    the model integrates them (the trapezoid, as the FMU's distance)."""
+    v = np.asarray(step_speed, float)
+    travel = case.lead_advance_m.ravel()[: len(v) - 1] - 0.5 * case.step_s * (v[:-1] + v[1:])
+    return case.z0 + np.r_[0.0, np.cumsum(travel)]
 
 
 def as_guess(sol: OcpSolution) -> Guess:

@@ -108,15 +108,19 @@ class PolicyController:
 
 class ScheduleController:
     """A Tier B schedule driven on the plant (the re-simulation): in stage k the gear `gears[k]`, at its plant
-    step j the torque `torque[k, j]`, plus a speed feedback towards the plan's speed at that step (`speed`,
-    K·n + 1) that keeps the FMU on the plan despite the model's small differences (a feedback towards the
-    node speeds, linear between them, fought the plan inside the stages: 0.72 against 0.75 open loop on the
-    first 15 s). The world's ECBF filter acts on it like on any controller."""
+    step j the torque `torque[k, j]`, plus a feedback towards the plan's speed and gap at that step (`speed`,
+    `gap`, K·n + 1 each) that keeps the FMU on the plan despite the model's small differences: a speed
+    feedback alone (towards the node speeds, linear between them, fought the plan inside the stages: 0.72
+    against 0.75 open loop on the first 15 s) left every speed lost for good in position, and the IDM's demand
+    of that gap is not the plan's. The gains make the gap error's response critically damped (ω = 0.5 rad/s).
+    The world's ECBF filter acts on it like on any controller."""
 
     def __init__(self, spec: VehicleSpec, gears: np.ndarray, torque: np.ndarray, speed: np.ndarray,
-                 steps_per_stage: int, gain_per_s: float = 1.0, name: str = "bound_schedule") -> None:
-        self.spec, self.gears, self.torque, self.speed = spec, np.asarray(gears), np.asarray(torque), np.asarray(speed)
-        self.n, self.gain, self.name = steps_per_stage, gain_per_s, name
+                 gap: np.ndarray, steps_per_stage: int, speed_gain_per_s: float = 1.0,
+                 gap_gain_per_s2: float = 0.25, name: str = "bound_schedule") -> None:
+        self.spec, self.gears, self.torque = spec, np.asarray(gears), np.asarray(torque)
+        self.speed, self.gap = np.asarray(speed), np.asarray(gap)
+        self.n, self.k_v, self.k_z, self.name = steps_per_stage, speed_gain_per_s, gap_gain_per_s2, name
 
     def reset(self, state: WorldState) -> None:
         pass
@@ -124,7 +128,8 @@ class ScheduleController:
     def act(self, s: WorldState) -> Command:
         k, j = divmod(s.step, self.n)
         k = min(k, len(self.torque) - 1)
-        v_plan = self.speed[min(s.step, len(self.speed) - 1)]
-        torque = self.torque[k, j] + self.gain * s.mass * self.spec.wheel_radius_m * (v_plan - s.speed)
+        i = min(s.step, len(self.speed) - 1)
+        accel = self.k_v * (self.speed[i] - s.speed) + self.k_z * (s.gap - self.gap[i])
+        torque = self.torque[k, j] + s.mass * self.spec.wheel_radius_m * accel
         limit = self.spec.max_traction_nm(s.speed, s.gear)
         return Command(min(max(torque, -self.spec.brake_limit_nm(s.mass)), limit), int(self.gears[k]))

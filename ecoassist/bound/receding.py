@@ -58,7 +58,8 @@ class Reference:
     speed: np.ndarray  # (K·n + 1,) speeds per plant step
     gears: np.ndarray  # (K,)
     torque: np.ndarray  # (K, n) torques per plant step
-    gap: np.ndarray | None = None  # (K + 1,) gaps at the nodes: each window's end held no further behind
+    gap: np.ndarray | None = None  # (K·n + 1,) gaps per plant step: the guesses follow them too, and each
+    # window's end is held no further behind
 
 
 def window_case(full: OcpCase, start: int, stages: int, before: OcpSolution | None, at: int) -> OcpCase:
@@ -105,7 +106,9 @@ def window_guess(ocp: Ocp, start: int, before: OcpSolution | None, at: int, ref:
                         tube=None if ocp.case.tube is None else ocp.case.tube[keep:])
     follower = ocp.with_case(tail_case)
     n = ocp.case.steps_per_stage
-    torque = follower.follow(ref.speed[(start + keep) * n:(start + K) * n + 1], tail_gears, ref.torque[tail])
+    steps = slice((start + keep) * n, (start + K) * n + 1)
+    gap = None if ref.gap is None else ref.gap[steps]
+    torque = follower.follow(ref.speed[steps], tail_gears, ref.torque[tail], gap)
     sol, _ = follower.rollout(torque, tail_gears)
     if before is None:
         return as_guess(sol)
@@ -166,7 +169,7 @@ def receding(ocp: Ocp, full: OcpCase, windows: Windows, ref: Reference, gears: n
             if ref.gap is not None and end < full.n_stages:
                 # the terminal constraint: the window ends no further behind the lead than the reference there,
                 # or than it started (behind a stopped lead the reference may stand nearer: no creeping forced)
-                case = end_gap_at_most(case, max(float(ref.gap[end]), case.z0))
+                case = end_gap_at_most(case, max(float(ref.gap[end * full.steps_per_stage]), case.z0))
             win = ocp.with_case(case)
             g = None if gears is None else gears[start:start + windows.stages]
             sol = solve(win, window_guess(win, start, before, at, ref, gears), g, i)

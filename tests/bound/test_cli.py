@@ -33,7 +33,7 @@ def test_bound_command_bad_driver_is_one_line(tmp_path, capsys):
 
 def test_the_cache_key_reads_what_the_code_does(tmp_path, monkeypatch):
     """The code's part of the cache key ignores docstrings, comments and layout, and changes with the code."""
-    from ecoassist.pipelines import bound
+    from ecoassist.pipelines import bound_episode as bound
 
     monkeypatch.setattr(bound, "REPO", tmp_path)
     src = 'def f(x):\n    """Twice x."""\n    return 2 * x  # doubled\n'

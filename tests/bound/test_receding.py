@@ -150,7 +150,7 @@ def test_a_window_is_never_kept_below_its_feasible_guess():
         def evaluate(self, guess):
             return sol(self.guess_reward, "evaluated")
 
-        def constraint_violation(self, s):
+        def constraint_violation(self, s, strict):
             return 0.0
 
         def bound_violation(self, guess, gears):
@@ -188,7 +188,7 @@ def test_each_window_keeps_its_part_of_the_tube(chain_setup):
 
 
 def test_each_window_but_the_last_ends_no_further_behind_than_the_reference(chain_setup):
-    """The terminal constraint: given the reference's node gaps, every window but the one that ends the cycle
+    """The terminal constraint: given the reference's gaps, every window but the one that ends the cycle
     has its last node's gap at most the reference's there (or its own start gap, where that is larger), and
     its optimum keeps it."""
     from dataclasses import replace
@@ -202,7 +202,7 @@ def test_each_window_but_the_last_ends_no_further_behind_than_the_reference(chai
     end_gap = free[0].gap[-1]  # where the first window ends when nothing holds it (the lead pulls away)
     assert end_gap > full.z0 + 0.2
     cap = 0.5 * (full.z0 + end_gap)  # the reference nearer there, further than the start
-    gaps = np.full(N_STAGES + 1, cap)
+    gaps = np.full(N_STAGES * full.steps_per_stage + 1, cap)  # per plant step
     caps, store = [], {}
 
     def solve(win, guess, gears, i):
@@ -223,8 +223,8 @@ def test_each_window_but_the_last_ends_no_further_behind_than_the_reference(chai
 
     caps.clear()
     with pytest.raises(Seen):
-        receding(ocp, full, WINDOW, replace(ref, gap=np.full(N_STAGES + 1, 1.0)), None, peek, {}.get,
-                 lambda *_: None, say=lambda *_: None)
+        near = replace(ref, gap=np.full(N_STAGES * full.steps_per_stage + 1, 1.0))
+        receding(ocp, full, WINDOW, near, None, peek, {}.get, lambda *_: None, say=lambda *_: None)
     assert caps == [pytest.approx(full.z0)]
     # a tube's own last gap limit stays where it is the tighter one
     tube = np.tile([0.0, 30.0, 0.0, cap - 0.1], (N_STAGES + 1, 1))
@@ -248,4 +248,4 @@ def test_the_guess_holds_the_head_s_gear_where_its_tail_begins(chain_setup):
     guess = window_guess(win, start, before, at, other, None)
     head = int(np.argmax(before.weights[-1])) + 1
     assert head != 8 and list(np.argmax(guess.weights[1:], axis=1) + 1) == [head, head]
-    assert win.violation_by_group(win.evaluate(guess))["one shift"] <= 1e-9
+    assert win.violation_by_group(win.evaluate(guess), strict=False)["one shift"] <= 1e-9

@@ -32,10 +32,10 @@ def test_the_assembled_hessian_is_casadi_s(tmp_path):
     ours = ocp.solver.get_function("nlp_hess_l")
     assert list(tmp_path.glob("*.so")), "the stage's Hessian is not compiled"
     rng = np.random.default_rng(1)
-    for eps in (0.3, 0.01):
+    for eps, strict in ((0.3, False), (0.01, True)):
         x = rng.uniform(0.05, 0.95, theirs.size1_in(0))
         lam_g = rng.normal(size=theirs.size1_in(3))
-        a = ca.DM(theirs(x, ocp._params(eps), 0.8, lam_g)).full()
-        b = ca.DM(ours(x, ocp._params(eps), 0.8, lam_g)).full()
+        a = ca.DM(theirs(x, ocp._params(eps, strict), 0.8, lam_g)).full()
+        b = ca.DM(ours(x, ocp._params(eps, strict), 0.8, lam_g)).full()
         assert np.allclose(np.tril(b, -1), 0.0)
         assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(a).max())
