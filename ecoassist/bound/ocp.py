@@ -30,7 +30,9 @@ Smoothing (stated, the model's kinks): |x| → √(x² + ε²) − ε (exact at 
 (never below max: an upper approximation, looser for limits); the engine maps as polynomial fits of
 the same grid data (`SmoothMaps`; the FMU interpolates bilinearly); the IDM's approach term switched on below
 approach_gap by a logistic ramp of 1 m; the launch-gear rule's clutch-open region as a ramp of
-LAUNCH_RAMP_RADPS below the lock speed (traction allowed there: looser). Not modelled: the engine
+LAUNCH_RAMP_RADPS below the lock speed in the relaxation (traction allowed there: looser) and above it with
+the gears fixed and in every integer schedule's rollout (tighter: the FMU passes no engine torque below the
+lock speed, and a schedule that pulls there falls behind its plan on the FMU). Not modelled: the engine
 brake's extra torque beyond the service brakes (a restriction of hard braking only), the fuel cut's
 step below the motoring curve (the map runs on to its lowest torque, where its fuel is 0), and the
 standstill clamp (holding still takes the rolling resistance's torque; a few N·m at the engine).
@@ -261,7 +263,7 @@ class StageModel:
 
     function: ca.Function
     n_ineq: int
-    step: ca.Function  # one plant step: (v, z, T, w, e, adv, vl, al) -> (v_next, z_next, largest row ≤ 0), strict
+    step: ca.Function  # one plant step: (v, z, T, w, e, adv, vl, al) -> (v_next, z_next, largest row ≤ 0); strict limit
 
 
 def stage_model(truck: Truck, case: OcpCase, driver: DriverParams, rew: OcpReward, rows: ca.Function) -> StageModel:
