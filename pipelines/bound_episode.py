@@ -35,7 +35,7 @@ REFERENCE = "baseline_ecbf"
 
 @dataclass
 class BoundProblem:
-    """Everything the DP needs for one episode, assembled once."""
+    """Everything both tiers need of one episode, assembled once; `key` is the episode's (`problem_key`)."""
 
     cfg: ExperimentConfig
     scenario: ScenarioConfig
@@ -73,8 +73,9 @@ def code_digest(files: tuple[str, ...]) -> str:
 
 def problem_key(cfg: ExperimentConfig, sc: ScenarioConfig, settings: DpSettings, guid: str, design_digest: str,
                 dwell_s: float) -> str:
-    """Hash of what fixes the bound: model (FMU GUID = model + runtime + parameters), parameters,
-    cycle data, scenario, filter design, the reference's dwell, DP settings and the bound's code."""
+    """Hash of what fixes the episode: model (FMU GUID = model + runtime + parameters), parameters, cycle data,
+    scenario, filter design, the reference's dwell, the DP settings (Tier B's tube is Tier A's) and the code that
+    builds the episode (`EPISODE_CODE`); each tier adds its own code (bound.py `tier_a_key`, `run_tier_b`)."""
     from ecoassist.world.cycles import load_cycle
 
     cyc = load_cycle(sc.cycle)
@@ -128,6 +129,7 @@ def build_problem(cfg: ExperimentConfig, cycle: str, driver: str, mass_kg: float
                         demand_function(sc, lead), torque_limit_function(eq.closed_form, setup.spec, sc, lead),
                         {"metrics": ref.metrics, "trace": ref.trace, "dwell_s": dwell, "reward": norms}, key, setup,
                         flt)
+
 
 # -- Tier B: the episode as the NLP's case (ecoassist/bound/ocp.py) ------------------------------------------
 
