@@ -225,7 +225,6 @@ def solve_tier_b(p: BoundProblem, say=print, library_dir: Path | None = None) ->
     rounded gears fixed; the better fixed-gear solve is the schedule, and the relaxed NLP again from it.
     The bound is the best relaxed solve IPOPT reports solved (none: no bound); the schedule goes on the FMU."""
     from ecoassist.bound.ocp import SOLVED, as_guess
-    from ecoassist.bound.rounding import sum_up_rounding
 
     t0 = time.perf_counter()
     spec = p.setup.spec
@@ -244,12 +243,12 @@ def solve_tier_b(p: BoundProblem, say=print, library_dir: Path | None = None) ->
         f"{ocp.constraint_violation(ref_model, strict=True):.1e}")
     fixed_ref = solve("gears fixed (the reference's)", ref_model, ref_gears)
     relaxed = solve("relaxed NLP from the reference", ref_model, warm=False)
-    sur = sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages)
     # cold, through the continuation: the relaxed optimum with its gears rounded is no feasible point, and a
     # warm start (small barrier) from it ends in a poor local optimum
-    fixed_sur = solve("gears fixed (sum-up rounding)", relaxed, sur, warm=False)
-    candidates = [(s, name, g) for s, name, g in ((fixed_sur, "sum-up rounding", sur),
-                                                  (fixed_ref, "reference's gears", ref_gears)) if s.status in SOLVED]
+    fixed = {name: (solve(f"gears fixed ({name})", relaxed, g, warm=False), g)
+             for name, g in roundings(relaxed, ocp, spec, p.settings.stage_s).items()}
+    fixed["reference's gears"] = (fixed_ref, ref_gears)
+    candidates = [(s, name, g) for name, (s, g) in fixed.items() if s.status in SOLVED]
     if not candidates:
         raise RuntimeError("Tier B: neither fixed-gear NLP solved; no schedule to re-simulate")
     rounded, rounding, gears = max(candidates, key=lambda c: c[0].reward)
@@ -257,9 +256,31 @@ def solve_tier_b(p: BoundProblem, say=print, library_dir: Path | None = None) ->
     relaxed_solved = [s for s in (relaxed, again) if s.status in SOLVED]
     best = max(relaxed_solved, key=lambda s: s.reward) if relaxed_solved else None
     return {"relaxed_runs": {"from the reference": relaxed.as_dict(rho), "from the schedule": again.as_dict(rho)},
+            "fixed_solves": {name: {"status": s.status, "iterations": s.iterations, "reward_mean": s.reward_mean,
+                                    "mpg": s.mpg(rho), "shifts": int(np.count_nonzero(np.diff(g)))}
+                             for name, (s, g) in fixed.items()},
             "relaxed_violation": ocp.violation_by_group(best, strict=False) if best else None,
             **schedule_fields(p, ocp, best, ref_model, fixed_ref, rounded, rounding, gears,
                               ocp.constraint_violation(rounded, strict=True), t0, say)}
+
+
+# the roundings of the relaxed gear weights tried (each then the NLP with its gears fixed; the best schedule
+# is kept, the reference's gears one more candidate): sum-up rounding, plain and with a dwell. Plain, it
+# chatters where the relaxation spreads its weight over two or three gears (each change a 1 s traction
+# interruption); a dwell of 0, 2, 3, 4 and 6 s on the first 15 s of ARTEMIS Urban: 0.634, 0.709, 0.796,
+# 0.793 and 0.770 on the model (the reference's gears 0.767, the bound 0.826)
+ROUNDING_DWELLS_S = (0.0, 3.0)
+
+
+def roundings(relaxed, ocp, spec, stage_s: float) -> dict[str, np.ndarray]:
+    """The integer gear schedules sum-up rounding makes of a relaxed solution (its weights and node speeds),
+    by name: plain, and with each dwell of ROUNDING_DWELLS_S."""
+    from ecoassist.bound.rounding import sum_up_rounding
+
+    return {"sum-up rounding" + (f", {d:g} s dwell" if d else ""):
+            sum_up_rounding(relaxed.weights, relaxed.speed, ocp.case.gear0, spec.gear_allowed, ocp.truck.shift_stages,
+                            int(round(d / stage_s)))
+            for d in ROUNDING_DWELLS_S}
 
 
 def schedule_fields(p: BoundProblem, ocp, best, ref_model, fixed_ref, schedule, rounding: str, gears: np.ndarray,

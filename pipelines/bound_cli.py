@@ -207,9 +207,18 @@ def fixed_chain_lines(rec: dict) -> list[str]:
     out = ["  the chains with the gears fixed, rolled out from the cycle's start (the better is the schedule):"]
     for name, c in rec["fixed_chains"].items():
         bad = sum(w["status"] not in SOLVED for w in c["windows"])
-        out.append(f"    {name:<20} {len(c['windows']) - bad} of {len(c['windows'])} windows solved, reward "
+        out.append(f"    {name:<28} {len(c['windows']) - bad} of {len(c['windows'])} windows solved, reward "
                    f"{c['rolled_out']['reward_mean']:.4f}, {c['rolled_out']['mpg']:.3f} MPG, largest row violation "
                    f"{c['largest_violation']:.1e}")
+    return out
+
+
+def fixed_solve_lines(r: dict) -> list[str]:
+    """One NLP: each candidate schedule's NLP with its gears fixed (the best is the schedule)."""
+    out = ["  the NLP with the gears fixed, per candidate (the best is the schedule):"]
+    for name, s in r["fixed_solves"].items():
+        out.append(f"    {name:<28} {s['status']} ({s['iterations']} it.), reward {s['reward_mean']:.4f}, "
+                   f"{s['mpg']:.3f} MPG, {s['shifts']} shifts")
     return out
 
 
@@ -251,6 +260,7 @@ def summary_b(r: dict) -> str:
         line(f"reference {ref['controller']} on the FMU", ref),
         f"  {'relaxed solves' if not rec else 'solves'}: {runs}",
         *(fixed_chain_lines(rec) if rec and rec.get("fixed_chains") else []),
+        *(fixed_solve_lines(r) if r.get("fixed_solves") else []),
         (f"  gap of the rounded schedule to the bound: {r['gap_model_pct']:.2f} % on the model, "
          f"{r['gap_fmu_pct']:.2f} % on the FMU; relaxation's largest fractional gear weight "
          f"{b['integrality_gap']:.2f}" if b else "  NO BOUND: no relaxed solve converged"),

@@ -1,8 +1,9 @@
 """`ecoassist bound --tier B` on the whole cycle: receding windows (ecoassist/bound/receding.py, each window
-set up, solved and cached by `bound_receding.py`). The relaxed chain, then two chains with the gears fixed: sum-up
-rounding of the relaxed chain's stitched weights, and the reference's own gears (held where the FMU would
-refuse them on the stage grid), as `solve_tier_b` does on one NLP; of the two stitched schedules, rolled out
-through the model from the cycle's start, the better is the schedule, and it goes on the FMU behind the filter.
+set up, solved and cached by `bound_receding.py`). The relaxed chain, then a chain with the gears fixed for
+each candidate schedule, as `solve_tier_b` does on one NLP: sum-up rounding of the relaxed chain's stitched
+weights, plain and with a dwell (`bound.roundings`), and the reference's own gears (held where the FMU would
+refuse them on the stage grid); of the stitched schedules, rolled out through the model from the cycle's
+start, the better is the schedule, and it goes on the FMU behind the filter.
 """
 
 from __future__ import annotations
@@ -16,8 +17,7 @@ from ecoassist.pipelines.bound_receding import chain_setup
 
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
     """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
-    from ecoassist.bound.rounding import sum_up_rounding
-    from ecoassist.pipelines.bound import schedule_fields
+    from ecoassist.pipelines.bound import roundings, schedule_fields
 
     t0 = time.perf_counter()
     spec = p.setup.spec
@@ -30,11 +30,10 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
         f"{windows.commit} ({n_win} windows); NLP built in {ocp.build_s:.0f} s")
     say("  the relaxed chain (gears by partial outer convexification):")
     relaxed = setup.run(None, directory, say)
-    sur = sum_up_rounding(relaxed.solution.weights, relaxed.solution.speed, full.gear0, spec.gear_allowed,
-                          ocp.truck.shift_stages)
     whole = ocp.with_case(full)
     chains = {}
-    for name, gears in (("sum-up rounding", sur), ("reference's gears", ref.gears)):
+    candidates = {**roundings(relaxed.solution, whole, spec, p.settings.stage_s), "reference's gears": ref.gears}
+    for name, gears in candidates.items():
         say(f"  the chain with the gears fixed ({name}):")
         chain = setup.run(gears, directory, say)
         rolled, worst = whole.rollout(chain.solution.torque, gears)  # the stitched schedule from the cycle's start

@@ -23,19 +23,23 @@ ShiftRule = Callable[[float, int, int], bool]
 
 
 def sum_up_rounding(weights: np.ndarray, speed: np.ndarray, gear0: int, allowed: ShiftRule,
-                    shift_stages: int) -> np.ndarray:
-    """(K, G) relaxed weights and the (≥ K) node speeds -> (K,) 1-based gears."""
-    n_stages, _ = weights.shape
-    deficit = np.zeros(weights.shape[1])
+                    shift_stages: int, dwell_stages: int = 0) -> np.ndarray:
+    """(K, G) relaxed weights and the (≥ K) node speeds -> (K,) 1-based gears. With a dwell of D stages, a
+    change is made at most every max(D, shift_stages) stages, and at each stage where one may be made the gear
+    is scored by its deficit plus its relaxed weight over the next D − 1 stages, the ones it would be held for
+    (D = 0: plain sum-up rounding)."""
+    n_stages, n_gears = weights.shape
+    deficit = np.zeros(n_gears)
     gears = np.empty(n_stages, dtype=int)
     gear, busy = gear0, 0
     for k in range(n_stages):
         deficit += weights[k]
         v = float(speed[k])
-        can = [g for g in range(1, len(deficit) + 1) if g == gear or (busy == 0 and allowed(v, gear, g))]
-        best = max(can, key=lambda g: deficit[g - 1])
+        can = [g for g in range(1, n_gears + 1) if g == gear or (busy == 0 and allowed(v, gear, g))]
+        score = deficit + weights[k + 1:k + max(dwell_stages, 1)].sum(axis=0)
+        best = max(can, key=lambda g: score[g - 1])
         if best != gear:
-            gear, busy = best, shift_stages
+            gear, busy = best, max(shift_stages, dwell_stages)
         busy = max(busy - 1, 0)
         gears[k] = gear
         deficit[gear - 1] -= 1.0

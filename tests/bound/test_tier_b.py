@@ -83,6 +83,25 @@ def test_sum_up_rounding_keeps_the_plant_s_rules():
     assert sum_up_rounding(w3, np.zeros(4), 1, only_2, 2).tolist() == [2, 2, 1]
 
 
+def test_a_dwell_keeps_the_rounding_from_chattering():
+    """Weights spread evenly over gears 2 and 4: plain sum-up rounding changes gear as often as a shift allows;
+    with a dwell of D stages it changes at most every D stages, and its running integral still follows the
+    relaxation's within D stages of each gear."""
+    K, D = 40, 8
+    w = np.zeros((K, 4))
+    w[:, [1, 3]] = 0.5
+    anything = lambda v, a, b: True  # noqa: E731
+    plain = sum_up_rounding(w, np.zeros(K + 1), 2, anything, 2)
+    dwell = sum_up_rounding(w, np.zeros(K + 1), 2, anything, 2, dwell_stages=D)
+    changes = [np.flatnonzero(np.diff(np.r_[2, g])) for g in (plain, dwell)]
+    assert len(changes[0]) >= K // 2 - 1
+    assert len(changes[1]) >= 2 and np.all(np.diff(changes[1]) >= D)
+    drift = np.cumsum(w - np.eye(4)[dwell - 1], axis=0)
+    assert np.abs(drift).max() <= D
+    # no dwell is plain sum-up rounding
+    assert sum_up_rounding(w, np.zeros(K + 1), 2, anything, 2, dwell_stages=0).tolist() == plain.tolist()
+
+
 def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
     """The command on the first 10 s of ARTEMIS Urban (the launch, two shifts). Every check can fail: the
     relaxed NLP must converge (IPOPT's status) and bound the rounded schedule's reward on the model; the
@@ -99,6 +118,10 @@ def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
     assert r["relaxed"]["reward_sum"] >= r["rounded_model"]["reward_sum"]
     assert r["fixed_reference_gears"]["status"] in SOLVED
     assert r["fixed_reference_gears"]["reward_sum"] >= r["reference_model"]["reward_sum"]
+    # every candidate's fixed-gear NLP is reported, and the schedule is the best that converged
+    tried = r["fixed_solves"]
+    assert set(tried) == {"sum-up rounding", "sum-up rounding, 3 s dwell", "reference's gears"}
+    assert r["rounded_model"]["reward_mean"] == max(s["reward_mean"] for s in tried.values() if s["status"] in SOLVED)
     assert r["rounded_fmu"]["collisions"] == 0 and r["rounded_fmu"]["z_min"] > 0
     assert abs(r["rounded_fmu"]["reward_mean"] - r["rounded_model"]["reward_mean"]) <= 0.02
     assert "Tier B" in capsys.readouterr().out
@@ -107,8 +130,9 @@ def test_tier_b_on_a_window_of_artemis_urban(tmp_path, truck_fmu, capsys):
 
 
 def test_tier_b_by_receding_windows_on_the_first_3_s(tmp_path, truck_fmu, capsys):
-    """The whole-cycle pipeline on a part (windows of 2 s committing 1 s): the relaxed chain, both chains with
-    the gears fixed (sum-up rounding, the reference's), the better rolled-out schedule kept and driven on the
+    """The whole-cycle pipeline on a part (windows of 2 s committing 1 s): the relaxed chain, the chains with
+    the gears fixed (sum-up rounding, plain and with a dwell, the reference's), the best rolled-out schedule kept
+    and driven on the
     FMU (collision-free, its reward within 0.02 of the model's); a second call solves no window again."""
     out = tmp_path / "b.json"
     args = ["bound", "--tier", "B", "--end-s", "3", "--window", "2", "1", "--cache", str(tmp_path / "cache"),
@@ -116,7 +140,7 @@ def test_tier_b_by_receding_windows_on_the_first_3_s(tmp_path, truck_fmu, capsys
     assert main(args) == 0
     r = json.loads(out.read_text())
     chains = r["receding"]["fixed_chains"]
-    assert set(chains) == {"sum-up rounding", "reference's gears"}
+    assert set(chains) == {"sum-up rounding", "sum-up rounding, 3 s dwell", "reference's gears"}
     better = max(chains, key=lambda n: (chains[n]["largest_violation"] <= 1e-6,
                                         chains[n]["rolled_out"]["reward_sum"]))
     assert r["rounding"] == better
@@ -129,7 +153,8 @@ def test_tier_b_by_receding_windows_on_the_first_3_s(tmp_path, truck_fmu, capsys
     assert main(args) == 0
     windows = [line for line in capsys.readouterr().out.splitlines() if " windows; " not in line
                and line.lstrip().startswith("window ") and " of " in line]
-    assert len(windows) == 3 * len(r["receding"]["relaxed_windows"]) and all("(cache)" in w for w in windows)
+    assert len(windows) == (1 + len(chains)) * len(r["receding"]["relaxed_windows"])
+    assert all("(cache)" in w for w in windows)
     assert json.loads(out.read_text())["rounded_model"] == r["rounded_model"]
 
 
