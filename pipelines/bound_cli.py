@@ -225,7 +225,7 @@ def fixed_solve_lines(r: dict) -> list[str]:
 def summary_b(r: dict) -> str:
     b, m, f, ref = r["relaxed"], r["rounded_model"], r["rounded_fmu"], r["reference"]
     window = f"first {r['end_s']:g} s of " if r.get("end_s") else ""
-    row = "  {:<48} {:>8.4f} {:>7.3f} {:>6.3f} {:>6.2f}"
+    row = "  {:<54} {:>8.4f} {:>7.3f} {:>6.3f} {:>6.2f}"
 
     def line(name: str, d: dict) -> str:
         return row.format(name, d["reward_mean"], d["mpg"], d["a_rms"], d["z_min"])
@@ -251,7 +251,7 @@ def summary_b(r: dict) -> str:
         f"Tier B (the paper's reward, mean per plant step) on the {window}{r['cycle']}, {r['driver']}, "
         f"{r['mass_kg']:g} kg (key {r['key']}, {how}, solved in {r['wall_s']:.0f} s on a CPU with "
         f"load average {r.get('load_average', math.nan):.1f})",
-        f"  {'':<48} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
+        f"  {'':<54} {'reward':>8} {'MPG':>7} {'a_rms':>6} {'Z_min':>6}",
         *([line(bound_name, b)] if b else []),
         line(f"rounded schedule ({r['rounding']}, model)", m),
         line("rounded schedule on the FMU behind the filter", f),
