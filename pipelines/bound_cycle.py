@@ -18,6 +18,7 @@ from ecoassist.pipelines.bound_receding import chain_setup
 def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, say=print) -> dict:
     """The whole cycle by receding windows; the result dict of `solve_tier_b` plus the windows."""
     from ecoassist.pipelines.bound import roundings, schedule_fields
+    from ecoassist.pipelines.bound_episode import reference_on_model
 
     t0 = time.perf_counter()
     spec = p.setup.spec
@@ -42,7 +43,7 @@ def solve_tier_b_cycle(p, windows: Windows, directory: Path, library_dir: Path, 
     # the better stitched schedule: one that keeps every row from the start before one that does not
     rounding = max(chains, key=lambda n: (chains[n][3] <= 1e-6, chains[n][2].reward))
     fixed, gears, sched, worst = chains[rounding]
-    ref_model, _ = whole.rollout(whole.follow(ref.speed, ref.gears, ref.torque, ref.gap), ref.gears)
+    ref_model, _ = reference_on_model(p, whole)
     best = relaxed.solution
     return {
         "receding": {"window_stages": windows.stages, "commit_stages": windows.commit,
